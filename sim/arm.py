@@ -10,21 +10,9 @@ Equation of motion (Lagrange), joint angles q of the D-H chain (``ARCHITECTURE.m
   The hot path evaluates it in a fused float routine (`ArmModel.geometry`) that repeats the
   kinematics formulas term by term; the tests hold it to `kinematics.gravity_torques`,
   `ram_lengths`, `moment_arms` and `fk_jac` at round-off level.
-* M(q) holds boom, stick and bucket (+ payload). Each body k has its mass m_k at its CoG
-  (`kinematics.machine.MassModel`, D-H body frames) and a rotational inertia about the CoG of
-  a slender body, I_k = m_k ℓ_k² / 12, ℓ_k the largest pin-to-pin distance on the body
-  (boom: boom joint ↔ stick joint …; the payload shares the bucket's ℓ). The rocker, link and
-  cylinders carry weight in g(q) but their inertia is neglected in M (they are < 10 % of the
-  moving mass and move slowly relative to their pins).
-
-Closed form. With absolute angles θ = S q (θ1 = q1, θ2 = q1 + q2, θ3 = q1 + q2 + q3) the CoG
-of body k is p_k = O + Σ_{i≤k} ρ_ik, with ρ_ik = a_i e(θ_i) for i < k (the link vectors) and
-ρ_kk = R(θ_k) c_k (the CoG in its frame). Then, with D_ij = Σ_k m_k ρ_ik·ρ_jk (+ I_i on the
-diagonal) and X_ij = Σ_k m_k ρ_ik × ρ_jk (scalar cross product, antisymmetric),
-
-    D(θ) ω̇ + h = Q,    h_i = −Σ_j X_ij ω_j²,     M = Sᵀ D S,   C(q, q̇) q̇ = Sᵀ h,
-
-i.e. a handful of dot and cross products of vectors the geometry already has.
+* M(q) and C(q, q̇) q̇ are `kinematics.dynamics` (slender-body inertia of boom, stick and bucket
+  + payload, in closed form); the hot path repeats its formulas fused with the integration
+  step, and the tests hold `ArmModel.mass_matrix` / `bias_torques` to it.
 
 Integration: fixed step, semi-implicit (symplectic) Euler — the velocity first, then the
 position with the new velocity. Dissipative forces that are stiff at a 1 ms step are taken
@@ -50,6 +38,7 @@ from dataclasses import dataclass
 from typing import Sequence
 
 from kinematics import Machine, gravity_torques, potential_energy
+from kinematics.dynamics import Inertia, bias_torques, mass_matrix
 from kinematics.statics import G_ACC
 
 Triple = tuple[float, float, float]
@@ -75,14 +64,6 @@ class ArmState:
     qd: Triple
 
 
-def _max_pin_distance(points: Sequence[tuple[float, float]]) -> float:
-    best = 0.0
-    for i, p in enumerate(points):
-        for r in points[i + 1:]:
-            best = max(best, math.hypot(p[0] - r[0], p[1] - r[1]))
-    return best
-
-
 class ArmModel:
     """Dynamics of one machine's front linkage (constants derived once from the `Machine`).
 
@@ -95,6 +76,8 @@ class ArmModel:
 
     Attributes
     ----------
+    inertia : kinematics.dynamics.Inertia
+        The machine's inertia model (M and C q̇ come from it).
     inertia_kgm2 : tuple of 3 float
         Rotational inertia of boom, stick, bucket about their CoG, kg·m² (m ℓ² / 12).
     length_m : tuple of 3 float
@@ -104,22 +87,11 @@ class ArmModel:
     def __init__(self, machine: Machine, *, stops: bool = True) -> None:
         self.machine = machine
         self.stops = stops
-        lk, ms, p = machine.linkage, machine.mass, machine.pins
-        self.length_m = (
-            _max_pin_distance((p.boom_joint, p.boom_cyl_rod, p.stick_cyl_base, p.stick_joint)),
-            _max_pin_distance((p.stick_joint, p.stick_cyl_rod, p.bucket_cyl_base, p.rocker_pivot, p.bucket_joint)),
-            _max_pin_distance((p.bucket_joint, p.link_pin, p.tool_point)),
-        )
-        self.inertia_kgm2 = (
-            ms.boom_kg * self.length_m[0] ** 2 / 12.0,
-            ms.stick_kg * self.length_m[1] ** 2 / 12.0,
-            ms.bucket_kg * self.length_m[2] ** 2 / 12.0,
-        )
-        self._bucket_l2_12 = self.length_m[2] ** 2 / 12.0
+        self.inertia = Inertia.of(machine)
+        self.length_m = self.inertia.length_m
+        self.inertia_kgm2 = self.inertia.inertia_kgm2
         self.q_min = machine.q_min
         self.q_max = machine.q_max
-        self._lk = lk
-        self._ms = ms
         #: ``geometry(q1, q2, q3) -> tuple`` (fields `GEOM_FIELDS`): everything the step needs at
         #: one pose — tool pose and Jacobian as `kinematics.fk_jac`, ram lengths L and moment
         #: arms r = dL/dq as `kinematics.ram_lengths` / `moment_arms`, gravity g = gs + payload·gp
@@ -136,55 +108,13 @@ class ArmModel:
 
     # ------------------------------------------------------------------ mass matrix
 
-    def _dx_terms(self, c1: float, s1: float, c12: float, s12: float, c123: float, s123: float, payload_kg: float):
-        """Absolute-angle inertia D (6 entries) and the cross terms X12, X13, X23."""
-        lk, ms = self._lk, self._ms
-        a1, a2 = lk.a1, lk.a2
-        m2 = ms.stick_kg
-        m3 = ms.bucket_kg + payload_kg
-        # ρ12 = a1 e1, ρ23 = a2 e2, ρ22 = R(θ2) c_stick, ρ33 = R(θ3) c_bucket
-        e1x = a1 * c1
-        e1y = a1 * s1
-        e2x = a2 * c12
-        e2y = a2 * s12
-        p2x = c12 * ms.stick_x - s12 * ms.stick_y
-        p2y = s12 * ms.stick_x + c12 * ms.stick_y
-        p3x = c123 * ms.bucket_x - s123 * ms.bucket_y
-        p3y = s123 * ms.bucket_x + c123 * ms.bucket_y
-        i1, i2 = self.inertia_kgm2[0], self.inertia_kgm2[1]
-        i3 = m3 * self._bucket_l2_12
-        d11 = i1 + ms.boom_kg * (ms.boom_x * ms.boom_x + ms.boom_y * ms.boom_y) + (m2 + m3) * a1 * a1
-        d22 = i2 + m2 * (ms.stick_x * ms.stick_x + ms.stick_y * ms.stick_y) + m3 * a2 * a2
-        d33 = i3 + m3 * (ms.bucket_x * ms.bucket_x + ms.bucket_y * ms.bucket_y)
-        d12 = m2 * (e1x * p2x + e1y * p2y) + m3 * (e1x * e2x + e1y * e2y)
-        d13 = m3 * (e1x * p3x + e1y * p3y)
-        d23 = m3 * (e2x * p3x + e2y * p3y)
-        x12 = m2 * (e1x * p2y - e1y * p2x) + m3 * (e1x * e2y - e1y * e2x)
-        x13 = m3 * (e1x * p3y - e1y * p3x)
-        x23 = m3 * (e2x * p3y - e2y * p3x)
-        return d11, d22, d33, d12, d13, d23, x12, x13, x23
-
     def mass_matrix(self, q: Sequence[float], payload_kg: float = 0.0) -> Matrix3:
-        """M(q), kg·m², symmetric positive definite (joint coordinates, boom/stick/bucket)."""
-        t12 = q[0] + q[1]
-        t123 = t12 + q[2]
-        d11, d22, d33, d12, d13, d23, _, _, _ = self._dx_terms(
-            math.cos(q[0]), math.sin(q[0]), math.cos(t12), math.sin(t12), math.cos(t123), math.sin(t123), payload_kg
-        )
-        return _joint_mass(d11, d22, d33, d12, d13, d23)
+        """M(q), kg·m², symmetric positive definite (`kinematics.dynamics.mass_matrix`)."""
+        return mass_matrix(self.inertia, q, payload_kg)
 
     def bias_torques(self, q: Sequence[float], qd: Sequence[float], payload_kg: float = 0.0) -> Triple:
-        """C(q, q̇) q̇, N·m: the Coriolis and centrifugal torques in joint coordinates."""
-        t12 = q[0] + q[1]
-        t123 = t12 + q[2]
-        *_, x12, x13, x23 = self._dx_terms(
-            math.cos(q[0]), math.sin(q[0]), math.cos(t12), math.sin(t12), math.cos(t123), math.sin(t123), payload_kg
-        )
-        w1 = qd[0]
-        w2 = w1 + qd[1]
-        w3 = w2 + qd[2]
-        h1, h2, h3 = _bias_abs(x12, x13, x23, w1 * w1, w2 * w2, w3 * w3)
-        return (h1 + h2 + h3, h2 + h3, h3)
+        """C(q, q̇) q̇, N·m (`kinematics.dynamics.bias_torques`)."""
+        return bias_torques(self.inertia, q, qd, payload_kg)
 
     def gravity(self, q: Sequence[float], payload_kg: float = 0.0) -> Triple:
         """g(q), N·m — `kinematics.gravity_torques` itself (the reference the hot path matches)."""
@@ -223,21 +153,6 @@ class ArmModel:
             payload_kg, dt,
         )
         return ArmState((r[0], r[1], r[2]), (r[3], r[4], r[5]))
-
-
-def _joint_mass(d11: float, d22: float, d33: float, d12: float, d13: float, d23: float) -> Matrix3:
-    m33 = d33
-    m23 = d23 + d33
-    m22 = d22 + 2.0 * d23 + d33
-    m13 = d13 + d23 + d33
-    m12 = d12 + d13 + d22 + 2.0 * d23 + d33
-    m11 = d11 + d22 + d33 + 2.0 * (d12 + d13 + d23)
-    return ((m11, m12, m13), (m12, m22, m23), (m13, m23, m33))
-
-
-def _bias_abs(x12: float, x13: float, x23: float, w1s: float, w2s: float, w3s: float) -> Triple:
-    # h_i = −Σ_j X_ij ω_j², X antisymmetric
-    return (-(x12 * w2s + x13 * w3s), x12 * w1s - x23 * w3s, x13 * w1s + x23 * w2s)
 
 
 def _make_geometry(machine: Machine):
