@@ -4,7 +4,16 @@ Model (random walk; the caller owns the state, STYLE.md item 2)::
 
     x = F_ext = (Fx, Fy, Mz)            N, N, N·m, the wrench the soil applies to the bucket
     x_{k+1} = x_k + w_k,   w_k ~ N(0, Q),  Q = diag(q_F², q_F², q_M²)·Δt
-    z_i = b_i = g_i(q) − f_i·dL_i/dq_i = (Jᵀ F)_i + v_i     (Hemami eq. 26–29; seed 000 §2.3)
+    z_i = b_i + (M(q) q̈ + C(q, q̇) q̇)_i = (Jᵀ F)_i + v_i,   b_i = g_i(q) − f_i·dL_i/dq_i
+                                                          (Hemami eq. 26–29; seed 000 §2.3)
+
+i.e. the joint torque balance of the arm, M q̈ + C q̇ + g = diag(dL/dq) f + Jᵀ F, solved for the
+part the soil applies. Hemami and seed 000 use its quasi-static form (b_i alone); on a digging
+arm that rings on its oil columns at 1–3 Hz the inertia term is of the order of 10–25 % of the
+digging force, and the quasi-static estimate carries all of it as error. q̇ and q̈ come from
+per-joint steady-state Kalman observers on the stroke-derived angles (`controller.motion`),
+M and C from the machine's inertia model (`kinematics.dynamics`), the bucket's payload the
+filter's own estimate (``dynamics=False`` gives the quasi-static filter)
 
 so the measurement model is linear in the state with H row i = (J0i, J1i, 1) at the current pose
 (it changes every tick: filterpy's procedural `predict`/`update`). A random walk rather than a
@@ -16,10 +25,11 @@ Measurement noise (diagonal: each b_i depends on one cylinder's two transducers 
     σ_f,i² = (A_cap,i σ_p)² + (A_rod,i σ_p)²                 σ_p = 0.5 % of 40 MPa = 200 kPa
     R_ii   = (dL_i/dq_i)² σ_f,i² + σ_dyn,i²
 
-σ_dyn is the model mismatch of statics used on a moving arm: inertia torques I·q̈ that the
-quasi-static model attributes to the soil. Defaults (3.0, 1.5, 0.5) kN·m for boom, stick,
-bucket: I ≈ 6·10⁴ kg·m² about the boom joint at q̈ ≈ 0.05 rad/s², ≈ 4·10³ kg·m² about the stick
-joint at 0.3 rad/s², ≈ 500 kg·m² about the bucket joint at 1 rad/s².
+σ_dyn is what the inertia term leaves: the error of M q̈ from observed rather than true
+accelerations (the observers lag and smooth a q̈ that is broadband), and the inertia the model
+leaves out (rocker, link, cylinders). Defaults (3.0, 1.5, 0.5) kN·m for boom, stick, bucket:
+I ≈ 6·10⁴ kg·m² about the boom joint at a q̈ error of ≈ 0.05 rad/s², ≈ 4·10³ kg·m² about the
+stick joint at 0.3 rad/s², ≈ 500 kg·m² about the bucket joint at 1 rad/s².
 
 Observability (Hemami; seed 000 §2.3 cases):
 
@@ -53,10 +63,12 @@ import numpy as np
 from filterpy.kalman import predict as _kf_predict
 from filterpy.kalman import update as _kf_update
 
+from kinematics.dynamics import Inertia, inertial_torques
 from kinematics.geometry import moment_arm_linkage
 from kinematics.machine import Machine
 from kinematics.statics import G_ACC, digging_force, joint_residuals
 
+from .motion import MotionConfig, MotionState, motion_step
 from .sensing import SensedSample
 from .types import BoolTriple, Triple
 
@@ -96,6 +108,10 @@ class EstimatorConfig:
         τ_payload of the payload low-pass, s.
     gravity : bool
         Subtract the linkage's gravity torques (`joint_residuals`).
+    dynamics : bool
+        Add the arm's inertia torques M q̈ + C q̇ (observed rates; see the module docstring).
+    jerk_density : tuple of 3 float
+        q_j per joint of the joint-rate observers, rad/s³/√Hz (`controller.motion.MotionConfig`).
     backend : str
         ``"filterpy"`` or ``"scalar"``.
     """
@@ -113,7 +129,12 @@ class EstimatorConfig:
     initial_sigma_nm: float = 300e3
     payload_time_constant_s: float = 0.5
     gravity: bool = True
+    dynamics: bool = True
+    jerk_density: Triple = (0.5, 2.0, 2.0)
     backend: str = "filterpy"
+    # derived once in __post_init__: the inertia model and the joint-rate observers
+    inertia: Inertia = field(init=False, repr=False, compare=False)
+    motion: MotionConfig = field(init=False, repr=False, compare=False)
     # derived once in __post_init__ (tick path): σ_f per ram, N, and the diagonal of Q
     _sigma_f_n: Triple = field(init=False, repr=False, compare=False, default=(0.0, 0.0, 0.0))
     _q_diag: Triple = field(init=False, repr=False, compare=False, default=(0.0, 0.0, 0.0))
@@ -150,6 +171,8 @@ class EstimatorConfig:
         dt = self.sample_period_s
         qf, qm = self.force_rate_noise_n_per_sqrt_s**2 * dt, self.moment_rate_noise_nm_per_sqrt_s**2 * dt
         object.__setattr__(self, "_q_diag", (qf, qf, qm))
+        object.__setattr__(self, "inertia", Inertia.of(self.machine))
+        object.__setattr__(self, "motion", MotionConfig(self.machine, dt, jerk_density=tuple(self.jerk_density)))
 
     def force_sigma_n(self) -> Triple:
         """σ_f per ram, N: σ_f² = (A_cap σ_p)² + (A_rod σ_p)²."""
@@ -158,12 +181,14 @@ class EstimatorConfig:
 
 @dataclass(frozen=True, slots=True)
 class EstimatorState:
-    """Filter state between ticks: mean, covariance (row-major 3×3), payload, tick count."""
+    """Filter state between ticks: mean, covariance (row-major 3×3), payload, tick count, and
+    the joint-rate observers."""
 
     x: Triple
     P: tuple[float, float, float, float, float, float, float, float, float]
     payload_kg: float
     ticks: int
+    motion: MotionState = MotionState()
 
 
 @dataclass(frozen=True, slots=True)
@@ -211,7 +236,7 @@ def estimator_init(config: EstimatorConfig) -> EstimatorState:
 
 
 def _rows(
-    config: EstimatorConfig, sample: SensedSample, q: Triple, tangent_rad: float
+    config: EstimatorConfig, sample: SensedSample, q: Triple, tangent_rad: float, inertial: Triple
 ) -> tuple[list[tuple[float, float, float]], list[float], list[float], list[bool], list[str]]:
     """Measurement rows (h, z, r) for this tick; empty when nothing is usable."""
     m = config.machine
@@ -221,6 +246,7 @@ def _rows(
     f = getattr(sample, "ram_force_n", None)
     forces = (_f(f, 0), _f(f, 1), _f(f, 2))
     t, b = joint_residuals(m, (q0, q1, q2), forces, config.gravity, 0.0)
+    b = (b[0] + inertial[0], b[1] + inertial[1], b[2] + inertial[2])
     sf = config._sigma_f_n
     dyn = config.dynamics_torque_nm
     lk = m.linkage
@@ -375,8 +401,13 @@ def estimator_step(
 
     Never raises; a non-finite result leaves the state at the predicted prior.
     """
+    motion = motion_step(config.motion, state.motion, (_f(q, 0), _f(q, 1), _f(q, 2)))
+    inertial = (0.0, 0.0, 0.0)
+    if config.dynamics:
+        mq = motion.q
+        inertial = inertial_torques(config.inertia, mq[1], mq[2], motion.qd, motion.qdd, state.payload_kg)
     try:
-        hs, zs, rs, used, pseudo = _rows(config, sensed_sample, q, tangent_rad)
+        hs, zs, rs, used, pseudo = _rows(config, sensed_sample, q, tangent_rad, inertial)
     except Exception:  # noqa: BLE001 - a kinematics failure degrades to predict-only
         hs, zs, rs, used, pseudo = [], [], [], [False, False, False], []
     qd = _predict_q(config)
@@ -405,7 +436,7 @@ def estimator_step(
         pseudo=tuple(pseudo),
         payload_kg=payload,
     )
-    return est, EstimatorState(x, P, payload, state.ticks + 1)
+    return est, EstimatorState(x, P, payload, state.ticks + 1, motion)
 
 
 __all__ = ["EstimatorConfig", "EstimatorState", "ForceEstimate", "estimator_init", "estimator_step"]

@@ -255,3 +255,49 @@ def test_replay_is_deterministic():
     a = run(m, q, lambda k: W0, 100, seed=20)
     b = run(m, q, lambda k: W0, 100, seed=20)
     assert a == b
+
+
+def test_inertia_is_taken_out_on_a_swinging_arm():
+    """The arm swings at 0.7 Hz (0.05 / 0.15 / 0.3 rad on boom / stick / bucket) under a
+    constant wrench; the ram forces are those of the full dynamics, M q̈ + C q̇ + g − Jᵀ F
+    (`kinematics.dynamics`), with transducer noise (seeded; a noise-free constant back pressure
+    would read as a stuck sensor). The quasi-static filter carries the inertia as error; with
+    the inertia term what is left is the joint observers' lag and the noise. Measured (default
+    machine, |F| = 44.7 kN): 17.0 kN quasi-static, 4.4 kN with the inertia term."""
+    from kinematics.dynamics import Inertia, inertial_torques
+    from kinematics.geometry import moment_arm_linkage
+
+    m = K.default_machine()
+    inertia = Inertia.of(m)
+    w = 2 * math.pi * 0.7
+    amp = (0.05, 0.15, 0.3)
+    wrench = W0
+    sc = SensingConfig(m, control_period_s=DT_S)
+    rms = {}
+    for dyn in (False, True):
+        rng = np.random.default_rng(4)
+        ec = EstimatorConfig(m, sample_period_s=DT_S, dynamics=dyn, backend="scalar")
+        ss, es = sensing_init(), estimator_init(ec)
+        err = []
+        for k in range(300):
+            t = k * DT_S
+            q = tuple(m.q_ref[i] + amp[i] * math.sin(w * t) for i in range(3))
+            qd = tuple(amp[i] * w * math.cos(w * t) for i in range(3))
+            qdd = tuple(-amp[i] * w * w * math.sin(w * t) for i in range(3))
+            tin = inertial_torques(inertia, q[1], q[2], qd, qdd)
+            f = [fi + ti / moment_arm_linkage(m.linkage, i, q[i]) for i, (fi, ti) in enumerate(zip(K.ram_forces_for_wrench(m, q, wrench), tin))]
+            pc, pr = chamber_pressures(m, f)
+            n = rng.standard_normal(6) * SIGMA_P_PA
+            cap = tuple(CAL.to_v(p + n[i]) for i, p in enumerate(pc))
+            rod = tuple(CAL.to_v(p + n[3 + i]) for i, p in enumerate(pr))
+            meas = Measurement(k, t, cap, rod, tuple(K.ram_lengths(m, q)), T3, T3, T3, CALS, CALS)
+            s, ss = convert(sc, ss, meas)
+            e, es = estimator_step(ec, es, s, s.q_rad, 0.0, False)
+            assert s.reasons == ()
+            if k >= 150:
+                err.append(math.hypot(e.wrench[0] - wrench[0], e.wrench[1] - wrench[1]))
+        rms[dyn] = float(np.sqrt(np.mean(np.square(err))))
+    size = math.hypot(wrench[0], wrench[1])
+    print(f"\nRMS |ΔF| quasi-static {rms[False]:.0f} N, with inertia {rms[True]:.0f} N (|F| = {size:.0f} N)")
+    assert rms[True] < 0.3 * rms[False]
+    assert rms[True] < 0.1 * size
