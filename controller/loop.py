@@ -79,6 +79,7 @@ class ControllerConfig:
         *,
         floor_y_m: float | None = None,
         estimator_backend: str = "scalar",
+        estimator_dynamics: bool = True,
         max_pressure_rate_pa_per_s: float = 600e6,
         **plan_fields: float,
     ) -> ControllerConfig:
@@ -90,7 +91,9 @@ class ControllerConfig:
         ``max_pressure_rate_pa_per_s`` bounds a plausible chamber-pressure change: 600 MPa/s,
         above the load reversals a digging arm produces (a chamber switching from back
         pressure to carrying the load within a few control periods) and below a transducer
-        spike (1 V ≈ 10 MPa in one sample on a 40 MPa transducer)."""
+        spike (1 V ≈ 10 MPa in one sample on a 40 MPa transducer).
+
+        ``estimator_dynamics=False`` gives the quasi-static force estimate (no inertia term)."""
         from .servo import cylinder_models, design_servo
 
         if plan is None:
@@ -102,7 +105,7 @@ class ControllerConfig:
             control_period_s=control_period_s,
             plan=plan,
             sensing=SensingConfig(m, control_period_s=control_period_s, max_pressure_rate_pa_per_s=max_pressure_rate_pa_per_s),
-            estimator=EstimatorConfig(m, sample_period_s=control_period_s, backend=estimator_backend),
+            estimator=EstimatorConfig(m, sample_period_s=control_period_s, backend=estimator_backend, dynamics=estimator_dynamics),
             servo=design_servo(cylinder_models(m), control_period_s),
             safety=SafetyConfig.for_machine(m, floor_y_m=floor_y_m),
         )

@@ -61,16 +61,22 @@ def run_dig(
     machine: K.Machine | None = None,
     seed: int | None = None,
     on_tick=None,
+    config: ControllerConfig | None = None,
 ) -> DigSummary:
     """Run one closed-loop dig and score it against the simulator's ground truth.
 
     ``on_tick(info, plant)`` is called after every control tick (e.g. to record a run).
+    ``config``: the controller (default `ControllerConfig.build` for the machine at the
+    scenario's control period); its machine and period must be the scenario's.
     """
     sc = _resolve(scenario, seed)
     m = machine
     if m is None:
         m = K.shipped_machine(sc.machine) if isinstance(sc.machine, str) else K.load_machine(sc.machine)
-    cfg = ControllerConfig.build(m, sc.control_period_s)
+    cfg = config if config is not None else ControllerConfig.build(m, sc.control_period_s)
+    if cfg.machine != m or cfg.control_period_s != sc.control_period_s:
+        raise ValueError(f"config: built for machine {cfg.machine.name!r} at {cfg.control_period_s} s, "
+                         f"the scenario runs {m.name!r} at {sc.control_period_s} s")
     plant = SimMachine(sc, m, q0=_start_q(cfg))
     ctl = Controller(cfg)
     rating = K.max_tool_force(m, "bucket").force_n
