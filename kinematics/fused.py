@@ -1,0 +1,167 @@
+"""Everything that depends on the pose alone, in one fused pass on plain floats (tick paths).
+
+`pose_terms(machine)` returns a closure ``terms(q1, q2, q3) -> tuple`` (indices `GEOM_FIELDS`):
+
+* the tool pose and Jacobian, as `geometry.fk_jac` (Hemami eq. 5–8);
+* the ram lengths L and moment arms r = dL/dq, as `geometry.ram_lengths` / `moment_arms`
+  (Hemami eq. 11–16; the four-bar by seed 000 eq. 15);
+* gravity g = gs + payload·gp: gs = `statics.gravity_torques` of the linkage, gp its change per
+  kg of payload at the bucket's CoG;
+* cos/sin of the absolute angles.
+
+The closure repeats the kinematics formulas term by term with the machine's constants hoisted
+out of the call (a tick computes them once and shares them: the plant step, the force
+estimator, the supervisor); `tests/test_arm.py` holds it to the reference functions at
+round-off level.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+from .machine import Machine
+from .statics import G_ACC
+
+# Indices into the tuple the closure returns.
+GEOM_FIELDS = (
+    "x", "y", "phi",
+    "j00", "j01", "j02", "j10", "j11", "j12",
+    "L1", "L2", "L3",
+    "r1", "r2", "r3",
+    "gs1", "gs2", "gs3",
+    "gp1", "gp2", "gp3",
+    "c1", "s1", "c12", "s12", "c123", "s123",
+)
+
+
+def pose_terms(machine: Machine) -> Callable[[float, float, float], tuple[float, ...]]:
+    """``terms(q1, q2, q3) -> tuple`` (fields `GEOM_FIELDS`) for machine ``machine``: the
+    closure over its constants (see the module docstring)."""
+    lk, ms = machine.linkage, machine.mass
+    cos, sin, sqrt = math.cos, math.sin, math.sqrt
+    a1, a2, a3, x0, y0 = lk.a1, lk.a2, lk.a3, lk.x0, lk.y0
+    # boom and stick cylinders: L² = rf² + rm² − 2 rf rm cos(q + off)  (Hemami eq. 11, 14)
+    b_cb = lk.b_rf * lk.b_rm
+    b_sq = lk.b_rf * lk.b_rf + lk.b_rm * lk.b_rm
+    b_2cb = 2.0 * b_cb
+    b_off = lk.b_off
+    s_cs = lk.s_rf * lk.s_rm
+    s_sq = lk.s_rf * lk.s_rf + lk.s_rm * lk.s_rm
+    s_2cs = 2.0 * s_cs
+    s_off = lk.s_off
+    # four-bar
+    n_ang, n_r, gx, gy, fx, fy = lk.n_ang, lk.n_r, lk.gx, lk.gy, lk.fx, lk.fy
+    r0sq_minus_l2 = lk.rocker_m * lk.rocker_m - lk.link_m * lk.link_m
+    r0sq = lk.rocker_m * lk.rocker_m
+    br_k = lk.br_k
+    # masses (the bucket's without payload; payload gravity is returned separately)
+    m_boom, m_stick, m_bucket = ms.boom_kg, ms.stick_kg, ms.bucket_kg
+    m_rocker, m_link = ms.rocker_kg, ms.link_kg
+    m_boom_cyl, m_stick_cyl, m_bucket_cyl = ms.boom_cyl_kg, ms.stick_cyl_kg, ms.bucket_cyl_kg
+    boom_x, boom_y = ms.boom_x, ms.boom_y
+    stick_x, stick_y = ms.stick_x, ms.stick_y
+    bucket_x, bucket_y = ms.bucket_x, ms.bucket_y
+    rocker_x, rocker_y = ms.rocker_x, ms.rocker_y
+    link_x, link_y = ms.link_x, ms.link_y
+    lbx, lby, lcx, lcy, lex, ley = lk.bx, lk.by, lk.cx, lk.cy, lk.ex, lk.ey
+    m_beyond = m_stick + m_bucket + m_rocker + m_link + m_bucket_cyl
+    g_acc = G_ACC
+
+    def geometry(q1: float, q2: float, q3: float) -> tuple[float, ...]:
+        t12 = q1 + q2
+        t123 = t12 + q3
+        c1 = cos(q1)
+        s1 = sin(q1)
+        c12 = cos(t12)
+        s12 = sin(t12)
+        c123 = cos(t123)
+        s123 = sin(t123)
+        # Hemami eq. (5)–(8), as kinematics.fk_jac
+        x3 = a3 * c123
+        y3 = a3 * s123
+        x2 = a2 * c12 + x3
+        y2 = a2 * s12 + y3
+        x1 = a1 * c1 + x2
+        y1 = a1 * s1 + y2
+        # boom and stick cylinders and their moment arms dL/dq = rf rm sin(q + off) / L
+        ab = q1 + b_off
+        L1 = sqrt(b_sq - b_2cb * cos(ab))
+        r1 = b_cb * sin(ab) / L1
+        as_ = q2 + s_off
+        L2 = sqrt(s_sq - s_2cs * cos(as_))
+        r2 = s_cs * sin(as_) / L2
+        # bucket four-bar in the stick frame (seed 000 eq. 15), as kinematics.fourbar_rates:
+        # N turns with the bucket about H = (a2, 0); K closes rocker (G) – link (N)
+        ang = q3 + n_ang
+        nx = a2 + n_r * cos(ang)
+        ny = n_r * sin(ang)
+        ddx = nx - gx
+        ddy = ny - gy
+        d2 = ddx * ddx + ddy * ddy
+        d = sqrt(d2)
+        aa = (r0sq_minus_l2 + d2) / (2.0 * d)
+        h2 = r0sq - aa * aa
+        h = br_k * sqrt(h2 if h2 > 0.0 else 0.0)
+        ux = ddx / d
+        uy = ddy / d
+        kx = gx + aa * ux - h * uy
+        ky = gy + aa * uy + h * ux
+        lx = kx - nx
+        ly = ky - ny
+        rgx = kx - gx
+        rgy = ky - gy
+        # rocker and link rates per unit q̇3 (the link keeps |K − N|)
+        w_r = (lx * -ny + ly * (nx - a2)) / (ly * rgx - lx * rgy)
+        ll2 = lx * lx + ly * ly
+        w_l = (lx * (w_r * rgx - nx + a2) - ly * (ny - w_r * rgy)) / ll2
+        dkx = kx - fx
+        dky = ky - fy
+        L3 = sqrt(dkx * dkx + dky * dky)
+        r3 = (dky * rgx - dkx * rgy) * w_r / L3
+        # gravity g = ∂V/∂q, as kinematics.statics (x coordinates only)
+        dx = x0 + a1 * c1
+        hx = dx + a2 * c12
+        boom = x0 + c1 * boom_x - s1 * boom_y
+        stick = dx + c12 * stick_x - s12 * stick_y
+        bucket = hx + c123 * bucket_x - s123 * bucket_y
+        rl = sqrt(rgx * rgx + rgy * rgy)
+        rc = rgx / rl
+        rs = rgy / rl
+        ll = sqrt(ll2)
+        lc = -lx / ll
+        ls = -ly / ll
+        px = gx + rc * rocker_x - rs * rocker_y
+        py = gy + rs * rocker_x + rc * rocker_y
+        rocker = dx + c12 * px - s12 * py
+        px = kx + lc * link_x - ls * link_y
+        py = ky + ls * link_x + lc * link_y
+        link = dx + c12 * px - s12 * py
+        bxg = x0 + c1 * lbx - s1 * lby
+        cxg = x0 + c1 * lcx - s1 * lcy
+        exg = dx + c12 * lex - s12 * ley
+        fxg = dx + c12 * fx - s12 * fy
+        kxg = dx + c12 * kx - s12 * ky
+        nxg = dx + c12 * nx - s12 * ny
+        gxg = dx + c12 * gx - s12 * gy
+        beyond = (m_stick * stick + m_bucket * bucket + m_rocker * rocker + m_link * link
+                  + m_bucket_cyl * (fxg + kxg) / 2.0)
+        g1 = (m_boom * (boom - x0) + beyond - m_beyond * x0 + m_stick_cyl * ((cxg + exg) / 2.0 - x0)
+              + m_boom_cyl * (bxg - x0) / 2.0)
+        g2 = beyond - m_beyond * dx + m_stick_cyl * (exg - dx) / 2.0
+        g3 = (m_bucket * (bucket - hx) + m_rocker * w_r * (rocker - gxg)
+              + m_link * ((nxg - hx) + w_l * (link - nxg)) + m_bucket_cyl * w_r * (kxg - gxg) / 2.0)
+        return (
+            x0 + x1, y0 + y1, t123,
+            -y1, -y2, -y3, x1, x2, x3,
+            L1, L2, L3,
+            r1, r2, r3,
+            g_acc * g1, g_acc * g2, g_acc * g3,
+            g_acc * (bucket - x0), g_acc * (bucket - dx), g_acc * (bucket - hx),
+            c1, s1, c12, s12, c123, s123,
+        )
+
+    return geometry
+
+
+__all__ = ["GEOM_FIELDS", "pose_terms"]
