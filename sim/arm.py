@@ -8,9 +8,8 @@ Equation of motion (Lagrange), joint angles q of the D-H chain (``ARCHITECTURE.m
   and the cylinders (CoG at mid-length) — plus the payload at the bucket CoG, exactly as
   `kinematics.gravity_torques` computes it, so the plant and any estimator agree on statics.
   The hot path evaluates it in the fused float routine `kinematics.fused.pose_terms`
-  (`ArmModel.geometry`), which repeats the
-  kinematics formulas term by term; the tests hold it to `kinematics.gravity_torques`,
-  `ram_lengths`, `moment_arms` and `fk_jac` at round-off level.
+  (`ArmModel.geometry`), which repeats the kinematics formulas term by term; the tests hold it
+  to `kinematics.gravity_torques`, `ram_lengths`, `moment_arms` and `fk_jac` at round-off level.
 * M(q) and C(q, q̇) q̇ are `kinematics.dynamics` (slender-body inertia of boom, stick and bucket
   + payload, in closed form); the hot path repeats its formulas fused with the integration
   step, and the tests hold `ArmModel.mass_matrix` / `bias_torques` to it.
