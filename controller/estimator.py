@@ -57,6 +57,7 @@ Two update back ends, selected by ``EstimatorConfig.backend``:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -64,9 +65,9 @@ from filterpy.kalman import predict as _kf_predict
 from filterpy.kalman import update as _kf_update
 
 from kinematics.dynamics import Inertia, inertial_torques
-from kinematics.geometry import moment_arm_linkage
+from kinematics.fused import pose_terms
 from kinematics.machine import Machine
-from kinematics.statics import G_ACC, digging_force, joint_residuals
+from kinematics.statics import G_ACC, digging_force
 
 from .motion import MotionConfig, MotionState, motion_step
 from .sensing import SensedSample
@@ -76,6 +77,7 @@ _BACKENDS = ("filterpy", "scalar")
 _EYE3 = np.eye(3)
 # |b_i| beyond this, N·m, is not a reading (the largest machines stay below 10⁷ N·m)
 _B_MAX_NM = 1e9
+_NO_ROWS: tuple = ((), (), (), (False, False, False), ())
 
 
 @dataclass(frozen=True, slots=True)
@@ -107,7 +109,7 @@ class EstimatorConfig:
     payload_time_constant_s : float
         τ_payload of the payload low-pass, s.
     gravity : bool
-        Subtract the linkage's gravity torques (`joint_residuals`).
+        Subtract the linkage's gravity torques (`kinematics.gravity_torques`).
     dynamics : bool
         Add the arm's inertia torques M q̈ + C q̇ (observed rates; see the module docstring).
     jerk_density : tuple of 3 float
@@ -135,6 +137,9 @@ class EstimatorConfig:
     # derived once in __post_init__: the inertia model and the joint-rate observers
     inertia: Inertia = field(init=False, repr=False, compare=False)
     motion: MotionConfig = field(init=False, repr=False, compare=False)
+    #: ``pose(q1, q2, q3)``: the machine's one-pass pose record (`kinematics.fused.pose_terms`)
+    pose: Callable[[float, float, float], tuple[float, ...]] = field(init=False, repr=False, compare=False)
+    _dyn_sq: Triple = field(init=False, repr=False, compare=False, default=(0.0, 0.0, 0.0))
     # derived once in __post_init__ (tick path): σ_f per ram, N, and the diagonal of Q
     _sigma_f_n: Triple = field(init=False, repr=False, compare=False, default=(0.0, 0.0, 0.0))
     _q_diag: Triple = field(init=False, repr=False, compare=False, default=(0.0, 0.0, 0.0))
@@ -172,6 +177,8 @@ class EstimatorConfig:
         qf, qm = self.force_rate_noise_n_per_sqrt_s**2 * dt, self.moment_rate_noise_nm_per_sqrt_s**2 * dt
         object.__setattr__(self, "_q_diag", (qf, qf, qm))
         object.__setattr__(self, "inertia", Inertia.of(self.machine))
+        object.__setattr__(self, "pose", pose_terms(self.machine))
+        object.__setattr__(self, "_dyn_sq", tuple(v * v for v in d))
         object.__setattr__(self, "motion", MotionConfig(self.machine, dt, jerk_density=tuple(self.jerk_density)))
 
     def force_sigma_n(self) -> Triple:
@@ -236,47 +243,42 @@ def estimator_init(config: EstimatorConfig) -> EstimatorState:
 
 
 def _rows(
-    config: EstimatorConfig, sample: SensedSample, q: Triple, tangent_rad: float, inertial: Triple
+    config: EstimatorConfig, forces: Triple, geom: tuple[float, ...], tangent_rad: float, inertial: Triple
 ) -> tuple[list[tuple[float, float, float]], list[float], list[float], list[bool], list[str]]:
-    """Measurement rows (h, z, r) for this tick; empty when nothing is usable."""
-    m = config.machine
-    q0, q1, q2 = _f(q, 0), _f(q, 1), _f(q, 2)
-    if not (math.isfinite(q0) and math.isfinite(q1) and math.isfinite(q2)):
-        return [], [], [], [False, False, False], []
-    f = getattr(sample, "ram_force_n", None)
-    forces = (_f(f, 0), _f(f, 1), _f(f, 2))
-    t, b = joint_residuals(m, (q0, q1, q2), forces, config.gravity, 0.0)
-    b = (b[0] + inertial[0], b[1] + inertial[1], b[2] + inertial[2])
+    """Measurement rows (h, z, r) for this tick from the pose record ``geom``
+    (`kinematics.fused.GEOM_FIELDS`); empty when nothing is usable."""
+    j00, j01, j02, j10, j11, j12 = geom[3], geom[4], geom[5], geom[6], geom[7], geom[8]
+    arms = (geom[12], geom[13], geom[14])
+    grav = (geom[15], geom[16], geom[17]) if config.gravity else (0.0, 0.0, 0.0)
+    h_all = ((j00, j10, 1.0), (j01, j11, 1.0), (j02, j12, 1.0))
     sf = config._sigma_f_n
-    dyn = config.dynamics_torque_nm
-    lk = m.linkage
+    dyn = config._dyn_sq
     hs: list[tuple[float, float, float]] = []
     zs: list[float] = []
     rs: list[float] = []
     used = [False, False, False]
-    qq = (q0, q1, q2)
     for i in range(3):
-        bi = b[i]
+        # b_i = g_i − f_i dL_i/dq_i (Hemami eq. 26–29), plus the inertia term
+        arm = arms[i]
+        bi = grav[i] - forces[i] * arm + inertial[i]
         if not (abs(bi) <= _B_MAX_NM):  # NaN, ±inf and absurd values are left out
             continue
         # σ_b = |dL/dq|·σ_f ; R_ii = σ_b² + σ_dyn²
-        arm = moment_arm_linkage(lk, i, qq[i])
-        r = (arm * sf[i]) ** 2 + dyn[i] ** 2
-        if not (math.isfinite(r) and r > 0.0):
+        r = (arm * sf[i]) ** 2 + dyn[i]
+        if not (r > 0.0 and r < math.inf):
             continue
-        hs.append((t[3 + i], t[6 + i], 1.0))
+        hs.append(h_all[i])
         zs.append(bi)
         rs.append(r)
         used[i] = True
     pseudo: list[str] = []
     n = len(zs)
-    if n == 0:
+    if n == 0 or n == 3:
         return hs, zs, rs, used, pseudo
-    if n <= 2:
-        hs.append((0.0, 0.0, 1.0))
-        zs.append(0.0)
-        rs.append(config.pseudo_moment_sigma_nm**2)
-        pseudo.append("Mz=0")
+    hs.append((0.0, 0.0, 1.0))
+    zs.append(0.0)
+    rs.append(config.pseudo_moment_sigma_nm**2)
+    pseudo.append("Mz=0")
     if n == 1:
         ang = _f((tangent_rad,), 0)
         if math.isfinite(ang):
@@ -376,6 +378,7 @@ def estimator_step(
     q: Triple,
     tangent_rad: float,
     carrying: bool,
+    geom: tuple[float, ...] | None = None,
 ) -> tuple[ForceEstimate, EstimatorState]:
     """One predict + update of the wrench filter.
 
@@ -393,6 +396,9 @@ def estimator_step(
         Direction of the path tangent (direction of travel), rad from +x.
     carrying : bool
         True while the bucket is carried clear of the soil (payload estimation).
+    geom : tuple, optional
+        ``config.pose(*q)`` if the caller has it already (the control tick shares one pose
+        record between its blocks); computed here otherwise.
 
     Returns
     -------
@@ -401,19 +407,26 @@ def estimator_step(
 
     Never raises; a non-finite result leaves the state at the predicted prior.
     """
-    motion = motion_step(config.motion, state.motion, (_f(q, 0), _f(q, 1), _f(q, 2)))
-    inertial = (0.0, 0.0, 0.0)
-    if config.dynamics:
-        mq = motion.q
-        inertial = inertial_torques(config.inertia, mq[1], mq[2], motion.qd, motion.qdd, state.payload_kg)
-    try:
-        hs, zs, rs, used, pseudo = _rows(config, sensed_sample, q, tangent_rad, inertial)
-    except Exception:  # noqa: BLE001 - a kinematics failure degrades to predict-only
-        hs, zs, rs, used, pseudo = [], [], [], [False, False, False], []
+    q0, q1, q2 = _f(q, 0), _f(q, 1), _f(q, 2)
+    motion = motion_step(config.motion, state.motion, (q0, q1, q2))
+    hs, zs, rs, used, pseudo = _NO_ROWS
+    if q0 - q0 == 0.0 and q1 - q1 == 0.0 and q2 - q2 == 0.0:  # all finite
+        inertial = (0.0, 0.0, 0.0)
+        if config.dynamics:
+            mq = motion.q
+            inertial = inertial_torques(config.inertia, mq[1], mq[2], motion.qd, motion.qdd, state.payload_kg)
+        try:
+            if geom is None:
+                geom = config.pose(q0, q1, q2)
+            f = getattr(sensed_sample, "ram_force_n", None)
+            hs, zs, rs, used, pseudo = _rows(config, (_f(f, 0), _f(f, 1), _f(f, 2)), geom, tangent_rad, inertial)
+        except Exception:  # noqa: BLE001 - a kinematics failure degrades to predict-only
+            hs, zs, rs, used, pseudo = _NO_ROWS
     qd = _predict_q(config)
     step = _step_scalar if config.backend == "scalar" else _step_filterpy
     x, P, nis = step(state.x, state.P, qd, hs, zs, rs)
-    if not all(math.isfinite(v) for v in x) or not all(math.isfinite(v) for v in P):
+    total = x[0] + x[1] + x[2] + sum(P)
+    if not total - total == 0.0:  # a NaN or an inf somewhere
         # guard: keep the prediction, drop the update
         x, P, _ = _step_scalar(state.x, state.P, qd, [], [], [])
         nis, hs, used, pseudo = math.nan, [], [False, False, False], []

@@ -30,7 +30,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
-from kinematics.geometry import fk_jac
 from kinematics.machine import Machine
 
 from .estimator import EstimatorConfig, EstimatorState, ForceEstimate, estimator_init, estimator_step
@@ -206,6 +205,9 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
     sensed, sensing_state = convert(config.sensing, state.sensing, measurement)
     q = sensed.q_rad
     lengths = sensed.length_m
+    # one pose record for the estimator and the supervisor (tool pose, J, moment arms, gravity)
+    q0, q1, q2 = q
+    geom = config.estimator.pose(q0, q1, q2) if (q0 - q0 == 0.0 and q1 - q1 == 0.0 and q2 - q2 == 0.0) else None
 
     # -- where the tool should be
     mode, s, pos_t, pos_from = state.mode, state.s, state.position_t_s, state.position_from_m
@@ -241,7 +243,9 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
         tangent = sp.tangent_rad
 
     # -- force estimate
-    estimate, est_state = estimator_step(config.estimator, state.estimator, sensed, q, tangent, phase in _CARRY_PHASES or mode == "done")
+    estimate, est_state = estimator_step(
+        config.estimator, state.estimator, sensed, q, tangent, phase in _CARRY_PHASES or mode == "done", geom
+    )
     dof = estimate.nis_dof
     bound = _CHI2_999[min(dof, 3)] if dof > 0 else math.inf
     nis_high = state.nis_high + 1 if (estimate.nis == estimate.nis and estimate.nis > bound) else 0
@@ -250,14 +254,10 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
     u_servo, servo_state = servo_step(config.servo, state.servo, l_ref, ld_ref, lengths)
     q_prev = state.q_prev
     q_rates = tuple((a - b) / dt for a, b in zip(q, q_prev)) if all(v == v for v in q_prev) else (0.0, 0.0, 0.0)
-    if all(v == v for v in q):
-        t = fk_jac(config.machine.linkage, q[0], q[1], q[2])
-        tool = (t[0], t[1])
-    else:
-        tool = (math.nan, math.nan)
+    tool = (geom[0], geom[1]) if geom is not None else (math.nan, math.nan)
     faults = _faults(sensed, nis_high, config)
     valves, safety_state, reasons = supervise(
-        config.safety, state.safety, u_servo, q, q_rates, lengths, tool, sensed.stamp_s, now, faults
+        config.safety, state.safety, u_servo, q, q_rates, lengths, tool, sensed.stamp_s, now, faults, geom
     )
     cmd = Command(state.tick, valves)
     new_state = replace(

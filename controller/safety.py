@@ -133,8 +133,12 @@ def supervise(
     stamp_s: float,
     now_s: float,
     faults: tuple[str, ...] = (),
+    geom: tuple[float, ...] | None = None,
 ) -> tuple[Triple, SafetyState, tuple[str, ...]]:
     """Supervise one tick's valve commands (see the module docstring). Never raises.
+
+    ``geom``: the tick's pose record at ``q`` (`kinematics.fused.GEOM_FIELDS`: moment arms and
+    Jacobian are taken from it) if the caller has one; computed here otherwise.
 
     Returns
     -------
@@ -145,14 +149,14 @@ def supervise(
         One per intervention (empty when the command passed unchanged).
     """
     try:
-        return _supervise(config, state, command_valves, q, q_rates, ram_lengths, tool_xy, stamp_s, now_s, faults)
+        return _supervise(config, state, command_valves, q, q_rates, ram_lengths, tool_xy, stamp_s, now_s, faults, geom)
     except Exception as exc:  # noqa: BLE001 — the supervisor must not raise inside the tick
         return _STOP, SafetyState(True, (f"supervisor error: {exc!r}",), state.last_stamp_s, state.fresh_at_s), (
             f"safe stop: supervisor error ({type(exc).__name__})",
         )
 
 
-def _supervise(config, state, command_valves, q, q_rates, ram_lengths, tool_xy, stamp_s, now_s, faults):
+def _supervise(config, state, command_valves, q, q_rates, ram_lengths, tool_xy, stamp_s, now_s, faults, geom):
     reasons: list[str] = []
     # --- watchdog memory
     last, fresh = state.last_stamp_s, state.fresh_at_s
@@ -190,7 +194,11 @@ def _supervise(config, state, command_valves, q, q_rates, ram_lengths, tool_xy, 
             v[i] = 0.0
     # --- joint speeds: predicted from the command, and measured where the command drives it
     lk = config.linkage
-    arms = [moment_arm_linkage(lk, i, q[i]) for i in range(3)]
+    if geom is None:
+        arms = [moment_arm_linkage(lk, i, q[i]) for i in range(3)]
+        j = fk_jac(lk, q[0], q[1], q[2])
+    else:
+        arms, j = (geom[12], geom[13], geom[14]), geom
     qd_pred = [0.0, 0.0, 0.0]
     factor, worst = 1.0, -1
     for i in range(3):
@@ -212,19 +220,24 @@ def _supervise(config, state, command_valves, q, q_rates, ram_lengths, tool_xy, 
         v = [x * factor for x in v]
         qd_pred = [x * factor for x in qd_pred]
     # --- e-fence: tool velocity contribution of each joint, J[:, i]·q̇_i (Hemami eq. 8)
-    j = fk_jac(lk, q[0], q[1], q[2])
     x, y = tool_xy
     la = config.lookahead_s
-    xd = [j[3 + i] * qd_pred[i] for i in range(3)]
-    yd = [j[6 + i] * qd_pred[i] for i in range(3)]
+    xd = [j[3] * qd_pred[0], j[4] * qd_pred[1], j[5] * qd_pred[2]]
+    yd = [j[6] * qd_pred[0], j[7] * qd_pred[1], j[8] * qd_pred[2]]
+    # (which, crossed within the look-ahead, velocity components, outward sign)
     fences = (
-        ("floor", y + la * sum(yd) <= config.floor_y_m, yd, -1.0, f"y = {y:.3f} m, floor {config.floor_y_m:.3f} m"),
-        ("wall", x + la * sum(xd) <= config.wall_x_min_m, xd, -1.0, f"x = {x:.3f} m, wall {config.wall_x_min_m:.3f} m"),
-        ("wall", x + la * sum(xd) >= config.wall_x_max_m, xd, 1.0, f"x = {x:.3f} m, wall {config.wall_x_max_m:.3f} m"),
+        (0, y + la * (yd[0] + yd[1] + yd[2]) <= config.floor_y_m, yd, -1.0),
+        (1, x + la * (xd[0] + xd[1] + xd[2]) <= config.wall_x_min_m, xd, -1.0),
+        (2, x + la * (xd[0] + xd[1] + xd[2]) >= config.wall_x_max_m, xd, 1.0),
     )
-    for name, hit, comp, sign, where in fences:
+    for which, hit, comp, sign in fences:
         if not hit:
             continue
+        name, where = (
+            ("floor", f"y = {y:.3f} m, floor {config.floor_y_m:.3f} m"),
+            ("wall", f"x = {x:.3f} m, wall {config.wall_x_min_m:.3f} m"),
+            ("wall", f"x = {x:.3f} m, wall {config.wall_x_max_m:.3f} m"),
+        )[which]
         for i in range(3):
             if v[i] != 0.0 and comp[i] * sign > 0.0:
                 reasons.append(f"{NAMES[i]}: e-fence {name} ({where}): motion through it stopped")

@@ -37,7 +37,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from kinematics.geometry import fk_jac, ik_linkage, moment_arm_linkage, ram_length_linkage
+from kinematics.geometry import fk_jac, ik_linkage, lengths_and_arms_linkage
 from kinematics.machine import Linkage, Machine
 
 PHASES = ("approach", "penetrate", "drag", "curl", "lift")
@@ -158,6 +158,8 @@ class DigPlan:
     s_ends: tuple[float, ...] = field(init=False)
     lengths_m: tuple[float, ...] = field(init=False)
     length_m: float = field(init=False)
+    # derived constants of `_nodes`: cot α, a3·cos φ_drag, a3·sin φ_drag, the start node
+    _node_consts: tuple[float, float, float, Node] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         names = (
@@ -182,6 +184,15 @@ class DigPlan:
                 f"depth_offset_max_m: must be < depth_m ({self.depth_m!r}) so the drag stays below the ground, "
                 f"got {self.depth_offset_max_m!r}"
             )
+        a3 = self.linkage.a3
+        object.__setattr__(self, "_node_consts", (
+            math.cos(self.penetrate_angle_rad) / math.sin(self.penetrate_angle_rad),
+            a3 * math.cos(self.drag_phi_rad),
+            a3 * math.sin(self.drag_phi_rad),
+            # H = P − a3·e(φ) (Hemami eq. 7)
+            (self.start_x_m - a3 * math.cos(self.start_phi_rad), self.start_y_m - a3 * math.sin(self.start_phi_rad),
+             self.start_phi_rad),
+        ))
         nodes = _nodes(self, self.depth_m)
         lengths = tuple(_seg_len(self, nodes[i], nodes[i + 1]) for i in range(5))
         total = sum(lengths)
@@ -305,24 +316,17 @@ Node = tuple[float, float, float]  # (Hx, Hy, φ)
 
 
 def _nodes(p: DigPlan, depth_m: float) -> tuple[Node, Node, Node, Node, Node, Node]:
-    """Bucket-joint position and bucket angle at the six phase boundaries for a cut depth."""
-    a3 = p.linkage.a3
+    """Bucket-joint position and bucket angle at the six phase boundaries for a cut depth
+    (H = P − a3·e(φ), Hemami eq. 7)."""
+    cot, ec, es, n0 = p._node_consts
     g = p.ground_y_m
-    cot = math.cos(p.penetrate_angle_rad) / math.sin(p.penetrate_angle_rad)
     phd = p.drag_phi_rad
-    ec, es = a3 * math.cos(phd), a3 * math.sin(phd)
-
-    def h(x: float, y: float, phi: float) -> Node:
-        # H = P − a3·e(φ) (Hemami eq. 7)
-        return (x - a3 * math.cos(phi), y - a3 * math.sin(phi), phi)
-
-    n0 = h(p.start_x_m, p.start_y_m, p.start_phi_rad)
     n1 = (p.entry_x_m + p.clearance_m * cot - ec, g + p.clearance_m - es, phd)
     x2 = p.entry_x_m - depth_m * cot
     n2 = (x2 - ec, g - depth_m - es, phd)
     n3 = (x2 - p.drag_length_m - ec, n2[1], phd)
     n4 = (n3[0], n3[1] + p.curl_lift_m, phd - p.curl_rad)
-    n5 = (n4[0], max(n4[1], g + p.lift_height_m + a3), n4[2])
+    n5 = (n4[0], max(n4[1], g + p.lift_height_m + p.linkage.a3), n4[2])
     return (n0, n1, n2, n3, n4, n5)
 
 
@@ -389,14 +393,16 @@ def _raw_sample(p: DigPlan, s: float, depth_offset_m: float, speed_scale: float)
     ud = speed / seg if seg > 0.0 else 0.0
     xd, yd, phid = dxu * ud, dyu * ud, dphi * ud
     q = ik_linkage(lk, x, y, phi, p.q_ref)
-    ok = all(p.q_min[k] - _Q_TOL_RAD <= q[k] <= p.q_max[k] + _Q_TOL_RAD for k in range(3))
-    j = fk_jac(lk, q[0], q[1], q[2])
-    qd = _solve3(j, xd, yd, phid)
-    lengths = (ram_length_linkage(lk, 0, q[0]), ram_length_linkage(lk, 1, q[1]), ram_length_linkage(lk, 2, q[2]))
+    q0, q1, q2 = q
+    lo, hi = p.q_min, p.q_max
+    ok = (lo[0] - _Q_TOL_RAD <= q0 <= hi[0] + _Q_TOL_RAD and lo[1] - _Q_TOL_RAD <= q1 <= hi[1] + _Q_TOL_RAD
+          and lo[2] - _Q_TOL_RAD <= q2 <= hi[2] + _Q_TOL_RAD)
+    qd = _solve3(fk_jac(lk, q0, q1, q2), xd, yd, phid)
+    l1, l2, l3, r1, r2, r3 = lengths_and_arms_linkage(lk, q0, q1, q2)
     # dL/dt = dL/dq · q̇ (∂L/∂q is diagonal)
-    rates = tuple(moment_arm_linkage(lk, k, q[k]) * qd[k] for k in range(3))
-    ok = ok and all(v == v for v in qd + lengths + rates)
-    return Setpoint(s, PHASES[i], x, y, phi, tangent, speed, xd, yd, phid, q, qd, lengths, rates, ok)  # type: ignore[arg-type]
+    v1, v2, v3 = r1 * qd[0], r2 * qd[1], r3 * qd[2]
+    ok = ok and (l1 + l2 + l3 + v1 + v2 + v3) - (l1 + l2 + l3 + v1 + v2 + v3) == 0.0  # all finite
+    return Setpoint(s, PHASES[i], x, y, phi, tangent, speed, xd, yd, phid, q, qd, (l1, l2, l3), (v1, v2, v3), ok)
 
 
 def sample(
@@ -448,15 +454,27 @@ def _flagged(sp: Setpoint) -> Setpoint:
 
 
 def _ramp_time(v: float, ta: float, ell_m: float) -> float:
-    """Time into a raised-cosine ramp at which ℓ(t) = v (t/2 − T/(2π) sin(π t/T)) reaches ℓ (bisection)."""
-    lo, hi = 0.0, ta
-    for _ in range(48):
-        t = 0.5 * (lo + hi)
-        if v * (0.5 * t - ta / (2.0 * math.pi) * math.sin(math.pi * t / ta)) < ell_m:
-            lo = t
-        else:
-            hi = t
-    return 0.5 * (lo + hi)
+    """Time into a raised-cosine ramp at which ℓ(t) = v (t/2 − T/(2π) sin(π t/T)) reaches ℓ.
+
+    With x = π t / T this is x − sin x = c, c = 2π ℓ / (v T) ∈ [0, π]: Newton's method from
+    x₀ = ∛(6c) (x − sin x ≤ x³/6, so x₀ is at or below the root; the function is increasing and
+    convex on [0, π], so after the first step the iterates approach the root from above and
+    converge quadratically). At most 12 steps; round-off level after 4–6 in practice.
+    """
+    if not ell_m > 0.0:
+        return 0.0
+    c = 2.0 * math.pi * ell_m / (v * ta)
+    if c >= math.pi:
+        return ta
+    x = min((6.0 * c) ** (1.0 / 3.0), math.pi)
+    for _ in range(12):
+        dx = (x - math.sin(x) - c) / (1.0 - math.cos(x))
+        x -= dx
+        if x > math.pi:
+            x = math.pi
+        if abs(dx) <= 1e-15 * x:
+            break
+    return x * ta / math.pi
 
 
 def _ramp_dist(v: float, ta: float, t: float) -> float:
@@ -479,24 +497,28 @@ def advance(plan: DigPlan, s: float, dt_s: float, depth_offset_m: float = 0.0, s
     ell_ramp = 0.5 * v * ta
     ell = s * total
 
-    def stretch(sx: float) -> float:
-        i, _ = _phase_at(plan, sx)
+    def stretch(i: int) -> float:
+        if depth_offset_m == 0.0:
+            return 1.0
         return plan.lengths_m[i] / max(_phase_len(plan, i, depth_offset_m), 1e-12)
 
+    i0, _ = _phase_at(plan, s)
+    k0 = stretch(i0)
     if ell < ell_ramp:
-        t = min(_ramp_time(v, ta, ell) + dt_s * speed_scale * stretch(s), ta)
+        t = min(_ramp_time(v, ta, ell) + dt_s * speed_scale * k0, ta)
         return min(_ramp_dist(v, ta, t) / total, 1.0)
     if total - ell < ell_ramp:
-        t = _ramp_time(v, ta, total - ell) - dt_s * speed_scale * stretch(s)
+        t = _ramp_time(v, ta, total - ell) - dt_s * speed_scale * k0
         return 1.0 if t <= 0.0 else min(max(1.0 - _ramp_dist(v, ta, t) / total, s), 1.0)
 
-    def rate(sx: float) -> float:
+    def rate(sx: float, k: float) -> float:
         e = sx * total
         speed = speed_scale * v * _ramp_shape(plan, min(e, total - e))
-        return speed * stretch(sx) / total
+        return speed * k / total
 
-    s_mid = min(s + 0.5 * dt_s * rate(s), 1.0)
-    return min(s + dt_s * rate(s_mid), 1.0)
+    s_mid = min(s + 0.5 * dt_s * rate(s, k0), 1.0)
+    i1, _ = _phase_at(plan, s_mid)
+    return min(s + dt_s * rate(s_mid, k0 if i1 == i0 else stretch(i1)), 1.0)
 
 
 def _phase_len(p: DigPlan, i: int, depth_offset_m: float) -> float:

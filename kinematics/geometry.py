@@ -251,6 +251,21 @@ def moment_arm_linkage(lk: Linkage, i: int, q: float) -> float:
     return (dx * -(ky - lk.gy) + dy * (kx - lk.gx)) * w_r / math.hypot(dx, dy)
 
 
+def lengths_and_arms_linkage(lk: Linkage, q1: float, q2: float, q3: float) -> tuple[float, float, float, float, float, float]:
+    """``(L1, L2, L3, dL1/dq1, dL2/dq2, dL3/dq3)`` in one pass (the four-bar closed once), as
+    `ram_length_linkage` and `moment_arm_linkage`; NaN where the four-bar cannot close."""
+    cb, cs = lk.b_rf * lk.b_rm, lk.s_rf * lk.s_rm
+    a = q1 + lk.b_off
+    l1 = math.sqrt(lk.b_rf * lk.b_rf + lk.b_rm * lk.b_rm - 2.0 * cb * math.cos(a))
+    a2 = q2 + lk.s_off
+    l2 = math.sqrt(lk.s_rf * lk.s_rf + lk.s_rm * lk.s_rm - 2.0 * cs * math.cos(a2))
+    kx, ky, w_r, _, _, _ = fourbar_rates(lk, q3)
+    dx, dy = kx - lk.fx, ky - lk.fy
+    l3 = math.hypot(dx, dy)
+    return (l1, l2, l3, cb * math.sin(a) / l1, cs * math.sin(a2) / l2,
+            (dx * -(ky - lk.gy) + dy * (kx - lk.gx)) * w_r / l3)
+
+
 def ram_lengths(m: Machine, q: Sequence[float]) -> tuple[float, float, float]:
     """Pin-to-pin cylinder lengths (boom, stick, bucket), m, for joint angles q.
 

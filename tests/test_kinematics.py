@@ -77,6 +77,14 @@ def test_moment_arms_match_finite_differences(machine, frac):
         assert_close(arms[i], fd, atol=1e-7, what=f"dL{i}/dq{i}")
 
 
+def test_fused_lengths_and_arms_equal_the_separate_ones(machine):
+    from kinematics.geometry import lengths_and_arms_linkage
+
+    for q in seeded_poses(machine, 50, seed=8):
+        got = lengths_and_arms_linkage(machine.linkage, *q)
+        assert_close(got, (*K.ram_lengths(machine, q), *K.moment_arms(machine, q)), rtol=1e-14, atol=1e-15, what="L, dL/dq")
+
+
 def test_pin_distances_are_rigid(machine):
     """Every body keeps its pin distances in every pose (seed 000 eq. 7–10, 15)."""
     ref = machine.pins

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import numpy as np
 import pytest
 
 import kinematics as K
@@ -149,3 +150,16 @@ def test_plain_constructor_validates_too():
     with pytest.raises(ValueError, match="lift_height_m|clearance_m"):
         dataclasses.replace(p, clearance_m=-1.0)
     assert dataclasses.replace(p).s_ends == p.s_ends
+
+
+def test_ramp_time_inverts_the_ramp_distance():
+    """Newton's inverse of ℓ(t) round-trips to 1e-12 of the ramp length over 0…ℓ_ramp,
+    tiny distances included (x − sin x ≈ x³/6 there)."""
+    from controller.trajectory import _ramp_dist, _ramp_time
+
+    v, ta = 0.8, 0.4
+    ell_ramp = 0.5 * v * ta
+    for ell in [0.0, 1e-15, 1e-9, 1e-6] + list(np.linspace(0.0, ell_ramp, 401)):
+        t = _ramp_time(v, ta, ell)
+        assert 0.0 <= t <= ta
+        assert_close(_ramp_dist(v, ta, t), ell, atol=1e-12 * ell_ramp, what=f"ℓ(t(ℓ)) at ℓ = {ell}")
