@@ -59,6 +59,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from filterpy.kalman import predict as _kf_predict
@@ -186,8 +187,7 @@ class EstimatorConfig:
         return self._sigma_f_n
 
 
-@dataclass(frozen=True, slots=True)
-class EstimatorState:
+class EstimatorState(NamedTuple):
     """Filter state between ticks: mean, covariance (row-major 3×3), payload, tick count, and
     the joint-rate observers."""
 
@@ -198,8 +198,7 @@ class EstimatorState:
     motion: MotionState = MotionState()
 
 
-@dataclass(frozen=True, slots=True)
-class ForceEstimate:
+class ForceEstimate(NamedTuple):
     """Output of one `estimator_step`.
 
     Attributes

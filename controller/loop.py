@@ -28,7 +28,8 @@ innovation squared stays above its 99.9 % χ² bound for ``nis_ticks`` ticks is 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from kinematics.machine import Machine
 
@@ -110,8 +111,7 @@ class ControllerConfig:
         )
 
 
-@dataclass(frozen=True, slots=True)
-class ControllerState:
+class ControllerState(NamedTuple):
     """What one tick hands to the next (immutable)."""
 
     tick: int
@@ -130,8 +130,7 @@ class ControllerState:
     speed_scale: float = 1.0
 
 
-@dataclass(frozen=True, slots=True)
-class TickInfo:
+class TickInfo(NamedTuple):
     """The tick's record: what was measured, estimated, commanded and why."""
 
     tick: int
@@ -260,8 +259,7 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
         config.safety, state.safety, u_servo, q, q_rates, lengths, tool, sensed.stamp_s, now, faults, geom
     )
     cmd = Command(state.tick, valves)
-    new_state = replace(
-        state,
+    new_state = state._replace(
         tick=state.tick + 1,
         mode=mode,
         s=s,

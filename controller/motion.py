@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg
@@ -83,8 +84,7 @@ class MotionConfig:
         object.__setattr__(self, "gains", tuple(gains))
 
 
-@dataclass(frozen=True, slots=True)
-class MotionState:
+class MotionState(NamedTuple):
     """Per joint (q, q̇, q̈) in rad, rad/s, rad/s²; NaN until the joint's first valid angle."""
 
     q: Triple = (math.nan, math.nan, math.nan)

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from kinematics.geometry import fk_jac, moment_arm_linkage
 from kinematics.machine import Linkage, Machine
@@ -97,8 +98,7 @@ class SafetyConfig:
         )
 
 
-@dataclass(frozen=True, slots=True)
-class SafetyState:
+class SafetyState(NamedTuple):
     """Latch, its reasons, and the watchdog's last stamp and when it last changed."""
 
     latched: bool = False

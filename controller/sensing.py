@@ -129,10 +129,12 @@ class _Channel(NamedTuple):
 
 
 _FRESH = _Channel()
+_CAP_NAMES = tuple(f"{n}.cap" for n in CYLINDER_NAMES)
+_ROD_NAMES = tuple(f"{n}.rod" for n in CYLINDER_NAMES)
+_LENGTH_NAMES = tuple(f"{n}.length" for n in CYLINDER_NAMES)
 
 
-@dataclass(frozen=True, slots=True)
-class SensingState:
+class SensingState(NamedTuple):
     """Memory of the checks between ticks (immutable; `sensing_init` builds the first).
 
     ``cap``, ``rod``, ``length`` hold one `_Channel` per cylinder; ``stamp_s`` is the last
@@ -151,8 +153,7 @@ def sensing_init() -> SensingState:
     return SensingState()
 
 
-@dataclass(frozen=True, slots=True)
-class SensedSample:
+class SensedSample(NamedTuple):
     """Validated sensor values of one tick.
 
     Attributes
@@ -211,33 +212,29 @@ def _get3(seq: object, i: int) -> object:
 
 
 def _rate_check(
-    ch: _Channel, value: float, stamp: float, rate: float, noise: float, hold_s: float
+    ch: _Channel, value: float, stamp: float, rate: float, noise: float, hold_s: float,
+    raw: float, raw_since_s: float, length_at_raw_m: float,
 ) -> tuple[str, _Channel, float]:
     """Jump/spike check of one value; returns (verdict, channel, limit) with verdict "ok",
-    "jump" (held back) or "spike" (returned to the level before a jump: accepted)."""
+    "jump" (held back) or "spike" (returned to the level before a jump: accepted). ``raw``,
+    ``raw_since_s``, ``length_at_raw_m`` are the stuck-check memory to keep in the channel."""
     last, last_t = ch.last, ch.last_stamp_s
     if last != last or not stamp > last_t:  # first value, or no time has passed
-        return "ok", _Channel(value, stamp, math.nan, ch.raw, ch.raw_since_s, ch.length_at_raw_m), math.nan
+        return "ok", _Channel(value, stamp, math.nan, raw, raw_since_s, length_at_raw_m), math.nan
     pending = ch.reject_since_s == ch.reject_since_s
     # |Δx| ≤ ẋ_max·Δt + noise
     limit = rate * (stamp - last_t) + noise
-    accepted = _Channel(value, stamp, math.nan, ch.raw, ch.raw_since_s, ch.length_at_raw_m, math.nan)
     if abs(value - last) <= limit:
+        accepted = _Channel(value, stamp, math.nan, raw, raw_since_s, length_at_raw_m, math.nan)
         # back where it was before the jump, within the noise: the jump was a glitch
         return ("spike" if pending and abs(value - last) <= noise else "ok"), accepted, limit
     if pending:
         # still away from the old level: a genuine step if it stays near the rejected value
         step_limit = rate * (stamp - ch.reject_since_s) + noise
         if abs(value - ch.rejected) <= step_limit or stamp - ch.reject_since_s >= hold_s:
-            return "ok", accepted, limit
-        return "jump", _Channel(last, last_t, ch.reject_since_s, ch.raw, ch.raw_since_s, ch.length_at_raw_m, value), limit
-    return "jump", _Channel(last, last_t, stamp, ch.raw, ch.raw_since_s, ch.length_at_raw_m, value), limit
-
-
-def _track_raw(ch: _Channel, raw: float, stamp: float, length: float) -> _Channel:
-    if raw == ch.raw:
-        return ch
-    return _Channel(ch.last, ch.last_stamp_s, ch.reject_since_s, raw, stamp, length, ch.rejected)
+            return "ok", _Channel(value, stamp, math.nan, raw, raw_since_s, length_at_raw_m, math.nan), limit
+        return "jump", _Channel(last, last_t, ch.reject_since_s, raw, raw_since_s, length_at_raw_m, value), limit
+    return "jump", _Channel(last, last_t, stamp, raw, raw_since_s, length_at_raw_m, value), limit
 
 
 def _pressure(
@@ -252,12 +249,13 @@ def _pressure(
     length_now: float,
 ) -> tuple[float, _Channel, str | None]:
     """One pressure signal → (Pa or NaN, new channel, reason or None)."""
-    v = _num(v_raw)
-    if valid is not True or not math.isfinite(v):
+    v = v_raw if type(v_raw) is float else _num(v_raw)
+    if valid is not True or not v - v == 0.0:  # missing, NaN or ±inf
         return math.nan, ch, f"{name}: missing ({v_raw!r})"
     try:
         lo, hi = cal.v_wire_break, cal.v_short  # type: ignore[union-attr]
-        p = cal.to_pa(v)  # type: ignore[union-attr]
+        # p = (v − v0) · p_fs / (v_fs − v0)  (PressureCalibration.to_pa, inlined)
+        p = (v - cal.v_zero) * cal.full_scale_pa / (cal.v_full - cal.v_zero)  # type: ignore[union-attr]
     except Exception:  # noqa: BLE001
         return math.nan, ch, f"{name}: missing (no calibration)"
     if not fresh:
@@ -269,26 +267,27 @@ def _pressure(
         return math.nan, ch, f"{name}: wire_break ({v:.2f} V < {lo:.2f} V)"
     if v > hi:
         return math.nan, ch, f"{name}: short ({v:.2f} V > {hi:.2f} V)"
-    ch = _track_raw(ch, v, stamp, length_now)
-    if (
-        stamp - ch.raw_since_s > cfg.stuck_time_s
-        and abs(length_now - ch.length_at_raw_m) > cfg.stuck_motion_m
-    ):
-        return (
-            math.nan,
-            ch,
-            f"{name}: stuck ({v:.4f} V for {stamp - ch.raw_since_s:.3f} s > {cfg.stuck_time_s:.3f} s"
-            f" while the ram moved {abs(length_now - ch.length_at_raw_m) * 1e3:.1f} mm)",
-        )
+    # stuck-check memory: since when the raw output has been bit-identical, and where the ram was
+    if v == ch.raw:
+        raw_since, length_at_raw = ch.raw_since_s, ch.length_at_raw_m
+        if stamp - raw_since > cfg.stuck_time_s and abs(length_now - length_at_raw) > cfg.stuck_motion_m:
+            return (
+                math.nan,
+                ch,
+                f"{name}: stuck ({v:.4f} V for {stamp - raw_since:.3f} s > {cfg.stuck_time_s:.3f} s"
+                f" while the ram moved {abs(length_now - length_at_raw) * 1e3:.1f} mm)",
+            )
+    else:
+        raw_since, length_at_raw = stamp, length_now
     last = ch.last
     verdict, ch, limit = _rate_check(
-        ch, p, stamp, cfg.max_pressure_rate_pa_per_s, cfg.pressure_noise_pa, cfg.spike_hold_s
+        ch, p, stamp, cfg.max_pressure_rate_pa_per_s, cfg.pressure_noise_pa, cfg.spike_hold_s, v, raw_since, length_at_raw
     )
+    if verdict == "ok":
+        return p, ch, None
     if verdict == "jump":
         return math.nan, ch, f"{name}: jump (|Δp| = {abs(p - last) / 1e6:.2f} MPa > {limit / 1e6:.2f} MPa)"
-    if verdict == "spike":
-        return p, ch, f"{name}: spike (returned to {p / 1e6:.2f} MPa after a jump)"
-    return p, ch, None
+    return p, ch, f"{name}: spike (returned to {p / 1e6:.2f} MPa after a jump)"
 
 
 def convert(config: SensingConfig, state: SensingState, measurement: Measurement) -> tuple[SensedSample, SensingState]:
@@ -338,7 +337,7 @@ def convert(config: SensingConfig, state: SensingState, measurement: Measurement
     length_ch = list(state.length)
     raw_len = [math.nan, math.nan, math.nan]
     for i in range(3):
-        name = f"{CYLINDER_NAMES[i]}.length"
+        name = _LENGTH_NAMES[i]
         raw = _get3(len_m, i)
         x = _num(raw)
         raw_len[i] = x
@@ -355,8 +354,10 @@ def convert(config: SensingConfig, state: SensingState, measurement: Measurement
             continue
         if fresh:
             last = length_ch[i].last
+            lc = length_ch[i]
             verdict, ch, limit = _rate_check(
-                length_ch[i], x, stamp, config.max_length_rate_m_per_s, config.length_noise_m, config.spike_hold_s
+                lc, x, stamp, config.max_length_rate_m_per_s, config.length_noise_m, config.spike_hold_s,
+                lc.raw, lc.raw_since_s, lc.length_at_raw_m,
             )
             length_ch[i] = ch
             if verdict == "jump":
@@ -379,15 +380,14 @@ def convert(config: SensingConfig, state: SensingState, measurement: Measurement
     for i in range(3):
         # the stuck check wants the ram's travel: use the raw stroke when it is a number
         lnow = lengths[i] if lengths[i] == lengths[i] else raw_len[i]
-        nm = CYLINDER_NAMES[i]
         p, cap_ch[i], r = _pressure(
-            config, cap_ch[i], f"{nm}.cap", _get3(cap_v, i), _get3(cap_valid, i), _get3(cap_cal, i), stamp, fresh, lnow
+            config, cap_ch[i], _CAP_NAMES[i], _get3(cap_v, i), _get3(cap_valid, i), _get3(cap_cal, i), stamp, fresh, lnow
         )
         p_cap[i] = p
         if r is not None:
             reasons.append(r)
         p, rod_ch[i], r = _pressure(
-            config, rod_ch[i], f"{nm}.rod", _get3(rod_v, i), _get3(rod_valid, i), _get3(rod_cal, i), stamp, fresh, lnow
+            config, rod_ch[i], _ROD_NAMES[i], _get3(rod_v, i), _get3(rod_valid, i), _get3(rod_cal, i), stamp, fresh, lnow
         )
         p_rod[i] = p
         if r is not None:

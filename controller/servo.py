@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 # Below this |u_eff| the dead-band inverse is a linear ramp through 0 (no chatter at rest);
 # the price is a residual dead zone of about this fraction of v_max.
@@ -136,8 +137,7 @@ class ServoGains:
     loops: tuple[LoopGains, LoopGains, LoopGains]
 
 
-@dataclass(frozen=True, slots=True)
-class ServoState:
+class ServoState(NamedTuple):
     """State of one cylinder's loop: last error, lead output, integrator, and the last outputs."""
 
     e1: float = 0.0

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from kinematics.geometry import fk_jac, ik_linkage, lengths_and_arms_linkage
 from kinematics.machine import Linkage, Machine
@@ -47,8 +48,7 @@ _Q_TOL_RAD = 1e-9
 _CHECK_STEP_M = 0.01
 
 
-@dataclass(frozen=True, slots=True)
-class Setpoint:
+class Setpoint(NamedTuple):
     """One sample of the dig path; plain floats.
 
     Attributes

@@ -9,7 +9,6 @@ low side at 1 MPa back pressure), volts through the calibration, Gaussian noise 
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -244,7 +243,7 @@ def test_nan_and_garbage_do_not_raise(backend):
     for qq, tan in [((math.nan, 0.0, 0.0), 0.0), (q, math.nan), (q, math.inf), ((1e9, 1e9, 1e9), 0.0), (None, "x"), (q, None)]:
         e, es2 = estimator_step(cfg, es, s, qq, tan, False)
         assert all(math.isfinite(v) for v in e.wrench)
-    bad = replace(s, ram_force_n=(math.inf, math.nan, 1e300))
+    bad = s._replace(ram_force_n=(math.inf, math.nan, 1e300))
     e, _ = estimator_step(cfg, es, bad, q, 0.0, True)
     assert all(math.isfinite(v) for v in e.wrench)
 

@@ -10,7 +10,7 @@ import pytest
 
 import kinematics as K
 from controller.trajectory import PHASES, DigPlan, advance, duration_s, sample
-from kinematics.geometry import moment_arm_linkage, ram_length_linkage
+from kinematics.geometry import ram_length_linkage
 
 from tests.conftest import MACHINES, assert_close
 
@@ -111,11 +111,11 @@ def test_ik_failure_returns_last_valid_flagged(plan):
 
 def test_sample_returns_plain_floats(plan):
     sp = sample(plan, 0.4)
-    for f in dataclasses.fields(sp):
-        v = getattr(sp, f.name)
+    for name in sp._fields:
+        v = getattr(sp, name)
         vals = v if isinstance(v, tuple) else (v,)
         for x in vals:
-            assert type(x) in (float, str, bool), (f.name, type(x))
+            assert type(x) in (float, str, bool), (name, type(x))
 
 
 @pytest.fixture(scope="module")
