@@ -291,6 +291,15 @@ def _rows(
     return hs, zs, rs, used, pseudo
 
 
+def _f3(seq: object) -> Triple:
+    """Three floats from ``seq``; NaN for any entry that is not a number (never raises)."""
+    try:
+        a, b, c = seq  # type: ignore[misc]
+        return (float(a), float(b), float(c))
+    except Exception:  # noqa: BLE001 - garbage in, NaN out (entry by entry)
+        return (_f(seq, 0), _f(seq, 1), _f(seq, 2))
+
+
 def _f(seq: object, i: int) -> float:
     try:
         v = float(seq[i])  # type: ignore[index]
@@ -406,7 +415,7 @@ def estimator_step(
 
     Never raises; a non-finite result leaves the state at the predicted prior.
     """
-    q0, q1, q2 = _f(q, 0), _f(q, 1), _f(q, 2)
+    q0, q1, q2 = _f3(q)
     motion = motion_step(config.motion, state.motion, (q0, q1, q2))
     hs, zs, rs, used, pseudo = _NO_ROWS
     if q0 - q0 == 0.0 and q1 - q1 == 0.0 and q2 - q2 == 0.0:  # all finite
@@ -418,7 +427,7 @@ def estimator_step(
             if geom is None:
                 geom = config.pose(q0, q1, q2)
             f = getattr(sensed_sample, "ram_force_n", None)
-            hs, zs, rs, used, pseudo = _rows(config, (_f(f, 0), _f(f, 1), _f(f, 2)), geom, tangent_rad, inertial)
+            hs, zs, rs, used, pseudo = _rows(config, _f3(f), geom, tangent_rad, inertial)
         except Exception:  # noqa: BLE001 - a kinematics failure degrades to predict-only
             hs, zs, rs, used, pseudo = _NO_ROWS
     qd = _predict_q(config)

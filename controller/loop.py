@@ -124,7 +124,6 @@ class ControllerState(NamedTuple):
     estimator: EstimatorState
     servo: tuple[ServoState, ServoState, ServoState]
     safety: SafetyState
-    q_prev: Triple
     nis_high: int
     depth_offset_m: float = 0.0
     speed_scale: float = 1.0
@@ -165,7 +164,6 @@ def controller_init(config: ControllerConfig) -> ControllerState:
         estimator=estimator_init(config.estimator),
         servo=initial_state(),
         safety=SafetyState(),
-        q_prev=_NAN3,
         nis_high=0,
     )
 
@@ -229,7 +227,11 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
         if mode == "dig":
             # the path waits for a machine that lags behind it (stalled in hard soil, flow
             # limited): progress slows linearly between the two ram-error limits
-            lag = max(abs(r - v) for r, v in zip(sp.ram_length_m, lengths)) if sp is not None and all(v == v for v in lengths) else 0.0
+            lag = 0.0
+            l0, l1, l2 = lengths
+            if sp is not None and l0 - l0 == 0.0 and l1 - l1 == 0.0 and l2 - l2 == 0.0:
+                r0, r1, r2 = sp.ram_length_m
+                lag = max(abs(r0 - l0), abs(r1 - l1), abs(r2 - l2))
             e0, e1 = config.lag_slow_m, config.lag_stop_m
             pace = 1.0 if lag <= e0 else (0.0 if lag >= e1 else (e1 - lag) / (e1 - e0))
             s = advance(config.plan, s, dt, state.depth_offset_m, state.speed_scale * pace)
@@ -251,8 +253,8 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
 
     # -- servo, then the supervisor has the last word
     u_servo, servo_state = servo_step(config.servo, state.servo, l_ref, ld_ref, lengths)
-    q_prev = state.q_prev
-    q_rates = tuple((a - b) / dt for a, b in zip(q, q_prev)) if all(v == v for v in q_prev) else (0.0, 0.0, 0.0)
+    # measured joint speeds for the supervisor: the estimator's joint observers (controller.motion)
+    q_rates = est_state.motion.qd
     tool = (geom[0], geom[1]) if geom is not None else (math.nan, math.nan)
     faults = _faults(sensed, nis_high, config)
     valves, safety_state, reasons = supervise(
@@ -270,7 +272,6 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
         estimator=est_state,
         servo=servo_state,
         safety=safety_state,
-        q_prev=q,
         nis_high=nis_high,
     )
     info = TickInfo(

@@ -92,31 +92,28 @@ class MotionState(NamedTuple):
     qdd: Triple = (0.0, 0.0, 0.0)
 
 
+def _joint(q: float, qd: float, qdd: float, z: float, gain: Gain, dt: float, h2: float) -> Triple:
+    """One joint: predict x⁻ = A x, then x = x⁻ + K (z − q⁻) if z is a number."""
+    finite = z - z == 0.0  # False for NaN and ±inf
+    if q != q:  # not started: take the first valid angle, at rest
+        return (z, 0.0, 0.0) if finite else (q, qd, qdd)
+    q = q + dt * qd + h2 * qdd
+    qd = qd + dt * qdd
+    if finite:
+        y = z - q
+        return (q + gain[0] * y, qd + gain[1] * y, qdd + gain[2] * y)
+    return (q, qd, qdd)
+
+
 def motion_step(config: MotionConfig, state: MotionState, q_meas: Triple) -> MotionState:
     """One predict + steady-state update per joint. Never raises; NaN angles predict only."""
     dt = config.sample_period_s
     h2 = 0.5 * dt * dt
-    out_q, out_qd, out_qdd = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
-    for i in range(3):
-        q, qd, qdd = state.q[i], state.qd[i], state.qdd[i]
-        z = q_meas[i]
-        finite = z == z and z not in (math.inf, -math.inf)
-        if q != q:  # not started: take the first valid angle, at rest
-            if finite:
-                q, qd, qdd = z, 0.0, 0.0
-        else:
-            # x⁻ = A x
-            q = q + dt * qd + h2 * qdd
-            qd = qd + dt * qdd
-            if finite:
-                # x = x⁻ + K (z − q⁻)
-                k0, k1, k2 = config.gains[i]
-                y = z - q
-                q += k0 * y
-                qd += k1 * y
-                qdd += k2 * y
-        out_q[i], out_qd[i], out_qdd[i] = q, qd, qdd
-    return MotionState(tuple(out_q), tuple(out_qd), tuple(out_qdd))  # type: ignore[arg-type]
+    q, qd, qdd, g = state.q, state.qd, state.qdd, config.gains
+    a = _joint(q[0], qd[0], qdd[0], q_meas[0], g[0], dt, h2)
+    b = _joint(q[1], qd[1], qdd[1], q_meas[1], g[1], dt, h2)
+    c = _joint(q[2], qd[2], qdd[2], q_meas[2], g[2], dt, h2)
+    return MotionState((a[0], b[0], c[0]), (a[1], b[1], c[1]), (a[2], b[2], c[2]))
 
 
 __all__ = ["MotionConfig", "MotionState", "motion_step"]

@@ -116,10 +116,11 @@ _STOP: Triple = (0.0, 0.0, 0.0)
 
 
 def _finite(*vals: float) -> bool:
-    for v in vals:
-        if not (v == v) or v in (math.inf, -math.inf):
-            return False
-    return True
+    # the sum is NaN or ±inf if any term is (t − t is then NaN); the inputs are lengths,
+    # angles, rates, valve fractions and times, so a finite sum cannot overflow — a term
+    # near 1e308 is garbage and counts as not finite, which stops the machine too
+    t = sum(vals)
+    return t - t == 0.0
 
 
 def supervise(
@@ -164,23 +165,25 @@ def _supervise(config, state, command_valves, q, q_rates, ram_lengths, tool_xy, 
         last, fresh = stamp_s, now_s
     latched, latch_reasons = state.latched, state.latch_reasons
     # --- latched faults
-    new = tuple(f for f in faults if f in config.stop_faults and f not in latch_reasons)
-    if new:
-        latched = True
-        latch_reasons = latch_reasons + new
+    if faults:
+        new = tuple(f for f in faults if f in config.stop_faults and f not in latch_reasons)
+        if new:
+            latched = True
+            latch_reasons = latch_reasons + new
     st = SafetyState(latched, latch_reasons, last, fresh)
     if latched:
         return _STOP, st, (f"safe stop (latched): fault {', '.join(latch_reasons)}",)
     # --- invalid inputs
     u = tuple(command_valves)
-    if not _finite(*u, *q, *q_rates, *ram_lengths, *tool_xy, stamp_s, now_s) or len(u) != 3:
+    if len(u) != 3 or not _finite(*u, *q, *q_rates, *ram_lengths, *tool_xy, stamp_s, now_s):
         return _STOP, st, ("safe stop: NaN or infinite input",)
     # --- watchdog
     if fresh != fresh or now_s - fresh > config.watchdog_s:
         age = math.inf if fresh != fresh else now_s - fresh
         return _STOP, st, (f"safe stop: watchdog (no fresh measurement for {age * 1e3:.1f} ms > {config.watchdog_s * 1e3:.1f} ms)",)
-    v = [min(max(x, -1.0), 1.0) for x in u]
-    if v != list(u):
+    u0, u1, u2 = u
+    v = [min(max(u0, -1.0), 1.0), min(max(u1, -1.0), 1.0), min(max(u2, -1.0), 1.0)]
+    if v[0] != u0 or v[1] != u1 or v[2] != u2:
         reasons.append("valve command clipped to [-1, 1]")
     # --- stroke ends
     for i in range(3):

@@ -204,11 +204,17 @@ def _num(v: object) -> float:
     return float(v)
 
 
-def _get3(seq: object, i: int) -> object:
-    try:
-        return seq[i]  # type: ignore[index]
-    except Exception:  # noqa: BLE001
-        return None
+def _as3(seq: object) -> tuple:
+    """``seq`` as a 3-tuple of whatever it holds, ``None`` where it has no entry (no raise)."""
+    if type(seq) is tuple and len(seq) == 3:
+        return seq
+    out = []
+    for i in range(3):
+        try:
+            out.append(seq[i])  # type: ignore[index]
+        except Exception:  # noqa: BLE001
+            out.append(None)
+    return tuple(out)
 
 
 def _rate_check(
@@ -323,14 +329,14 @@ def convert(config: SensingConfig, state: SensingState, measurement: Measurement
         sample = SensedSample(stamp, _NAN3, _NAN3, _NAN3, _NAN3, _NAN3, _FALSE3, _FALSE3, _FALSE3, _FALSE3, True, tuple(reasons))
         return sample, SensingState(new_stamp, repeats, state.cap, state.rod, state.length)
 
-    cap_v = getattr(measurement, "cap_v", None)
-    rod_v = getattr(measurement, "rod_v", None)
-    len_m = getattr(measurement, "length_m", None)
-    cap_valid = getattr(measurement, "cap_valid", None)
-    rod_valid = getattr(measurement, "rod_valid", None)
-    len_valid = getattr(measurement, "length_valid", None)
-    cap_cal = getattr(measurement, "cap_cal", None)
-    rod_cal = getattr(measurement, "rod_cal", None)
+    cap_v = _as3(getattr(measurement, "cap_v", None))
+    rod_v = _as3(getattr(measurement, "rod_v", None))
+    len_m = _as3(getattr(measurement, "length_m", None))
+    cap_valid = _as3(getattr(measurement, "cap_valid", None))
+    rod_valid = _as3(getattr(measurement, "rod_valid", None))
+    len_valid = _as3(getattr(measurement, "length_valid", None))
+    cap_cal = _as3(getattr(measurement, "cap_cal", None))
+    rod_cal = _as3(getattr(measurement, "rod_cal", None))
 
     lengths = [math.nan, math.nan, math.nan]
     q = [math.nan, math.nan, math.nan]
@@ -338,10 +344,10 @@ def convert(config: SensingConfig, state: SensingState, measurement: Measurement
     raw_len = [math.nan, math.nan, math.nan]
     for i in range(3):
         name = _LENGTH_NAMES[i]
-        raw = _get3(len_m, i)
-        x = _num(raw)
+        raw = len_m[i]
+        x = raw if type(raw) is float else _num(raw)
         raw_len[i] = x
-        if _get3(len_valid, i) is not True or not math.isfinite(x):
+        if len_valid[i] is not True or not x - x == 0.0:  # missing, NaN or ±inf
             reasons.append(f"{name}: missing ({raw!r})")
             continue
         c = cyl[i]
@@ -381,13 +387,13 @@ def convert(config: SensingConfig, state: SensingState, measurement: Measurement
         # the stuck check wants the ram's travel: use the raw stroke when it is a number
         lnow = lengths[i] if lengths[i] == lengths[i] else raw_len[i]
         p, cap_ch[i], r = _pressure(
-            config, cap_ch[i], _CAP_NAMES[i], _get3(cap_v, i), _get3(cap_valid, i), _get3(cap_cal, i), stamp, fresh, lnow
+            config, cap_ch[i], _CAP_NAMES[i], cap_v[i], cap_valid[i], cap_cal[i], stamp, fresh, lnow
         )
         p_cap[i] = p
         if r is not None:
             reasons.append(r)
         p, rod_ch[i], r = _pressure(
-            config, rod_ch[i], _ROD_NAMES[i], _get3(rod_v, i), _get3(rod_valid, i), _get3(rod_cal, i), stamp, fresh, lnow
+            config, rod_ch[i], _ROD_NAMES[i], rod_v[i], rod_valid[i], rod_cal[i], stamp, fresh, lnow
         )
         p_rod[i] = p
         if r is not None:
