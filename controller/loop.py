@@ -261,7 +261,7 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
         config.safety, state.safety, u_servo, q, q_rates, lengths, tool, sensed.stamp_s, now, faults, geom
     )
     cmd = Command(state.tick, valves)
-    new_state = state._replace(
+    new_state = ControllerState(
         tick=state.tick + 1,
         mode=mode,
         s=s,
@@ -273,6 +273,8 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
         servo=servo_state,
         safety=safety_state,
         nis_high=nis_high,
+        depth_offset_m=state.depth_offset_m,
+        speed_scale=state.speed_scale,
     )
     info = TickInfo(
         tick=state.tick,
