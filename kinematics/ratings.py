@@ -33,6 +33,10 @@ from .machine import Machine, wrap_near
 from .statics import ram_forces_for_wrench
 
 
+# Relative tolerance within which two cylinders reach their limits "together".
+_TIE = 1e-4
+
+
 @dataclass(frozen=True, slots=True)
 class ToolForceRating:
     """A tool-force rating at one pose."""
@@ -42,7 +46,7 @@ class ToolForceRating:
     direction_rad: float  # direction of the rated force on the bucket, from +x
     pressures_pa: tuple[float, float, float]  # loaded-chamber pressure of each cylinder at force_n
     chambers: tuple[str, str, str]  # "cap" or "rod": the chamber carrying the load
-    limiting: str  # the cylinder that reaches its limit first
+    limiting: str  # the cylinder that reaches its limit first (the working one on a tie, see below)
     q: tuple[float, float, float]
 
 
@@ -67,8 +71,8 @@ def tool_force_rating(m: Machine, q: Sequence[float], tool: str) -> ToolForceRat
     r = math.hypot(ux, uy)
     ux, uy = ux / r, uy / r
     unit = ram_forces_for_wrench(m, q, (ux, uy, 0.0), gravity=False)
-    best, limiting = math.inf, ""
     chambers = []
+    limits = []  # the tool force at which each cylinder reaches its limit
     for i, c in enumerate(m.cylinders):
         p_lim = m.working_pressure_pa if i == k else m.holding_pressure_pa
         if unit[i] >= 0.0:  # compression: the cap side carries it
@@ -76,10 +80,12 @@ def tool_force_rating(m: Machine, q: Sequence[float], tool: str) -> ToolForceRat
         else:
             cap, chambers_i = p_lim * c.rod_area_m2, "rod"
         chambers.append(chambers_i)
-        if unit[i] != 0.0:
-            f = cap / abs(unit[i])
-            if f < best:
-                best, limiting = f, c.name
+        limits.append(cap / abs(unit[i]) if unit[i] != 0.0 else math.inf)
+    best = min(limits)
+    # at the maxima over the range a holding cylinder often reaches its limit together with the
+    # working one; within _TIE of each other the working cylinder is named, so that the label
+    # does not flip with round-off
+    limiting = m.cylinders[k].name if limits[k] <= best * (1.0 + _TIE) else m.cylinders[limits.index(best)].name
     pressures = tuple(
         best * abs(unit[i]) / (c.cap_area_m2 if chambers[i] == "cap" else c.rod_area_m2) for i, c in enumerate(m.cylinders)
     )

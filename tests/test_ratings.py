@@ -36,7 +36,8 @@ def test_rating_is_decided_by_one_cylinder_at_its_limit(machine, tool):
             assert_close(p, r.pressures_pa[i], rtol=1e-9, what="pressure")
             assert r.chambers[i] == ("cap" if f[i] >= 0 else "rod")
             if c.name == r.limiting:
-                assert_close(p, limit, rtol=1e-9, what="limiting cylinder at its limit")
+                # the working cylinder is named when it ties (within 1e-4) with a holding one
+                assert_close(p, limit, rtol=1e-4, what="limiting cylinder at its limit")
             else:
                 assert p <= limit * (1 + 1e-9)
 
@@ -96,3 +97,14 @@ def test_default_matches_caterpillar_320_within_3_percent():
     for key, published in CAT_320.items():
         got = getattr(r, key)
         assert abs(got - published) <= 0.03 * published, f"{key}: {got:.4g} vs published {published:.4g}"
+
+
+@pytest.mark.parametrize("tool", ["bucket", "stick"])
+def test_a_tie_at_the_maximum_names_the_working_cylinder(machine, tool):
+    """At the shipped machines' maxima the working cylinder and a holding one reach their limits
+    together; the label must not depend on round-off: perturbing the pose by 1e-9 rad keeps it."""
+    r = K.max_tool_force(machine, tool)
+    assert r.limiting == tool
+    for dq in (-1e-9, 1e-9):
+        q = tuple(v + dq for v in r.q)
+        assert K.tool_force_rating(machine, q, tool).limiting == tool
