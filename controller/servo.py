@@ -16,7 +16,18 @@ cylinder's area asymmetry. C is a PI + lead compensator,
 placed by loop shaping: the lead's peak phase φ_m at the crossover ω_c, T_i = 8/ω_c, K_p so that
 |C P(jω_c)| = 1. `design_servo` takes the largest ω_c on a grid whose *discrete* loop (C
 discretised by Tustin at the control period, P by ZOH with a Padé delay) still has ≥ 50° phase
-margin and ≥ 8 dB gain margin (`control.margin`); the contract is ≥ 45° and ≥ 6 dB.
+margin, ≥ 8 dB gain margin and a sensitivity peak M_s = max|1/(1 + CP)| ≤ 1.6
+(`control.stability_margins`: M_s is the inverse of the distance of the Nyquist curve from −1);
+the contract is ≥ 45° and ≥ 6 dB.
+
+Why the M_s bound: the soil's force disturbances (chip failures, rocks) enter the position
+loop at the load, and around the loop's phase crossover (1–1.5 Hz here) the loop amplifies
+them by M_s. The arm then rings, and its inertia — J⁻ᵀ M(q) q̈, invisible to a pressure
+measurement — is the largest error of the force estimate. On closed-loop digs of the default
+machine (`bench/estimator.py`, 3 seeds) the margins alone give ω_c = 4.6 rad/s, M_s = 1.88,
+an estimator error of 6.5 % of rating in loam and a tool-point tracking error of 82 mm RMS;
+M_s ≤ 1.6 gives ω_c = 3.3 rad/s, 4.7 % and 93 mm. A PI without lead (M_s 1.62, ω_c 2.8 rad/s)
+reaches 3.9 % but tracks at 134 mm.
 
 The tick, `servo_step`: the Tustin difference equations of the lead and the integrator on plain
 floats, velocity feed-forward, saturation with anti-windup (the integrator holds while the
@@ -121,6 +132,7 @@ class LoopGains:
     crossover_radps: float
     phase_margin_deg: float
     gain_margin_db: float
+    sensitivity_peak: float  # M_s = max |1/(1 + C P)|
     # continuous compensator C(s) = num(s)/den(s), highest power first (for reference and tests)
     num: tuple[float, ...]
     den: tuple[float, ...]
@@ -188,6 +200,7 @@ def design_loop(
     ti_factor: float = 8.0,
     pm_min_deg: float = 50.0,
     gm_min_db: float = 8.0,
+    ms_max: float = 1.6,
 ) -> LoopGains:
     """Design one loop (see the module docstring); offline. Raises ValueError if none fits."""
     import control as ct
@@ -203,14 +216,15 @@ def design_loop(
             continue
         kp, ti, alpha, t = _shape(model, wc, lead_deg, ti_factor)
         cd = ct.c2d(compensator_tf(kp, ti, alpha, t), ts, "tustin")
-        gm, pm, wcg, wcp = ct.margin(cd * pd)
+        gm, pm, sm, wcg, wcp, _ = ct.stability_margins(cd * pd)
         gm_db = 20.0 * math.log10(gm) if math.isfinite(gm) and gm > 0 else math.inf
-        if pm >= pm_min_deg and gm_db >= gm_min_db:
-            best = (wc, kp, ti, alpha, t, float(pm), float(gm_db), float(wcp))
+        ms = 1.0 / sm if sm > 0.0 else math.inf
+        if pm >= pm_min_deg and gm_db >= gm_min_db and ms <= ms_max:
+            best = (wc, kp, ti, alpha, t, float(pm), float(gm_db), float(wcp), float(ms))
             break
     if best is None:
-        raise ValueError(f"{model.name}: no crossover meets {pm_min_deg}° / {gm_min_db} dB")
-    wc, kp, ti, alpha, t, pm, gm_db, wcp = best
+        raise ValueError(f"{model.name}: no crossover meets {pm_min_deg}° / {gm_min_db} dB / M_s ≤ {ms_max}")
+    wc, kp, ti, alpha, t, pm, gm_db, wcp, ms = best
     c = compensator_tf(kp, ti, alpha, t)
     # Tustin of the factors: lead (αTs+1)/(Ts+1), s → (2/ts)(z−1)/(z+1)
     k = 2.0 / ts
@@ -224,7 +238,7 @@ def design_loop(
     den = tuple(float(v) for v in np.squeeze(c.den[0][0]))
     return LoopGains(
         model.name, float(kp), b0, b1, a1, ki, model.v_max_extend_mps, model.v_max_retract_mps,
-        model.dead_band, float(wcp), pm, gm_db, num, den, ti, alpha, t,
+        model.dead_band, float(wcp), pm, gm_db, ms, num, den, ti, alpha, t,
     )
 
 

@@ -101,7 +101,7 @@ def test_stroke_drift_is_detected_while_it_drifts():
 def test_loam_dig_stays_inside_strokes_and_fence():
     """A closed-loop dig in loam (seed 1): it runs to the end, fills the bucket, and no ram
     reaches its stroke end and the tool point never passes the virtual floor. Measured: fill
-    ≈ 88 %, tool-point tracking RMS ≈ 76 mm, max ≈ 230 mm (over penetrate, drag, curl)."""
+    93 %, tool-point tracking RMS 95 mm, max 344 mm (over penetrate, drag, curl)."""
     m = K.default_machine()
     floor = ControllerConfig.build(m, 0.01).safety.floor_y_m
     margin = {"stroke": math.inf, "floor": math.inf}

@@ -45,11 +45,14 @@ def test_design_meets_margins_discrete_and_continuous(gains, models):
         c = compensator_tf(lg.kp, lg.ti_s, lg.lead_alpha, lg.lead_t_s)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            gm, pm, _, wcp = ct.margin(ct.c2d(c, TS, "tustin") * ct.c2d(plant_tf(mdl), TS, "zoh"))
+            gm, pm, sm, _, wcp, _ = ct.stability_margins(ct.c2d(c, TS, "tustin") * ct.c2d(plant_tf(mdl), TS, "zoh"))
             gmc, pmc, _, _ = ct.margin(c * plant_tf(mdl, pade_order=5))
         assert pm >= 45.0 and 20 * math.log10(gm) >= 6.0, (lg.name, pm, gm)
         assert pmc >= 45.0 and 20 * math.log10(gmc) >= 6.0, (lg.name, pmc, gmc)
-        assert 3.0 <= wcp <= 10.0  # crossover, rad/s
+        # sensitivity peak bound of the design (the soil's disturbances are amplified by M_s)
+        assert 1.0 / sm <= 1.6 and lg.sensitivity_peak <= 1.6
+        assert_close(1.0 / sm, lg.sensitivity_peak, rtol=1e-6, what="M_s")
+        assert 2.0 <= wcp <= 10.0  # crossover, rad/s
         assert_close(wcp, lg.crossover_radps, rtol=1e-6)
 
 
@@ -97,14 +100,15 @@ def _simulate(lg, mdl, l_ref, ld_ref, t_end, l0, dt=0.001):
 def test_ramp_tracking_steady_error(gains, models):
     lg, mdl = gains.loops[1], models[1]  # stick
     v = 0.2  # m/s, a drag-like ram rate, starting as a velocity step at t = 0
-    t, length, ref = _simulate(lg, mdl, lambda t: 3.0 + v * t, lambda t: v, 10.0, 3.0)
+    t, length, ref = _simulate(lg, mdl, lambda t: 3.0 + v * t, lambda t: v, 12.0, 3.0)
     err = np.abs(ref - length)
-    # stated: ≤ 3.5 mm after 1 s, ≤ 1 mm after 4.5 s, steady error → 0 (≤ 0.05 mm at 10 s);
-    # measured 3.4 mm, 1 mm at 4.19 s, 0.01 mm. Without feed-forward the lag + delay alone
-    # would cost v·(τ + T_d) = 40 mm.
+    # stated: ≤ 3.5 mm after 1 s, ≤ 1 mm after 7 s, steady error → 0 (≤ 0.1 mm at 12 s);
+    # measured 3.44 mm, 1 mm at 6.66 s, 0.055 mm (the M_s-bounded design's slow integrator,
+    # T_i = 8/ω_c = 2.6 s). Without feed-forward the lag + delay alone would cost
+    # v·(τ + T_d) = 40 mm.
     assert err[t > 1.0].max() < 3.5e-3
-    assert err[t > 4.5].max() < 1e-3
-    assert err[-1] < 5e-5
+    assert err[t > 7.0].max() < 1e-3
+    assert err[-1] < 1e-4
 
 
 def test_step_overshoot_and_settling(gains, models):
@@ -112,19 +116,19 @@ def test_step_overshoot_and_settling(gains, models):
     step = 0.05  # m
     t, length, ref = _simulate(lg, mdl, lambda t: 3.05, lambda t: 0.0, 10.0, 3.0)
     overshoot = (length.max() - 3.05) / step
-    # stated: overshoot ≤ 15 % (measured 12.4 %), 90 % rise ≤ 0.4 s (0.34 s), within 1 mm
-    # after 5 s (4.6 s: the PI zero at 1/T_i = 0.58 rad/s leaves a slow tail)
-    assert overshoot < 0.15, overshoot
-    assert t[np.argmax(length >= 3.0 + 0.9 * step)] < 0.4
-    assert np.abs(length[t > 5.0] - 3.05).max() < 1e-3
+    # stated: overshoot ≤ 10 % (measured 7.5 %), 90 % rise ≤ 0.55 s (0.50 s), within 1 mm
+    # after 9.5 s (8.9 s: the PI zero at 1/T_i = 0.38 rad/s leaves a slow tail)
+    assert overshoot < 0.10, overshoot
+    assert t[np.argmax(length >= 3.0 + 0.9 * step)] < 0.55
+    assert np.abs(length[t > 9.5] - 3.05).max() < 1e-3
 
 
 def test_saturation_and_anti_windup(gains, models):
     lg, mdl = gains.loops[0], models[0]  # boom, slowest
-    t, length, ref = _simulate(lg, mdl, lambda t: 3.0, lambda t: 0.0, 12.0, 2.2)
+    t, length, ref = _simulate(lg, mdl, lambda t: 3.0, lambda t: 0.0, 15.0, 2.2)
     overshoot = length.max() - 3.0
-    assert overshoot < 0.02, overshoot  # a 0.8 m saturated move overshoots < 20 mm
-    assert abs(length[-1] - 3.0) < 1e-3
+    assert overshoot < 0.02, overshoot  # a 0.8 m saturated move overshoots < 20 mm (16.7 mm)
+    assert abs(length[-1] - 3.0) < 1e-3  # within 1 mm from 13.1 s
 
 
 def test_dead_band_inverse():
