@@ -49,9 +49,10 @@ Two update back ends, selected by ``EstimatorConfig.backend``:
 
 * ``"filterpy"`` — `filterpy.kalman.predict` / `update` (numpy; the Joseph form inside);
 * ``"scalar"``  — the same filter on plain floats: with diagonal R the batch update equals
-  sequential scalar updates, each in Joseph form P ← (I − k h)P(I − k h)ᵀ + k r kᵀ, and the sum
-  of the scalar y²/s equals the batch NIS yᵀS⁻¹y. Tested against the filterpy back end to 1e-9;
-  `bench/controller.py` times both in one run.
+  sequential scalar updates, each in Joseph form P ← (I − k h)P(I − k h)ᵀ + k r kᵀ (expanded
+  for the rank-one update as P − k aᵀ − a kᵀ + s k kᵀ, a = P hᵀ, on the six unique entries of
+  the symmetric P), and the sum of the scalar y²/s equals the batch NIS yᵀS⁻¹y. Tested against
+  the filterpy back end to 1e-9; `bench/controller.py` times both in one run.
 """
 
 from __future__ import annotations
@@ -333,18 +334,18 @@ def _step_filterpy(x, P, qd, hs, zs, rs):
 
 def _step_scalar(x, P, qd, hs, zs, rs):
     x0, x1, x2 = x
-    p00, p01, p02, p10, p11, p12, p20, p21, p22 = P
+    p00, p01, p02, _, p11, p12, _, _, p22 = P
     p00 += qd[0]
     p11 += qd[1]
     p22 += qd[2]
     if not zs:
-        return (x0, x1, x2), (p00, p01, p02, p10, p11, p12, p20, p21, p22), math.nan
+        return (x0, x1, x2), (p00, p01, p02, p01, p11, p12, p02, p12, p22), math.nan
     nis = 0.0
     for (h0, h1, h2), z, r in zip(hs, zs, rs):
-        # P hᵀ, s = h P hᵀ + r, k = P hᵀ / s
+        # a = P hᵀ, s = h P hᵀ + r, k = a / s
         a0 = p00 * h0 + p01 * h1 + p02 * h2
-        a1 = p10 * h0 + p11 * h1 + p12 * h2
-        a2 = p20 * h0 + p21 * h1 + p22 * h2
+        a1 = p01 * h0 + p11 * h1 + p12 * h2
+        a2 = p02 * h0 + p12 * h1 + p22 * h2
         s = h0 * a0 + h1 * a1 + h2 * a2 + r
         k0, k1, k2 = a0 / s, a1 / s, a2 / s
         y = z - (h0 * x0 + h1 * x1 + h2 * x2)
@@ -352,31 +353,16 @@ def _step_scalar(x, P, qd, hs, zs, rs):
         x0 += k0 * y
         x1 += k1 * y
         x2 += k2 * y
-        # Joseph form: P ← (I − k h) P (I − k h)ᵀ + r k kᵀ (stays symmetric and PSD)
-        m00, m01, m02 = 1.0 - k0 * h0, -k0 * h1, -k0 * h2
-        m10, m11, m12 = -k1 * h0, 1.0 - k1 * h1, -k1 * h2
-        m20, m21, m22 = -k2 * h0, -k2 * h1, 1.0 - k2 * h2
-        # T = M P
-        t00 = m00 * p00 + m01 * p10 + m02 * p20
-        t01 = m00 * p01 + m01 * p11 + m02 * p21
-        t02 = m00 * p02 + m01 * p12 + m02 * p22
-        t10 = m10 * p00 + m11 * p10 + m12 * p20
-        t11 = m10 * p01 + m11 * p11 + m12 * p21
-        t12 = m10 * p02 + m11 * p12 + m12 * p22
-        t20 = m20 * p00 + m21 * p10 + m22 * p20
-        t21 = m20 * p01 + m21 * p11 + m22 * p21
-        t22 = m20 * p02 + m21 * p12 + m22 * p22
-        # P = T Mᵀ + r k kᵀ
-        p00 = t00 * m00 + t01 * m01 + t02 * m02 + r * k0 * k0
-        p01 = t00 * m10 + t01 * m11 + t02 * m12 + r * k0 * k1
-        p02 = t00 * m20 + t01 * m21 + t02 * m22 + r * k0 * k2
-        p10 = t10 * m00 + t11 * m01 + t12 * m02 + r * k1 * k0
-        p11 = t10 * m10 + t11 * m11 + t12 * m12 + r * k1 * k1
-        p12 = t10 * m20 + t11 * m21 + t12 * m22 + r * k1 * k2
-        p20 = t20 * m00 + t21 * m01 + t22 * m02 + r * k2 * k0
-        p21 = t20 * m10 + t21 * m11 + t22 * m12 + r * k2 * k1
-        p22 = t20 * m20 + t21 * m21 + t22 * m22 + r * k2 * k2
-    return (x0, x1, x2), (p00, p01, p02, p10, p11, p12, p20, p21, p22), nis
+        # Joseph form P ← (I − k h) P (I − k h)ᵀ + r k kᵀ, expanded for the rank-one update:
+        # P − k aᵀ − a kᵀ + s k kᵀ (the same for any gain k), on the six unique entries so
+        # that P stays exactly symmetric
+        p00 += (s * k0 - 2.0 * a0) * k0
+        p01 += s * k0 * k1 - k0 * a1 - a0 * k1
+        p02 += s * k0 * k2 - k0 * a2 - a0 * k2
+        p11 += (s * k1 - 2.0 * a1) * k1
+        p12 += s * k1 * k2 - k1 * a2 - a1 * k2
+        p22 += (s * k2 - 2.0 * a2) * k2
+    return (x0, x1, x2), (p00, p01, p02, p01, p11, p12, p02, p12, p22), nis
 
 
 def estimator_step(
