@@ -16,6 +16,7 @@ from controller.sensing import SensingConfig, convert, sensing_init
 from digloop.experiment import run_dig
 from sim.plant import SimMachine
 from sim.scenario import load_scenario
+from sim.sensors import Fault
 
 
 def test_probe_wrench_recovered_with_sensor_noise():
@@ -50,6 +51,38 @@ def test_probe_wrench_recovered_with_sensor_noise():
         w = r[(r[:, 0] >= t0) & (r[:, 0] < t0 + 0.1)]
         e = w[:, 4:6].mean(axis=0) - w[:, 1:3].mean(axis=0)
         assert np.hypot(*e) <= 0.05 * math.hypot(40e3, 15e3), (t0, e)
+
+
+@pytest.mark.parametrize("dropped", ["boom", "bucket"])
+def test_two_sensor_estimate_when_one_cylinder_drops_out(dropped):
+    """Shipped `probe` scenario with one cylinder's pressure transducers (cap and rod) lost
+    from 2.5 s to 5 s, inside the constant probe (−20, 5, 0) kN·(m): its Mz = 0, so Hemami's
+    two-sensor assumption holds. The estimate carries on from the two other cylinders plus the
+    pseudo-measurement Mz = 0: mean error within 2 % of |F| over 3–5 s (measured 1.2 % with the
+    boom dropped, 0.2 % with the bucket), and the estimate is whole again after the sensors
+    return."""
+    m = K.default_machine()
+    base = load_scenario("probe")
+    i = K.CYLINDER_NAMES.index(dropped)
+    faults = tuple(Fault(kind="dropout", start_s=2.5, duration_s=2.5, signal=sig, cylinder=dropped) for sig in ("cap", "rod"))
+    sim = SimMachine(dataclasses.replace(base, faults=faults), m)
+    sc = SensingConfig(m, control_period_s=0.01, max_pressure_rate_pa_per_s=600e6)
+    ec = EstimatorConfig(m, sample_period_s=0.01, backend="scalar")
+    ss, es = sensing_init(), estimator_init(ec)
+    rows = []
+    for _ in range(600):
+        sensed, ss = convert(sc, ss, sim.read())
+        est, es = estimator_step(ec, es, sensed, sensed.q_rad, 0.0, False)
+        gt = sim.ground_truth()
+        rows.append((gt.time_s, est.used, est.pseudo, *gt.probe_wrench[:2], *est.wrench[:2]))
+        sim.advance(10)
+    dropped_rows = [r for r in rows if 3.0 <= r[0] < 4.99]
+    assert all(not r[1][i] and sum(r[1]) == 2 and r[2] == ("Mz=0",) for r in dropped_rows)
+    e = np.array([(r[5] - r[3], r[6] - r[4]) for r in dropped_rows])
+    size = math.hypot(20e3, 5e3)
+    print(f"\n{dropped} dropped: mean error {np.hypot(*e.mean(axis=0)) / size:.2%} of |F|")
+    assert np.hypot(*e.mean(axis=0)) <= 0.02 * size
+    assert all(r[1] == (True, True, True) for r in rows if r[0] >= 5.1)
 
 
 FAULT_STOP_TICKS = {"dropout": 1, "wire_break": 1, "short": 1, "spike": 2, "stuck": 10}
