@@ -1,0 +1,460 @@
+"""Stroke-sensor plausibility from the valves: the valve-velocity residual.
+
+A stroke sensor that drifts slowly passes every range and rate check, and the servo hides it:
+the loop follows the *measured* length, so the measured L̇ looks normal while the real ram moves
+away at the drift speed. What the loop cannot hide is the disagreement between what the valves
+delivered and what the sensor says happened. Per cylinder, per tick::
+
+    u ─▶ dead band ─▶ pump sharing ─▶ delay T_d ─▶ lag τ ─▶ v_pred          valve model
+    f_s ← low-pass(f, τ_c),   f = p_cap A_cap − p_rod A_rod                 oil-spring force
+    v_meas = (ΔL + Δf_s / K_h) / Δt                                        flow the valve passed
+    r̄ ← low-pass(v_meas − v_pred, τ_r)                                     residual, m/s
+    trip when |r̄| > r_max for ``persist_s`` without a break
+
+**Valve model.** `controller.servo.CylinderModel` (dead band, v_max extending / retracting,
+first-order lag, transport delay) with the servo's nominal flows; the demands together are
+shared when they exceed the pumps, Q_i ← Q_i · Q_pump / Σ|Q_j| (boom and stick combine both
+pumps, so Q_pump is the boom's flow). The delay is a line of round(T_d / Δt) ticks and the lag
+is discretised exactly for a command held over the tick (its mean over the tick is compared
+with the mean velocity ΔL/Δt). The residual needs the valve's *actual* timing: the servo's
+design value T_d = 0.08 s is deliberately pessimistic for its stability margins, and a 20-ms
+error in T_d alone leaves ≈ 20 mm/s of residual at the curl's accelerations — as much as the
+drift to be found. ``valve_delay_s`` (0.06 s) is the valve's own transport delay.
+
+**Oil compliance.** While a chamber's pressure changes, part of the valve flow compresses the
+oil instead of moving the ram: with the cylinder as an oil spring K_h in series with the valve's
+flow–pressure damping c_h, f = f_s + c_h (v − L̇) and ḟ_s = K_h (v − L̇), so
+
+    v = L̇ + ḟ_s / K_h,   f_s = f / (1 + τ_c s),   τ_c = c_h / K_h = 2 ζ / ω_n
+
+(ω_n = √(K_h / m_eff) the cylinder–load natural frequency). Without this term the residual of a
+healthy dig reaches 60 mm/s when a load builds up or lets go; without the damping (τ_c = 0) it
+still reaches 20 mm/s. K_h = β_e (A_cap²/V_cap + A_rod²/V_rod) with the chambers at mid-stroke
+plus the hoses, m_eff the mass reflected to the rod at the reference pose (point masses of boom,
+stick and bucket), ζ nominal — see `ResidualConfig.for_machine`.
+
+**Noise.** Low-passing a difference is low-passing the signal itself, so the stroke noise σ_L
+reaches r̄ only as ≈ σ_L / τ_r (0.5 mm/s for 0.2 mm noise), and the 0.5 %-FS pressure noise as
+≈ σ_f / (K_h τ_r) (< 1 mm/s).
+
+**Decision: a persistence counter rather than a CUSUM.** r̄ is already an average over τ_r, so
+the decision only has to reject the short excursions the model is known to make (a load step
+ringing on the oil springs, a valve reversal) and a persistence time does that with a latency
+that is fixed and easy to state: for a drift of speed δ it is τ_r·ln(δ / (δ − r_max)) +
+``persist_s``, 0.28 s + 0.20 s for 20 mm/s against 10 mm/s. A CUSUM on r̄ would integrate twice
+and make the latency depend on how long the residual sat below its slack before the fault.
+
+**Gates.** Where the model is known to be wrong the cylinder's residual is gated: zero is fed to
+the low-pass instead of the residual (the evidence decays with τ_r) and the counter restarts:
+
+* relief or stall: a chamber pressure at or above ``relief_frac`` of the main relief (the relief
+  valve passes the flow the model sends to the ram), or a pressure that is not valid;
+* end stops: the measured length within ``end_margin_m`` of a stroke end;
+* start-up: the first ``warmup_s`` after the first tick;
+* a stroke reading that is missing, or a stamp that did not advance (no velocity to compare).
+
+Each gate is held for ``gate_hold_s`` after its condition clears, while the ram recovers from a
+stall. Plain floats; never raises.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+from kinematics.geometry import moment_arm_linkage
+from kinematics.machine import Machine
+
+from .servo import CylinderModel, cylinder_models, nominal_flows
+from .types import CYLINDER_NAMES
+
+Triple = tuple[float, float, float]
+IntTriple = tuple[int, int, int]
+
+
+def _finite_triple(name: str, v: object, lo: float = -math.inf, strict: bool = False) -> None:
+    ok = isinstance(v, tuple) and len(v) == 3 and all(
+        isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and (x > lo if strict else x >= lo)
+        for x in v
+    )
+    if not ok:
+        bound = f" {'>' if strict else '>='} {lo:g}" if lo > -math.inf else ""
+        raise ValueError(f"{name}: expected a tuple of 3 finite numbers{bound}, got {v!r}")
+
+
+def _positive(name: str, v: object, strict: bool = True) -> None:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or (v <= 0.0 if strict else v < 0.0):
+        raise ValueError(f"{name}: must be a finite number {'>' if strict else '>='} 0, got {v!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class ResidualConfig:
+    """Constants of the valve-velocity residual. Build with `ResidualConfig.for_machine`.
+
+    Parameters
+    ----------
+    models : tuple of 3 CylinderModel
+        Valve–cylinder models (boom, stick, bucket): v_max, lag, transport delay, dead band.
+    function_flow_m3ps : tuple of 3 float
+        Largest flow of each function, m³/s (`controller.servo.nominal_flows`).
+    pump_flow_m3ps : float
+        Flow the pumps deliver together, m³/s; demands beyond it are shared.
+    cap_area_m2, rod_area_m2 : tuple of 3 float
+        Piston and annulus areas (all cylinders of a function), m².
+    stiffness_n_per_m : tuple of 3 float
+        Oil-spring stiffness K_h of each function, N/m.
+    spring_time_s : tuple of 3 float
+        τ_c = c_h / K_h, s: the ram force's lead over the oil-spring force (0: none).
+    length_min_m, length_max_m : tuple of 3 float
+        Stroke ends, m.
+    relief_pa : float
+        Main relief pressure, Pa (the machine's ``working_pressure_pa``).
+    control_period_s : float
+        Tick period Δt, s.
+    filter_tau_s : float
+        Time constant τ_r of the residual's low-pass, s.
+    threshold_mps : float
+        r_max: |r̄| above this counts towards a trip, m/s.
+    persist_s : float
+        |r̄| must stay above r_max this long to trip, s.
+    warmup_s : float
+        No decision in the first this-many seconds, s.
+    relief_frac : float
+        A chamber pressure at or above this fraction of ``relief_pa`` gates the cylinder.
+    end_margin_m : float
+        A measured length within this distance of a stroke end gates the cylinder, m.
+    gate_hold_s : float
+        A gate stays closed this long after its condition clears, s.
+
+    Raises
+    ------
+    ValueError
+        Naming the field, if a value is out of range.
+    """
+
+    models: tuple[CylinderModel, CylinderModel, CylinderModel]
+    function_flow_m3ps: Triple
+    pump_flow_m3ps: float
+    cap_area_m2: Triple
+    rod_area_m2: Triple
+    stiffness_n_per_m: Triple
+    spring_time_s: Triple
+    length_min_m: Triple
+    length_max_m: Triple
+    relief_pa: float
+    control_period_s: float
+    filter_tau_s: float = 0.4
+    threshold_mps: float = 0.010
+    persist_s: float = 0.2
+    warmup_s: float = 0.5
+    relief_frac: float = 0.85
+    end_margin_m: float = 0.01
+    gate_hold_s: float = 0.1
+    # derived once (plain floats for the tick)
+    delay_ticks: int = field(init=False)
+    lag_alpha: Triple = field(init=False)
+    spring_alpha: Triple = field(init=False)
+    filter_alpha: float = field(init=False)
+    persist_ticks: int = field(init=False)
+    warmup_ticks: int = field(init=False)
+    gate_hold_ticks: int = field(init=False)
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.models, tuple) and len(self.models) == 3 and all(isinstance(x, CylinderModel) for x in self.models)):
+            raise ValueError(f"models: expected 3 CylinderModel (boom, stick, bucket), got {self.models!r}")
+        for f in ("function_flow_m3ps", "cap_area_m2", "rod_area_m2", "stiffness_n_per_m"):
+            _finite_triple(f, getattr(self, f), 0.0, strict=True)
+        _finite_triple("spring_time_s", self.spring_time_s, 0.0)
+        _finite_triple("length_min_m", self.length_min_m)
+        _finite_triple("length_max_m", self.length_max_m)
+        if not all(a < b for a, b in zip(self.length_min_m, self.length_max_m)):
+            raise ValueError(f"length_max_m: must exceed length_min_m {self.length_min_m!r}, got {self.length_max_m!r}")
+        for f in ("pump_flow_m3ps", "relief_pa", "control_period_s", "filter_tau_s", "threshold_mps"):
+            _positive(f, getattr(self, f))
+        for f in ("persist_s", "warmup_s", "end_margin_m", "gate_hold_s"):
+            _positive(f, getattr(self, f), strict=False)
+        if isinstance(self.relief_frac, bool) or not isinstance(self.relief_frac, (int, float)) or not (0.0 < self.relief_frac <= 1.0):
+            raise ValueError(f"relief_frac: must be in (0, 1], got {self.relief_frac!r}")
+        delays = {m.delay_s for m in self.models}
+        if len(delays) != 1:
+            raise ValueError(f"models: one transport delay for all three valves expected, got {sorted(delays)!r}")
+        dt = self.control_period_s
+        s = object.__setattr__
+        s(self, "delay_ticks", round(delays.pop() / dt))
+        # exact discretisation of 1/(τ s + 1) for an input held over the tick: α = 1 − e^(−Δt/τ)
+        s(self, "lag_alpha", tuple(-math.expm1(-dt / m.lag_s) for m in self.models))
+        s(self, "spring_alpha", tuple(-math.expm1(-dt / t) if t > 0.0 else 1.0 for t in self.spring_time_s))
+        s(self, "filter_alpha", -math.expm1(-dt / self.filter_tau_s))
+        s(self, "persist_ticks", max(1, round(self.persist_s / dt)))
+        s(self, "warmup_ticks", round(self.warmup_s / dt))
+        s(self, "gate_hold_ticks", round(self.gate_hold_s / dt))
+
+    @classmethod
+    def for_machine(
+        cls,
+        m: Machine,
+        control_period_s: float,
+        *,
+        valve_delay_s: float = 0.06,
+        bulk_modulus_pa: float = 1.0e9,
+        line_volume_frac: float = 0.5,
+        damping_ratio: float = 0.5,
+        **kw: float,
+    ) -> ResidualConfig:
+        """The residual for machine ``m`` at the control period.
+
+        Valve models: `controller.servo.cylinder_models` with the servo's nominal flows, lag and
+        dead band and the transport delay ``valve_delay_s``. Oil springs::
+
+            K_h = β_e (A_cap²/V_cap + A_rod²/V_rod),   V = A·stroke/2 + ``line_volume_frac``·A_cap·stroke
+            τ_c = 2 ζ √(m_eff / K_h),                  m_eff = Σ m_b d_b² / (dL/dq)²
+
+        chambers at mid-stroke plus the hoses, β_e = ``bulk_modulus_pa`` (oil, hoses and
+        entrained air, ≈ 1 GPa), m_eff the boom, stick and bucket masses beyond each joint as
+        points at their centres of gravity (d_b their distance to the joint) reflected to the
+        rod at the reference pose, ζ = ``damping_ratio``. The delay, β_e, the hose volume and ζ
+        are nominal and are what to identify on a machine. Other fields by keyword (defaults
+        above).
+        """
+        _positive("valve_delay_s", valve_delay_s, strict=False)
+        _positive("bulk_modulus_pa", bulk_modulus_pa)
+        _positive("line_volume_frac", line_volume_frac, strict=False)
+        _positive("damping_ratio", damping_ratio, strict=False)
+        flows = nominal_flows(m)
+        inertia = _joint_inertias(m)
+        k, tc = [], []
+        for i, c in enumerate(m.cylinders):
+            v_line = line_volume_frac * c.cap_area_m2 * c.stroke_m
+            v_cap = c.cap_area_m2 * c.stroke_m / 2.0 + v_line
+            v_rod = c.rod_area_m2 * c.stroke_m / 2.0 + v_line
+            k_h = bulk_modulus_pa * (c.cap_area_m2**2 / v_cap + c.rod_area_m2**2 / v_rod)
+            arm = moment_arm_linkage(m.linkage, i, m.q_ref[i])
+            m_eff = inertia[i] / (arm * arm)
+            k.append(k_h)
+            tc.append(2.0 * damping_ratio * math.sqrt(m_eff / k_h))
+        return cls(
+            models=cylinder_models(m, flows, delay_s=valve_delay_s),  # type: ignore[arg-type]
+            function_flow_m3ps=flows,
+            # boom and stick each combine both pumps: the largest function flow is the pumps'
+            pump_flow_m3ps=max(flows),
+            cap_area_m2=tuple(c.cap_area_m2 for c in m.cylinders),  # type: ignore[arg-type]
+            rod_area_m2=tuple(c.rod_area_m2 for c in m.cylinders),  # type: ignore[arg-type]
+            stiffness_n_per_m=(k[0], k[1], k[2]),
+            spring_time_s=(tc[0], tc[1], tc[2]),
+            length_min_m=tuple(c.length_min_m for c in m.cylinders),  # type: ignore[arg-type]
+            length_max_m=tuple(c.length_max_m for c in m.cylinders),  # type: ignore[arg-type]
+            relief_pa=m.working_pressure_pa,
+            control_period_s=control_period_s,
+            **kw,
+        )
+
+
+def _joint_inertias(m: Machine) -> Triple:
+    """Σ m_b d_b² about each joint, kg·m², at the reference pose: boom, stick and bucket as point
+    masses at their centres of gravity (MassModel: D-H body frames), the joints beyond held."""
+    lk, ms, q = m.linkage, m.mass, m.q_ref
+    t1, t12 = q[0], q[0] + q[1]
+    t123 = t12 + q[2]
+    j1 = (lk.x0, lk.y0)
+    j2 = (j1[0] + lk.a1 * math.cos(t1), j1[1] + lk.a1 * math.sin(t1))
+    j3 = (j2[0] + lk.a2 * math.cos(t12), j2[1] + lk.a2 * math.sin(t12))
+
+    def cog(o: tuple[float, float], th: float, x: float, y: float) -> tuple[float, float]:
+        return (o[0] + x * math.cos(th) - y * math.sin(th), o[1] + x * math.sin(th) + y * math.cos(th))
+
+    bodies = (
+        (ms.boom_kg, cog(j1, t1, ms.boom_x, ms.boom_y)),
+        (ms.stick_kg, cog(j2, t12, ms.stick_x, ms.stick_y)),
+        (ms.bucket_kg, cog(j3, t123, ms.bucket_x, ms.bucket_y)),
+    )
+    joints = (j1, j2, j3)
+    out = []
+    for i in range(3):
+        jx, jy = joints[i]
+        out.append(sum(mb * ((p[0] - jx) ** 2 + (p[1] - jy) ** 2) for mb, p in bodies[i:]))
+    return (out[0], out[1], out[2])
+
+
+class ResidualState(NamedTuple):
+    """Memory of the residual between ticks (immutable; `residual_init` builds the first).
+
+    Attributes
+    ----------
+    tick : int
+        Ticks seen.
+    delay_line : tuple of triples
+        The last ``delay_ticks`` flow demands (after dead band and sharing), oldest first, as
+        signed fractions of each function's largest flow.
+    flow_lagged : tuple of 3 float
+        The lag's state, same units.
+    length_m, spring_n, stamp_s : tuple of 3 float
+        Last valid stroke reading, oil-spring force f_s (N) and their stamp (NaN before the
+        first or after an invalid sample).
+    residual_mps : tuple of 3 float
+        The low-passed residual r̄, m/s.
+    over : tuple of 3 int
+        Consecutive ticks with |r̄| > r_max.
+    gated : tuple of 3 int
+        Ticks the gate stays closed (counts down after its condition clears).
+    """
+
+    tick: int = 0
+    delay_line: tuple[Triple, ...] = ()
+    flow_lagged: Triple = (0.0, 0.0, 0.0)
+    length_m: Triple = (math.nan, math.nan, math.nan)
+    spring_n: Triple = (math.nan, math.nan, math.nan)
+    stamp_s: Triple = (math.nan, math.nan, math.nan)
+    residual_mps: Triple = (0.0, 0.0, 0.0)
+    over: IntTriple = (0, 0, 0)
+    gated: IntTriple = (0, 0, 0)
+
+
+_ZERO3: Triple = (0.0, 0.0, 0.0)
+
+
+def residual_init(config: ResidualConfig) -> ResidualState:
+    """The state before the first tick: valves closed, no flow in the lines."""
+    return ResidualState(delay_line=(_ZERO3,) * config.delay_ticks)
+
+
+def _dead_band(u: float, d: float) -> float:
+    """Effective opening s = sign(u)(|u| − d)/(1 − d) beyond the dead band d; u clipped to
+    [−1, 1]; NaN counts as closed."""
+    if not u == u:
+        return 0.0
+    a = abs(u)
+    if a <= d:
+        return 0.0
+    if a > 1.0:
+        a = 1.0
+    return math.copysign((a - d) / (1.0 - d), u)
+
+
+def residual_step(
+    config: ResidualConfig,
+    state: ResidualState,
+    valve_cmd: Triple,
+    stamp_s: float,
+    length_m: Triple,
+    p_cap_pa: Triple,
+    p_rod_pa: Triple,
+) -> tuple[ResidualState, tuple[str, ...]]:
+    """One tick of the valve-velocity residual (see the module docstring).
+
+    Parameters
+    ----------
+    config : ResidualConfig
+    state : ResidualState
+        From `residual_init` or the previous call.
+    valve_cmd : tuple of 3 float
+        The valve commands that went to the machine at the previous tick (boom, stick, bucket;
+        normalised spool travel in [−1, 1], + extends): they moved the rams since then.
+    stamp_s : float
+        Stamp of this tick's measurement, s.
+    length_m : tuple of 3 float
+        Validated stroke readings (pin-to-pin lengths), m; NaN where invalid.
+    p_cap_pa, p_rod_pa : tuple of 3 float
+        Validated chamber pressures, Pa (gauge); NaN where invalid.
+
+    Returns
+    -------
+    state : ResidualState
+    reasons : tuple of str
+        One per cylinder whose residual has tripped, e.g.
+        ``"bucket.length: drift (valve-velocity residual +21 mm/s > 10 mm/s for 0.20 s)"``.
+
+    Never raises: a NaN input gates the cylinders it touches.
+    """
+    cfg = config
+    warm = state.tick >= cfg.warmup_ticks
+    # -- flow demand: dead band, then the shared pumps (fractions of each function's flow)
+    s0 = _dead_band(valve_cmd[0], cfg.models[0].dead_band)
+    s1 = _dead_band(valve_cmd[1], cfg.models[1].dead_band)
+    s2 = _dead_band(valve_cmd[2], cfg.models[2].dead_band)
+    qf = cfg.function_flow_m3ps
+    total = abs(s0) * qf[0] + abs(s1) * qf[1] + abs(s2) * qf[2]
+    if total > cfg.pump_flow_m3ps:
+        k = cfg.pump_flow_m3ps / total
+        s0, s1, s2 = s0 * k, s1 * k, s2 * k
+    # -- transport delay: the demand leaving the line this tick
+    line = state.delay_line
+    if line:
+        delayed = line[0]
+        line = line[1:] + ((s0, s1, s2),)
+    else:
+        delayed = (s0, s1, s2)
+    dt = cfg.control_period_s
+    a_f = cfg.filter_alpha
+    p_lim = cfg.relief_frac * cfg.relief_pa
+    fl_new = [0.0, 0.0, 0.0]
+    l_new, fs_new, t_new = list(state.length_m), list(state.spring_n), list(state.stamp_s)
+    r_new, over_new, gated_new = list(state.residual_mps), list(state.over), list(state.gated)
+    reasons: list[str] = []
+    for i in range(3):
+        mdl = cfg.models[i]
+        # lag, exact for the held input x: y₁ = x + (y₀ − x) e^(−Δt/τ); its mean over the tick
+        # is x + (y₀ − x)(1 − e^(−Δt/τ)) τ/Δt
+        x, y0, a = delayed[i], state.flow_lagged[i], cfg.lag_alpha[i]
+        fl_new[i] = y0 + a * (x - y0)
+        y_mean = x + (y0 - x) * a * mdl.lag_s / dt
+        v_pred = y_mean * (mdl.v_max_extend_mps if y_mean >= 0.0 else mdl.v_max_retract_mps)
+        # -- the flow the valve passed, from the stroke and the oil spring: (ΔL + Δf_s/K_h)/Δt
+        length, l0, t0 = length_m[i], state.length_m[i], state.stamp_s[i]
+        pc, pr = p_cap_pa[i], p_rod_pa[i]
+        f = pc * cfg.cap_area_m2[i] - pr * cfg.rod_area_m2[i]
+        v_meas = math.nan
+        if length == length and f == f and stamp_s == stamp_s:
+            fs0 = state.spring_n[i]
+            if l0 == l0 and stamp_s > t0:
+                fs = fs0 + cfg.spring_alpha[i] * (f - fs0)
+                v_meas = (length - l0 + (fs - fs0) / cfg.stiffness_n_per_m[i]) / (stamp_s - t0)
+                l_new[i], fs_new[i], t_new[i] = length, fs, stamp_s
+            elif l0 != l0:
+                l_new[i], fs_new[i], t_new[i] = length, f, stamp_s
+        else:
+            l_new[i], fs_new[i], t_new[i] = math.nan, math.nan, math.nan
+        # -- gates (v_meas is NaN without two valid readings; NaN pressures fail the compares
+        # below, so they gate as well)
+        if not (
+            warm
+            and v_meas == v_meas
+            and pc < p_lim
+            and pr < p_lim
+            and length - cfg.length_min_m[i] > cfg.end_margin_m
+            and cfg.length_max_m[i] - length > cfg.end_margin_m
+        ):
+            gated_new[i] = cfg.gate_hold_ticks + 1
+        g = gated_new[i]
+        if g > 0:
+            gated_new[i] = g - 1
+            r_new[i] -= a_f * r_new[i]
+            over_new[i] = 0
+            continue
+        rf = r_new[i] + a_f * (v_meas - v_pred - r_new[i])
+        r_new[i] = rf
+        if abs(rf) > cfg.threshold_mps:
+            n = over_new[i] + 1
+            over_new[i] = n
+            if n >= cfg.persist_ticks:
+                reasons.append(
+                    f"{CYLINDER_NAMES[i]}.length: drift (valve-velocity residual {rf * 1e3:+.0f} mm/s"
+                    f" > {cfg.threshold_mps * 1e3:.0f} mm/s for {n * dt:.2f} s)"
+                )
+        else:
+            over_new[i] = 0
+    new = ResidualState(
+        state.tick + 1,
+        line,
+        (fl_new[0], fl_new[1], fl_new[2]),
+        (l_new[0], l_new[1], l_new[2]),
+        (fs_new[0], fs_new[1], fs_new[2]),
+        (t_new[0], t_new[1], t_new[2]),
+        (r_new[0], r_new[1], r_new[2]),
+        (over_new[0], over_new[1], over_new[2]),
+        (gated_new[0], gated_new[1], gated_new[2]),
+    )
+    return new, tuple(reasons)
+
+
+__all__ = ["ResidualConfig", "ResidualState", "residual_init", "residual_step"]
