@@ -22,7 +22,11 @@ Sensor faults: any pressure or stroke signal that `sensing` reports (missing, wi
 short, out of range, stuck, a confirmed spike) is a fault that stops the machine
 (``pressure_sensor`` / ``length_sensor``); a ``jump`` only drops the signal for that tick; an estimator whose normalised
 innovation squared stays above its 99.9 % χ² bound for ``nis_ticks`` ticks is a fault too
-(``estimator_diverged``), which catches a sensor that drifts or sticks plausibly.
+(``estimator_diverged``), which catches a sensor that drifts or sticks plausibly. A stroke
+sensor whose readings disagree with what the valves did (`controller.residuals`: the valve
+command of the previous tick through the valve model against the measured ram velocity) is a
+``length_sensor`` fault as well: that catches a stroke drift, which the servo would otherwise
+follow.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ from kinematics.geometry import fk_jac
 from kinematics.machine import Machine
 
 from .estimator import EstimatorConfig, EstimatorState, ForceEstimate, estimator_init, estimator_step
+from .residuals import ResidualConfig, ResidualState, residual_init, residual_step
 from .safety import SafetyConfig, SafetyState, supervise
 from .sensing import SensedSample, SensingConfig, SensingState, convert, sensing_init
 from .servo import ServoGains, ServoState, initial_state, servo_step
@@ -64,11 +69,14 @@ class ControllerConfig:
     nis_ticks: int = 20
     lag_slow_m: float = 0.02  # ram-length tracking error at which path progress starts to slow
     lag_stop_m: float = 0.06  # … and at which it waits
+    residual: ResidualConfig | None = None  # None: `ResidualConfig.for_machine` at the control period
     start_lengths_m: Triple = field(init=False)
 
     def __post_init__(self) -> None:
         first = sample(self.plan, 0.0)
         object.__setattr__(self, "start_lengths_m", first.ram_length_m)
+        if self.residual is None:
+            object.__setattr__(self, "residual", ResidualConfig.for_machine(self.machine, self.control_period_s))
 
     @classmethod
     def build(
@@ -124,6 +132,8 @@ class ControllerState:
     safety: SafetyState
     q_prev: Triple
     nis_high: int
+    residual: ResidualState  # the valve-velocity residual (`controller.residuals`)
+    valve_prev: Triple  # the valve command that went to the machine last tick
     depth_offset_m: float = 0.0
     speed_scale: float = 1.0
 
@@ -147,6 +157,7 @@ class TickInfo:
     sensing_reasons: tuple[str, ...]
     safety_reasons: tuple[str, ...]
     faults: tuple[str, ...]
+    residual_mps: Triple = (0.0, 0.0, 0.0)  # the low-passed valve-velocity residual (`controller.residuals`)
 
 
 _NAN3: Triple = (math.nan, math.nan, math.nan)
@@ -166,6 +177,8 @@ def controller_init(config: ControllerConfig) -> ControllerState:
         safety=SafetyState(),
         q_prev=_NAN3,
         nis_high=0,
+        residual=residual_init(config.residual),
+        valve_prev=(0.0, 0.0, 0.0),
     )
 
 
@@ -178,12 +191,13 @@ def _smooth(u: float) -> tuple[float, float]:
     return 0.5 - 0.5 * math.cos(math.pi * u), 0.5 * math.pi * math.sin(math.pi * u)
 
 
-def _faults(sensed: SensedSample, nis_high: int, config: ControllerConfig) -> tuple[str, ...]:
+def _faults(sensed: SensedSample, nis_high: int, config: ControllerConfig, extra: tuple[str, ...] = ()) -> tuple[str, ...]:
     """Sensor and estimator faults of this tick. A ``jump`` (a value held back until the next
     sample shows whether it was a step or a spike) is not a fault; every other sensing reason
-    is (``stale`` is left to the supervisor's watchdog)."""
+    is (``stale`` is left to the supervisor's watchdog), and so is every reason in ``extra``
+    (the valve-velocity residual's)."""
     out = []
-    for r in sensed.reasons:
+    for r in sensed.reasons + extra:
         where, _, rest = r.partition(": ")
         kind = rest.split(" ", 1)[0]
         if kind == "jump" or where == "all":
@@ -252,7 +266,11 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
         tool = (t[0], t[1])
     else:
         tool = (math.nan, math.nan)
-    faults = _faults(sensed, nis_high, config)
+    # a stroke sensor that disagrees with what the valves did (drift): the residual
+    res_state, res_reasons = residual_step(
+        config.residual, state.residual, state.valve_prev, sensed.stamp_s, lengths, sensed.p_cap_pa, sensed.p_rod_pa
+    )
+    faults = _faults(sensed, nis_high, config, res_reasons)
     valves, safety_state, reasons = supervise(
         config.safety, state.safety, u_servo, q, q_rates, lengths, tool, sensed.stamp_s, now, faults
     )
@@ -271,6 +289,8 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
         safety=safety_state,
         q_prev=q,
         nis_high=nis_high,
+        residual=res_state,
+        valve_prev=valves,
     )
     info = TickInfo(
         tick=state.tick,
@@ -285,9 +305,10 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
         estimate=estimate,
         valve_servo=u_servo,
         valve=valves,
-        sensing_reasons=sensed.reasons,
+        sensing_reasons=sensed.reasons + res_reasons,
         safety_reasons=reasons,
         faults=faults,
+        residual_mps=res_state.residual_mps,
     )
     return cmd, new_state, info
 

@@ -86,15 +86,39 @@ def test_stale_measurements_stop_the_machine():
     assert stopped and stopped[0] <= 3.0 + 0.06
 
 
-@pytest.mark.xfail(strict=True, reason="a stroke sensor drifting at 20 mm/s is not detected while it drifts "
-                   "(only the jump back at its end is seen): needs a valve-velocity residual")
 def test_stroke_drift_is_detected_while_it_drifts():
+    """The bucket stroke drifting at 20 mm/s over 3–4 s: the valve-velocity residual trips while
+    it drifts (measured: at 3.62 s, the safe stop latched in the same tick)."""
     base = load_scenario("faults")
     fault = next(f for f in base.faults if f.kind == "drift")
     sc = dataclasses.replace(base, faults=(dataclasses.replace(fault, start_s=3.0, duration_s=1.0),))
     seen = []
-    run_dig(sc, on_tick=lambda info, p: seen.append(info.time_s) if info.faults and info.time_s < 3.99 else None)
+    run_dig(sc, on_tick=lambda info, p: seen.append(info) if info.faults and info.time_s < 3.99 else None)
     assert seen
+    first = seen[0]
+    assert first.time_s >= 3.0 and first.faults == ("length_sensor",)
+    assert any(r.startswith("bucket.length: drift") for r in first.sensing_reasons)
+
+
+@pytest.mark.parametrize("scenario, machine, seed", [("loam", "default", 2), ("stiff_clay", "default", 3), ("loam", "mini", 2)])
+def test_clean_digs_keep_the_residual_under_its_threshold(scenario, machine, seed):
+    """No false drift trip on healthy digs, with the residual's peak under the threshold itself
+    (not only under threshold-for-``persist_s``). Measured peaks |r̄|: 7.6 mm/s (loam, stick),
+    6.8 (stiff clay, stick; the ram often at relief, gated), 3.1 (mini) against 10 mm/s; over
+    the 23 clean digs of `digloop.experiment` (loam, stiff clay, rocky, probe × seeds 1–5, mini
+    loam × 1–3) at most 8.3 mm/s."""
+    m = K.shipped_machine(machine)
+    limit = ControllerConfig.build(m, 0.01).residual.threshold_mps
+    peak = [0.0, 0.0, 0.0]
+
+    def watch(info, plant):
+        assert not info.faults, (info.time_s, info.sensing_reasons)
+        for i, r in enumerate(info.residual_mps):
+            peak[i] = max(peak[i], abs(r))
+
+    s = run_dig(scenario, machine=m, seed=seed, on_tick=watch)
+    assert not s.stopped
+    assert max(peak) < limit, peak
 
 
 def test_loam_dig_stays_inside_strokes_and_fence():
