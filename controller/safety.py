@@ -8,8 +8,9 @@ reason string for every intervention. Rules, in order:
 2. stroke ends: a valve component driving a cylinder into its end margin is zeroed (motion out
    of the margin is allowed);
 3. joint speeds: all valves are scaled by one factor (the tool keeps its direction) so that the
-   predicted joint speeds |q̇_i| = |u_i|·v_i / |dL_i/dq_i| and the measured ones (where the
-   command drives the same way) stay under the limits;
+   predicted joint speeds |q̇_i| = |u_i|·v_i / |dL_i/dq_i| (v_i the ram speed at full valve in
+   the commanded direction) and the measured ones (where the command drives the same way) stay
+   under the limits;
 4. e-fence: where the tool point is at or beyond the floor (y ≤ floor) or a wall (x ≤ wall_min
    or x ≥ wall_max), or will be within ``lookahead_s`` at the predicted velocity J·q̇, each
    valve whose own contribution drives the tool further through is zeroed; motion back out is
@@ -26,8 +27,17 @@ from dataclasses import dataclass
 from kinematics.geometry import fk_jac, moment_arm_linkage
 from kinematics.machine import Linkage, Machine
 
+from .servo import cylinder_models
+
 NAMES = ("boom", "stick", "bucket")
 Triple = tuple[float, float, float]
+
+# `SafetyConfig.for_machine`: joint-speed limits as a fraction of the largest joint speed the
+# hydraulics can produce, stroke margins as a fraction of the stroke, and the number of poses
+# per joint range searched for the shortest moment arm.
+JOINT_SPEED_FRAC = 1.0 / 3.0
+STROKE_MARGIN_FRAC = 0.015
+_JOINT_RANGE_SAMPLES = 181
 
 
 @dataclass(frozen=True, slots=True)
@@ -43,7 +53,7 @@ class SafetyConfig:
     stroke_margin_m : tuple of 3 float
         No motion further into the last this-many metres of stroke.
     valve_speed_mps : tuple of 3 float
-        Ram speed at full valve (the faster direction), m/s: for the joint-speed prediction.
+        Ram speed at full valve extending, m/s: for the joint-speed prediction.
     joint_speed_max_radps : tuple of 3 float
         Joint-speed limits, rad/s.
     floor_y_m : float
@@ -56,6 +66,8 @@ class SafetyConfig:
         Safe stop when the measurement stamp has not changed for longer than this, s.
     stop_faults : tuple of str
         Fault names that force a latched safe stop.
+    valve_speed_retract_mps : tuple of 3 float or None
+        Ram speed at full valve retracting, m/s; None: ``valve_speed_mps`` both ways.
     """
 
     linkage: Linkage
@@ -70,9 +82,12 @@ class SafetyConfig:
     lookahead_s: float = 0.1
     watchdog_s: float = 0.05
     stop_faults: tuple[str, ...] = ("pressure_sensor", "length_sensor", "estimator_diverged", "operator_stop")
+    valve_speed_retract_mps: Triple | None = None
 
     def __post_init__(self) -> None:
-        for f in ("stroke_margin_m", "valve_speed_mps", "joint_speed_max_radps"):
+        if self.valve_speed_retract_mps is None:
+            object.__setattr__(self, "valve_speed_retract_mps", self.valve_speed_mps)
+        for f in ("stroke_margin_m", "valve_speed_mps", "valve_speed_retract_mps", "joint_speed_max_radps"):
             v = getattr(self, f)
             if len(v) != 3 or not all(math.isfinite(x) and x >= 0.0 for x in v):
                 raise ValueError(f"{f}: expected 3 finite values >= 0, got {v!r}")
@@ -87,8 +102,54 @@ class SafetyConfig:
             raise ValueError(f"wall_x_max_m: must be > wall_x_min_m ({self.wall_x_min_m}), got {self.wall_x_max_m}")
 
     @classmethod
-    def for_machine(cls, m: Machine, **kw) -> SafetyConfig:
-        """Stroke ends from ``m``; other fields by keyword (defaults above)."""
+    def for_machine(
+        cls,
+        m: Machine,
+        *,
+        joint_speed_frac: float = JOINT_SPEED_FRAC,
+        stroke_margin_frac: float = STROKE_MARGIN_FRAC,
+        **kw,
+    ) -> SafetyConfig:
+        """Limits derived from machine ``m`` (any field given by keyword wins).
+
+        * stroke ends from the cylinders; ``stroke_margin_m`` = ``stroke_margin_frac`` × stroke;
+        * ``valve_speed_mps`` / ``valve_speed_retract_mps``: v = Q / A_cap and Q / A_rod with the
+          servo's nominal flows Q (`controller.servo.nominal_flows`);
+        * ``joint_speed_max_radps``: ``joint_speed_frac`` × the largest joint speed the
+          machine's hydraulics can produce, max over the joint range of v / |dL_i/dq_i| (the
+          faster direction, at the shortest moment arm).
+
+        The fractions are chosen so that the 20-t default keeps the limits it was tuned with
+        (stroke margins 17–23 mm against 20, joint speeds 0.43 / 0.89 / 1.56 rad/s against
+        0.5 / 0.8 / 1.5); a small machine, whose joints turn faster for the same ram speeds,
+        gets limits in proportion (the 1.5-t mini: 1.74 / 2.49 / 2.96 rad/s, margins 6–7 mm).
+        The valve speeds are per direction: the earlier single values (0.3, 0.9, 0.6) m/s mixed
+        the boom's extending speed with the stick's and bucket's retracting ones, so an
+        extending stick was predicted twice as fast as it moves.
+
+        Raises
+        ------
+        ValueError
+            If a fraction is not a finite number > 0 (named), or a derived field is invalid.
+        """
+        for name, v in (("joint_speed_frac", joint_speed_frac), ("stroke_margin_frac", stroke_margin_frac)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"{name}: must be a finite number > 0, got {v!r}")
+        models = cylinder_models(m)
+        v_ext = tuple(c.v_max_extend_mps for c in models)
+        v_ret = tuple(c.v_max_retract_mps for c in models)
+        qd_max = []
+        for i in range(3):
+            lo, hi = m.q_min[i], m.q_max[i]
+            n = _JOINT_RANGE_SAMPLES
+            arm = min(abs(moment_arm_linkage(m.linkage, i, lo + (hi - lo) * k / (n - 1))) for k in range(n))
+            if not arm > 0.0:
+                raise ValueError(f"joint_speed_max_radps: the {NAMES[i]} moment arm vanishes in its joint range; give the limits")
+            qd_max.append(max(v_ext[i], v_ret[i]) / arm)
+        kw.setdefault("stroke_margin_m", tuple(stroke_margin_frac * c.stroke_m for c in m.cylinders))
+        kw.setdefault("valve_speed_mps", v_ext)
+        kw.setdefault("valve_speed_retract_mps", v_ret)
+        kw.setdefault("joint_speed_max_radps", tuple(joint_speed_frac * x for x in qd_max))
         return cls(
             m.linkage,
             tuple(c.length_min_m for c in m.cylinders),  # type: ignore[arg-type]
@@ -195,7 +256,8 @@ def _supervise(config, state, command_valves, q, q_rates, ram_lengths, tool_xy, 
     factor, worst = 1.0, -1
     for i in range(3):
         arm = arms[i]
-        qd_pred[i] = v[i] * config.valve_speed_mps[i] / arm if arm == arm and arm != 0.0 else 0.0
+        vmax = config.valve_speed_mps[i] if v[i] >= 0.0 else config.valve_speed_retract_mps[i]
+        qd_pred[i] = v[i] * vmax / arm if arm == arm and arm != 0.0 else 0.0
         lim = config.joint_speed_max_radps[i]
         speed = abs(qd_pred[i])
         if v[i] != 0.0 and q_rates[i] * qd_pred[i] > 0.0:
@@ -233,4 +295,4 @@ def _supervise(config, state, command_valves, q, q_rates, ram_lengths, tool_xy, 
     return (v[0], v[1], v[2]), st, tuple(reasons)
 
 
-__all__ = ["NAMES", "SafetyConfig", "SafetyState", "reset", "supervise"]
+__all__ = ["JOINT_SPEED_FRAC", "NAMES", "STROKE_MARGIN_FRAC", "SafetyConfig", "SafetyState", "reset", "supervise"]

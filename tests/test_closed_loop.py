@@ -140,3 +140,15 @@ def test_loam_dig_stays_inside_strokes_and_fence():
     assert s.fill_frac > 0.6
     assert margin["stroke"] > 0.0 and margin["floor"] > 0.0, margin
     assert s.tracking_rms_m < 0.15 and s.tracking_max_m < 0.4
+
+
+def test_mini_loam_dig_is_not_held_back_by_joint_speed_limits():
+    """The 1.5-t mini with limits derived from its own hydraulics: its loam dig finishes, no tick
+    scales the valves for joint speed, and only the bucket's stroke-end margin acts (measured: 8
+    ticks; with the 20-t limits it was 778 ticks, 684 of them joint speed, and the tool-point
+    tracking RMS 136 mm instead of 19 mm)."""
+    s = run_dig("loam", machine=K.shipped_machine("mini"))
+    assert s.finished and not s.stopped
+    assert not any("joint speed" in r for r in s.intervention_reasons), s.intervention_reasons
+    assert s.safety_interventions <= 30
+    assert s.tracking_rms_m < 0.05

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 import kinematics as K
-from controller.safety import SafetyConfig, SafetyState, reset, supervise
-from kinematics.geometry import fk_jac
+from controller.safety import JOINT_SPEED_FRAC, STROKE_MARGIN_FRAC, SafetyConfig, SafetyState, reset, supervise
+from controller.servo import nominal_flows
+from kinematics.geometry import fk_jac, moment_arm_linkage
+from tests.conftest import MACHINES, assert_close
 
 
 @pytest.fixture(scope="module")
@@ -62,8 +65,64 @@ def test_joint_speed_limit_scales_all_valves(m):
     # a measured overspeed in the commanded direction scales too
     cfg2 = SafetyConfig.for_machine(m)
     qd_pred1 = 0.1 * cfg2.valve_speed_mps[1] / K.moment_arms(m, m.q_ref)[1]
-    v, _, reasons = _call(cfg2, m, (0.0, 0.1, 0.0), qd=(0.0, math.copysign(1.6, qd_pred1), 0.0))
-    assert v[1] == pytest.approx(0.1 * 0.8 / 1.6) and reasons[0].startswith("stick: joint speed limit")
+    lim1 = cfg2.joint_speed_max_radps[1]
+    v, _, reasons = _call(cfg2, m, (0.0, 0.1, 0.0), qd=(0.0, math.copysign(2.0 * lim1, qd_pred1), 0.0))
+    assert v[1] == pytest.approx(0.1 * 0.5) and reasons[0].startswith("stick: joint speed limit")
+
+
+def test_joint_speed_prediction_uses_the_commanded_direction(m):
+    """Retracting rams move faster (Q / A_rod): the same valve opening predicts a faster joint
+    when it retracts, so a limit between the two speeds scales only the retracting command."""
+    cfg = SafetyConfig.for_machine(m)
+    arm = abs(K.moment_arms(m, m.q_ref)[1])
+    ext, ret = 0.5 * cfg.valve_speed_mps[1] / arm, 0.5 * cfg.valve_speed_retract_mps[1] / arm
+    assert ret > 1.5 * ext
+    lim = (ext + ret) / 2
+    cfg = SafetyConfig.for_machine(m, joint_speed_max_radps=(10.0, lim, 10.0))
+    v, _, reasons = _call(cfg, m, (0.0, 0.5, 0.0))
+    assert v == (0.0, 0.5, 0.0) and reasons == ()
+    v, _, reasons = _call(cfg, m, (0.0, -0.5, 0.0))
+    assert v[1] == pytest.approx(-0.5 * lim / ret) and reasons[0].startswith("stick: joint speed limit")
+
+
+@pytest.mark.parametrize("name", MACHINES)
+def test_limits_derive_from_the_machine(name):
+    """Valve speeds Q/A from the servo's nominal flows; joint-speed limits a third of the fastest
+    joint speed the hydraulics give over the joint range (searched here on a finer grid);
+    stroke margins 1.5 % of the stroke."""
+    mm = K.shipped_machine(name)
+    cfg = SafetyConfig.for_machine(mm)
+    flows = nominal_flows(mm)
+    for i, c in enumerate(mm.cylinders):
+        assert_close(cfg.valve_speed_mps[i], flows[i] / c.cap_area_m2, what=f"{c.name} extend")
+        assert_close(cfg.valve_speed_retract_mps[i], flows[i] / c.rod_area_m2, what=f"{c.name} retract")
+        assert_close(cfg.stroke_margin_m[i], STROKE_MARGIN_FRAC * c.stroke_m, what=f"{c.name} margin")
+        qs = np.linspace(mm.q_min[i], mm.q_max[i], 2001)
+        arm = min(abs(moment_arm_linkage(mm.linkage, i, float(q))) for q in qs)
+        fastest = max(cfg.valve_speed_mps[i], cfg.valve_speed_retract_mps[i]) / arm
+        assert_close(cfg.joint_speed_max_radps[i], JOINT_SPEED_FRAC * fastest, rtol=2e-3, what=f"{c.name} joint speed")
+    # a keyword still wins
+    assert SafetyConfig.for_machine(mm, stroke_margin_m=(0.02, 0.02, 0.02)).stroke_margin_m == (0.02, 0.02, 0.02)
+
+
+def test_limits_scale_with_the_machine():
+    """The 1.5-t mini turns its joints 2–4 times faster than the 20-t default for alike ram
+    speeds (shorter moment arms), and its strokes are a third as long: its limits follow."""
+    big = SafetyConfig.for_machine(K.shipped_machine("default"))
+    mini = SafetyConfig.for_machine(K.shipped_machine("mini"))
+    ratio = [a / b for a, b in zip(mini.joint_speed_max_radps, big.joint_speed_max_radps)]
+    assert all(1.5 < r < 5.0 for r in ratio), ratio
+    assert all(0.2 < a / b < 0.5 for a, b in zip(mini.stroke_margin_m, big.stroke_margin_m))
+    # the default keeps (within 15 %) the limits it was tuned with
+    assert_close(big.joint_speed_max_radps, (0.5, 0.8, 1.5), rtol=0.15, what="default joint speeds")
+    assert_close(big.stroke_margin_m, (0.02, 0.02, 0.02), rtol=0.2, what="default stroke margins")
+
+
+def test_direct_config_keeps_one_valve_speed_both_ways(m):
+    cfg = SafetyConfig(m.linkage, (1.0, 1.0, 1.0), (2.0, 2.0, 2.0))
+    assert cfg.valve_speed_retract_mps == cfg.valve_speed_mps == (0.3, 0.9, 0.6)
+    with pytest.raises(ValueError, match="joint_speed_frac"):
+        SafetyConfig.for_machine(m, joint_speed_frac=0.0)
 
 
 def test_floor_fence_stops_motion_down_allows_motion_up(m):
