@@ -103,10 +103,10 @@ def test_stroke_drift_is_detected_while_it_drifts():
 @pytest.mark.parametrize("scenario, machine, seed", [("loam", "default", 2), ("stiff_clay", "default", 3), ("loam", "mini", 2)])
 def test_clean_digs_keep_the_residual_under_its_threshold(scenario, machine, seed):
     """No false drift trip on healthy digs, with the residual's peak under the threshold itself
-    (not only under threshold-for-``persist_s``). Measured peaks |r̄|: 7.6 mm/s (loam, stick),
-    6.8 (stiff clay, stick; the ram often at relief, gated), 3.1 (mini) against 10 mm/s; over
+    (not only under threshold-for-``persist_s``). Measured peaks |r̄|: 7.5 mm/s (loam, stick),
+    6.3 (stiff clay, stick; the rams often at relief, gated), 3.5 (mini) against 10 mm/s; over
     the 23 clean digs of `digloop.experiment` (loam, stiff clay, rocky, probe × seeds 1–5, mini
-    loam × 1–3) at most 8.3 mm/s."""
+    loam × 1–3) at most 8.2 mm/s."""
     m = K.shipped_machine(machine)
     limit = ControllerConfig.build(m, 0.01).residual.threshold_mps
     peak = [0.0, 0.0, 0.0]
