@@ -30,8 +30,8 @@ flow–pressure damping c_h, f = f_s + c_h (v − L̇) and ḟ_s = K_h (v − L�
 (ω_n = √(K_h / m_eff) the cylinder–load natural frequency). Without this term the residual of a
 healthy dig reaches 60 mm/s when a load builds up or lets go; without the damping (τ_c = 0) it
 still reaches 20 mm/s. K_h = β_e (A_cap²/V_cap + A_rod²/V_rod) with the chambers at mid-stroke
-plus the hoses, m_eff the mass reflected to the rod at the reference pose (point masses of boom,
-stick and bucket), ζ nominal — see `ResidualConfig.for_machine`.
+plus the hoses, m_eff the mass reflected to the rod at the reference pose (M_ii / (dL/dq)² of
+`kinematics.dynamics`), ζ nominal — see `ResidualConfig.for_machine`.
 
 **Noise.** Low-passing a difference is low-passing the signal itself, so the stroke noise σ_L
 reaches r̄ only as ≈ σ_L / τ_r (0.5 mm/s for 0.2 mm noise), and the 0.5 %-FS pressure noise as
@@ -63,6 +63,7 @@ import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
+from kinematics.dynamics import Inertia, mass_matrix
 from kinematics.geometry import moment_arm_linkage
 from kinematics.machine import Machine
 
@@ -208,12 +209,12 @@ class ResidualConfig:
         dead band and the transport delay ``valve_delay_s``. Oil springs::
 
             K_h = β_e (A_cap²/V_cap + A_rod²/V_rod),   V = A·stroke/2 + ``line_volume_frac``·A_cap·stroke
-            τ_c = 2 ζ √(m_eff / K_h),                  m_eff = Σ m_b d_b² / (dL/dq)²
+            τ_c = 2 ζ √(m_eff / K_h),                  m_eff = M_ii(q_ref) / (dL_i/dq_i)²
 
         chambers at mid-stroke plus the hoses, β_e = ``bulk_modulus_pa`` (oil, hoses and
-        entrained air, ≈ 1 GPa), m_eff the boom, stick and bucket masses beyond each joint as
-        points at their centres of gravity (d_b their distance to the joint) reflected to the
-        rod at the reference pose, ζ = ``damping_ratio``. The delay, β_e, the hose volume and ζ
+        entrained air, ≈ 1 GPa), m_eff the joint's inertia (`kinematics.dynamics`, the joints
+        beyond held, empty bucket) reflected to the rod at the reference pose,
+        ζ = ``damping_ratio``. The delay, β_e, the hose volume and ζ
         are nominal and are what to identify on a machine. Other fields by keyword (defaults
         above).
         """
@@ -222,7 +223,8 @@ class ResidualConfig:
         _positive("line_volume_frac", line_volume_frac, strict=False)
         _positive("damping_ratio", damping_ratio, strict=False)
         flows = nominal_flows(m)
-        inertia = _joint_inertias(m)
+        # the mass reflected to each rod: M_ii(q_ref) / (dL_i/dq_i)², empty bucket
+        M = mass_matrix(Inertia.of(m), m.q_ref)
         k, tc = [], []
         for i, c in enumerate(m.cylinders):
             v_line = line_volume_frac * c.cap_area_m2 * c.stroke_m
@@ -230,7 +232,7 @@ class ResidualConfig:
             v_rod = c.rod_area_m2 * c.stroke_m / 2.0 + v_line
             k_h = bulk_modulus_pa * (c.cap_area_m2**2 / v_cap + c.rod_area_m2**2 / v_rod)
             arm = moment_arm_linkage(m.linkage, i, m.q_ref[i])
-            m_eff = inertia[i] / (arm * arm)
+            m_eff = M[i][i] / (arm * arm)
             k.append(k_h)
             tc.append(2.0 * damping_ratio * math.sqrt(m_eff / k_h))
         return cls(
@@ -248,32 +250,6 @@ class ResidualConfig:
             control_period_s=control_period_s,
             **kw,
         )
-
-
-def _joint_inertias(m: Machine) -> Triple:
-    """Σ m_b d_b² about each joint, kg·m², at the reference pose: boom, stick and bucket as point
-    masses at their centres of gravity (MassModel: D-H body frames), the joints beyond held."""
-    lk, ms, q = m.linkage, m.mass, m.q_ref
-    t1, t12 = q[0], q[0] + q[1]
-    t123 = t12 + q[2]
-    j1 = (lk.x0, lk.y0)
-    j2 = (j1[0] + lk.a1 * math.cos(t1), j1[1] + lk.a1 * math.sin(t1))
-    j3 = (j2[0] + lk.a2 * math.cos(t12), j2[1] + lk.a2 * math.sin(t12))
-
-    def cog(o: tuple[float, float], th: float, x: float, y: float) -> tuple[float, float]:
-        return (o[0] + x * math.cos(th) - y * math.sin(th), o[1] + x * math.sin(th) + y * math.cos(th))
-
-    bodies = (
-        (ms.boom_kg, cog(j1, t1, ms.boom_x, ms.boom_y)),
-        (ms.stick_kg, cog(j2, t12, ms.stick_x, ms.stick_y)),
-        (ms.bucket_kg, cog(j3, t123, ms.bucket_x, ms.bucket_y)),
-    )
-    joints = (j1, j2, j3)
-    out = []
-    for i in range(3):
-        jx, jy = joints[i]
-        out.append(sum(mb * ((p[0] - jx) ** 2 + (p[1] - jy) ** 2) for mb, p in bodies[i:]))
-    return (out[0], out[1], out[2])
 
 
 class ResidualState(NamedTuple):
