@@ -160,6 +160,9 @@ class ResidualConfig:
     persist_ticks: int = field(init=False)
     warmup_ticks: int = field(init=False)
     gate_hold_ticks: int = field(init=False)
+    # per cylinder, for the tick: (lag α, τ/Δt, v_max extend, v_max retract, A_cap, A_rod,
+    # spring α, 1/K_h, lowest and highest ungated length)
+    _joint: tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not (isinstance(self.models, tuple) and len(self.models) == 3 and all(isinstance(x, CylinderModel) for x in self.models)):
@@ -190,6 +193,12 @@ class ResidualConfig:
         s(self, "persist_ticks", max(1, round(self.persist_s / dt)))
         s(self, "warmup_ticks", round(self.warmup_s / dt))
         s(self, "gate_hold_ticks", round(self.gate_hold_s / dt))
+        s(self, "_joint", tuple(
+            (self.lag_alpha[i], mdl.lag_s / dt, mdl.v_max_extend_mps, mdl.v_max_retract_mps, self.cap_area_m2[i],
+             self.rod_area_m2[i], self.spring_alpha[i], 1.0 / self.stiffness_n_per_m[i],
+             self.length_min_m[i] + self.end_margin_m, self.length_max_m[i] - self.end_margin_m)
+            for i, mdl in enumerate(self.models)
+        ))
 
     @classmethod
     def for_machine(
@@ -360,77 +369,72 @@ def residual_step(
         line = line[1:] + ((s0, s1, s2),)
     else:
         delayed = (s0, s1, s2)
-    dt = cfg.control_period_s
-    a_f = cfg.filter_alpha
+    jc = cfg._joint
     p_lim = cfg.relief_frac * cfg.relief_pa
-    fl_new = [0.0, 0.0, 0.0]
-    l_new, fs_new, t_new = list(state.length_m), list(state.spring_n), list(state.stamp_s)
-    r_new, over_new, gated_new = list(state.residual_mps), list(state.over), list(state.gated)
-    reasons: list[str] = []
-    for i in range(3):
-        mdl = cfg.models[i]
-        # lag, exact for the held input x: y₁ = x + (y₀ − x) e^(−Δt/τ); its mean over the tick
-        # is x + (y₀ − x)(1 − e^(−Δt/τ)) τ/Δt
-        x, y0, a = delayed[i], state.flow_lagged[i], cfg.lag_alpha[i]
-        fl_new[i] = y0 + a * (x - y0)
-        y_mean = x + (y0 - x) * a * mdl.lag_s / dt
-        v_pred = y_mean * (mdl.v_max_extend_mps if y_mean >= 0.0 else mdl.v_max_retract_mps)
-        # -- the flow the valve passed, from the stroke and the oil spring: (ΔL + Δf_s/K_h)/Δt
-        length, l0, t0 = length_m[i], state.length_m[i], state.stamp_s[i]
-        pc, pr = p_cap_pa[i], p_rod_pa[i]
-        f = pc * cfg.cap_area_m2[i] - pr * cfg.rod_area_m2[i]
-        v_meas = math.nan
-        if length == length and f == f and stamp_s == stamp_s:
-            fs0 = state.spring_n[i]
-            if l0 == l0 and stamp_s > t0:
-                fs = fs0 + cfg.spring_alpha[i] * (f - fs0)
-                v_meas = (length - l0 + (fs - fs0) / cfg.stiffness_n_per_m[i]) / (stamp_s - t0)
-                l_new[i], fs_new[i], t_new[i] = length, fs, stamp_s
-            elif l0 != l0:
-                l_new[i], fs_new[i], t_new[i] = length, f, stamp_s
-        else:
-            l_new[i], fs_new[i], t_new[i] = math.nan, math.nan, math.nan
-        # -- gates (v_meas is NaN without two valid readings; NaN pressures fail the compares
-        # below, so they gate as well)
-        if not (
-            warm
-            and v_meas == v_meas
-            and pc < p_lim
-            and pr < p_lim
-            and length - cfg.length_min_m[i] > cfg.end_margin_m
-            and cfg.length_max_m[i] - length > cfg.end_margin_m
-        ):
-            gated_new[i] = cfg.gate_hold_ticks + 1
-        g = gated_new[i]
-        if g > 0:
-            gated_new[i] = g - 1
-            r_new[i] -= a_f * r_new[i]
-            over_new[i] = 0
-            continue
-        rf = r_new[i] + a_f * (v_meas - v_pred - r_new[i])
-        r_new[i] = rf
-        if abs(rf) > cfg.threshold_mps:
-            n = over_new[i] + 1
-            over_new[i] = n
-            if n >= cfg.persist_ticks:
-                reasons.append(
-                    f"{CYLINDER_NAMES[i]}.length: drift (valve-velocity residual {rf * 1e3:+.0f} mm/s"
-                    f" > {cfg.threshold_mps * 1e3:.0f} mm/s for {n * dt:.2f} s)"
-                )
-        else:
-            over_new[i] = 0
+    a = _joint_step(cfg, jc[0], state, 0, delayed[0], stamp_s, length_m[0], p_cap_pa[0], p_rod_pa[0], warm, p_lim)
+    b = _joint_step(cfg, jc[1], state, 1, delayed[1], stamp_s, length_m[1], p_cap_pa[1], p_rod_pa[1], warm, p_lim)
+    c = _joint_step(cfg, jc[2], state, 2, delayed[2], stamp_s, length_m[2], p_cap_pa[2], p_rod_pa[2], warm, p_lim)
     new = ResidualState(
         state.tick + 1,
         line,
-        (fl_new[0], fl_new[1], fl_new[2]),
-        (l_new[0], l_new[1], l_new[2]),
-        (fs_new[0], fs_new[1], fs_new[2]),
-        (t_new[0], t_new[1], t_new[2]),
-        (r_new[0], r_new[1], r_new[2]),
-        (over_new[0], over_new[1], over_new[2]),
-        (gated_new[0], gated_new[1], gated_new[2]),
+        (a[0], b[0], c[0]),
+        (a[1], b[1], c[1]),
+        (a[2], b[2], c[2]),
+        (a[3], b[3], c[3]),
+        (a[4], b[4], c[4]),
+        (a[5], b[5], c[5]),
+        (a[6], b[6], c[6]),
     )
-    return new, tuple(reasons)
+    if a[5] < cfg.persist_ticks and b[5] < cfg.persist_ticks and c[5] < cfg.persist_ticks:
+        return new, ()
+    dt = cfg.control_period_s
+    reasons = tuple(
+        f"{CYLINDER_NAMES[i]}.length: drift (valve-velocity residual {r[4] * 1e3:+.0f} mm/s"
+        f" > {cfg.threshold_mps * 1e3:.0f} mm/s for {r[5] * dt:.2f} s)"
+        for i, r in enumerate((a, b, c))
+        if r[5] >= cfg.persist_ticks
+    )
+    return new, reasons
+
+
+def _joint_step(
+    cfg: ResidualConfig, jc: tuple[float, ...], state: ResidualState, i: int, x: float, stamp_s: float,
+    length: float, pc: float, pr: float, warm: bool, p_lim: float,
+) -> tuple:
+    """One cylinder: (lagged flow, length, f_s, stamp, r̄, over, gated) for the next state."""
+    lag_a, lag_n, v_ext, v_ret, a_cap, a_rod, spring_a, inv_k, l_lo, l_hi = jc
+    # lag, exact for the held input x: y₁ = x + (y₀ − x) e^(−Δt/τ); its mean over the tick
+    # is x + (y₀ − x)(1 − e^(−Δt/τ)) τ/Δt
+    y0 = state.flow_lagged[i]
+    fl = y0 + lag_a * (x - y0)
+    y_mean = x + (y0 - x) * lag_a * lag_n
+    v_pred = y_mean * (v_ext if y_mean >= 0.0 else v_ret)
+    # -- the flow the valve passed, from the stroke and the oil spring: (ΔL + Δf_s/K_h)/Δt
+    l0, t0, fs0 = state.length_m[i], state.stamp_s[i], state.spring_n[i]
+    f = pc * a_cap - pr * a_rod
+    v_meas = math.nan
+    ln, fsn, tn = l0, fs0, t0
+    if length == length and f == f and stamp_s == stamp_s:
+        if l0 == l0 and stamp_s > t0:
+            fsn = fs0 + spring_a * (f - fs0)
+            v_meas = (length - l0 + (fsn - fs0) * inv_k) / (stamp_s - t0)
+            ln, tn = length, stamp_s
+        elif l0 != l0:
+            ln, fsn, tn = length, f, stamp_s
+    else:
+        ln, fsn, tn = math.nan, math.nan, math.nan
+    r = state.residual_mps[i]
+    a_f = cfg.filter_alpha
+    # -- gates (v_meas is NaN without two valid readings; NaN pressures fail the compares
+    # below, so they gate as well)
+    gated = state.gated[i]
+    if not (warm and v_meas == v_meas and pc < p_lim and pr < p_lim and l_lo < length < l_hi):
+        gated = cfg.gate_hold_ticks + 1
+    if gated > 0:
+        return (fl, ln, fsn, tn, r - a_f * r, 0, gated - 1)
+    r += a_f * (v_meas - v_pred - r)
+    over = state.over[i] + 1 if abs(r) > cfg.threshold_mps else 0
+    return (fl, ln, fsn, tn, r, over, 0)
 
 
 __all__ = ["ResidualConfig", "ResidualState", "residual_init", "residual_step"]
