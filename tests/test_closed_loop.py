@@ -19,25 +19,30 @@ from sim.scenario import load_scenario
 from sim.sensors import Fault
 
 
+def _estimate(sim: SimMachine, ticks: int) -> list:
+    """Sensing + estimator alone at 100 Hz on ``sim`` (the machine holds still):
+    ``[(ground truth, estimate), ...]``."""
+    m = sim.machine
+    sc = SensingConfig(m, control_period_s=0.01, max_pressure_rate_pa_per_s=600e6)
+    ec = EstimatorConfig(m, sample_period_s=0.01, backend="scalar")
+    ss, es = sensing_init(), estimator_init(ec)
+    out = []
+    for _ in range(ticks):
+        sensed, ss = convert(sc, ss, sim.read())
+        est, es = estimator_step(ec, es, sensed, sensed.q_rad, 0.0, False)
+        out.append((sim.ground_truth(), est))
+        sim.advance(10)
+    return out
+
+
 def test_probe_wrench_recovered_with_sensor_noise():
     """Shipped `probe` scenario (soil off, machine holding still, 0.5 % FS transducer noise and
     offsets): a constant probe of (−20, 5, 0) kN·(m) over 1–5 s and a step to (−40, −15, 2) from
     7 s. Measured: mean error ≈ 0.2 kN (≤ 1 % of |F|), RMS 1.66 / 1.76 kN (1.22 / 1.32 kN without
     the inertia term, whose observed accelerations add noise on an arm at rest); the 0.1 s mean
     is within 5 % of the step from 0.6 s after it."""
-    m = K.default_machine()
-    sim = SimMachine("probe", m)
-    sc = SensingConfig(m, control_period_s=0.01, max_pressure_rate_pa_per_s=600e6)
-    ec = EstimatorConfig(m, sample_period_s=0.01, backend="scalar")
-    ss, es = sensing_init(), estimator_init(ec)
-    rows = []
-    for _ in range(1200):
-        sensed, ss = convert(sc, ss, sim.read())
-        est, es = estimator_step(ec, es, sensed, sensed.q_rad, 0.0, False)
-        gt = sim.ground_truth()
-        rows.append((gt.time_s, *gt.probe_wrench, *est.wrench))
-        sim.advance(10)
-    r = np.array(rows)
+    sim = SimMachine("probe", K.default_machine())
+    r = np.array([(gt.time_s, *gt.probe_wrench, *est.wrench) for gt, est in _estimate(sim, 1200)])
     for t0, t1 in ((1.5, 5.0), (7.5, 12.0)):
         sel = (r[:, 0] >= t0) & (r[:, 0] < t1)
         e = r[sel, 4:6] - r[sel, 1:3]
@@ -66,16 +71,7 @@ def test_two_sensor_estimate_when_one_cylinder_drops_out(dropped):
     i = K.CYLINDER_NAMES.index(dropped)
     faults = tuple(Fault(kind="dropout", start_s=2.5, duration_s=2.5, signal=sig, cylinder=dropped) for sig in ("cap", "rod"))
     sim = SimMachine(dataclasses.replace(base, faults=faults), m)
-    sc = SensingConfig(m, control_period_s=0.01, max_pressure_rate_pa_per_s=600e6)
-    ec = EstimatorConfig(m, sample_period_s=0.01, backend="scalar")
-    ss, es = sensing_init(), estimator_init(ec)
-    rows = []
-    for _ in range(600):
-        sensed, ss = convert(sc, ss, sim.read())
-        est, es = estimator_step(ec, es, sensed, sensed.q_rad, 0.0, False)
-        gt = sim.ground_truth()
-        rows.append((gt.time_s, est.used, est.pseudo, *gt.probe_wrench[:2], *est.wrench[:2]))
-        sim.advance(10)
+    rows = [(gt.time_s, est.used, est.pseudo, *gt.probe_wrench[:2], *est.wrench[:2]) for gt, est in _estimate(sim, 600)]
     dropped_rows = [r for r in rows if 3.0 <= r[0] < 4.99]
     assert all(not r[1][i] and sum(r[1]) == 2 and r[2] == ("Mz=0",) for r in dropped_rows)
     e = np.array([(r[5] - r[3], r[6] - r[4]) for r in dropped_rows])
