@@ -207,7 +207,11 @@ def design_loop(
     import numpy as np
 
     ts = control_period_s
-    pd = ct.c2d(plant_tf(model), ts, "zoh")
+    # in state space: the product of the discretised transfer functions loses its precision at
+    # short periods (at 1 ms the poles of the Padé-delayed plant crowd z = 1 and the polynomial
+    # coefficients cancel), while (zI − A)⁻¹B stays well conditioned
+    pd = ct.c2d(ct.ss(plant_tf(model)), ts, "zoh")
+    omega = np.geomspace(1e-2, 0.999 * math.pi / ts, 500)
     best = None
     # largest crossover first: scan down from 3/(τ + T_d)
     for wc in np.geomspace(3.0 / (model.lag_s + model.delay_s), 0.2 / (model.lag_s + model.delay_s), 40):
@@ -215,8 +219,9 @@ def design_loop(
         if wc > 0.2 * math.pi / ts:
             continue
         kp, ti, alpha, t = _shape(model, wc, lead_deg, ti_factor)
-        cd = ct.c2d(compensator_tf(kp, ti, alpha, t), ts, "tustin")
-        gm, pm, sm, wcg, wcp, _ = ct.stability_margins(cd * pd)
+        cd = ct.c2d(ct.ss(compensator_tf(kp, ti, alpha, t)), ts, "tustin")
+        loop = np.asarray(ct.frequency_response(ct.series(cd, pd), omega).complex).ravel()
+        gm, pm, sm, wcg, wcp, _ = (float(v) for v in ct.stability_margins(ct.frd(loop, omega, dt=ts)))
         gm_db = 20.0 * math.log10(gm) if math.isfinite(gm) and gm > 0 else math.inf
         ms = 1.0 / sm if sm > 0.0 else math.inf
         if pm >= pm_min_deg and gm_db >= gm_min_db and ms <= ms_max:

@@ -182,3 +182,14 @@ def test_mini_loam_dig_is_not_held_back_by_joint_speed_limits():
     assert not any("joint speed" in r for r in s.intervention_reasons), s.intervention_reasons
     assert s.safety_interventions <= 60
     assert s.tracking_rms_m < 0.05
+
+
+def test_loam_dig_at_1_khz():
+    """The same dig with the controller at 1 kHz (servo designed, estimator and observers run
+    at 1 ms): it finishes without a stop. Measured: fill 92 %, tracking 86 mm RMS, estimator
+    error 4.6 % of rating (4.4 % at 100 Hz)."""
+    sc = dataclasses.replace(load_scenario("loam"), control_period_s=0.001)
+    s = run_dig(sc)
+    assert s.finished and not s.stopped, s.stop_reasons
+    assert s.fill_frac > 0.6 and s.tracking_rms_m < 0.15
+    assert s.estimator_rms_error_frac < 0.08

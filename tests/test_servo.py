@@ -157,3 +157,22 @@ def test_model_validation():
         CylinderModel("x", 0.3, 0.6, lag_s=0.0)
     with pytest.raises(ValueError, match="control_period_s"):
         design_servo(cylinder_models(K.shipped_machine("default")), 0.0)
+
+
+@pytest.mark.parametrize("period_s", [0.001, 0.002, 0.005])
+def test_design_holds_at_short_control_periods(period_s):
+    """Regression: with transfer functions the discretised loop lost its precision at 1 ms (the
+    Padé-delayed plant's poles crowd z = 1) and no crossover passed; in state space the design
+    finds about the same loop at every rate (ω_c 3.0–3.3 rad/s, M_s ≤ 1.6)."""
+    import control as ct
+
+    models = cylinder_models(K.default_machine())
+    g = design_servo(models, period_s)
+    for lg, mdl in zip(g.loops, models):
+        assert 2.5 <= lg.crossover_radps <= 4.0 and lg.sensitivity_peak <= 1.6
+        # the continuous loop, independent of the discretisation, agrees on the margins
+        c = compensator_tf(lg.kp, lg.ti_s, lg.lead_alpha, lg.lead_t_s)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            gmc, pmc, _, _ = ct.margin(c * plant_tf(mdl, pade_order=5))
+        assert pmc >= 45.0 and 20 * math.log10(gmc) >= 6.0
