@@ -2,12 +2,20 @@
 
 One pure function composes the blocks in the order of the data flow (ARCHITECTURE.md):
 
-    measurement → sensing (volts → Pa → ram forces, checks) → force estimate (Kalman)
-    → dig progress and setpoint (trajectory) → servo (ram-length loops) → safety (last word)
+    measurement → sensing (volts → Pa → ram forces, checks) → one pose record (tool pose,
+    Jacobian, moment arms, gravity: `kinematics.fused`) → dig progress and setpoint
+    (trajectory) → force estimate (Kalman, with the arm's inertia) → servo (ram-length loops)
+    → valve-velocity residual → safety (last word)
 
 No clock, no global RNG, no I/O, no exceptions in normal operation (STYLE.md items 1, 2, 8):
 time is the tick count × the control period, and everything the next tick needs is in the
-returned state. `Controller` is the thin stateful shell over it.
+returned state. `Controller` is the thin stateful shell over it. States and per-tick records
+are NamedTuples (immutable, like optax's states, and five times cheaper to build than frozen
+dataclasses; configurations stay frozen dataclasses, validated once).
+
+The supervisor's measured joint speeds are the estimator's joint observers (`controller.motion`):
+at rest their noise is 4–9 times lower than that of a raw difference of stroke-derived angles
+(0.004–0.010 against 0.03–0.06 rad/s at 100 Hz).
 
 Path progress waits for the machine: when the largest ram-length tracking error exceeds
 ``lag_slow_m`` the progress rate falls linearly, to zero at ``lag_stop_m`` (the setpoint never
@@ -20,9 +28,10 @@ overrides every mode and is latched.
 
 Sensor faults: any pressure or stroke signal that `sensing` reports (missing, wire break,
 short, out of range, stuck, a confirmed spike) is a fault that stops the machine
-(``pressure_sensor`` / ``length_sensor``); a ``jump`` only drops the signal for that tick; an estimator whose normalised
-innovation squared stays above its 99.9 % χ² bound for ``nis_ticks`` ticks is a fault too
-(``estimator_diverged``), which catches a sensor that drifts or sticks plausibly. A stroke
+(``pressure_sensor`` / ``length_sensor``); a ``jump`` only drops the signal for that tick; an
+estimator whose normalised innovation squared stays above its 99.9 % χ² bound for
+``nis_ticks`` ticks is a fault too (``estimator_diverged``), which catches a sensor that drifts
+or sticks plausibly. A stroke
 sensor whose readings disagree with what the valves did (`controller.residuals`: the valve
 command of the previous tick through the valve model against the measured ram velocity) is a
 ``length_sensor`` fault as well: that catches a stroke drift, which the servo would otherwise
