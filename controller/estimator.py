@@ -8,14 +8,19 @@ Model (random walk; the caller owns the state, STYLE.md item 2)::
                                                           (Hemami eq. 26–29; seed 000 §2.3)
 
 i.e. the joint torque balance of the arm, M q̈ + C q̇ + g = diag(dL/dq) f + Jᵀ F, solved for the
-part the soil applies. Hemami and seed 000 use its quasi-static form (b_i alone); on a digging
-arm that rings on its oil columns at 1–3 Hz the inertia term is of the order of 10–25 % of the
-digging force, and the quasi-static estimate carries all of it as error. q̇ and q̈ come from
+part the soil applies. Hemami and seed 000 use its quasi-static form (b_i alone); a digging
+arm rings at 1–2 Hz (the position loops amplify the soil's force fluctuations near their phase
+crossover, see `controller.servo`), its inertia term is of the order of 10–25 % of the digging
+force, and the quasi-static estimate carries all of it as error. q̇ and q̈ come from
 per-joint steady-state Kalman observers on the stroke-derived angles (`controller.motion`),
 M and C from the machine's inertia model (`kinematics.dynamics`), the bucket's payload the
-filter's own estimate (``dynamics=False`` gives the quasi-static filter)
+filter's own estimate (``dynamics=False`` gives the quasi-static filter). On closed-loop digs
+of the default machine (`bench/estimator.py`) the inertia term takes the RMS error from 5.9 %
+to 4.4 % of the rated bucket force in loam; what is left is mostly the accelerations the
+observers cannot follow (from 0.2 mm stroke readings), and the truth's own content above 8 Hz
+is already ≈ 1 % of rating.
 
-so the measurement model is linear in the state with H row i = (J0i, J1i, 1) at the current pose
+The measurement model is linear in the state with H row i = (J0i, J1i, 1) at the current pose
 (it changes every tick: filterpy's procedural `predict`/`update`). A random walk rather than a
 constant-velocity model: digging forces are a broadband process (chip failures, τ ≈ 0.2 s) with
 no usable rate to extrapolate, and three states keep the update cheap.
