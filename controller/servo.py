@@ -26,8 +26,11 @@ them by M_s. The arm then rings, and its inertia — J⁻ᵀ M(q) q̈, invisible
 measurement — is the largest error of the force estimate. On closed-loop digs of the default
 machine (`bench/estimator.py`, 3 seeds) the margins alone give ω_c = 4.6 rad/s, M_s = 1.88,
 an estimator error of 6.5 % of rating in loam and a tool-point tracking error of 82 mm RMS;
-M_s ≤ 1.6 gives ω_c = 3.3 rad/s, 4.7 % and 93 mm. A PI without lead (M_s 1.62, ω_c 2.8 rad/s)
-reaches 3.9 % but tracks at 134 mm.
+M_s ≤ 1.6 gives ω_c = 3.0 rad/s (M_s 1.56), 4.4 % and 95 mm (seed 1). A PI without lead
+(M_s 1.62, ω_c 2.8 rad/s) reaches 3.9 % but tracks at 134 mm.
+
+The discrete loop is formed in state space (see `design_loop`), so the design holds at any
+control period from 1 to 10 ms.
 
 The tick, `servo_step`: the Tustin difference equations of the lead and the integrator on plain
 floats, velocity feed-forward, saturation with anti-windup (the integrator holds while the
