@@ -35,7 +35,7 @@ with a reason. Values on the tick path are plain floats.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 from kinematics.geometry import joint_angle_linkage
@@ -95,6 +95,8 @@ class SensingConfig:
     max_length_rate_m_per_s: float = 1.0
     length_noise_m: float = 0.005
     spike_hold_s: float = 0.02
+    # derived once for the tick: per cylinder (lowest, highest plausible length, A_cap, A_rod)
+    _cyl: tuple[tuple[float, float, float, float], ...] = field(init=False, repr=False, compare=False, default=())
 
     def __post_init__(self) -> None:
         for name in (
@@ -113,6 +115,10 @@ class SensingConfig:
                 raise ValueError(f"{name}: must be a finite number ≥ 0, got {v!r}")
         if isinstance(self.stale_periods, bool) or not isinstance(self.stale_periods, int) or self.stale_periods < 0:
             raise ValueError(f"stale_periods: must be an integer ≥ 0, got {self.stale_periods!r}")
+        object.__setattr__(self, "_cyl", tuple(
+            (c.length_min_m - self.length_margin_m, c.length_max_m + self.length_margin_m, c.cap_area_m2, c.rod_area_m2)
+            for c in self.machine.cylinders
+        ))
 
 
 class _Channel(NamedTuple):
@@ -314,8 +320,9 @@ def convert(config: SensingConfig, state: SensingState, measurement: Measurement
     Never raises; see the module docstring for the checks and their reasons.
     """
     m = config.machine
-    cyl = m.cylinders
+    cyl = config._cyl
     lk = m.linkage
+    q_ref = m.q_ref
     reasons: list[str] = []
     stamp = _num(getattr(measurement, "stamp_s", math.nan))
     # stale: the stamp does not advance (or goes back, or is not a number)
@@ -350,8 +357,7 @@ def convert(config: SensingConfig, state: SensingState, measurement: Measurement
         if len_valid[i] is not True or not x - x == 0.0:  # missing, NaN or ±inf
             reasons.append(f"{name}: missing ({raw!r})")
             continue
-        c = cyl[i]
-        lo, hi = c.length_min_m - config.length_margin_m, c.length_max_m + config.length_margin_m
+        lo, hi = cyl[i][0], cyl[i][1]
         if x < lo:
             reasons.append(f"{name}: out_of_range ({x:.4f} m < {lo:.4f} m)")
             continue
@@ -372,7 +378,7 @@ def convert(config: SensingConfig, state: SensingState, measurement: Measurement
             if verdict == "spike":
                 reasons.append(f"{name}: spike (returned to {x:.4f} m after a jump)")
         # Hemami eq. (11)–(25): stroke → joint angle, branch nearest the reference pose
-        qi = joint_angle_linkage(lk, i, x, m.q_ref[i])
+        qi = joint_angle_linkage(lk, i, x, q_ref[i])
         if qi != qi:
             reasons.append(f"{name}: not_assemblable ({x:.4f} m)")
             continue
@@ -401,9 +407,9 @@ def convert(config: SensingConfig, state: SensingState, measurement: Measurement
 
     # f = n·(p_cap·A_cap − p_rod·A_rod)  (ARCHITECTURE.md; NaN propagates)
     f = (
-        p_cap[0] * cyl[0].cap_area_m2 - p_rod[0] * cyl[0].rod_area_m2,
-        p_cap[1] * cyl[1].cap_area_m2 - p_rod[1] * cyl[1].rod_area_m2,
-        p_cap[2] * cyl[2].cap_area_m2 - p_rod[2] * cyl[2].rod_area_m2,
+        p_cap[0] * cyl[0][2] - p_rod[0] * cyl[0][3],
+        p_cap[1] * cyl[1][2] - p_rod[1] * cyl[1][3],
+        p_cap[2] * cyl[2][2] - p_rod[2] * cyl[2][3],
     )
     cap_ok = (p_cap[0] == p_cap[0], p_cap[1] == p_cap[1], p_cap[2] == p_cap[2])
     rod_ok = (p_rod[0] == p_rod[0], p_rod[1] == p_rod[1], p_rod[2] == p_rod[2])
