@@ -8,7 +8,9 @@
 * sensing + estimator alone on a synthetic 1 kHz stream, both estimator back ends (filterpy's
   procedural predict/update and the plain-float Joseph update);
 * beside one filterpy `KalmanFilter.predict()+update()` (dim_x=6, dim_z=3) timed in the same
-  run. time.perf_counter_ns throughout. Targets for the full tick: ≤ 50 µs median, ≤ 150 µs p99.
+  run;
+* the median of each block of the full tick (``block_*_us``: sensing, trajectory sample and
+  advance, estimator, servo, residual, supervisor, and the rest of `step`). time.perf_counter_ns throughout. Targets for the full tick: ≤ 50 µs median, ≤ 150 µs p99.
 The last line is one JSON object of the figures.
 """
 
@@ -128,9 +130,57 @@ def time_full_tick(m: K.Machine, n_min: int = N_TICKS) -> tuple[float, float]:
     return float(np.median(arr)), float(np.percentile(arr, 99))
 
 
+def time_blocks(m: K.Machine, n_runs: int = 5) -> dict[str, float]:
+    """Median µs of each block of `step` on the recorded dig, timed by wrapping the functions
+    `controller.loop` calls (≈ 0.1 µs of wrapper each; the rest of the tick is its own code)."""
+    import controller.loop as loop
+    from controller.trajectory import sample
+    from sim.plant import SimMachine
+
+    cfg = loop.ControllerConfig.build(m, 0.01)
+    plant = SimMachine("loam", m, q0=sample(cfg.plan, 0.0).q_rad)
+    ctl = loop.Controller(cfg)
+    meas = []
+    for _ in range(round(9.0 / cfg.control_period_s)):
+        mm = plant.read()
+        meas.append(mm)
+        plant.write(ctl.step(mm))
+        plant.advance(10)
+    names = ("convert", "sample", "advance", "estimator_step", "servo_step", "residual_step", "supervise")
+    acc: dict[str, list[int]] = {n: [] for n in names}
+    clock = time.perf_counter_ns
+    saved = {n: getattr(loop, n) for n in names}
+
+    def wrap(name, f):
+        def timed(*a, **kw):
+            t0 = clock()
+            r = f(*a, **kw)
+            acc[name].append(clock() - t0)
+            return r
+        return timed
+
+    try:
+        for n in names:
+            setattr(loop, n, wrap(n, saved[n]))
+        total = []
+        for _ in range(n_runs):
+            state = loop.controller_init(cfg)
+            for mm in meas:
+                t0 = clock()
+                _, state, _ = loop.step(cfg, state, mm)
+                total.append(clock() - t0)
+    finally:
+        for n in names:
+            setattr(loop, n, saved[n])
+    out = {f"block_{n}_us": float(np.median(v)) / 1e3 for n, v in acc.items()}
+    out["block_rest_us"] = float(np.median(total)) / 1e3 - sum(out.values())
+    return out
+
+
 def main() -> None:
     m = K.default_machine()
     full_med, full_p99 = time_full_tick(m)
+    blocks = time_blocks(m)
     ms = stream(m, N_TICKS)
     # warm-up so that first-call costs do not land in the figures
     time_ticks(m, ms[:500], "filterpy")
@@ -145,6 +195,7 @@ def main() -> None:
     print(f"sensing + estimator (filterpy backend): median {fp_med:7.1f} µs, p99 {fp_p99:7.1f} µs")
     print(f"sensing + estimator (scalar backend):   median {sc_med:7.1f} µs, p99 {sc_p99:7.1f} µs")
     print(f"filterpy KalmanFilter predict+update (dim_x=6, dim_z=3): median {kf_us:.1f} µs")
+    print("blocks of the full tick (median µs): " + ", ".join(f"{k[6:-3]} {v:.1f}" for k, v in blocks.items()))
     print(f"final wrench filterpy {tuple(round(v, 3) for v in e_fp.wrench)} vs scalar {tuple(round(v, 3) for v in e_sc.wrench)}")
     print(json.dumps({
         "tick_median_us": round(full_med, 2),
@@ -155,6 +206,7 @@ def main() -> None:
         "sense_est_scalar_median_us": round(sc_med, 2),
         "sense_est_scalar_p99_us": round(sc_p99, 2),
         "convert_median_us": round(conv_med, 2),
+        **{k: round(v, 2) for k, v in blocks.items()},
     }))
 
 
