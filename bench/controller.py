@@ -103,9 +103,9 @@ def time_kf(n: int = 20_000) -> float:
     return float(np.median(ns)) / 1e3
 
 
-def time_full_tick(m: K.Machine, n_min: int = N_TICKS) -> tuple[float, float]:
-    """Median and p99 of `step` on the measurements of a recorded closed-loop dig."""
-    from controller.loop import Controller, ControllerConfig, controller_init, step
+def recorded_dig(m: K.Machine):
+    """``(config, measurements)``: 9 s of a closed-loop loam dig at 100 Hz, recorded once."""
+    from controller.loop import Controller, ControllerConfig
     from controller.trajectory import sample
     from sim.plant import SimMachine
 
@@ -118,6 +118,13 @@ def time_full_tick(m: K.Machine, n_min: int = N_TICKS) -> tuple[float, float]:
         meas.append(mm)
         plant.write(ctl.step(mm))
         plant.advance(10)
+    return cfg, meas
+
+
+def time_full_tick(cfg, meas, n_min: int = N_TICKS) -> tuple[float, float]:
+    """Median and p99 of `step` on the measurements of a recorded closed-loop dig."""
+    from controller.loop import controller_init, step
+
     clock = time.perf_counter_ns
     ns: list[int] = []
     while len(ns) < n_min:
@@ -130,22 +137,11 @@ def time_full_tick(m: K.Machine, n_min: int = N_TICKS) -> tuple[float, float]:
     return float(np.median(arr)), float(np.percentile(arr, 99))
 
 
-def time_blocks(m: K.Machine, n_runs: int = 5) -> dict[str, float]:
+def time_blocks(cfg, meas, n_runs: int = 5) -> dict[str, float]:
     """Median µs of each block of `step` on the recorded dig, timed by wrapping the functions
     `controller.loop` calls (≈ 0.1 µs of wrapper each; the rest of the tick is its own code)."""
     import controller.loop as loop
-    from controller.trajectory import sample
-    from sim.plant import SimMachine
 
-    cfg = loop.ControllerConfig.build(m, 0.01)
-    plant = SimMachine("loam", m, q0=sample(cfg.plan, 0.0).q_rad)
-    ctl = loop.Controller(cfg)
-    meas = []
-    for _ in range(round(9.0 / cfg.control_period_s)):
-        mm = plant.read()
-        meas.append(mm)
-        plant.write(ctl.step(mm))
-        plant.advance(10)
     names = ("convert", "sample", "advance", "estimator_step", "servo_step", "residual_step", "supervise")
     acc: dict[str, list[int]] = {n: [] for n in names}
     clock = time.perf_counter_ns
@@ -179,8 +175,9 @@ def time_blocks(m: K.Machine, n_runs: int = 5) -> dict[str, float]:
 
 def main() -> None:
     m = K.default_machine()
-    full_med, full_p99 = time_full_tick(m)
-    blocks = time_blocks(m)
+    cfg, recorded = recorded_dig(m)
+    full_med, full_p99 = time_full_tick(cfg, recorded)
+    blocks = time_blocks(cfg, recorded)
     ms = stream(m, N_TICKS)
     # warm-up so that first-call costs do not land in the figures
     time_ticks(m, ms[:500], "filterpy")
