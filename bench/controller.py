@@ -139,37 +139,56 @@ def time_full_tick(cfg, meas, n_min: int = N_TICKS) -> tuple[float, float]:
 
 def time_blocks(cfg, meas, n_runs: int = 5) -> dict[str, float]:
     """Median µs of each block of `step` on the recorded dig, timed by wrapping the functions
-    `controller.loop` calls (≈ 0.1 µs of wrapper each; the rest of the tick is its own code)."""
+    `controller.loop` calls; ``block_rest_us`` is `step` itself (the pose record, mode logic,
+    records) with every block replaced by a replay of its recorded outputs."""
     import controller.loop as loop
 
     names = ("convert", "sample", "advance", "estimator_step", "servo_step", "residual_step", "supervise")
     acc: dict[str, list[int]] = {n: [] for n in names}
+    outputs: dict[str, list] = {n: [] for n in names}
     clock = time.perf_counter_ns
     saved = {n: getattr(loop, n) for n in names}
 
-    def wrap(name, f):
-        def timed(*a, **kw):
+    def timed(name, f):
+        def call(*a, **kw):
             t0 = clock()
             r = f(*a, **kw)
             acc[name].append(clock() - t0)
+            outputs[name].append(r)
             return r
-        return timed
+        return call
 
-    try:
-        for n in names:
-            setattr(loop, n, wrap(n, saved[n]))
-        total = []
-        for _ in range(n_runs):
+    def replayed(name):
+        it = iter(outputs[name])
+        return lambda *a, **kw: next(it)
+
+    def run(n: int) -> list[int]:
+        ns = []
+        for _ in range(n):
             state = loop.controller_init(cfg)
             for mm in meas:
                 t0 = clock()
                 _, state, _ = loop.step(cfg, state, mm)
-                total.append(clock() - t0)
+                ns.append(clock() - t0)
+        return ns
+
+    try:
+        for n in names:
+            setattr(loop, n, timed(n, saved[n]))
+        run(n_runs)
+        rest = []
+        for k in range(n_runs):
+            for n in names:
+                # the outputs of run k, in call order
+                per_run = len(outputs[n]) // n_runs
+                outputs[n + "@"] = outputs[n][k * per_run:(k + 1) * per_run]
+                setattr(loop, n, replayed(n + "@"))
+            rest += run(1)
     finally:
         for n in names:
             setattr(loop, n, saved[n])
     out = {f"block_{n}_us": float(np.median(v)) / 1e3 for n, v in acc.items()}
-    out["block_rest_us"] = float(np.median(total)) / 1e3 - sum(out.values())
+    out["block_rest_us"] = float(np.median(rest)) / 1e3
     return out
 
 
