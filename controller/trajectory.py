@@ -505,8 +505,12 @@ def advance(plan: DigPlan, s: float, dt_s: float, depth_offset_m: float = 0.0, s
     i0, _ = _phase_at(plan, s)
     k0 = stretch(i0)
     if ell < ell_ramp:
-        t = min(_ramp_time(v, ta, ell) + dt_s * speed_scale * k0, ta)
-        return min(_ramp_dist(v, ta, t) / total, 1.0)
+        t = _ramp_time(v, ta, ell) + dt_s * speed_scale * k0
+        if t <= ta:
+            return min(_ramp_dist(v, ta, t) / total, 1.0)
+        # the step leaves the ramp: the rest of it at the full speed (clipping t to the ramp's
+        # end would return ℓ_ramp, which can round to just below itself and hold s there)
+        return min((ell_ramp + v * (t - ta)) / total, 1.0)
     if total - ell < ell_ramp:
         t = _ramp_time(v, ta, total - ell) - dt_s * speed_scale * k0
         return 1.0 if t <= 0.0 else min(max(1.0 - _ramp_dist(v, ta, t) / total, s), 1.0)

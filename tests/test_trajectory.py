@@ -163,3 +163,15 @@ def test_ramp_time_inverts_the_ramp_distance():
         t = _ramp_time(v, ta, ell)
         assert 0.0 <= t <= ta
         assert_close(_ramp_dist(v, ta, t), ell, atol=1e-12 * ell_ramp, what=f"ℓ(t(ℓ)) at ℓ = {ell}")
+
+
+def test_advance_leaves_the_start_ramp(plan):
+    """Regression: a step that crossed the end of the start ramp was clipped to the ramp's end,
+    ℓ_ramp / ℓ_total, which can round to just below ℓ_ramp again — s then never advanced (the
+    mini's dig stood still after its first 0.4 s). Every step from inside the ramp gains."""
+    ell_ramp = 0.5 * plan.speed_mps * plan.accel_time_s
+    for ell in (ell_ramp * (1 - 1e-15), ell_ramp * (1 - 1e-9), ell_ramp - 1e-4, 0.5 * ell_ramp):
+        s = ell / plan.length_m
+        s2 = advance(plan, s, 0.01)
+        assert s2 > s, (ell, s, s2)
+    assert duration_s(plan) < 60.0
