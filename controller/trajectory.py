@@ -38,7 +38,7 @@ import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
-from kinematics.geometry import fk_jac, ik_linkage, lengths_and_arms_linkage
+from kinematics.geometry import fk_jac, ik_linkage, joint_angle_linkage, lengths_and_arms_linkage, ram_length_linkage
 from kinematics.machine import Linkage, Machine
 
 PHASES = ("approach", "penetrate", "drag", "curl", "lift")
@@ -238,7 +238,9 @@ class DigPlan:
         0.03·R, speed 0.08·R per second (20-t, R ≈ 10 m: 0.3 m deep, 2 m drag, 0.8 m/s — inside
         the reference ranges 0.2–0.5 m and 0.5–1.5 m/s). The drag bucket angle, unless given, is
         the one (on a 5° grid) that keeps the drag farthest from the joint limits; the curl,
-        unless given, turns the bucket to 0.1 rad short of its stroke end, at most 100°. The
+        unless given, is the largest on a 5° grid, at most 100°, that ends with the bucket ram
+        twice the supervisor's stroke margin short of its end through the curl and the lift
+        (`_curl_end_rad`), or failing that the largest that stays in the stroke. The
         start pose defaults to 0.05·R straight above the pre-entry point, bucket at the drag
         angle (a runner brings the machine there first). ``others`` passes further
         `DigPlan` fields (e.g. ``penetrate_angle_rad``, ``accel_time_s``).
@@ -291,22 +293,56 @@ class DigPlan:
         )
         if curl_rad is not None:
             return cls(curl_rad=curl_rad, **common)
-        # the largest curl (100° down in 5° steps) whose curl and lift stay in range
+        # the largest curl (100° down in 5° steps) whose curl and lift stay in range and keep
+        # the bucket ram 2 × STROKE_MARGIN_FRAC of its stroke short of its end: the supervisor's
+        # stroke margin stays free, with as much again for the ram's following error (the lift
+        # holds φ while the arm rises, so q3 keeps falling after the curl)
         q = ik_linkage(lk, x2 - dl, g - d - off, drag_phi_rad, m.q_ref)
         top = min(math.radians(100.0), q[2] - m.q_min[2]) if q[2] == q[2] else math.radians(100.0)
         top = max(top, math.radians(5.0))  # if even that fails, the error names the real culprit
         error: ValueError | None = None
+        q3_end = _curl_end_rad(m)
+        fallback: DigPlan | None = None
         for k in range(20):
             cr = top - math.radians(5.0) * k
             if cr <= 0.0:
                 break
             try:
-                return cls(curl_rad=cr, **common)
+                plan = cls(curl_rad=cr, **common)
             except ValueError as e:
                 if not str(e).startswith(("curl_rad", "lift_height_m")):
                     raise
                 error = e
+                continue
+            if _lowest_bucket_angle(plan) >= q3_end:
+                return plan
+            fallback = fallback or plan
+        if fallback is not None:  # no curl keeps the clearance: the largest that fits the stroke
+            return fallback
         raise error if error is not None else ValueError("curl_rad: no curl angle fits the bucket stroke")
+
+
+def _curl_end_rad(m: Machine) -> float:
+    """Bucket angle q3 at which the bucket ram is 2 × `safety.STROKE_MARGIN_FRAC` of its stroke
+    short of the stroke end that curling (q3 decreasing) runs into."""
+    from .safety import STROKE_MARGIN_FRAC
+
+    lk, c = m.linkage, m.cylinders[2]
+    l_end = ram_length_linkage(lk, 2, m.q_min[2])
+    clear = 2.0 * STROKE_MARGIN_FRAC * c.stroke_m
+    inward = clear if abs(l_end - c.length_min_m) <= abs(l_end - c.length_max_m) else -clear
+    q3 = joint_angle_linkage(lk, 2, l_end + inward, m.q_ref[2])
+    return q3 if q3 == q3 else m.q_min[2]
+
+
+def _lowest_bucket_angle(p: DigPlan) -> float:
+    """The smallest q3 over the curl and lift phases at the depth offsets 0 and ±max."""
+    lo = math.inf
+    s0 = p.s_ends[2]
+    for off in (0.0, p.depth_offset_max_m, -p.depth_offset_max_m):
+        for k in range(101):
+            lo = min(lo, _raw_sample(p, s0 + (1.0 - s0) * k / 100, off, 1.0).q_rad[2])
+    return lo
 
 
 # ---------------------------------------------------------------------------------------------

@@ -154,7 +154,7 @@ def test_clean_digs_keep_the_residual_under_its_threshold(scenario, machine, see
 def test_loam_dig_stays_inside_strokes_and_fence():
     """A closed-loop dig in loam (seed 1): it runs to the end, fills the bucket, and no ram
     reaches its stroke end and the tool point never passes the virtual floor. Measured: fill
-    93 %, tool-point tracking RMS 95 mm, max 344 mm (over penetrate, drag, curl)."""
+    93 %, tool-point tracking RMS 98 mm, max 344 mm (over penetrate, drag, curl)."""
     m = K.default_machine()
     floor = ControllerConfig.build(m, 0.01).safety.floor_y_m
     margin = {"stroke": math.inf, "floor": math.inf}
@@ -174,13 +174,14 @@ def test_loam_dig_stays_inside_strokes_and_fence():
 
 def test_mini_loam_dig_is_not_held_back_by_joint_speed_limits():
     """The 1.5-t mini with limits derived from its own hydraulics: its loam dig finishes, no tick
-    scales the valves for joint speed, and only the bucket's stroke-end margin acts, at the end
-    of the curl (measured: 44 ticks; with the 20-t limits it was 778 ticks, 684 of them joint
-    speed, and the tool-point tracking RMS 136 mm instead of 19 mm)."""
+    scales the valves for joint speed, and the supervisor hardly acts (measured: 0 ticks; with the
+    20-t limits it was 778 ticks, 684 of them joint speed, and the tool-point tracking RMS 136 mm
+    instead of 23 mm; 44 ticks of bucket stroke margin in the lift before the plan's curl left
+    room for the margin)."""
     s = run_dig("loam", machine=K.shipped_machine("mini"))
     assert s.finished and not s.stopped
     assert not any("joint speed" in r for r in s.intervention_reasons), s.intervention_reasons
-    assert s.safety_interventions <= 60
+    assert s.safety_interventions <= 5
     assert s.tracking_rms_m < 0.05
 
 

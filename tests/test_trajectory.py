@@ -175,3 +175,19 @@ def test_advance_leaves_the_start_ramp(plan):
         s2 = advance(plan, s, 0.01)
         assert s2 > s, (ell, s, s2)
     assert duration_s(plan) < 60.0
+
+
+def test_default_curl_keeps_the_bucket_ram_off_its_stroke_margin(plan):
+    """The default curl leaves the bucket ram twice the supervisor's stroke margin short of its
+    end through the curl and the lift (the lift holds φ while the arm rises, so q3 keeps falling
+    after the curl), at every depth offset."""
+    from controller.safety import STROKE_MARGIN_FRAC
+    from controller.trajectory import PHASES
+
+    m = next(K.shipped_machine(n) for n in MACHINES if K.shipped_machine(n).linkage == plan.linkage)
+    c = m.cylinders[2]
+    for off in (0.0, plan.depth_offset_max_m, -plan.depth_offset_max_m):
+        for k in range(201):
+            s = plan.s_ends[PHASES.index("drag")] + (1.0 - plan.s_ends[PHASES.index("drag")]) * k / 200
+            length = sample(plan, s, off).ram_length_m[2]
+            assert min(length - c.length_min_m, c.length_max_m - length) >= 2.0 * STROKE_MARGIN_FRAC * c.stroke_m - 1e-9
