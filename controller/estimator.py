@@ -15,8 +15,8 @@ force, and the quasi-static estimate carries all of it as error. q̇ and q̈ com
 per-joint steady-state Kalman observers on the stroke-derived angles (`controller.motion`),
 M and C from the machine's inertia model (`kinematics.dynamics`), the bucket's payload the
 filter's own estimate (``dynamics=False`` gives the quasi-static filter). On closed-loop digs
-of the default machine (`bench/estimator.py`) the inertia term takes the RMS error from 5.9 %
-to 4.4 % of the rated bucket force in loam; what is left is mostly the accelerations the
+of the default machine (`bench/estimator.py`) the inertia term takes the RMS error from 6.0 %
+to 4.5 % of the rated bucket force in loam; what is left is mostly the accelerations the
 observers cannot follow (from 0.2 mm stroke readings), and the truth's own content above 8 Hz
 is already ≈ 1 % of rating.
 
