@@ -187,8 +187,8 @@ def test_mini_loam_dig_is_not_held_back_by_joint_speed_limits():
 
 def test_loam_dig_at_1_khz():
     """The same dig with the controller at 1 kHz (servo designed, estimator and observers run
-    at 1 ms): it finishes without a stop. Measured: fill 92 %, tracking 86 mm RMS, estimator
-    error 4.6 % of rating (4.4 % at 100 Hz)."""
+    at 1 ms): it finishes without a stop. Measured: fill 92 %, tracking 88 mm RMS, estimator
+    error 4.7 % of rating (5.2 % at 100 Hz, same seed)."""
     sc = dataclasses.replace(load_scenario("loam"), control_period_s=0.001)
     s = run_dig(sc)
     assert s.finished and not s.stopped, s.stop_reasons
