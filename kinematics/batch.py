@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from .machine import Linkage, Machine
+from .machine import Machine
 from .statics import G_ACC
 
 _TWO_PI = 2.0 * math.pi
