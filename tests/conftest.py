@@ -1,4 +1,15 @@
-"""Shared fixtures and the one tolerance helper of the test suite."""
+"""Shared fixtures, the hypothesis profiles and the one tolerance helper of the test suite.
+
+Test modules import the helpers as ``from conftest import …`` (pytest puts ``tests/`` on the
+path in its default import mode), so plain ``pytest`` and ``python -m pytest`` both collect.
+
+Hypothesis profiles (``pytest --hypothesis-profile=NAME``):
+
+* ``seeded`` (the default): derandomized, so every run draws the same examples and a failure
+  reproduces exactly; no deadline (the first call of a numeric routine pays for imports).
+* ``random``: fresh examples every run and ten times as many of them (`examples` scales the
+  per-test counts), for a longer search by hand.
+"""
 
 from __future__ import annotations
 
@@ -6,9 +17,24 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 
 import kinematics as K
+
+_BASE_EXAMPLES = 100
+settings.register_profile("seeded", derandomize=True, deadline=None, max_examples=_BASE_EXAMPLES, print_blob=True)
+settings.register_profile(
+    "random", derandomize=False, deadline=None, max_examples=10 * _BASE_EXAMPLES,
+    suppress_health_check=[HealthCheck.too_slow],
+)
+settings.load_profile("seeded")  # `--hypothesis-profile` (hypothesis' pytest plugin) loads another after this
+
+
+def examples(n: int) -> int:
+    """A test's example count ``n`` scaled by the active profile (1× seeded, 10× random)."""
+    return max(1, n * settings.default.max_examples // _BASE_EXAMPLES)
+
 
 MACHINES = tuple(n for n in ("default", "mini") if n in K.shipped_machine_names())
 
@@ -44,4 +70,4 @@ def seeded_poses(m: K.Machine, n: int, seed: int = 0) -> np.ndarray:
     return rng.uniform(m.q_min, m.q_max, size=(n, 3))
 
 
-__all__ = ["MACHINES", "assert_close", "joint_fractions", "math", "pose_at", "seeded_poses"]
+__all__ = ["MACHINES", "assert_close", "examples", "joint_fractions", "math", "pose_at", "seeded_poses"]

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import MACHINES, assert_close, joint_fractions, pose_at, seeded_poses
+from conftest import MACHINES, assert_close, examples, joint_fractions, pose_at, seeded_poses
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -42,7 +42,7 @@ def _body_state(m: K.Machine, q):
 
 
 @pytest.mark.parametrize("name", MACHINES)
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(frac=joint_fractions(), payload=st.floats(0.0, 3000.0))
 def test_fused_geometry_matches_kinematics(name, frac, payload):
     m = K.shipped_machine(name)
@@ -61,7 +61,7 @@ def test_fused_geometry_matches_kinematics(name, frac, payload):
 
 
 @pytest.mark.parametrize("name", MACHINES)
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=examples(100), deadline=None)
 @given(frac=joint_fractions(), payload=st.floats(0.0, 5000.0))
 def test_mass_matrix_symmetric_positive_definite(name, frac, payload):
     m = K.shipped_machine(name)

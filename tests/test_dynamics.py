@@ -10,12 +10,12 @@ from hypothesis import strategies as st
 import kinematics as K
 from kinematics.dynamics import Inertia, bias_torques, inertial_torques, mass_matrix
 
-from conftest import MACHINES, assert_close, joint_fractions, pose_at
+from conftest import MACHINES, assert_close, examples, joint_fractions, pose_at
 
 _RATE = st.floats(-1.5, 1.5, allow_nan=False)
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=examples(100), deadline=None)
 @given(name=st.sampled_from(MACHINES), frac=joint_fractions(), qd=st.tuples(_RATE, _RATE, _RATE),
        qdd=st.tuples(_RATE, _RATE, _RATE), payload=st.floats(0.0, 3000.0))
 def test_inertial_torques_equal_mass_matrix_times_qdd_plus_bias(name, frac, qd, qdd, payload):

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from conftest import MACHINES, assert_close
+from conftest import MACHINES, assert_close, examples
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -178,7 +178,7 @@ def test_port_relief_limits_a_closed_valve(machine):
     assert out[-1][0][2] > 0.0, "dragged out"
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(frac=st.floats(0.0, 1.0), i=st.integers(0, 2))
 def test_pressures_reproduce_the_force(frac, i):
     m = K.shipped_machine(MACHINES[0])

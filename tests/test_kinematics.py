@@ -11,12 +11,12 @@ from hypothesis import given, settings
 
 import kinematics as K
 from kinematics import batch
-from tests.conftest import assert_close, joint_fractions, pose_at, seeded_poses
+from conftest import assert_close, examples, joint_fractions, pose_at, seeded_poses
 
 FD_STEP = 1e-6
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(frac=joint_fractions())
 def test_fk_ik_identity(machine, frac):
     q = pose_at(machine, frac)
@@ -24,7 +24,7 @@ def test_fk_ik_identity(machine, frac):
     assert_close(K.inverse(machine, x, y, phi), q, atol=1e-9, what="IK(FK(q))")
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(frac=joint_fractions())
 def test_ram_length_angle_round_trip(machine, frac):
     q = pose_at(machine, frac)
@@ -50,7 +50,7 @@ def test_reference_pose_reproduces_the_pins(machine):
     assert_close(K.forward(machine, machine.q_ref)[:2], machine.pins.tool_point, atol=1e-9)
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=examples(100), deadline=None)
 @given(frac=joint_fractions())
 def test_jacobian_matches_finite_differences(machine, frac):
     q = np.array(pose_at(machine, frac))
@@ -63,7 +63,7 @@ def test_jacobian_matches_finite_differences(machine, frac):
     assert_close(J, fd, atol=1e-6, what="J")
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=examples(100), deadline=None)
 @given(frac=joint_fractions())
 def test_moment_arms_match_finite_differences(machine, frac):
     # keep the central difference inside the stroke

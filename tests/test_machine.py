@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 import kinematics as K
-from tests.conftest import MACHINES
+from conftest import MACHINES
 
 
 def _data(name: str = "default") -> dict:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import kinematics as K
-from tests.conftest import assert_close, seeded_poses
+from conftest import assert_close, seeded_poses
 
 # Caterpillar 320 (reach boom 5.7 m, R2.9 stick, 1.19 m³ HD bucket), published technical
 # specifications, as quoted in shared/reference/soil-and-hydraulics.md.

@@ -10,7 +10,7 @@ import pytest
 
 import kinematics as K
 from controller.residuals import ResidualConfig, residual_init, residual_step
-from tests.conftest import assert_close
+from conftest import assert_close
 
 DT = 0.01
 

@@ -11,7 +11,7 @@ import kinematics as K
 from controller.safety import JOINT_SPEED_FRAC, STROKE_MARGIN_FRAC, SafetyConfig, SafetyState, reset, supervise
 from controller.servo import nominal_flows
 from kinematics.geometry import fk_jac, moment_arm_linkage
-from tests.conftest import MACHINES, assert_close
+from conftest import MACHINES, assert_close
 
 
 @pytest.fixture(scope="module")

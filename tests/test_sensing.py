@@ -13,6 +13,8 @@ import kinematics as K
 from controller.sensing import SensedSample, SensingConfig, convert, sensing_init
 from controller.types import Measurement, PressureCalibration
 
+from conftest import examples
+
 CAL = PressureCalibration(40e6)
 CALS = (CAL, CAL, CAL)
 T3 = (True, True, True)
@@ -145,7 +147,7 @@ def test_missing_flag():
 garbage = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.none(), st.text(max_size=3), st.integers(), st.booleans())
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300), deadline=None)
 @given(st.lists(garbage, min_size=7, max_size=7), st.lists(st.one_of(st.booleans(), garbage), min_size=3, max_size=3))
 def test_never_raises_on_garbage(vals, flags):
     m0 = stream(3)

@@ -22,7 +22,7 @@ from controller.servo import (
     plant_tf,
     servo_step,
 )
-from tests.conftest import assert_close
+from conftest import assert_close
 
 TS = 0.01  # 100 Hz control
 

@@ -19,7 +19,7 @@ from sim.soil import (
     fee_at_beta,
     soil_class,
 )
-from tests.conftest import assert_close
+from conftest import assert_close, examples
 
 DEG = math.pi / 180.0
 WIDTH_M = 1.2
@@ -181,7 +181,7 @@ def test_fee_bad_inputs_name_the_argument():
         fee_at_beta(loam, 1.2, 0.3, 45 * DEG, 95 * DEG)
 
 
-@settings(max_examples=60, deadline=None, derandomize=True)
+@settings(max_examples=examples(60), deadline=None)
 @given(depth_m=st.floats(0.02, 0.8), extra_m=st.floats(0.01, 0.3),
        rake_deg=st.floats(25.0, 90.0))
 def test_fee_grows_with_depth_and_soil_strength(depth_m, extra_m, rake_deg):
@@ -257,7 +257,7 @@ def test_stiff_clay_reaches_machine_scale_forces():
     assert f_04 > f_03
 
 
-@settings(max_examples=40, deadline=None, derandomize=True)
+@settings(max_examples=examples(40), deadline=None)
 @given(depth_m=st.floats(0.01, 0.6), extra_m=st.floats(0.005, 0.2))
 def test_wrench_grows_with_depth_and_strength(depth_m, extra_m):
     mags = {}
@@ -280,7 +280,7 @@ def test_wrench_exactly_zero_above_ground():
             0.0, 0.0, 0.0)
 
 
-@settings(max_examples=200, deadline=None, derandomize=True)
+@settings(max_examples=examples(200), deadline=None)
 @given(vdir=st.floats(-math.pi, math.pi), speed=st.floats(1e-4, 2.0),
        angle=st.floats(-math.pi, math.pi), depth=st.floats(1e-3, 0.6),
        fill=st.floats(0.0, 1.0), heap=st.floats(0.0, 0.5))

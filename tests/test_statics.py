@@ -11,13 +11,13 @@ from hypothesis import strategies as st
 
 import kinematics as K
 from kinematics import batch
-from tests.conftest import assert_close, joint_fractions, pose_at, seeded_poses
+from conftest import assert_close, examples, joint_fractions, pose_at, seeded_poses
 
 forces = st.tuples(*[st.floats(-5e5, 5e5, allow_nan=False)] * 3)
 payloads = st.floats(0.0, 3000.0, allow_nan=False)
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=examples(100), deadline=None)
 @given(frac=joint_fractions(), f=forces, payload=payloads, seed=st.integers(0, 2**31))
 def test_virtual_work(machine, frac, f, payload, seed):
     """Σ f_i dL_i + Fᵀ dx = dV for the wrench the ram forces imply (power balance)."""
@@ -34,7 +34,7 @@ def test_virtual_work(machine, frac, f, payload, seed):
     assert abs(work - dV) <= 1e-6 * scale, (work, dV)
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=examples(100), deadline=None)
 @given(frac=joint_fractions(), payload=payloads)
 def test_gravity_is_gradient_of_potential(machine, frac, payload):
     q = np.array(pose_at(machine, frac))
@@ -47,7 +47,7 @@ def test_gravity_is_gradient_of_potential(machine, frac, payload):
     assert_close(g, fd, rtol=1e-6, atol=1e-3, what="g(q)")
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=examples(100), deadline=None)
 @given(
     frac=joint_fractions(),
     w=st.tuples(st.floats(-2e5, 2e5), st.floats(-2e5, 2e5), st.floats(-5e4, 5e4)),

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from sim.soil import SOIL_CLASSES, SoilModel, SoilParams
 from sim.terrain import DEFAULT_CELL_M, BucketFill, Terrain
-from tests.conftest import assert_close
+from conftest import assert_close, examples
 
 WIDTH_M = 1.2
 
@@ -137,7 +137,7 @@ cuts = st.lists(
 )
 
 
-@settings(max_examples=100, deadline=None, derandomize=True)
+@settings(max_examples=examples(100), deadline=None)
 @given(cuts=cuts)
 def test_heights_never_rise_and_volume_is_conserved(cuts):
     t = Terrain.from_points([0.0, 2.0, 3.0, 5.0], [0.0, 0.2, -0.1, 0.1], cell_m=0.025)
@@ -192,7 +192,7 @@ def test_fill_rises_and_saturates_with_overflow_in_heap():
     assert fill.fill_frac == 0.0 and fill.payload_kg == 0.0 and fill.heap_m3 == 0.0
 
 
-@settings(max_examples=100, deadline=None, derandomize=True)
+@settings(max_examples=examples(100), deadline=None)
 @given(adds=st.lists(st.floats(0.0, 0.3), min_size=1, max_size=30))
 def test_fill_is_monotone_and_volume_is_accounted(adds):
     fill = BucketFill(1.19, 1.35, 2000.0)

@@ -12,7 +12,7 @@ import kinematics as K
 from controller.trajectory import PHASES, DigPlan, advance, duration_s, sample
 from kinematics.geometry import ram_length_linkage
 
-from tests.conftest import MACHINES, assert_close
+from conftest import MACHINES, assert_close
 
 
 @pytest.fixture(scope="module", params=MACHINES)
