@@ -16,13 +16,15 @@ Every signal goes through these checks, first failing one wins and is named in
   ``[length_min_m − margin, length_max_m + margin]``;
 * ``jump``      — the change since the last accepted value exceeds what the hydraulics can do:
   |Δp| > ṗ_max·Δt + p_noise (and |ΔL| > L̇_max·Δt + L_noise for strokes); the value is held
-  back (invalid this tick) until the next sample tells what it was. If the signal stays at the
-  new level (within the same bound of the rejected value) it was a genuine step and is
-  accepted; after ``spike_hold_s`` of continuous rejection the new level is accepted anyway;
-* ``spike``     — the signal came back to the level before the jump (within the noise
-  allowance): a one-off glitch,
-  confirmed one sample late. The returned value itself is valid (the reason is reported on
-  a valid signal; a supervisor treats it as a sensor fault);
+  back (invalid this tick) until the next sample tells what it was. A ``jump`` alone is not a
+  fault;
+* ``spike``     — the next sample is back within the rate bound of the level before the jump:
+  a one-off glitch, confirmed one sample late. The returned value itself is valid;
+* ``step``      — the next sample stays away from the level before the jump: a change no ram
+  can make (a ram moves ≈ 3–9 mm in 10 ms at full valve) and no hydraulics can make, so an
+  offset or a slipped sensor, not motion. The value is invalid; the channel follows the new
+  level from then on (the fault is reported once, and latches the supervisor's stop).
+  ``spike`` and ``step`` are sensor faults for the supervisor;
 * ``stuck``     — a pressure output bit-identical for more than ``stuck_time_s`` while its ram
   moved more than ``stuck_motion_m`` (a live transducer's noise and load change move it);
 * ``not_assemblable`` — a valid stroke for which the linkage cannot be assembled (joint angle
@@ -78,10 +80,6 @@ class SensingConfig:
         L̇_max, m/s; no excavator cylinder moves faster than ~0.5 m/s.
     length_noise_m : float
         Allowance added to the stroke rate limit, m.
-    spike_hold_s : float
-        A level rejected as a spike for this long is accepted as genuine, s.
-    gravity : bool
-        Unused here; kept with the machine so one config feeds statics consistently.
     """
 
     machine: Machine
@@ -94,7 +92,6 @@ class SensingConfig:
     length_margin_m: float = 0.02
     max_length_rate_m_per_s: float = 1.0
     length_noise_m: float = 0.005
-    spike_hold_s: float = 0.02
     # derived once for the tick: per cylinder (lowest, highest plausible length, A_cap, A_rod)
     _cyl: tuple[tuple[float, float, float, float], ...] = field(init=False, repr=False, compare=False, default=())
 
@@ -104,7 +101,6 @@ class SensingConfig:
             "max_pressure_rate_pa_per_s",
             "stuck_time_s",
             "max_length_rate_m_per_s",
-            "spike_hold_s",
         ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
@@ -131,7 +127,6 @@ class _Channel(NamedTuple):
     raw: float = math.nan  # last raw output (V or m), for the stuck check
     raw_since_s: float = math.nan  # stamp since which ``raw`` has been bit-identical
     length_at_raw_m: float = math.nan  # the ram length when ``raw`` was first seen
-    rejected: float = math.nan  # the value held back by a pending jump
 
 
 _FRESH = _Channel()
@@ -224,29 +219,26 @@ def _as3(seq: object) -> tuple:
 
 
 def _rate_check(
-    ch: _Channel, value: float, stamp: float, rate: float, noise: float, hold_s: float,
+    ch: _Channel, value: float, stamp: float, rate: float, noise: float,
     raw: float, raw_since_s: float, length_at_raw_m: float,
 ) -> tuple[str, _Channel, float]:
-    """Jump/spike check of one value; returns (verdict, channel, limit) with verdict "ok",
-    "jump" (held back) or "spike" (returned to the level before a jump: accepted). ``raw``,
-    ``raw_since_s``, ``length_at_raw_m`` are the stuck-check memory to keep in the channel."""
+    """Jump/spike/step check of one value; returns (verdict, channel, limit) with verdict "ok",
+    "jump" (held back until the next sample), "spike" (back within the bound of the level
+    before the jump: accepted) or "step" (still away from it: a fault; the channel follows the
+    new level). ``raw``, ``raw_since_s``, ``length_at_raw_m`` are the stuck-check memory to keep
+    in the channel."""
     last, last_t = ch.last, ch.last_stamp_s
     if last != last or not stamp > last_t:  # first value, or no time has passed
         return "ok", _Channel(value, stamp, math.nan, raw, raw_since_s, length_at_raw_m), math.nan
     pending = ch.reject_since_s == ch.reject_since_s
-    # |Δx| ≤ ẋ_max·Δt + noise
+    # |Δx| ≤ ẋ_max·Δt + noise, Δt since the last accepted value
     limit = rate * (stamp - last_t) + noise
+    accepted = _Channel(value, stamp, math.nan, raw, raw_since_s, length_at_raw_m)
     if abs(value - last) <= limit:
-        accepted = _Channel(value, stamp, math.nan, raw, raw_since_s, length_at_raw_m, math.nan)
-        # back where it was before the jump, within the noise: the jump was a glitch
-        return ("spike" if pending and abs(value - last) <= noise else "ok"), accepted, limit
+        return ("spike" if pending else "ok"), accepted, limit
     if pending:
-        # still away from the old level: a genuine step if it stays near the rejected value
-        step_limit = rate * (stamp - ch.reject_since_s) + noise
-        if abs(value - ch.rejected) <= step_limit or stamp - ch.reject_since_s >= hold_s:
-            return "ok", _Channel(value, stamp, math.nan, raw, raw_since_s, length_at_raw_m, math.nan), limit
-        return "jump", _Channel(last, last_t, ch.reject_since_s, raw, raw_since_s, length_at_raw_m, value), limit
-    return "jump", _Channel(last, last_t, stamp, raw, raw_since_s, length_at_raw_m, value), limit
+        return "step", accepted, limit
+    return "jump", _Channel(last, last_t, stamp, raw, raw_since_s, length_at_raw_m), limit
 
 
 def _pressure(
@@ -293,12 +285,14 @@ def _pressure(
         raw_since, length_at_raw = stamp, length_now
     last = ch.last
     verdict, ch, limit = _rate_check(
-        ch, p, stamp, cfg.max_pressure_rate_pa_per_s, cfg.pressure_noise_pa, cfg.spike_hold_s, v, raw_since, length_at_raw
+        ch, p, stamp, cfg.max_pressure_rate_pa_per_s, cfg.pressure_noise_pa, v, raw_since, length_at_raw
     )
     if verdict == "ok":
         return p, ch, None
     if verdict == "jump":
         return math.nan, ch, f"{name}: jump (|Δp| = {abs(p - last) / 1e6:.2f} MPa > {limit / 1e6:.2f} MPa)"
+    if verdict == "step":
+        return math.nan, ch, f"{name}: step (stays {abs(p - last) / 1e6:.2f} MPa from {last / 1e6:.2f} MPa > {limit / 1e6:.2f} MPa)"
     return p, ch, f"{name}: spike (returned to {p / 1e6:.2f} MPa after a jump)"
 
 
@@ -368,12 +362,15 @@ def convert(config: SensingConfig, state: SensingState, measurement: Measurement
             last = length_ch[i].last
             lc = length_ch[i]
             verdict, ch, limit = _rate_check(
-                lc, x, stamp, config.max_length_rate_m_per_s, config.length_noise_m, config.spike_hold_s,
+                lc, x, stamp, config.max_length_rate_m_per_s, config.length_noise_m,
                 lc.raw, lc.raw_since_s, lc.length_at_raw_m,
             )
             length_ch[i] = ch
             if verdict == "jump":
                 reasons.append(f"{name}: jump (|ΔL| = {abs(x - last) * 1e3:.1f} mm > {limit * 1e3:.1f} mm)")
+                continue
+            if verdict == "step":
+                reasons.append(f"{name}: step (stays {abs(x - last) * 1e3:.1f} mm from {last:.4f} m > {limit * 1e3:.1f} mm)")
                 continue
             if verdict == "spike":
                 reasons.append(f"{name}: spike (returned to {x:.4f} m after a jump)")

@@ -73,7 +73,7 @@ def test_wire_break_and_short():
     assert all(o.reasons == () for k, o in enumerate(out) if k not in (10, 12))
 
 
-def test_spike_held_back_then_confirmed_and_steps_are_accepted():
+def test_spike_held_back_then_confirmed():
     ms = stream(100)
     ms[50] = set_cap(ms[50], 1, ms[50].cap_v[1] + 1.0)  # +10 MPa in 1 ms ≫ 200 MPa/s
     out = run(ms)
@@ -83,13 +83,38 @@ def test_spike_held_back_then_confirmed_and_steps_are_accepted():
     assert len(out[51].reasons) == 1 and out[51].reasons[0].startswith("stick.cap: spike")
     assert out[51].cap_ok[1]
     assert all(o.reasons == () for k, o in enumerate(out) if k not in (50, 51))
-    # a genuine step: held back one sample, then accepted because it stays at the new level
+
+
+def test_a_pressure_step_no_hydraulics_can_make_is_a_fault():
+    """+10 MPa within 1 ms that stays: held back one sample, then reported as a ``step`` on an
+    invalid value (a regression test: it used to be accepted as a genuine change). The
+    channel follows the new level afterwards, so the fault is reported once."""
     ms = stream(100)
     ms = ms[:50] + [set_cap(m, 1, m.cap_v[1] + 1.0) for m in ms[50:]]
     out = run(ms)
     flagged = [k for k, o in enumerate(out) if o.reasons]
-    assert flagged == [50] and out[50].reasons[0].startswith("stick.cap: jump")
-    assert all(o.cap_ok[1] for o in out[51:])
+    assert flagged == [50, 51]
+    assert out[50].reasons[0].startswith("stick.cap: jump") and not out[50].cap_ok[1]
+    assert out[51].reasons == (out[51].reasons[0],) and out[51].reasons[0].startswith("stick.cap: step")
+    assert not out[51].cap_ok[1] and math.isnan(out[51].ram_force_n[1])
+    assert all(o.cap_ok[1] for o in out[52:])
+    # the same level reached at the hydraulics' own rate (10 MPa over 100 ms ≪ 200 MPa/s) is motion
+    ramp = stream(200)
+    ramp = ramp[:50] + [set_cap(m, 1, m.cap_v[1] + min(1.0, (k + 1) / 100)) for k, m in enumerate(ramp[50:])]
+    assert all(o.reasons == () for o in run(ramp))
+
+
+def test_a_stroke_step_faster_than_a_ram_can_move_is_a_fault():
+    """A +0.1 m offset on the bucket stroke from one sample on (a slipped or re-zeroed sensor:
+    no ram moves 0.1 m in 1 ms): ``jump`` then ``step``, both invalid; a regression test — it
+    used to be accepted after one sample, and the servo followed the false length."""
+    ms = stream(60)
+    ms = ms[:30] + [replace(m, length_m=m.length_m[:2] + (m.length_m[2] + 0.1,)) for m in ms[30:]]
+    out = run(ms)
+    assert out[30].reasons[0].startswith("bucket.length: jump") and not out[30].length_ok[2]
+    assert out[31].reasons[0].startswith("bucket.length: step") and not out[31].length_ok[2]
+    assert math.isnan(out[31].q_rad[2]) and math.isnan(out[31].length_m[2])
+    assert all(o.reasons == () for k, o in enumerate(out) if k not in (30, 31))
 
 
 def test_stale_after_n_periods():
