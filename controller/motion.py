@@ -12,7 +12,14 @@ Kalman filter on the constant-acceleration model driven by white jerk::
 
 The model is time-invariant, so the filter runs at its steady-state gain K (the discrete
 algebraic Riccati equation, `scipy.linalg.solve_discrete_are`, solved once at start-up); the
-tick is x ← A x + K (z − (A x)₀) on plain floats. A missing angle (NaN) predicts only.
+tick is x ← A x + K (z − (A x)₀) on plain floats. A missing angle (NaN) predicts only, for at
+most ``max_predict_s``; after that the joint restarts, at rest, on its next valid angle. The
+steady-state gain is right only for the steady prior covariance, while the prediction's grows
+without measurements (as q_j² t⁵ / 20 for the angle), so after a long gap the constant-
+acceleration prediction has run away and the old gain would turn the innovation into a large
+false rate and acceleration — the supervisor's joint-speed check and the inertia term would act
+on motion that never happened. Gaps that long only occur when the supervisor has stopped the
+machine (the watchdog), so "at rest" is the right prior.
 
 q_j trades lag against noise. The defaults (0.5, 2, 2) rad/s³/√Hz for boom, stick, bucket
 were chosen on closed-loop loam and clay digs of the default machine (`bench/estimator.py`)
@@ -52,17 +59,22 @@ class MotionConfig:
         with 0.1 mm steps: √(0.2² + 0.1²/12) mm).
     jerk_density : tuple of 3 float
         q_j per joint (boom, stick, bucket), the white-jerk intensity, rad/s³/√Hz.
+    max_predict_s : float
+        Longest prediction without a valid angle before a joint restarts, s (default 0.05 s:
+        the supervisor's watchdog time, `controller.safety.SafetyConfig.watchdog_s`).
     """
 
     machine: Machine
     sample_period_s: float = 0.01
     length_sigma_m: float = math.sqrt(0.2e-3**2 + 0.1e-3**2 / 12.0)
     jerk_density: Triple = (0.5, 2.0, 2.0)
-    # derived: steady-state gains (K_q, K_q̇, K_q̈) per joint
+    max_predict_s: float = 0.05
+    # derived: steady-state gains (K_q, K_q̇, K_q̈) per joint; the longest gap in ticks
     gains: tuple[Gain, Gain, Gain] = field(init=False, repr=False, compare=False)
+    max_predict_ticks: int = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        for name in ("sample_period_s", "length_sigma_m"):
+        for name in ("sample_period_s", "length_sigma_m", "max_predict_s"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise ValueError(f"{name}: must be a finite number > 0, got {v!r}")
@@ -82,38 +94,45 @@ class MotionConfig:
             K = (P @ H.T / (H @ P @ H.T + r * r)).ravel()
             gains.append((float(K[0]), float(K[1]), float(K[2])))
         object.__setattr__(self, "gains", tuple(gains))
+        object.__setattr__(self, "max_predict_ticks", max(1, round(self.max_predict_s / dt)))
 
 
 class MotionState(NamedTuple):
-    """Per joint (q, q̇, q̈) in rad, rad/s, rad/s²; NaN until the joint's first valid angle."""
+    """Per joint (q, q̇, q̈) in rad, rad/s, rad/s²; NaN until the joint's first valid angle (and
+    again after a gap longer than ``max_predict_s``, with q̇ = q̈ = 0); ``gap`` counts the ticks
+    each joint has predicted without a valid angle."""
 
     q: Triple = (math.nan, math.nan, math.nan)
     qd: Triple = (0.0, 0.0, 0.0)
     qdd: Triple = (0.0, 0.0, 0.0)
+    gap: tuple[int, int, int] = (0, 0, 0)
 
 
-def _joint(q: float, qd: float, qdd: float, z: float, gain: Gain, dt: float, h2: float) -> Triple:
-    """One joint: predict x⁻ = A x, then x = x⁻ + K (z − q⁻) if z is a number."""
+def _joint(q: float, qd: float, qdd: float, gap: int, z: float, gain: Gain, dt: float, h2: float, max_gap: int) -> tuple[float, float, float, int]:
+    """One joint: predict x⁻ = A x, then x = x⁻ + K (z − q⁻) if z is a number; (q, q̇, q̈, gap)."""
     finite = z - z == 0.0  # False for NaN and ±inf
-    if q != q:  # not started: take the first valid angle, at rest
-        return (z, 0.0, 0.0) if finite else (q, qd, qdd)
+    if q != q:  # not started (or restarted): take the first valid angle, at rest
+        return (z, 0.0, 0.0, 0) if finite else (q, 0.0, 0.0, 0)
     q = q + dt * qd + h2 * qdd
     qd = qd + dt * qdd
     if finite:
         y = z - q
-        return (q + gain[0] * y, qd + gain[1] * y, qdd + gain[2] * y)
-    return (q, qd, qdd)
+        return (q + gain[0] * y, qd + gain[1] * y, qdd + gain[2] * y, 0)
+    if gap >= max_gap:  # predicted too long for the steady-state gain: restart (module docstring)
+        return (math.nan, 0.0, 0.0, 0)
+    return (q, qd, qdd, gap + 1)
 
 
 def motion_step(config: MotionConfig, state: MotionState, q_meas: Triple) -> MotionState:
-    """One predict + steady-state update per joint. Never raises; NaN angles predict only."""
+    """One predict + steady-state update per joint. Never raises; NaN angles predict only (for at
+    most ``max_predict_s``, then the joint restarts)."""
     dt = config.sample_period_s
     h2 = 0.5 * dt * dt
-    q, qd, qdd, g = state.q, state.qd, state.qdd, config.gains
-    a = _joint(q[0], qd[0], qdd[0], q_meas[0], g[0], dt, h2)
-    b = _joint(q[1], qd[1], qdd[1], q_meas[1], g[1], dt, h2)
-    c = _joint(q[2], qd[2], qdd[2], q_meas[2], g[2], dt, h2)
-    return MotionState((a[0], b[0], c[0]), (a[1], b[1], c[1]), (a[2], b[2], c[2]))
+    q, qd, qdd, gap, g, n = state.q, state.qd, state.qdd, state.gap, config.gains, config.max_predict_ticks
+    a = _joint(q[0], qd[0], qdd[0], gap[0], q_meas[0], g[0], dt, h2, n)
+    b = _joint(q[1], qd[1], qdd[1], gap[1], q_meas[1], g[1], dt, h2, n)
+    c = _joint(q[2], qd[2], qdd[2], gap[2], q_meas[2], g[2], dt, h2, n)
+    return MotionState((a[0], b[0], c[0]), (a[1], b[1], c[1]), (a[2], b[2], c[2]), (a[3], b[3], c[3]))
 
 
 __all__ = ["MotionConfig", "MotionState", "motion_step"]
