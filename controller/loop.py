@@ -19,7 +19,11 @@ at rest their noise is 4–9 times lower than that of a raw difference of stroke
 
 Path progress waits for the machine: when the largest ram-length tracking error exceeds
 ``lag_slow_m`` the progress rate falls linearly, to zero at ``lag_stop_m`` (the setpoint never
-runs away from a bucket stalled in hard soil).
+runs away from a bucket stalled in hard soil), and it does not advance while a ram length is
+unknown. A tick whose command the supervisor turns into a safe stop (latched or not: a fault,
+the watchdog, invalid inputs) commits nothing of the plan: mode, progress, positioning time,
+setpoint and the servo loops' memory stay as they were, so a machine that stood still resumes
+where it stopped instead of chasing a setpoint that ran on without it.
 
 Modes: ``position`` brings the machine from wherever it stands to the start of the dig plan
 with a smooth ramp in ram-length space (limited ram speed); ``dig`` advances the path
@@ -117,14 +121,22 @@ class ControllerConfig:
             plan = DigPlan.for_machine(m, **plan_fields)
         if floor_y_m is None:
             floor_y_m = m.ground_y_m - plan.depth_m - plan.depth_offset_max_m - 0.3
+        safety = SafetyConfig.for_machine(m, floor_y_m=floor_y_m)
+        # sensing holds a repeated sample as long as the watchdog allows it and no longer, so a
+        # frozen stream is stopped by the watchdog (with its reason), not by the NaNs of
+        # invalidated samples a tick earlier
+        stale_periods = max(0, round(safety.watchdog_s / control_period_s))
         return cls(
             machine=m,
             control_period_s=control_period_s,
             plan=plan,
-            sensing=SensingConfig(m, control_period_s=control_period_s, max_pressure_rate_pa_per_s=max_pressure_rate_pa_per_s),
+            sensing=SensingConfig(
+                m, control_period_s=control_period_s, max_pressure_rate_pa_per_s=max_pressure_rate_pa_per_s,
+                stale_periods=stale_periods,
+            ),
             estimator=EstimatorConfig(m, sample_period_s=control_period_s, backend=estimator_backend, dynamics=estimator_dynamics),
             servo=design_servo(cylinder_models(m), control_period_s),
-            safety=SafetyConfig.for_machine(m, floor_y_m=floor_y_m),
+            safety=safety,
         )
 
 
@@ -249,10 +261,13 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
     else:
         if mode == "dig":
             # the path waits for a machine that lags behind it (stalled in hard soil, flow
-            # limited): progress slows linearly between the two ram-error limits
+            # limited): progress slows linearly between the two ram-error limits; a machine
+            # whose ram lengths are unknown this tick counts as lagging
             lag = 0.0
             l0, l1, l2 = lengths
-            if sp is not None and l0 - l0 == 0.0 and l1 - l1 == 0.0 and l2 - l2 == 0.0:
+            if not (l0 - l0 == 0.0 and l1 - l1 == 0.0 and l2 - l2 == 0.0):
+                lag = math.inf
+            elif sp is not None:
                 r0, r1, r2 = sp.ram_length_m
                 lag = max(abs(r0 - l0), abs(r1 - l1), abs(r2 - l2))
             e0, e1 = config.lag_slow_m, config.lag_stop_m
@@ -260,7 +275,11 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
             s = advance(config.plan, s, dt, state.depth_offset_m, state.speed_scale * pace)
             if s >= 1.0:
                 mode = "done"
-        sp = sample(config.plan, s, state.depth_offset_m, state.speed_scale if mode == "dig" else 0.0, last=sp)
+        else:
+            pace = 0.0
+        # the feed-forward ram rates are those of the progress actually made: a path held back by
+        # the lag limit asks for no motion beyond what the feedback closes
+        sp = sample(config.plan, s, state.depth_offset_m, state.speed_scale * pace if mode == "dig" else 0.0, last=sp)
         l_ref = sp.ram_length_m
         ld_ref = sp.ram_rate_mps if mode == "dig" else (0.0, 0.0, 0.0)
         phase = sp.phase if mode == "dig" else "done"
@@ -287,6 +306,11 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
     valves, safety_state, reasons = supervise(
         config.safety, state.safety, u_servo, q, q_rates, lengths, tool, sensed.stamp_s, now, faults, geom
     )
+    if safety_state.stopped:
+        # a safe stop commits nothing of the plan (module docstring)
+        mode, s, pos_t, pos_from, sp = state.mode, state.s, state.position_t_s, state.position_from_m, state.setpoint
+        servo_state = state.servo
+        phase = "position" if mode == "position" else (sp.phase if mode == "dig" and sp is not None else mode)
     cmd = Command(state.tick, valves)
     new_state = ControllerState(
         tick=state.tick + 1,

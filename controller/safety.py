@@ -3,8 +3,11 @@
 `supervise` takes the servo's valve commands and returns what may go to the machine, with a
 reason string for every intervention. Rules, in order:
 
-1. safe stop (all valves 0): a NaN/inf input, a stale measurement (stamp unchanged for more
-   than ``watchdog_s``), or a fault in ``stop_faults`` (latched until `reset`);
+1. safe stop (all valves 0), in this order of precedence: a fault in ``stop_faults`` (latched
+   until `reset`); a stale measurement (stamp unchanged for more than ``watchdog_s``: the
+   watchdog); a NaN/inf input. The watchdog is checked before the inputs, so a frozen
+   measurement stream stops with the watchdog's reason even where the frozen samples have
+   already been invalidated upstream;
 2. stroke ends: a valve component driving a cylinder into its end margin is zeroed (motion out
    of the margin is allowed);
 3. joint speeds: all valves are scaled by one factor (the tool keeps its direction) so that the
@@ -160,17 +163,20 @@ class SafetyConfig:
 
 
 class SafetyState(NamedTuple):
-    """Latch, its reasons, and the watchdog's last stamp and when it last changed."""
+    """Latch, its reasons, the watchdog's last stamp and when it last changed, and whether the
+    last supervised command was a safe stop (``stopped``: latched or not; the dig's progress
+    waits while it is)."""
 
     latched: bool = False
     latch_reasons: tuple[str, ...] = ()
     last_stamp_s: float = math.nan
     fresh_at_s: float = math.nan
+    stopped: bool = False
 
 
 def reset(state: SafetyState) -> SafetyState:
     """Clear the latch (operator acknowledgement); the watchdog memory is kept."""
-    return SafetyState(False, (), state.last_stamp_s, state.fresh_at_s)
+    return SafetyState(False, (), state.last_stamp_s, state.fresh_at_s, False)
 
 
 _STOP: Triple = (0.0, 0.0, 0.0)
@@ -213,7 +219,7 @@ def supervise(
     try:
         return _supervise(config, state, command_valves, q, q_rates, ram_lengths, tool_xy, stamp_s, now_s, faults, geom)
     except Exception as exc:  # noqa: BLE001 — the supervisor must not raise inside the tick
-        return _STOP, SafetyState(True, (f"supervisor error: {exc!r}",), state.last_stamp_s, state.fresh_at_s), (
+        return _STOP, SafetyState(True, (f"supervisor error: {exc!r}",), state.last_stamp_s, state.fresh_at_s, True), (
             f"safe stop: supervisor error ({type(exc).__name__})",
         )
 
@@ -231,17 +237,18 @@ def _supervise(config, state, command_valves, q, q_rates, ram_lengths, tool_xy, 
         if new:
             latched = True
             latch_reasons = latch_reasons + new
-    st = SafetyState(latched, latch_reasons, last, fresh)
+    stop = SafetyState(latched, latch_reasons, last, fresh, True)
     if latched:
-        return _STOP, st, (f"safe stop (latched): fault {', '.join(latch_reasons)}",)
-    # --- invalid inputs
-    u = tuple(command_valves)
-    if len(u) != 3 or not _finite(*u, *q, *q_rates, *ram_lengths, *tool_xy, stamp_s, now_s):
-        return _STOP, st, ("safe stop: NaN or infinite input",)
+        return _STOP, stop, (f"safe stop (latched): fault {', '.join(latch_reasons)}",)
     # --- watchdog
     if fresh != fresh or now_s - fresh > config.watchdog_s:
         age = math.inf if fresh != fresh else now_s - fresh
-        return _STOP, st, (f"safe stop: watchdog (no fresh measurement for {age * 1e3:.1f} ms > {config.watchdog_s * 1e3:.1f} ms)",)
+        return _STOP, stop, (f"safe stop: watchdog (no fresh measurement for {age * 1e3:.1f} ms > {config.watchdog_s * 1e3:.1f} ms)",)
+    # --- invalid inputs
+    u = tuple(command_valves)
+    if len(u) != 3 or not _finite(*u, *q, *q_rates, *ram_lengths, *tool_xy, stamp_s, now_s):
+        return _STOP, stop, ("safe stop: NaN or infinite input",)
+    st = SafetyState(latched, latch_reasons, last, fresh, False)
     u0, u1, u2 = u
     v = [min(max(u0, -1.0), 1.0), min(max(u1, -1.0), 1.0), min(max(u2, -1.0), 1.0)]
     if v[0] != u0 or v[1] != u1 or v[2] != u2:
