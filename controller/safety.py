@@ -15,9 +15,13 @@ reason string for every intervention. Rules, in order:
    the commanded direction) and the measured ones (where the command drives the same way) stay
    under the limits;
 4. e-fence: where the tool point is at or beyond the floor (y ≤ floor) or a wall (x ≤ wall_min
-   or x ≥ wall_max), or will be within ``lookahead_s`` at the predicted velocity J·q̇, each
-   valve whose own contribution drives the tool further through is zeroed; motion back out is
-   allowed.
+   or x ≥ wall_max), or will be within ``lookahead_s`` at the commanded velocity J·q̇_pred or at
+   the measured one J·q̇ (whichever gets there first), each valve whose own contribution drives
+   the tool further through is zeroed; motion back out is allowed. The measured velocity counts
+   because a closed valve does not stop the ram at once: the flow already on its way passes for
+   the valve's transport delay T_d and then decays with its lag τ, so the tool travels
+   ∫ v(t) dt = v·(T_d + τ) after the cut — 0.2 m at the drag's 1.1 m/s. `SafetyConfig.for_machine`
+   sets ``lookahead_s`` to that T_d + τ.
 
 Plain floats; never raises.
 """
@@ -121,7 +125,10 @@ class SafetyConfig:
           servo's nominal flows Q (`controller.servo.nominal_flows`);
         * ``joint_speed_max_radps``: ``joint_speed_frac`` × the largest joint speed the
           machine's hydraulics can produce, max over the joint range of v / |dL_i/dq_i| (the
-          faster direction, at the shortest moment arm).
+          faster direction, at the shortest moment arm);
+        * ``lookahead_s``: the valves' stopping time T_d + τ (transport delay plus lag of the
+          servo's valve models, the slowest cylinder): the distance a tool still travels after its
+          valves close is its speed times that.
 
         The fractions are chosen so that the 20-t default keeps the limits it was tuned with
         (stroke margins 17–23 mm against 20, joint speeds 0.43 / 0.89 / 1.56 rad/s against
@@ -154,6 +161,7 @@ class SafetyConfig:
         kw.setdefault("valve_speed_mps", v_ext)
         kw.setdefault("valve_speed_retract_mps", v_ret)
         kw.setdefault("joint_speed_max_radps", tuple(joint_speed_frac * x for x in qd_max))
+        kw.setdefault("lookahead_s", max(c.delay_s + c.lag_s for c in models))
         return cls(
             m.linkage,
             tuple(c.length_min_m for c in m.cylinders),  # type: ignore[arg-type]
@@ -296,11 +304,15 @@ def _supervise(config, state, command_valves, q, q_rates, ram_lengths, tool_xy, 
     la = config.lookahead_s
     xd = [j[3] * qd_pred[0], j[4] * qd_pred[1], j[5] * qd_pred[2]]
     yd = [j[6] * qd_pred[0], j[7] * qd_pred[1], j[8] * qd_pred[2]]
+    xd_sum, yd_sum = xd[0] + xd[1] + xd[2], yd[0] + yd[1] + yd[2]
+    # the measured tool velocity J·q̇: where the tool goes anyway while the valves close
+    xm = j[3] * q_rates[0] + j[4] * q_rates[1] + j[5] * q_rates[2]
+    ym = j[6] * q_rates[0] + j[7] * q_rates[1] + j[8] * q_rates[2]
     # (which, crossed within the look-ahead, velocity components, outward sign)
     fences = (
-        (0, y + la * (yd[0] + yd[1] + yd[2]) <= config.floor_y_m, yd, -1.0),
-        (1, x + la * (xd[0] + xd[1] + xd[2]) <= config.wall_x_min_m, xd, -1.0),
-        (2, x + la * (xd[0] + xd[1] + xd[2]) >= config.wall_x_max_m, xd, 1.0),
+        (0, y + la * min(yd_sum, ym) <= config.floor_y_m, yd, -1.0),
+        (1, x + la * min(xd_sum, xm) <= config.wall_x_min_m, xd, -1.0),
+        (2, x + la * max(xd_sum, xm) >= config.wall_x_max_m, xd, 1.0),
     )
     for which, hit, comp, sign in fences:
         if not hit:
