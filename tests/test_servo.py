@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from collections import deque
@@ -10,6 +11,7 @@ import numpy as np
 import pytest
 
 import kinematics as K
+from controller.loop import ControllerConfig
 from controller.servo import (
     CylinderModel,
     ServoState,
@@ -25,6 +27,15 @@ from controller.servo import (
 from conftest import assert_close
 
 TS = 0.01  # 100 Hz control
+V_RAMP = 0.2  # m/s, a drag-like ram rate (the default plan's stick runs at up to 0.33 m/s)
+# Step overshoot allowed. The ramp's late error is the same figure times v·(τ + T_d) (see
+# `test_ramp_tracking_steady_error`), so both tests hold the loop to this one number.
+OVERSHOOT_MAX = 0.10
+
+# The design these figures follow from (stick loop at 100 Hz): M_s ≤ 1.6 allows at most
+# ω_c = 3.0 rad/s (without it the scan takes 4.6 rad/s at M_s = 1.88); the PI zero sits at
+# 1/T_i = ω_c/8 = 0.38 rad/s and leaves the slowest closed-loop pair at ≈ 0.66 rad/s, which
+# sets every settling time below.
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +63,9 @@ def test_design_meets_margins_discrete_and_continuous(gains, models):
         # sensitivity peak bound of the design (the soil's disturbances are amplified by M_s)
         assert 1.0 / sm <= 1.6 and lg.sensitivity_peak <= 1.6
         assert_close(1.0 / sm, lg.sensitivity_peak, rtol=1e-6, what="M_s")
-        assert 2.0 <= wcp <= 10.0  # crossover, rad/s
+        # crossover, rad/s: ≥ 2.5 as at every control period (below); the rise-time bound
+        # (t_90 ≈ 1.57/ω_c) needs ≥ 2.85
+        assert 2.5 <= wcp <= 10.0
         assert_close(wcp, lg.crossover_radps, rtol=1e-6)
 
 
@@ -97,18 +110,52 @@ def _simulate(lg, mdl, l_ref, ld_ref, t_end, l0, dt=0.001):
     return np.array(ts), np.array(ls), np.array(refs)
 
 
-def test_ramp_tracking_steady_error(gains, models):
-    lg, mdl = gains.loops[1], models[1]  # stick
-    v = 0.2  # m/s, a drag-like ram rate, starting as a velocity step at t = 0
-    t, length, ref = _simulate(lg, mdl, lambda t: 3.0 + v * t, lambda t: v, 12.0, 3.0)
-    err = np.abs(ref - length)
-    # stated: ≤ 3.5 mm after 1 s, ≤ 1 mm after 7 s, steady error → 0 (≤ 0.1 mm at 12 s);
-    # measured 3.44 mm, 1 mm at 6.66 s, 0.055 mm (the M_s-bounded design's slow integrator,
-    # T_i = 8/ω_c = 2.6 s). Without feed-forward the lag + delay alone would cost
-    # v·(τ + T_d) = 40 mm.
-    assert err[t > 1.0].max() < 3.5e-3
+@pytest.fixture(scope="module")
+def ramp_run(gains, models):
+    """The stick following a ramp that starts as a velocity step at t = 0: (t, L_ref − L)."""
+    t, length, ref = _simulate(gains.loops[1], models[1], lambda t: 3.0 + V_RAMP * t, lambda t: V_RAMP, 12.0, 3.0)
+    return t, ref - length
+
+
+def test_ramp_tracking_steady_error(models, ramp_run):
+    mdl = models[1]  # stick
+    t, e = ramp_run
+    err = np.abs(e)
+    # With feed-forward the error is S(s)·(1 − sP(s))·v/s² → S(s)·v(τ + T_d)/s: the loop's
+    # answer to a step of v(τ + T_d) = 40 mm (what the lag and the delay alone would cost). A
+    # type-2 loop repays the first lobe (30 mm at 0.23 s) with an overshoot of equal area, so
+    # after the first second the error is that overshoot: ≤ v(τ + T_d)·OVERSHOOT_MAX = 4.0 mm
+    # (measured 3.44 mm at 2.9 s, the linear design's 8.7 %; in the step test the dead band's
+    # residual zone hides part of it, 7.5 %). It decays with the slow pair: within 1 mm (2.5 %
+    # of 40 mm) from 6.7 s ≈ 2.5·T_i (T_i = 8/ω_c = 2.6 s), 0.055 mm at 12 s.
+    assert err[t > 1.0].max() < V_RAMP * (mdl.lag_s + mdl.delay_s) * OVERSHOOT_MAX
     assert err[t > 7.0].max() < 1e-3
     assert err[-1] < 1e-4
+    # a corner of the dig path steps the ram rates like this (the default plan's stick by up
+    # to 0.26 m/s); the path must not wait for the servo there: the first lobe (29.8 mm, set
+    # by τ + T_d) stays below the error at which progress stops
+    lag_stop_m = {f.name: f.default for f in dataclasses.fields(ControllerConfig)}["lag_stop_m"]
+    assert err.max() < lag_stop_m
+
+
+def test_ramp_follows_the_linear_design(gains, models, ramp_run):
+    """The figures above are the design's, not the implementation's: the simulated loop (dead
+    band and its inverse, the exact delay, a 1 ms plant, the controller every 10 ms) follows
+    the ramp as the continuous loop C(s)·P(s) of the design predicts, e = S(1 − sP)·v/s²."""
+    import control as ct
+
+    lg, mdl = gains.loops[1], models[1]
+    t, e = ramp_run
+    c = compensator_tf(lg.kp, lg.ti_s, lg.lead_alpha, lg.lead_t_s)
+    p = plant_tf(mdl, pade_order=5)
+    s = ct.tf("s")
+    tt = np.concatenate([[0.0], t])
+    e_lin = V_RAMP * np.asarray(ct.step_response(ct.feedback(1, c * p) * (1 - s * p) / s, tt).outputs).ravel()[1:]
+    # after the first second |ė| ≤ 9 mm/s: sampling and holding at 10 ms shift e by < 0.05 mm,
+    # the Padé delay by less; 0.2 mm is 6 % of the overshoot the bound above is about
+    # (measured 0.08 mm; 10 % more integrator gain gives 0.45 mm, 5 % more k_p 0.29 mm, a
+    # valve dead band of 0.11 instead of the 0.10 the inverse assumes 1.0 mm)
+    assert np.abs(e - e_lin)[t > 1.0].max() < 0.2e-3
 
 
 def test_step_overshoot_and_settling(gains, models):
@@ -116,9 +163,14 @@ def test_step_overshoot_and_settling(gains, models):
     step = 0.05  # m
     t, length, ref = _simulate(lg, mdl, lambda t: 3.05, lambda t: 0.0, 10.0, 3.0)
     overshoot = (length.max() - 3.05) / step
-    # stated: overshoot ≤ 10 % (measured 7.5 %), 90 % rise ≤ 0.55 s (0.50 s), within 1 mm
-    # after 9.5 s (8.9 s: the PI zero at 1/T_i = 0.38 rad/s leaves a slow tail)
-    assert overshoot < 0.10, overshoot
+    # stated: overshoot ≤ OVERSHOOT_MAX (measured 7.5 %). 90 % rise ≤ 0.55 s (0.50 s): for this
+    # loop shape t_90 ≈ 1.57/ω_c (linear design: 0.52 s at 3.04 rad/s, 0.34 s at 4.6), so 0.55 s
+    # asks for ω_c ≥ 2.85 rad/s; 0.4 s would need ω_c ≥ 3.9, which M_s ≤ 1.6 excludes.
+    # Within 1 mm (2 % of the step) after 9.5 s (8.9 s): the linear design is there at 7.0 s
+    # (the slow pair); below ≈ 2.4 mm the proportional action kp·e asks for less than the
+    # dead-band inverse passes when retracting (its residual zone, 0.48 % of v_max = 4.4 mm/s),
+    # so the last millimetres wait for the integrator, up to about T_i = 2.6 s more.
+    assert overshoot < OVERSHOOT_MAX, overshoot
     assert t[np.argmax(length >= 3.0 + 0.9 * step)] < 0.55
     assert np.abs(length[t > 9.5] - 3.05).max() < 1e-3
 
@@ -128,7 +180,9 @@ def test_saturation_and_anti_windup(gains, models):
     t, length, ref = _simulate(lg, mdl, lambda t: 3.0, lambda t: 0.0, 15.0, 2.2)
     overshoot = length.max() - 3.0
     assert overshoot < 0.02, overshoot  # a 0.8 m saturated move overshoots < 20 mm (16.7 mm)
-    assert abs(length[-1] - 3.0) < 1e-3  # within 1 mm from 13.1 s
+    # within 1 mm from 13.1 s: at 3.0 m after 4.0 s (saturated 0.4–2.1 s), then the slow pair's
+    # tail as in the step test
+    assert abs(length[-1] - 3.0) < 1e-3
 
 
 def test_dead_band_inverse():
