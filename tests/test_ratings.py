@@ -23,23 +23,53 @@ CAT_320 = {
 }
 
 
+# `kinematics.ratings`' tie rule: a working cylinder within this fraction of its limit when a
+# holding cylinder decides the force is named instead. It must exceed the search's round-off at
+# the maxima (there the holding cylinder sits 1e-7–3e-7 below its limit; 1e-6–1e-5 rad off the
+# optimum the working one is 2e-7–2e-5 below), and 1e-4 of 140 kN is 14 N, below the 0.1 kN a
+# rating is printed to.
+TIE_RTOL = 1e-4
+
+
+def _tie_poses(m, tool):
+    """The maximum's pose and poses 1e-6–1e-4 rad off it, where the working cylinder and a
+    holding one reach their limits within `TIE_RTOL` of each other."""
+    best = K.max_tool_force(m, tool).q
+    out = [best]
+    for j in range(3):
+        for dq in (-1e-4, -1e-5, -1e-6, 1e-6, 1e-5, 1e-4):
+            q = list(best)
+            q[j] += dq
+            out.append(tuple(q))
+    return out
+
+
 @pytest.mark.parametrize("tool", ["bucket", "stick"])
 def test_rating_is_decided_by_one_cylinder_at_its_limit(machine, tool):
-    for q in seeded_poses(machine, 40, seed=21):
+    k = 2 if tool == "bucket" else 1
+    ties = 0
+    for q in list(seeded_poses(machine, 40, seed=21)) + _tie_poses(machine, tool):
         r = K.tool_force_rating(machine, q, tool)
-        k = 2 if tool == "bucket" else 1
         f = K.ram_forces_for_wrench(machine, q, (r.force_n * math.cos(r.direction_rad), r.force_n * math.sin(r.direction_rad), 0.0), gravity=False)
+        use = []  # p / limit of each cylinder
         for i, c in enumerate(machine.cylinders):
             limit = machine.working_pressure_pa if i == k else machine.holding_pressure_pa
             area = c.cap_area_m2 if f[i] >= 0 else c.rod_area_m2
             p = abs(f[i]) / area
             assert_close(p, r.pressures_pa[i], rtol=1e-9, what="pressure")
             assert r.chambers[i] == ("cap" if f[i] >= 0 else "rod")
-            if c.name == r.limiting:
-                # the working cylinder is named when it ties (within 1e-4) with a holding one
-                assert_close(p, limit, rtol=1e-4, what="limiting cylinder at its limit")
-            else:
-                assert p <= limit * (1 + 1e-9)
+            use.append(p / limit)
+        # the force is the largest no cylinder exceeds: the one that decides it is at its limit
+        # to round-off, the others within it
+        deciding = int(np.argmax(use))
+        assert_close(use[deciding], 1.0, rtol=1e-9, what="deciding cylinder at its limit")
+        assert max(use) <= 1.0 + 1e-9
+        # the name: the deciding cylinder, or the working one when it ties with it
+        named = [c.name for c in machine.cylinders].index(r.limiting)
+        working_ties = use[k] * (1.0 + TIE_RTOL) >= 1.0
+        assert named == (k if working_ties else deciding), (r.limiting, use)
+        ties += named != deciding
+    assert ties > 0, "no pose where the tie rule names a cylinder other than the deciding one"
 
 
 def test_rating_direction_perpendicular_to_radius_and_opposes_work(machine):
