@@ -8,8 +8,9 @@ reason string for every intervention. Rules, in order:
    watchdog); a NaN/inf input. The watchdog is checked before the inputs, so a frozen
    measurement stream stops with the watchdog's reason even where the frozen samples have
    already been invalidated upstream;
-2. stroke ends: a valve component driving a cylinder into its end margin is zeroed (motion out
-   of the margin is allowed);
+2. stroke ends: a valve component driving a cylinder into its end margin, now or within
+   ``lookahead_s`` at the commanded or the measured ram speed (see 4. for why the measured one),
+   is zeroed; motion out of the margin is allowed;
 3. joint speeds: all valves are scaled by one factor (the tool keeps its direction) so that the
    predicted joint speeds |q̇_i| = |u_i|·v_i / |dL_i/dq_i| (v_i the ram speed at full valve in
    the commanded direction) and the measured ones (where the command drives the same way) stay
@@ -261,23 +262,25 @@ def _supervise(config, state, command_valves, q, q_rates, ram_lengths, tool_xy, 
     v = [min(max(u0, -1.0), 1.0), min(max(u1, -1.0), 1.0), min(max(u2, -1.0), 1.0)]
     if v[0] != u0 or v[1] != u1 or v[2] != u2:
         reasons.append("valve command clipped to [-1, 1]")
-    # --- stroke ends
-    for i in range(3):
-        lo = ram_lengths[i] - config.length_min_m[i]
-        hi = config.length_max_m[i] - ram_lengths[i]
-        if v[i] > 0.0 and hi <= config.stroke_margin_m[i]:
-            reasons.append(f"{NAMES[i]}: stroke end margin ({hi * 1e3:.1f} mm to length_max)")
-            v[i] = 0.0
-        elif v[i] < 0.0 and lo <= config.stroke_margin_m[i]:
-            reasons.append(f"{NAMES[i]}: stroke end margin ({lo * 1e3:.1f} mm to length_min)")
-            v[i] = 0.0
-    # --- joint speeds: predicted from the command, and measured where the command drives it
     lk = config.linkage
     if geom is None:
         arms = [moment_arm_linkage(lk, i, q[i]) for i in range(3)]
         j = fk_jac(lk, q[0], q[1], q[2])
     else:
         arms, j = (geom[12], geom[13], geom[14]), geom
+    la = config.lookahead_s
+    # --- stroke ends, looking ahead at the commanded (u·v_max) and the measured (dL/dq·q̇) ram speed
+    for i in range(3):
+        lo = ram_lengths[i] - config.length_min_m[i]
+        hi = config.length_max_m[i] - ram_lengths[i]
+        ld = arms[i] * q_rates[i]
+        if v[i] > 0.0 and hi - la * max(v[i] * config.valve_speed_mps[i], ld) <= config.stroke_margin_m[i]:
+            reasons.append(f"{NAMES[i]}: stroke end margin ({hi * 1e3:.1f} mm to length_max)")
+            v[i] = 0.0
+        elif v[i] < 0.0 and lo + la * min(v[i] * config.valve_speed_retract_mps[i], ld) <= config.stroke_margin_m[i]:
+            reasons.append(f"{NAMES[i]}: stroke end margin ({lo * 1e3:.1f} mm to length_min)")
+            v[i] = 0.0
+    # --- joint speeds: predicted from the command, and measured where the command drives it
     qd_pred = [0.0, 0.0, 0.0]
     factor, worst = 1.0, -1
     for i in range(3):
@@ -301,7 +304,6 @@ def _supervise(config, state, command_valves, q, q_rates, ram_lengths, tool_xy, 
         qd_pred = [x * factor for x in qd_pred]
     # --- e-fence: tool velocity contribution of each joint, J[:, i]·q̇_i (Hemami eq. 8)
     x, y = tool_xy
-    la = config.lookahead_s
     xd = [j[3] * qd_pred[0], j[4] * qd_pred[1], j[5] * qd_pred[2]]
     yd = [j[6] * qd_pred[0], j[7] * qd_pred[1], j[8] * qd_pred[2]]
     xd_sum, yd_sum = xd[0] + xd[1] + xd[2], yd[0] + yd[1] + yd[2]
