@@ -3,6 +3,10 @@
     digloop rate [--machine FILE] [--json]     ratings and working range of a machine
     digloop dig [--scenario NAME|FILE] [--machine FILE] [--seed N] [--json]
                                                one closed-loop dig in the simulator
+
+A usage error (an unknown option, a bad value, a scenario or machine file that does not load)
+prints one line naming the option, file or field to stderr and exits with 2; anything else
+that raises is a bug and keeps its traceback.
 """
 
 from __future__ import annotations
@@ -10,9 +14,32 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from typing import Sequence
+from typing import NoReturn, Sequence
 
 import kinematics as K
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with its usage errors on one line (argparse prints the usage above them)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _fail(e: Exception) -> int:
+    print("digloop: " + " ".join(str(e).splitlines()), file=sys.stderr)
+    return 2
+
+
+def _seed(text: str) -> int:
+    """``--seed``: an integer ≥ 0 (a scenario's seed), checked here rather than in the run."""
+    try:
+        seed = int(text)
+    except ValueError:
+        seed = -1
+    if seed < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer ≥ 0, got {text!r}")
+    return seed
 
 
 def _load_machine(arg: str | None) -> K.Machine:
@@ -59,8 +86,7 @@ def cmd_dig(args: argparse.Namespace) -> int:
     try:
         s = run_dig(args.scenario, machine, args.seed)
     except ScenarioError as e:
-        print(f"digloop: {e}", file=sys.stderr)
-        return 2
+        return _fail(e)
     if args.json:
         print(json.dumps(s.as_dict()))
         return 0
@@ -78,7 +104,7 @@ def cmd_dig(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="digloop", description="Excavation-automation controller prototype.")
+    p = _Parser(prog="digloop", description="Excavation-automation controller prototype.")
     sub = p.add_subparsers(dest="command", required=True)
     rate = sub.add_parser("rate", help="tool-force ratings and working range of a machine")
     rate.add_argument("--machine", help="machine TOML file or shipped machine name (default: the embedded default)")
@@ -87,7 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
     dig = sub.add_parser("dig", help="one closed-loop dig in the simulator")
     dig.add_argument("--scenario", default="loam", help="shipped scenario name or scenario TOML file (default: loam)")
     dig.add_argument("--machine", help="machine TOML file or shipped machine name (default: the scenario's)")
-    dig.add_argument("--seed", type=int, help="override the scenario's seed")
+    dig.add_argument("--seed", type=_seed, help="override the scenario's seed (an integer ≥ 0)")
     dig.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     dig.set_defaults(func=cmd_dig)
     return p
@@ -98,5 +124,4 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return args.func(args)
     except (K.MachineError, K.KinematicsError) as e:
-        print(f"digloop: {e}", file=sys.stderr)
-        return 2
+        return _fail(e)

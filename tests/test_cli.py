@@ -1,17 +1,174 @@
-"""The command line: the README's main job and the ratings."""
+"""The command line: what a user reads from `rate` and `dig`, usage errors, ``python -m digloop``.
+
+One closed-loop dig in all (printed as JSON and as text); everything else is `rate` or fails
+before a dig starts.
+"""
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
+import math
+import re
+import subprocess
+import sys
+from importlib import resources
 
+import pytest
+
+import kinematics as K
 from digloop.cli import main
+
+RATINGS_KEYS = ("bucket_force_n", "stick_force_n", "reach_at_ground_m", "max_reach_m", "digging_depth_m", "cutting_height_m", "loading_height_m")
+
+
+def _number(text: str, label: str) -> list[float]:
+    """The numbers after ``label`` on the one output line that starts with it and a figure."""
+    found = [m.group(1) for m in re.finditer(rf"^ *{re.escape(label)} +(-?\d.*)$", text, re.MULTILINE)]
+    assert len(found) == 1, (label, text)
+    return [float(v) for v in re.findall(r"-?\d+(?:\.\d+)?", found[0])]
+
+
+def _run(argv: list[str]) -> tuple[int, str]:
+    """main's exit code and stdout, for a module-scoped fixture (capsys is per test)."""
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        code = main(argv)
+    return code, out.getvalue()
+
+
+# ------------------------------------------------------------------------------------ rate
 
 
 def test_rate_json_has_the_machine_ratings_fields(capsys):
     assert main(["rate", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    for key in ("bucket_force_n", "stick_force_n", "reach_at_ground_m", "max_reach_m", "digging_depth_m", "cutting_height_m", "loading_height_m"):
+    for key in RATINGS_KEYS:
         assert isinstance(out[key], float) and out[key] > 0
+
+
+@pytest.mark.parametrize("machine", ["default", "mini"])
+def test_rate_text_states_the_json_figures(capsys, machine):
+    assert main(["rate", "--machine", machine, "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert main(["rate", "--machine", machine]) == 0
+    text = capsys.readouterr().out
+    m = K.shipped_machine(machine)
+    assert text.splitlines()[0] == f"machine: {m.name}"
+    # each figure as printed: kN to 0.1, m to 0.01
+    for label, key, tool in (("bucket force", "bucket_force_n", "bucket"), ("stick force", "stick_force_n", "stick")):
+        assert _number(text, label)[0] == pytest.approx(r[key] / 1e3, abs=0.05 + 1e-9), label
+        assert f"limited by the {r[key.replace('_n', '_limiting')]} cylinder" in text
+        assert r[key.replace("_n", "_limiting")] == tool
+    for label, key in (("reach at ground", "reach_at_ground_m"), ("maximum reach", "max_reach_m"), ("digging depth", "digging_depth_m"),
+                       ("cutting height", "cutting_height_m"), ("loading height", "loading_height_m")):
+        assert _number(text, label)[0] == pytest.approx(r[key], abs=0.005 + 1e-9), label
+    for c, lo, hi in zip(m.cylinders, m.q_min, m.q_max):
+        got = _number(text, c.name)
+        assert got[:2] == pytest.approx([math.degrees(lo), math.degrees(hi)], abs=0.05 + 1e-9), c.name
+        assert got[2:] == pytest.approx([c.count, c.bore_m * 1e3, c.stroke_m], abs=0.5e-3), c.name
+
+
+# ------------------------------------------------------------------------------------ dig
+
+
+@pytest.fixture(scope="module")
+def dig_runs():
+    """One seeded dig printed both ways: ``--json``, then as text (the second command gets the
+    first one's summary instead of digging again, so both describe the same run)."""
+    import digloop.experiment
+
+    real, runs = digloop.experiment.run_dig, []
+
+    def once(*args, **kw):
+        if not runs:
+            runs.append(real(*args, **kw))
+        return runs[0]
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(digloop.experiment, "run_dig", once)
+        code_j, out_j = _run(["dig", "--json", "--seed", "4"])
+        code_t, out_t = _run(["dig", "--seed", "4"])
+    assert code_j == code_t == 0 and len(runs) == 1
+    return json.loads(out_j), out_t
+
+
+def test_dig_runs_a_closed_loop_dig(dig_runs):
+    s, _ = dig_runs
+    assert s["scenario"] == "loam" and s["seed"] == 4
+    assert s["finished"] and not s["stopped"]
+    assert s["fill_frac"] > 0.5  # a real cut filled the bucket
+    assert s["peak_digging_force_n"] > 10e3
+
+
+def test_dig_text_states_the_json_figures(dig_runs):
+    """The text says what the JSON says, at the resolution it prints."""
+    s, text = dig_runs
+    head = text.splitlines()[0]
+    assert head == f"dig: scenario loam, machine {s['machine']}, seed 4 — finished at t = {s['sim_time_s']:.2f} s"
+    assert _number(text, "dig time (penetrate + drag + curl)")[0] == pytest.approx(s["dig_time_s"], abs=0.005)
+    fill, kg = _number(text, "bucket fill")
+    assert fill == pytest.approx(100 * s["fill_frac"], abs=0.05) and kg == pytest.approx(s["payload_kg"], abs=0.5)
+    true_kn, est_kn = _number(text, "peak digging force, true / est.")
+    assert true_kn == pytest.approx(s["peak_digging_force_n"] / 1e3, abs=0.05)
+    assert est_kn == pytest.approx(s["peak_digging_force_est_n"] / 1e3, abs=0.05)
+    err_kn, err_pct = _number(text, "estimator RMS force error")
+    assert err_kn == pytest.approx(s["estimator_rms_error_n"] / 1e3, abs=0.005)
+    assert err_pct == pytest.approx(100 * s["estimator_rms_error_frac"], abs=0.05)
+    assert _number(text, "direction error (|F| > 20 % rating)")[0] == pytest.approx(s["direction_error_deg"], abs=0.05)
+    rms_mm, max_mm = _number(text, "tool-point tracking error RMS / max")
+    assert rms_mm == pytest.approx(1e3 * s["tracking_rms_m"], abs=0.5) and max_mm == pytest.approx(1e3 * s["tracking_max_m"], abs=0.5)
+    assert _number(text, "safety interventions") == [s["safety_interventions"]]
+    median_us, p99_us = _number(text, "controller tick median / p99")
+    assert median_us == pytest.approx(s["tick_median_us"], abs=0.05) and p99_us == pytest.approx(s["tick_p99_us"], abs=0.05)
+
+
+# ------------------------------------------------------------------------------------ usage errors
+
+
+def _code(argv: list[str]) -> int:
+    try:
+        return main(argv)
+    except SystemExit as e:  # argparse's errors
+        return e.code
+
+
+def _files(tmp_path) -> dict[str, str]:
+    bad_toml = tmp_path / "broken.toml"
+    bad_toml.write_text('schema = 1\nname = "unterminated\n')
+    bad_seed = tmp_path / "bad_seed.toml"
+    loam = resources.files("sim").joinpath("scenarios", "loam.toml").read_text(encoding="utf-8")
+    assert "\nseed = 1\n" in loam
+    bad_seed.write_text(loam.replace("\nseed = 1\n", "\nseed = -1\n"))
+    return {"missing": str(tmp_path / "missing.toml"), "broken": str(bad_toml), "bad_seed": str(bad_seed)}
+
+
+USAGE_ERRORS = [
+    # argv ({name} from _files), what the one line must name
+    (["rate", "--bogus"], "--bogus"),
+    (["dig", "--seed", "-5"], "--seed"),
+    (["dig", "--seed", "three"], "--seed"),
+    (["frob"], "frob"),
+    ([], "command"),
+    (["dig", "--scenario", "no_such_scenario"], "no_such_scenario"),
+    (["dig", "--scenario", "{missing}"], "missing.toml: cannot read"),
+    (["dig", "--scenario", "{broken}"], "broken.toml: invalid TOML"),
+    (["dig", "--scenario", "{bad_seed}"], "bad_seed.toml: seed: must be an integer ≥ 0"),
+    (["rate", "--machine", "{missing}"], "missing.toml: cannot read"),
+    (["dig", "--machine", "{missing}"], "missing.toml: cannot read"),
+    (["rate", "--machine", "{broken}"], "broken.toml: not valid TOML"),
+]
+
+
+@pytest.mark.parametrize("argv, names", USAGE_ERRORS, ids=[" ".join(a) or "no-command" for a, _ in USAGE_ERRORS])
+def test_usage_error_is_one_line_and_exit_code_2(tmp_path, capsys, argv, names):
+    files = _files(tmp_path)
+    assert _code([a.format(**files) for a in argv]) == 2
+    out, err = capsys.readouterr()
+    assert out == ""
+    assert len(err.splitlines()) == 1 and err.endswith("\n"), err
+    assert names in err and "Traceback" not in err
 
 
 def test_bad_machine_file_is_a_clear_error(tmp_path, capsys):
@@ -21,15 +178,31 @@ def test_bad_machine_file_is_a_clear_error(tmp_path, capsys):
     assert "m.toml: name: missing" in capsys.readouterr().err
 
 
-def test_dig_runs_a_closed_loop_dig(capsys):
-    assert main(["dig", "--json", "--seed", "4"]) == 0
-    s = json.loads(capsys.readouterr().out)
-    assert s["scenario"] == "loam" and s["seed"] == 4
-    assert s["finished"] and not s["stopped"]
-    assert s["fill_frac"] > 0.5  # a real cut filled the bucket
-    assert s["peak_digging_force_n"] > 10e3
+def test_a_bug_is_not_a_usage_error(monkeypatch):
+    """Only the typed input errors become exit code 2; a plain ValueError from inside keeps its
+    traceback."""
+    import digloop.experiment
+
+    def broken(*args, **kw):
+        raise ValueError("config: not a usage error")
+
+    monkeypatch.setattr(digloop.experiment, "run_dig", broken)
+    with pytest.raises(ValueError, match="not a usage error"):
+        main(["dig"])
 
 
-def test_dig_unknown_scenario(capsys):
-    assert main(["dig", "--scenario", "no_such_scenario"]) == 2
-    assert "no_such_scenario" in capsys.readouterr().err
+# ------------------------------------------------------------------------------------ python -m digloop
+
+
+def test_python_m_digloop(tmp_path, capsys):
+    """The module runs as the console script does, from any directory, with its exit codes."""
+    run = [sys.executable, "-m", "digloop"]
+    ok = subprocess.Popen(run + ["rate", "--json"], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    bad = subprocess.Popen(run + ["dig", "--seed", "-5"], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    out_ok, err_ok = ok.communicate(timeout=120)
+    out_bad, err_bad = bad.communicate(timeout=120)
+    assert ok.returncode == 0 and err_ok == ""
+    assert main(["rate", "--json"]) == 0
+    assert json.loads(out_ok) == json.loads(capsys.readouterr().out)
+    assert bad.returncode == 2 and out_bad == ""
+    assert len(err_bad.splitlines()) == 1 and "--seed" in err_bad and "Traceback" not in err_bad
