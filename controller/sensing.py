@@ -127,6 +127,7 @@ class _Channel(NamedTuple):
     raw: float = math.nan  # last raw output (V or m), for the stuck check
     raw_since_s: float = math.nan  # stamp since which ``raw`` has been bit-identical
     length_at_raw_m: float = math.nan  # the ram length when ``raw`` was first seen
+    rejected: float = math.nan  # the value held back by a pending jump
 
 
 _FRESH = _Channel()
@@ -223,22 +224,27 @@ def _rate_check(
     raw: float, raw_since_s: float, length_at_raw_m: float,
 ) -> tuple[str, _Channel, float]:
     """Jump/spike/step check of one value; returns (verdict, channel, limit) with verdict "ok",
-    "jump" (held back until the next sample), "spike" (back within the bound of the level
-    before the jump: accepted) or "step" (still away from it: a fault; the channel follows the
-    new level). ``raw``, ``raw_since_s``, ``length_at_raw_m`` are the stuck-check memory to keep
-    in the channel."""
+    "jump" (held back until the next sample), "spike" (the next sample is back within the bound
+    of the level before the jump, and nearer to it than to the jumped value: accepted) or "step"
+    (it is not: a fault; the channel follows the new level). ``raw``, ``raw_since_s``,
+    ``length_at_raw_m`` are the stuck-check memory to keep in the channel."""
     last, last_t = ch.last, ch.last_stamp_s
     if last != last or not stamp > last_t:  # first value, or no time has passed
         return "ok", _Channel(value, stamp, math.nan, raw, raw_since_s, length_at_raw_m), math.nan
     pending = ch.reject_since_s == ch.reject_since_s
     # |Δx| ≤ ẋ_max·Δt + noise, Δt since the last accepted value
     limit = rate * (stamp - last_t) + noise
+    back = abs(value - last)
     accepted = _Channel(value, stamp, math.nan, raw, raw_since_s, length_at_raw_m)
-    if abs(value - last) <= limit:
-        return ("spike" if pending else "ok"), accepted, limit
-    if pending:
-        return "step", accepted, limit
-    return "jump", _Channel(last, last_t, stamp, raw, raw_since_s, length_at_raw_m), limit
+    if not pending:
+        if back <= limit:
+            return "ok", accepted, limit
+        return "jump", _Channel(last, last_t, stamp, raw, raw_since_s, length_at_raw_m, value), limit
+    # the sample after a jump: a glitch if it came back (over two periods the bound alone would
+    # also pass a step smaller than twice the one-period bound, so the nearer level decides)
+    if back <= limit and back <= abs(value - ch.rejected):
+        return "spike", accepted, limit
+    return "step", accepted, limit
 
 
 def _pressure(

@@ -104,6 +104,27 @@ def test_a_pressure_step_no_hydraulics_can_make_is_a_fault():
     assert all(o.reasons == () for o in run(ramp))
 
 
+def test_a_step_within_twice_the_rate_bound_is_still_a_step():
+    """At the controller's 100 Hz and 600 MPa/s the bound is 8 MPa over one period and 14 MPa
+    over the two since the last accepted sample: a +10 MPa step that stays is nearer to the
+    jumped level than to the old one, so it is a ``step``, not a ``spike`` that "came back"."""
+    cfg = SensingConfig(M, control_period_s=0.01, max_pressure_rate_pa_per_s=600e6)
+    L = tuple(c.length_min_m + 0.3 * c.stroke_m for c in M.cylinders)
+    rod = tuple(CAL.to_v(2e6) for _ in range(3))
+
+    def at(k, p_stick):
+        cap = (CAL.to_v(10e6), CAL.to_v(p_stick), CAL.to_v(10e6))
+        return Measurement(k, 0.01 * k, cap, rod, L, T3, T3, T3, CALS, CALS)
+
+    out = run([at(k, 5e6 if k < 5 else 15e6) for k in range(10)], cfg)
+    assert out[5].reasons[0].startswith("stick.cap: jump")
+    assert out[6].reasons[0].startswith("stick.cap: step") and not out[6].cap_ok[1]
+    assert all(o.reasons == () for k, o in enumerate(out) if k not in (5, 6))
+    # one sample at +10 MPa and back: a spike
+    out = run([at(k, 15e6 if k == 5 else 5e6) for k in range(10)], cfg)
+    assert out[6].reasons[0].startswith("stick.cap: spike") and out[6].cap_ok[1]
+
+
 def test_a_stroke_step_faster_than_a_ram_can_move_is_a_fault():
     """A +0.1 m offset on the bucket stroke from one sample on (a slipped or re-zeroed sensor:
     no ram moves 0.1 m in 1 ms): ``jump`` then ``step``, both invalid; a regression test — it
