@@ -19,11 +19,11 @@ at rest their noise is 4–9 times lower than that of a raw difference of stroke
 
 Path progress waits for the machine: when the largest ram-length tracking error exceeds
 ``lag_slow_m`` the progress rate falls linearly, to zero at ``lag_stop_m`` (the setpoint never
-runs away from a bucket stalled in hard soil), and it does not advance while a ram length is
-unknown. A tick whose command the supervisor turns into a safe stop (latched or not: a fault,
-the watchdog, invalid inputs) commits nothing of the plan: mode, progress, positioning time,
-setpoint and the servo loops' memory stay as they were, so a machine that stood still resumes
-where it stopped instead of chasing a setpoint that ran on without it.
+runs away from a bucket stalled in hard soil). A tick whose command the supervisor turns into
+a safe stop (latched or not: a fault, the watchdog, invalid inputs such as an unknown ram
+length) commits nothing of the plan: mode, progress, positioning time, setpoint and the servo
+loops' memory stay as they were, so a machine that stood still resumes where it stopped instead
+of chasing a setpoint that ran on without it.
 
 Modes: ``position`` brings the machine from wherever it stands to the start of the dig plan
 with a smooth ramp in ram-length space (limited ram speed); ``dig`` advances the path
@@ -259,27 +259,25 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
         phase = "position"
         tangent = 0.0
     else:
+        rate = 0.0  # path speed scale of the progress made this tick
         if mode == "dig":
             # the path waits for a machine that lags behind it (stalled in hard soil, flow
-            # limited): progress slows linearly between the two ram-error limits; a machine
-            # whose ram lengths are unknown this tick counts as lagging
+            # limited): progress slows linearly between the two ram-error limits (a tick with a
+            # ram length unknown is a safe stop, which commits no progress: see below)
             lag = 0.0
             l0, l1, l2 = lengths
-            if not (l0 - l0 == 0.0 and l1 - l1 == 0.0 and l2 - l2 == 0.0):
-                lag = math.inf
-            elif sp is not None:
+            if sp is not None and l0 - l0 == 0.0 and l1 - l1 == 0.0 and l2 - l2 == 0.0:
                 r0, r1, r2 = sp.ram_length_m
                 lag = max(abs(r0 - l0), abs(r1 - l1), abs(r2 - l2))
             e0, e1 = config.lag_slow_m, config.lag_stop_m
             pace = 1.0 if lag <= e0 else (0.0 if lag >= e1 else (e1 - lag) / (e1 - e0))
-            s = advance(config.plan, s, dt, state.depth_offset_m, state.speed_scale * pace)
+            rate = state.speed_scale * pace
+            s = advance(config.plan, s, dt, state.depth_offset_m, rate)
             if s >= 1.0:
-                mode = "done"
-        else:
-            pace = 0.0
+                mode, rate = "done", 0.0
         # the feed-forward ram rates are those of the progress actually made: a path held back by
         # the lag limit asks for no motion beyond what the feedback closes
-        sp = sample(config.plan, s, state.depth_offset_m, state.speed_scale * pace if mode == "dig" else 0.0, last=sp)
+        sp = sample(config.plan, s, state.depth_offset_m, rate, last=sp)
         l_ref = sp.ram_length_m
         ld_ref = sp.ram_rate_mps if mode == "dig" else (0.0, 0.0, 0.0)
         phase = sp.phase if mode == "dig" else "done"
