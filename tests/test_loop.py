@@ -66,6 +66,9 @@ def test_garbage_measurement_stops_without_raising(config, recorded):
 
 
 def test_stale_measurements_trip_the_watchdog(config, recorded):
+    """A stamp frozen after tick 49: the watchdog's own reason, on the first tick whose age
+    exceeds ``watchdog_s`` (sensing holds repeated samples for as long, so it is not the NaNs
+    of invalidated samples that stop the machine first)."""
     meas, _ = recorded
     ctl = Controller(config)
     for m in meas[:50]:
@@ -74,7 +77,125 @@ def test_stale_measurements_trip_the_watchdog(config, recorded):
     stopped_after = None
     for k in range(1, 30):
         cmd = ctl.step(dataclasses.replace(frozen, tick=frozen.tick + k))
-        if cmd.valve == (0.0, 0.0, 0.0) and ctl.info.safety_reasons:
+        if ctl.info.safety_reasons:
             stopped_after = k
             break
-    assert stopped_after is not None and stopped_after * config.control_period_s <= 0.1
+    assert cmd.valve == (0.0, 0.0, 0.0)
+    assert ctl.info.safety_reasons[0].startswith("safe stop: watchdog"), ctl.info.safety_reasons
+    wd = config.safety.watchdog_s / config.control_period_s
+    assert wd <= stopped_after <= wd + 1, stopped_after
+    assert not ctl.stopped  # the watchdog does not latch: fresh samples resume
+
+
+def _set(m, field, i, value):
+    v = list(getattr(m, field))
+    v[i] = value
+    return dataclasses.replace(m, **{field: tuple(v)})
+
+
+def _shift(m, field, i, delta):
+    return _set(m, field, i, getattr(m, field)[i] + delta)
+
+
+# (defect from tick 60 on or at 60 only, the fault, the tick at which it is raised)
+_DEFECTS = {
+    "cap wire_break": (lambda m, k: _set(m, "cap_v", 0, 0.05), "pressure_sensor", 60),
+    "rod short": (lambda m, k: _set(m, "rod_v", 1, 4.95), "pressure_sensor", 60),
+    "cap missing": (lambda m, k: _set(m, "cap_valid", 2, False), "pressure_sensor", 60),
+    "rod missing": (lambda m, k: _set(m, "rod_v", 0, math.nan), "pressure_sensor", 60),
+    "length out_of_range": (lambda m, k: _shift(m, "length_m", 2, 2.0), "length_sensor", 60),
+    "length missing": (lambda m, k: _set(m, "length_valid", 1, False), "length_sensor", 60),
+    "length step": (lambda m, k: _shift(m, "length_m", 0, 0.1), "length_sensor", 61),
+    "cap step": (lambda m, k: _shift(m, "cap_v", 1, 1.0), "pressure_sensor", 61),
+    "cap spike": (lambda m, k: _shift(m, "cap_v", 1, 1.0) if k == 60 else m, "pressure_sensor", 61),
+    "length spike": (lambda m, k: _shift(m, "length_m", 2, 0.1) if k == 60 else m, "length_sensor", 61),
+}
+
+
+@pytest.mark.parametrize("defect", list(_DEFECTS))
+def test_every_sensing_check_reaches_the_supervisor(config, recorded, defect):
+    """Each sensing verdict becomes its fault class on the tick it is decided (a ``jump`` holds a
+    value back for one tick and is no fault by itself), and the fault latches a stop."""
+    change, fault, tick = _DEFECTS[defect]
+    meas, _ = recorded
+    state = controller_init(config)
+    seen = {}
+    for k, m in enumerate(meas[:70]):
+        cmd, state, info = step(config, state, change(m, k) if k >= 60 else m)
+        if info.faults and not seen:
+            seen = {"tick": k, "faults": info.faults, "valve": cmd.valve}
+    assert seen == {"tick": tick, "faults": (fault,), "valve": (0.0, 0.0, 0.0)}
+    assert state.safety.latched and state.safety.latch_reasons == (fault,)
+
+
+def test_a_jump_alone_is_no_fault(config, recorded):
+    """On the tick a stroke reading jumps, its value is held back (the ram length is unknown: a
+    safe stop that does not latch) and it is no fault yet — the next sample decides between a
+    spike and a step."""
+    meas, _ = recorded
+    state = controller_init(config)
+    for k, m in enumerate(meas[:61]):
+        _, state, info = step(config, state, _shift(m, "length_m", 2, 0.1) if k == 60 else m)
+    assert any("jump" in r for r in info.sensing_reasons) and info.faults == ()
+    assert info.valve == (0.0, 0.0, 0.0) and not state.safety.latched
+
+
+def _chatter(m, k, start=100):
+    """+0.6 V (6 MPa) on the stick's cap transducer on every other tick from ``start``: each
+    change is under the 8 MPa a-tick rate bound, in range, not stuck."""
+    return _shift(m, "cap_v", 1, 0.6) if k >= start and (k - start) % 2 == 0 else m
+
+
+def test_divergence_fault_after_nis_ticks_in_a_row(config, recorded):
+    """The chatter passes every per-signal check; the innovation is inconsistent with its
+    covariance every tick, and the ``nis_ticks``-th tick in a row latches
+    ``estimator_diverged`` — not one tick earlier, and a shorter chatter never does."""
+    meas, _ = recorded
+    n = config.nis_ticks
+    state = controller_init(config)
+    trip = None
+    for k, m in enumerate(meas[: 100 + n + 5]):
+        _, state, info = step(config, state, _chatter(m, k))
+        assert not info.sensing_reasons
+        if info.faults and trip is None:
+            trip = (k, info.faults)
+    assert trip == (100 + n - 1, ("estimator_diverged",))
+    state = controller_init(config)
+    for k, m in enumerate(meas[: 100 + n + 5]):
+        _, state, info = step(config, state, _chatter(m, k) if k < 100 + n - 2 else m)
+    assert not state.safety.latched and state.nis_high == 0
+
+
+def test_a_safe_stop_commits_no_progress(config, recorded):
+    """While the supervisor stops the machine (the watchdog here: not latched) the plan's mode,
+    progress, setpoint and the servo loops' memory stay as they were; fresh samples resume the
+    path from there."""
+    meas, _ = recorded
+    state = controller_init(config)
+    for m in meas[:300]:
+        _, state, _ = step(config, state, m)
+    assert state.mode == "dig" and state.s > 0.0
+    frozen = meas[299]
+    held = []
+    for k in range(1, 15):
+        _, state, info = step(config, state, dataclasses.replace(frozen, tick=frozen.tick + k))
+        if info.safety_reasons:
+            held.append((state.mode, state.s, state.setpoint, state.servo, state.position_t_s))
+    assert len(held) >= 5 and len(set(held)) == 1
+    s_stop = state.s
+    for m in meas[300:320]:
+        _, state, _ = step(config, state, m)
+    assert state.s > s_stop and not state.safety.stopped
+
+
+def test_a_latched_stop_holds_the_plan_with_healthy_measurements_after(config, recorded):
+    meas, _ = recorded
+    state = controller_init(config)
+    for m in meas[:300]:
+        _, state, _ = step(config, state, m)
+    _, state, _ = step(config, state, _set(meas[300], "cap_v", 0, 0.05))
+    s_stop, sp_stop = state.s, state.setpoint
+    for m in meas[301:330]:
+        cmd, state, _ = step(config, state, m)
+        assert cmd.valve == (0.0, 0.0, 0.0)
+    assert state.safety.latched and state.s == s_stop and state.setpoint == sp_stop
