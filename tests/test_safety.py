@@ -197,3 +197,129 @@ def test_config_validation(m):
         SafetyConfig.for_machine(m, watchdog_s=-1.0)
     with pytest.raises(ValueError, match="wall_x_max_m"):
         SafetyConfig.for_machine(m, wall_x_min_m=3.0, wall_x_max_m=2.0)
+
+
+def _tool_rates(m, q, u_i: int, valve: float, cfg):
+    """Tool velocity (ẋ, ẏ) from joint ``u_i`` alone at valve ``valve`` (the supervisor's model)."""
+    j = fk_jac(m.linkage, *q)
+    arm = K.moment_arms(m, q)[u_i]
+    v = cfg.valve_speed_mps[u_i] if valve >= 0.0 else cfg.valve_speed_retract_mps[u_i]
+    qd = valve * v / arm
+    return j[3 + u_i] * qd, j[6 + u_i] * qd
+
+
+def test_lookahead_is_the_valves_stopping_time(m):
+    from controller.servo import cylinder_models
+
+    cfg = SafetyConfig.for_machine(m)
+    assert cfg.lookahead_s == max(c.delay_s + c.lag_s for c in cylinder_models(m))
+
+
+@pytest.mark.parametrize("fence", ["floor", "wall_min", "wall_max"])
+def test_fence_acts_within_the_lookahead_from_inside(m, fence):
+    """The tool inside the fence, moving towards it at the commanded velocity: stopped when it
+    would cross within ``lookahead_s`` (90 % of the way), let through when it would not (110 %)."""
+    q = m.q_ref
+    x, y = fk_jac(m.linkage, *q)[:2]
+    base = SafetyConfig.for_machine(m)
+    la = base.lookahead_s
+    checked = 0
+    for joint in range(3):
+        for valve in (0.3, -0.3):
+            xd, yd = _tool_rates(m, q, joint, valve, base)
+            rate = {"floor": -yd, "wall_min": -xd, "wall_max": xd}[fence]  # towards the fence
+            if rate < 0.05:
+                continue
+            u = [0.0, 0.0, 0.0]
+            u[joint] = valve
+            for frac, blocked in ((0.9, True), (1.1, False)):
+                d = frac * la * rate
+                kw = {"floor": {"floor_y_m": y - d}, "wall_min": {"wall_x_min_m": x - d}, "wall_max": {"wall_x_max_m": x + d}}[fence]
+                cfg = SafetyConfig.for_machine(m, **kw)
+                v, _, reasons = _call(cfg, m, tuple(u))
+                if blocked:
+                    assert v == (0.0, 0.0, 0.0) and reasons and "e-fence" in reasons[0], (fence, joint, valve, reasons)
+                else:
+                    assert v == tuple(u) and reasons == (), (fence, joint, valve, reasons)
+            checked += 1
+    assert checked >= 2, f"{fence}: no joint moves the tool towards it at the reference pose"
+
+
+def test_fence_looks_ahead_at_the_measured_velocity_too(m):
+    """A tool still moving down after its valves closed (measured joint rates, no command into
+    the floor) within the look-ahead of the floor: a command that adds to that motion is
+    stopped, one that does not is let through."""
+    q = m.q_ref
+    j = fk_jac(m.linkage, *q)
+    x, y = j[:2]
+    cfg0 = SafetyConfig.for_machine(m)
+    qd_meas = (-0.2, 0.0, 0.0)  # boom lowering: dy/dq1 > 0 here, so the tool moves down
+    yd = j[6] * qd_meas[0]
+    assert yd < -0.1
+    cfg = SafetyConfig.for_machine(m, floor_y_m=y + 0.5 * cfg0.lookahead_s * yd)
+    # a small boom-down command (predicted alone it would not reach the floor in time)
+    v, _, reasons = _call(cfg, m, (-0.01, 0.0, 0.0), qd=qd_meas)
+    assert v == (0.0, 0.0, 0.0) and "e-fence floor" in reasons[0]
+    v, _, reasons = _call(cfg, m, (0.2, 0.0, 0.0), qd=qd_meas)  # boom up: out of it
+    assert v == (0.2, 0.0, 0.0) and reasons == ()
+    # the same measured motion far from the floor: nothing to do
+    cfg = SafetyConfig.for_machine(m, floor_y_m=y + 2.0 * cfg0.lookahead_s * yd)
+    v, _, reasons = _call(cfg, m, (-0.01, 0.0, 0.0), qd=qd_meas)
+    assert v == (-0.01, 0.0, 0.0) and reasons == ()
+
+
+@pytest.mark.parametrize("end", ["max", "min"])
+def test_stroke_margin_looks_ahead_at_commanded_and_measured_speed(m, end):
+    """A ram heading for its end stops being driven there once it would enter the margin within
+    ``lookahead_s``: at the commanded ram speed u·v_max, or at the measured one dL/dq·q̇."""
+    cfg = SafetyConfig.for_machine(m)
+    la, i = cfg.lookahead_s, 1
+    c = m.cylinders[i]
+    margin = cfg.stroke_margin_m[i]
+    arm = K.moment_arms(m, m.q_ref)[i]
+    sign = 1.0 if end == "max" else -1.0
+    u = [0.0, 0.0, 0.0]
+    u[i] = 0.5 * sign
+    v_cmd = 0.5 * (cfg.valve_speed_mps[i] if sign > 0 else cfg.valve_speed_retract_mps[i])
+    for frac, blocked in ((0.9, True), (1.1, False)):
+        gap = margin + frac * la * v_cmd
+        lengths = list(K.ram_lengths(m, m.q_ref))
+        lengths[i] = c.length_max_m - gap if sign > 0 else c.length_min_m + gap
+        v, _, reasons = _call(cfg, m, tuple(u), lengths=tuple(lengths))
+        assert (v[i] == 0.0) is blocked, (frac, v, reasons)
+        assert (reasons != () and "stroke end margin" in reasons[0]) is blocked
+    # a slow command, but the ram measured moving fast into the end (4× the commanded speed)
+    u[i] = 0.1 * sign
+    gap = margin + 0.9 * la * v_cmd
+    lengths = list(K.ram_lengths(m, m.q_ref))
+    lengths[i] = c.length_max_m - gap if sign > 0 else c.length_min_m + gap
+    qd = [0.0, 0.0, 0.0]
+    qd[i] = sign * 2.0 * v_cmd / arm
+    v, _, reasons = _call(cfg, m, tuple(u), lengths=tuple(lengths))
+    assert v[i] == u[i]  # commanded alone: it would not get there in time
+    v, _, reasons = _call(cfg, m, tuple(u), lengths=tuple(lengths), qd=tuple(qd))
+    assert v[i] == 0.0 and "stroke end margin" in reasons[0]
+
+
+def test_watchdog_takes_precedence_over_invalid_inputs(cfg, m):
+    """A frozen stream whose samples have already been invalidated upstream (NaN lengths) stops
+    with the watchdog's reason, and a latched fault with the latch's."""
+    _, st, _ = _call(cfg, m, (0.1, 0.1, 0.1), stamp=1.0, now=1.0)
+    nan3 = (math.nan,) * 3
+    v, st2, r = _call(cfg, m, (0.1, 0.1, 0.1), lengths=nan3, state=st, stamp=1.0, now=1.0 + cfg.watchdog_s + 0.01)
+    assert v == (0.0, 0.0, 0.0) and r[0].startswith("safe stop: watchdog") and st2.stopped
+    v, st3, r = _call(cfg, m, (0.1, 0.1, 0.1), lengths=nan3, state=st, stamp=1.0, now=1.0 + 0.01)
+    assert v == (0.0, 0.0, 0.0) and r == ("safe stop: NaN or infinite input",) and st3.stopped
+    v, st4, r = _call(cfg, m, (0.1, 0.1, 0.1), state=st, stamp=1.0, now=2.0, faults=("pressure_sensor",))
+    assert r[0].startswith("safe stop (latched)") and st4.stopped and st4.latched
+
+
+def test_stopped_flag_says_whether_the_command_was_a_safe_stop(cfg, m):
+    _, st, r = _call(cfg, m, (0.1, 0.1, 0.1))
+    assert not st.stopped and r == ()
+    lengths = list(K.ram_lengths(m, m.q_ref))
+    lengths[1] = m.cylinders[1].length_max_m - 0.001
+    v, st, r = _call(cfg, m, (0.0, 0.5, 0.0), lengths=tuple(lengths))  # an intervention, not a stop
+    assert v == (0.0, 0.0, 0.0) and r and not st.stopped
+    _, st, _ = _call(cfg, m, (0.1, 0.1, 0.1), faults=("length_sensor",))
+    assert st.stopped and not reset(st).stopped
