@@ -78,3 +78,28 @@ def test_missing_angle_predicts_only():
     assert_close(out.q, (0.1 + DT_S, 0.2, 0.3 + DT_S * DT_S), rtol=1e-12, what="predicted q")
     assert_close(out.qd, (1.0, 0.0, 2.0 * DT_S), rtol=1e-12, what="predicted q̇")
     assert math.isnan(motion_step(cfg, MotionState(), (math.nan, 0.0, 0.0)).q[0])
+
+
+def test_a_long_gap_restarts_the_joint_at_rest():
+    """Predicting alone for longer than ``max_predict_s`` the joint restarts: q̇ = q̈ = 0 and the
+    next valid angle is taken as it is (a regression test: after a 1 s frozen stream the
+    constant-acceleration prediction had run away, and the steady-state gain turned the
+    innovation into false rates and accelerations). A gap within the limit keeps predicting."""
+    cfg = MotionConfig(K.default_machine(), DT_S)
+    assert cfg.max_predict_ticks == round(cfg.max_predict_s / DT_S) == 5
+    st = MotionState((0.1, 0.2, 0.3), (0.5, -0.2, 0.0), (1.0, 0.0, -2.0))
+    nan3 = (math.nan, math.nan, math.nan)
+    for k in range(cfg.max_predict_ticks):
+        st = motion_step(cfg, st, nan3)
+        assert st.gap == (k + 1,) * 3 and all(math.isfinite(v) for v in st.q)
+    st = motion_step(cfg, st, nan3)
+    assert all(math.isnan(v) for v in st.q) and st.qd == (0.0, 0.0, 0.0) and st.qdd == (0.0, 0.0, 0.0)
+    assert st.gap == (0, 0, 0)
+    st = motion_step(cfg, st, (0.4, 0.5, 0.6))
+    assert st.q == (0.4, 0.5, 0.6) and st.qd == (0.0, 0.0, 0.0) and st.qdd == (0.0, 0.0, 0.0)
+    # a gap of the limit's length, then a valid angle: an update of the prediction, gap reset
+    st = MotionState((0.1, 0.2, 0.3), (0.5, -0.2, 0.0), (1.0, 0.0, -2.0))
+    for _ in range(cfg.max_predict_ticks):
+        st = motion_step(cfg, st, nan3)
+    st = motion_step(cfg, st, (0.1, 0.2, 0.3))
+    assert st.gap == (0, 0, 0) and st.qd[0] != 0.0 and all(math.isfinite(v) for v in st.q)
