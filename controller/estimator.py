@@ -63,6 +63,7 @@ Two update back ends, selected by ``EstimatorConfig.backend``:
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -152,6 +153,12 @@ class EstimatorConfig:
     _q_diag: Triple = field(init=False, repr=False, compare=False, default=(0.0, 0.0, 0.0))
 
     def __post_init__(self) -> None:
+        if not isinstance(self.machine, Machine):
+            raise ValueError(f"machine: expected a kinematics.Machine, got {type(self.machine).__name__}")
+        for name in ("gravity", "dynamics"):
+            # a truthy string ("False", "no") would switch the term on without a word
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}: must be True or False, got {getattr(self, name)!r}")
         for name in (
             "sample_period_s",
             "force_rate_noise_n_per_sqrt_s",
@@ -169,10 +176,13 @@ class EstimatorConfig:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
             raise ValueError(f"pressure_noise_pa: must be a finite number ≥ 0, got {v!r}")
         d = self.dynamics_torque_nm
-        if len(d) != 3 or not all(isinstance(x, (int, float)) and math.isfinite(x) and x >= 0 for x in d):
+        if not _is_triple(d) or not all(x >= 0 for x in d):
             raise ValueError(f"dynamics_torque_nm: expected 3 finite numbers ≥ 0, got {d!r}")
-        if not isinstance(self.digging_angle_rad, (int, float)) or not math.isfinite(self.digging_angle_rad):
-            raise ValueError(f"digging_angle_rad: must be finite, got {self.digging_angle_rad!r}")
+        v = self.digging_angle_rad
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ValueError(f"digging_angle_rad: must be finite, got {v!r}")
+        if not _is_triple(self.jerk_density):
+            raise ValueError(f"jerk_density: expected 3 finite numbers > 0, got {self.jerk_density!r}")
         if self.backend not in _BACKENDS:
             raise ValueError(f"backend: must be one of {_BACKENDS}, got {self.backend!r}")
         if self.pressure_noise_pa == 0 and min(d) == 0:
@@ -239,6 +249,15 @@ class ForceEstimate(NamedTuple):
     used: BoolTriple
     pseudo: tuple[str, ...]
     payload_kg: float
+
+
+def _is_triple(v: object) -> bool:
+    """Three finite real numbers (not bools) in a tuple, list or 1-d array."""
+    return (
+        (isinstance(v, (tuple, list)) or (isinstance(v, np.ndarray) and v.ndim == 1))
+        and len(v) == 3
+        and all(isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_)) and math.isfinite(x) for x in v)
+    )
 
 
 def estimator_init(config: EstimatorConfig) -> EstimatorState:

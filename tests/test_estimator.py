@@ -8,7 +8,9 @@ low side at 1 MPa back pressure), volts through the calibration, Gaussian noise 
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import re
 
 import numpy as np
 import pytest
@@ -300,3 +302,58 @@ def test_inertia_is_taken_out_on_a_swinging_arm():
     print(f"\nRMS |ΔF| quasi-static {rms[False]:.0f} N, with inertia {rms[True]:.0f} N (|F| = {size:.0f} N)")
     assert rms[True] < 0.3 * rms[False]
     assert rms[True] < 0.1 * size
+
+
+# Every documented parameter of EstimatorConfig and values it must refuse, with the field named.
+_BAD_CONFIG = {
+    "machine": (None, "default", 3.0),
+    "sample_period_s": (0.0, -0.01, math.nan, math.inf, True, "0.01", None),
+    "force_rate_noise_n_per_sqrt_s": (0.0, -1.0, math.nan, math.inf, True, "5e4", None),
+    "moment_rate_noise_nm_per_sqrt_s": (0.0, -1.0, math.nan, math.inf, True, None),
+    "pressure_noise_pa": (-1.0, math.nan, math.inf, True, "2e5", None),
+    "dynamics_torque_nm": ((1.0, 2.0), (1.0, 2.0, 3.0, 4.0), (1.0, -1.0, 1.0), (1.0, math.nan, 1.0), (True, 1.0, 1.0), "abc", 5.0, None),
+    "pseudo_moment_sigma_nm": (0.0, -1.0, math.nan, True, None),
+    "pseudo_perp_sigma_n": (0.0, -1.0, math.inf, True, None),
+    "digging_angle_rad": (math.nan, math.inf, True, "0.3", None),
+    "initial_sigma_n": (0.0, -1.0, math.nan, True, None),
+    "initial_sigma_nm": (0.0, -1.0, math.inf, True, None),
+    "payload_time_constant_s": (0.0, -0.5, math.nan, True, None),
+    "gravity": ("no", "False", 1, 0.0, None),
+    "dynamics": ("no", "False", 1, 0.0, None),
+    "jerk_density": ((0.5, 2.0), (0.0, 2.0, 2.0), (0.5, -2.0, 2.0), (0.5, math.nan, 2.0), (True, 2.0, 2.0), "abc", 2.0, None),
+    "backend": ("numpy", "", None, ("scalar",)),
+}
+
+
+def test_every_documented_config_parameter_is_checked():
+    """The Parameters section of `EstimatorConfig` names exactly the constructor's fields, and
+    each has bad values in `_BAD_CONFIG` (python-control's test for undocumented arguments)."""
+    doc = EstimatorConfig.__doc__.split("Parameters\n    ----------\n", 1)[1]
+    # parameter lines are indented four spaces, their descriptions eight
+    documented = {n for line in doc.splitlines() if re.match(r"    \w", line) for n in re.findall(r"(\w+) :", line)}
+    fields = {f.name for f in dataclasses.fields(EstimatorConfig) if f.init}
+    assert documented == fields
+    assert set(_BAD_CONFIG) == fields
+
+
+def test_config_rejects_bad_values_naming_the_field():
+    """Every bad value in `_BAD_CONFIG` raises a ValueError whose message starts with the field."""
+    m = K.default_machine()
+    wrong = []
+    for name, values in _BAD_CONFIG.items():
+        for value in values:
+            try:
+                EstimatorConfig(**{"machine": m, name: value})
+                wrong.append(f"{name}={value!r}: accepted")
+            except ValueError as exc:
+                if not str(exc).startswith(f"{name}: "):
+                    wrong.append(f"{name}={value!r}: {exc}")
+            except Exception as exc:  # noqa: BLE001 - any other error is the finding
+                wrong.append(f"{name}={value!r}: {type(exc).__name__}: {exc}")
+    assert not wrong, "\n".join(wrong)
+
+
+def test_config_rejects_a_singular_measurement_noise():
+    with pytest.raises(ValueError, match=r"^pressure_noise_pa, dynamics_torque_nm: "):
+        EstimatorConfig(K.default_machine(), pressure_noise_pa=0.0, dynamics_torque_nm=(0.0, 1.0, 1.0))
+    EstimatorConfig(K.default_machine(), pressure_noise_pa=0.0)  # σ_dyn alone keeps R regular
