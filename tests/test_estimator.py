@@ -4,6 +4,21 @@ Synthetic plant: a pose in the stroke-limited joint range, a known wrench, the r
 hold it (`ram_forces_for_wrench`, with gravity), chamber pressures consistent with them (the
 low side at 1 MPa back pressure), volts through the calibration, Gaussian noise of 0.5 % FS
 (200 kPa) on each transducer. 100 Hz for 2 s unless stated.
+
+Settling (`settling_tick`) is the tick from which the mean (Fx, Fy) error over every full
+trailing window stays inside the band to the end of the record; only full windows count (no
+zero padding). The settling tests start outside the band and take their bounds from the
+filter's design: the steady state of the model in the estimator's module docstring
+(`steady_state_filter`) gives the noise-free error response, and `design_settling` brackets
+the noisy record's settling tick by that response's settling into half and one and a half
+bands (the noise of the window mean stays below half a band in these cases).
+
+Tests that run many ticks use the scalar back end (the one the control loop runs; it equals
+filterpy's to 1e-9, `test_scalar_backend_agrees_with_filterpy`).
+
+The swinging-arm test takes its joint torques from `Lagrangian`, an Euler–Lagrange model built
+here from pin positions, masses and slender-body inertias without `kinematics.dynamics`;
+`test_lagrangian_torques_agree_with_kinematics_dynamics` holds the two to each other.
 """
 
 from __future__ import annotations
@@ -14,12 +29,14 @@ import re
 
 import numpy as np
 import pytest
+import scipy.linalg
 from conftest import MACHINES, assert_close
 
 import kinematics as K
 from controller.estimator import EstimatorConfig, estimator_init, estimator_step
 from controller.sensing import SensingConfig, convert, sensing_init
 from controller.types import Measurement, PressureCalibration
+from kinematics.statics import G_ACC
 
 CAL = PressureCalibration(40e6)
 CALS = (CAL, CAL, CAL)
@@ -62,11 +79,20 @@ def good_poses(m: K.Machine, wrench, n: int, seed: int):
     return out
 
 
-def run(m, q, wrench_at, n_ticks, seed, cfg=None, valid_at=None, bias_pa=(0.0, 0.0, 0.0), tangent=0.0, carrying=False, payload_kg=0.0):
+def step_sensing(m: K.Machine) -> SensingConfig:
+    """Sensing for the synthetic one-tick wrench steps: the rate check (200 MPa/s) would hold a
+    pressure step no hydraulics can make back as a ``jump`` and then flag it as a ``step``
+    fault, and the estimate would lose those cylinders for two ticks; with ṗ_max out of the way
+    the estimator's own response is what is measured."""
+    return SensingConfig(m, control_period_s=DT_S, max_pressure_rate_pa_per_s=1e12)
+
+
+def run(m, q, wrench_at, n_ticks, seed, cfg=None, valid_at=None, bias_pa=(0.0, 0.0, 0.0), tangent=0.0, carrying=False,
+        payload_kg=0.0, sc=None, state=None):
     rng = np.random.default_rng(seed)
-    sc = SensingConfig(m, control_period_s=DT_S)
+    sc = sc or SensingConfig(m, control_period_s=DT_S)
     ec = cfg or EstimatorConfig(m, sample_period_s=DT_S)
-    ss, es = sensing_init(), estimator_init(ec)
+    ss, es = sensing_init(), state or estimator_init(ec)
     out = []
     for k in range(n_ticks):
         valid = valid_at(k) if valid_at else T3
@@ -85,58 +111,196 @@ def force_err_xy(ests, wrench_at):
     return np.array([(e.wrench[0] - wrench_at(k)[0], e.wrench[1] - wrench_at(k)[1]) for k, e in enumerate(ests)])
 
 
-def settling_ticks(err_xy, band, window=10):
-    """First tick after which |mean of the (Fx, Fy) error over ``window`` ticks (0.1 s)| ≤ band."""
-    kern = np.ones(window) / window
-    sx = np.convolve(err_xy[:, 0], kern)[: len(err_xy)]
-    sy = np.convolve(err_xy[:, 1], kern)[: len(err_xy)]
-    err = np.hypot(sx, sy)
-    bad = np.nonzero(err > band)[0]
-    return 0 if bad.size == 0 else int(bad[-1]) + 1
+def windowed_error(err_xy, window):
+    """|mean (Fx, Fy) error| over each full trailing window: entry j is the window of ticks
+    j … j + window − 1 (it ends at tick j + window − 1); len(err_xy) − window + 1 entries."""
+    e = np.asarray(err_xy, dtype=float)
+    if not 1 <= window <= len(e):
+        raise ValueError(f"window: {window} ticks for a record of {len(e)}")
+    c = np.cumsum(np.vstack([np.zeros((1, 2)), e]), axis=0)
+    mean = (c[window:] - c[:-window]) / window
+    return np.hypot(mean[:, 0], mean[:, 1])
+
+
+def settling_tick(err_xy, band, window):
+    """The first tick k from which every full window ending at k or later has its mean (Fx, Fy)
+    error within ``band``; ``window − 1`` if all are, ``len(err_xy)`` if the last one is not."""
+    bad = np.nonzero(windowed_error(err_xy, window) > band)[0]
+    return window - 1 if bad.size == 0 else int(bad[-1]) + window
+
+
+def steady_state_filter(cfg: EstimatorConfig, q) -> tuple[np.ndarray, np.ndarray]:
+    """(A, P) of the wrench filter in steady state at the fixed pose ``q``, from the model of
+    the estimator's module docstring: H row i = (J0i, J1i, 1), R_ii = (dL_i/dq_i σ_f,i)² +
+    σ_dyn,i², Q = diag(q_F², q_F², q_M²)·Δt; the prior covariance P⁻ from the DARE, the gain
+    K = P⁻Hᵀ(HP⁻Hᵀ + R)⁻¹, the error transition A = I − KH and the posterior P = A P⁻."""
+    m = cfg.machine
+    J = np.array(K.jacobian(m, q))
+    H = np.column_stack([J[0], J[1], np.ones(3)])
+    arms = np.array(K.moment_arms(m, q))
+    R = np.diag((arms * np.array(cfg.force_sigma_n())) ** 2 + np.square(cfg.dynamics_torque_nm))
+    qf, qm = cfg.force_rate_noise_n_per_sqrt_s, cfg.moment_rate_noise_nm_per_sqrt_s
+    Q = np.diag([qf * qf, qf * qf, qm * qm]) * cfg.sample_period_s
+    P_prior = scipy.linalg.solve_discrete_are(np.eye(3), H.T, Q, R)
+    gain = P_prior @ H.T @ np.linalg.inv(H @ P_prior @ H.T + R)
+    A = np.eye(3) - gain @ H
+    return A, A @ P_prior
+
+
+def design_settling(A, e_first, lead: int, n: int, band: float, window: int) -> tuple[int, int]:
+    """Bracket (lo, hi) of the settling tick from the noise-free design response: ``lead``
+    ticks at the error ``e_first`` (wrench, N, N, N·m), then ``n`` updates e ← A e. While the
+    noise of the window mean stays below band/2, the noisy record is still outside the band
+    while the noise-free one is outside 1.5·band (lo), and inside once it is inside band/2 (hi)."""
+    e = np.asarray(e_first, dtype=float)
+    rec = [e[:2]] * lead
+    for _ in range(n):
+        e = A @ e
+        rec.append(e[:2])
+    rec = np.array(rec)
+    return settling_tick(rec, 1.5 * band, window), settling_tick(rec, 0.5 * band, window)
 
 
 W0 = (40e3, -20e3, 0.0)  # N, N, N·m: soil pushes the bucket forward and down
+WINDOW = 10  # ticks: settling is judged on the 0.1 s mean error
+CHIP_TIME_S = 0.2  # τ of the chip failures the filter must follow (estimator module docstring)
+
+
+def test_settling_tick_on_synthetic_errors():
+    """`settling_tick` on sequences with a known answer, worked by hand."""
+    # 50·0.5^k along x, band 1: 50/2⁵ = 1.56 > 1, 50/2⁶ = 0.78 → tick 6
+    decay = np.array([(50.0 * 0.5**k, 0.0) for k in range(60)])
+    assert settling_tick(decay, 1.0, 1) == 6
+    # window 4: the mean over k−3 … k is 50·0.5^(k−3)·1.875/4 ≤ 1 from k = 8 on (k = 7: 1.46)
+    assert settling_tick(decay, 1.0, 4) == 8
+    # leaving the band again late: 3 N at ticks 40 and 41 puts the windows ending at 41, 42, 43
+    # at 1.5 N; the one ending at 44 holds only tick 41 (0.75 N)
+    late = decay.copy()
+    late[40:42, 0] += 3.0
+    assert settling_tick(late, 1.0, 4) == 44
+    # still outside at the end: the record never settles
+    tail = decay.copy()
+    tail[-1, 1] = 10.0
+    assert settling_tick(tail, 1.0, 4) == len(tail)
+    # no zero padding: a constant 19 kN error reads 19 kN in the first window, not 1.9 kN
+    const = np.tile((19e3, 0.0), (200, 1))
+    assert_close(windowed_error(const, 10), np.full(191, 19e3), rtol=1e-12, what="windowed constant error")
+    assert settling_tick(const, 4.5e3, 10) == 200
+    # inside from the first full window on; the mean is of the error vector (±10 N cancel)
+    assert settling_tick(np.zeros((20, 2)), 1.0, 5) == 4
+    assert settling_tick(np.array([(10.0 * (-1) ** k, 0.0) for k in range(20)]), 1.0, 2) == 1
+    with pytest.raises(ValueError, match="window"):
+        windowed_error(decay[:3], 4)
 
 
 @pytest.mark.parametrize("name", MACHINES)
 def test_converges_to_true_wrench(name):
+    """Contact onset at six seeded poses: the filter has settled on a zero wrench for 0.5 s when
+    W0 (|F| = 44.7 kN) comes on in one tick. The 0.1 s mean error starts 9× outside a band of
+    10 % of |F| (the window ending at the step tick still holds nine ticks from before it) and
+    settles within the design bracket (`design_settling`) and within the chip-failure time
+    (0.2 s). Steady RMS over the last second ≤ 3 kN (≈ 7 % of |F|) and within the design's own
+    σ radius √(P_xx + P_yy) (`steady_state_filter`). Measured: settled 0.08–0.09 s after the
+    onset, design 0.08–0.09 s (mini 0.09 s, design 0.08–0.10 s); steady RMS 1.2–1.5 kN against
+    σ radii of 1.4–2.3 kN (mini 0.2 kN against 3.0–4.0 kN)."""
     m = K.shipped_machine(name)
-    settle, rms = [], []
+    k_step = 50
+    wrench_at = lambda k: (0.0, 0.0, 0.0) if k < k_step else W0  # noqa: E731
+    band = 0.1 * math.hypot(W0[0], W0[1])
+    cfg = EstimatorConfig(m, sample_period_s=DT_S, backend="scalar")
+    settle, bracket, rms = [], [], []
     for j, q in enumerate(good_poses(m, W0, 6, seed=1)):
-        ests = run(m, q, lambda k: W0, 200, seed=100 + j)
-        err = force_err(ests, lambda k: W0)
-        settle.append(settling_ticks(force_err_xy(ests, lambda k: W0), 0.1 * math.hypot(W0[0], W0[1]), window=25) * DT_S)
-        rms.append(float(np.sqrt(np.mean(err[100:] ** 2))))
+        ests = run(m, q, wrench_at, 200, seed=100 + j, cfg=cfg, sc=step_sensing(m))
         assert all(e.used == T3 and e.nis_dof == 3 for e in ests)
-    print(f"\n[{name}] settling (|0.25 s mean ΔF| within 10 % of |F| = 4.5 kN) s: {np.round(settle, 2)}; steady RMS |ΔF| N: {np.round(rms)}")
-    assert max(settle) <= 0.2
-    assert max(rms) <= 3000.0  # ≈ 7 % of |F|; see the report for the figures
+        err = force_err_xy(ests[k_step - WINDOW + 1:], lambda k: W0)
+        A, P = steady_state_filter(cfg, q)
+        lo, hi = design_settling(A, np.subtract((0.0, 0.0, 0.0), W0), WINDOW - 1, len(err) - WINDOW + 1, band, WINDOW)
+        assert windowed_error(err, WINDOW)[0] > 5 * band
+        k = settling_tick(err, band, WINDOW)
+        assert lo <= k <= hi, (j, lo, k, hi)
+        settle.append((k - WINDOW + 1) * DT_S)
+        bracket.append(((lo - WINDOW + 1) * DT_S, (hi - WINDOW + 1) * DT_S))
+        rms.append(float(np.sqrt(np.mean(force_err(ests, wrench_at)[100:] ** 2))))
+        assert rms[-1] <= math.sqrt(P[0, 0] + P[1, 1])
+    print(f"\n[{name}] settled (0.1 s mean within 4.5 kN) s after the onset: {np.round(settle, 2)}, design {bracket}; steady RMS |ΔF| N: {np.round(rms)}")
+    assert max(settle) <= CHIP_TIME_S
+    assert max(rms) <= 3000.0
 
 
 def test_step_is_tracked():
+    """A step W0 → (60, −10, 0) kN (22.4 kN) after 1 s at one seeded pose: the 0.1 s mean error,
+    9× outside a band of 10 % of the step at the step tick, settles into it within the design
+    bracket and the chip-failure time (0.2 s). Measured: 20.0 kN at the step, settled 0.09 s
+    after it (design 0.08–0.09 s)."""
     m = K.default_machine()
     w1 = (60e3, -10e3, 0.0)
-    wrench_at = lambda k: W0 if k < 100 else w1  # noqa: E731
+    k_step = 100
+    wrench_at = lambda k: W0 if k < k_step else w1  # noqa: E731
     q = good_poses(m, w1, 1, seed=2)[0]
-    ests = run(m, q, wrench_at, 200, seed=3)
-    err = force_err_xy(ests, wrench_at)[100:]
+    cfg = EstimatorConfig(m, sample_period_s=DT_S, backend="scalar")
+    ests = run(m, q, wrench_at, 200, seed=3, cfg=cfg, sc=step_sensing(m))
+    assert all(e.used == T3 for e in ests)
     step = math.hypot(w1[0] - W0[0], w1[1] - W0[1])
-    t_settle = settling_ticks(err, 0.1 * step) * DT_S
-    print(f"\nstep of {step / 1e3:.1f} kN: |0.1 s mean ΔF| settles within 10 % of the step in {t_settle:.2f} s")
-    assert t_settle <= 0.2
+    band = 0.1 * step
+    err = force_err_xy(ests[k_step - WINDOW + 1:], lambda k: w1)
+    lo, hi = design_settling(steady_state_filter(cfg, q)[0], np.subtract(W0, w1), WINDOW - 1, len(err) - WINDOW + 1, band, WINDOW)
+    first = windowed_error(err, WINDOW)[0]
+    k = settling_tick(err, band, WINDOW)
+    t_settle = (k - WINDOW + 1) * DT_S
+    print(f"\nstep of {step / 1e3:.1f} kN: 0.1 s mean error {first / 1e3:.1f} kN at the step, within 10 % of the step "
+          f"{t_settle:.2f} s after it (design {(lo - WINDOW + 1) * DT_S:.2f}–{(hi - WINDOW + 1) * DT_S:.2f} s)")
+    assert first > 5 * band
+    assert lo <= k <= hi
+    assert t_settle <= CHIP_TIME_S
 
 
-def test_drop_one_cylinder_keeps_force_under_mz_zero():
+@pytest.mark.parametrize("name", MACHINES)
+def test_settling_follows_the_design_time_constant(name):
+    """A slow filter (q_F = q_M = 2 kN/√s: time constants of 10–25 ticks at these poses, where
+    the default filter's are about one tick) initialised far from the truth — mean zero with
+    its own steady-state covariance while W0 acts — settles into 10 % of |F| within the design
+    bracket: a filter whose gain is off by a factor of two misses it. Measured (default): ticks
+    33 and 15 in brackets 23–47 and 12–20; (mini) 58 and 51 in 49–75 and 43–65."""
+    m = K.shipped_machine(name)
+    cfg = EstimatorConfig(m, sample_period_s=DT_S, force_rate_noise_n_per_sqrt_s=2e3, moment_rate_noise_nm_per_sqrt_s=2e3, backend="scalar")
+    band = 0.1 * math.hypot(W0[0], W0[1])
+    out = []
+    for j, q in enumerate(good_poses(m, W0, 2, seed=1)):
+        A, P = steady_state_filter(cfg, q)
+        state = estimator_init(cfg)._replace(P=tuple(P.ravel().tolist()))
+        ests = run(m, q, lambda k: W0, 150, seed=7 + j, cfg=cfg, state=state)
+        err = force_err_xy(ests, lambda k: W0)
+        lo, hi = design_settling(A, np.subtract((0.0, 0.0, 0.0), W0), 0, len(err), band, WINDOW)
+        k = settling_tick(err, band, WINDOW)
+        tau = -1.0 / math.log(max(abs(np.linalg.eigvals(A))))
+        out.append((round(tau, 1), lo, k, hi))
+        assert windowed_error(err, WINDOW)[0] > 2 * band
+        assert lo <= k <= hi, out[-1]
+    print(f"\n[{name}] (time constant ticks, design lo, settled, design hi): {out}")
+
+
+@pytest.mark.parametrize("dropped", K.CYLINDER_NAMES)
+def test_drop_one_cylinder_keeps_force_under_mz_zero(dropped):
+    """One cylinder's pressures lost after 1 s (boom, stick or bucket): the two others plus
+    Mz = 0 carry the force. RMS |ΔF| ≤ 3 kN and within the filter's own σ radius
+    √(P_xx + P_yy) (it must not claim more than it knows; the synthetic data carry no σ_dyn, so
+    it is conservative here). Measured: RMS 1.20 / 0.81 / 1.09 kN with boom / stick / bucket
+    dropped, against σ radii of 1.60 / 1.13 / 1.32 kN; |Mz| ≤ 20 N·m."""
     m = K.default_machine()
+    i = K.CYLINDER_NAMES.index(dropped)
+    valid = tuple(j != i for j in range(3))
     q = good_poses(m, W0, 1, seed=4)[0]
-    valid_at = lambda k: T3 if k < 100 else (False, True, True)  # noqa: E731
-    ests = run(m, q, lambda k: W0, 200, seed=5, valid_at=valid_at)
+    valid_at = lambda k: T3 if k < 100 else valid  # noqa: E731
+    ests = run(m, q, lambda k: W0, 200, seed=5, cfg=EstimatorConfig(m, sample_period_s=DT_S, backend="scalar"), valid_at=valid_at)
     late = ests[130:]
-    assert all(e.used == (False, True, True) and e.pseudo == ("Mz=0",) and e.nis_dof == 3 for e in late)
-    err = force_err(ests, lambda k: W0)[130:]
-    print(f"\nboom dropped: RMS |ΔF| = {np.sqrt(np.mean(err**2)):.0f} N, |Mz| ≤ {max(abs(e.wrench[2]) for e in late):.0f} N·m")
-    assert np.sqrt(np.mean(err**2)) <= 3000.0
-    assert max(abs(e.wrench[2]) for e in late) <= 3000.0
+    assert all(e.used == valid and e.pseudo == ("Mz=0",) and e.nis_dof == 3 for e in late)
+    rms = float(np.sqrt(np.mean(force_err(ests, lambda k: W0)[130:] ** 2)))
+    sigma = float(np.sqrt(np.mean([e.covariance[0][0] + e.covariance[1][1] for e in late])))
+    mz = max(abs(e.wrench[2]) for e in late)
+    print(f"\n{dropped} dropped: RMS |ΔF| = {rms:.0f} N (filter's σ radius {sigma:.0f} N), |Mz| ≤ {mz:.0f} N·m")
+    assert rms <= 3000.0
+    assert rms <= sigma
+    assert mz <= 3000.0
 
 
 def test_one_cylinder_with_known_direction_recovers_force():
@@ -154,6 +318,41 @@ def test_one_cylinder_with_known_direction_recovers_force():
     print(f"\nbucket alone: RMS |ΔF| = {rms:.0f} N; γ = {e.digging_angle_rad:.4f} rad (configured {gamma0})")
     assert rms <= 0.05 * math.hypot(W0[0], W0[1])
     assert abs(e.digging_angle_rad - gamma0) <= 0.02
+
+
+def test_one_cylinder_without_direction_holds_what_it_cannot_see():
+    """Bucket cylinder alone after 1 s and no path tangent (NaN), so the direction u of the
+    force is unknown: of the one-cylinder rows (module docstring: the cylinder, Mz = 0,
+    u × F = 0) only the two that need no u are applied — 2 rows for 3 states. What they cannot
+    see is the force along n ⊥ (J02, J12), the direction that turns the bucket joint not at
+    all: the estimate holds its last value along n (a random walk without measurements), its
+    variance there grows by exactly q_F²Δt a tick, and the part the bucket cylinder does see
+    is still tracked. Nothing is NaN. Measured: the n error 0.45 kN, frozen to 1e-10 N; the
+    growth 1.0000 q_F²Δt a tick; the seen part 0.66 kN RMS (filter σ 0.84 kN)."""
+    m = K.default_machine()
+    cfg = EstimatorConfig(m, sample_period_s=DT_S, backend="scalar")
+    q = good_poses(m, W0, 1, seed=4)[0]
+    ests = run(m, q, lambda k: W0, 300, seed=5, cfg=cfg, valid_at=lambda k: T3 if k < 100 else (False, False, True), tangent=math.nan)
+    late = ests[150:]
+    for e in late:
+        assert e.used == (False, False, True) and e.pseudo == ("Mz=0",) and e.nis_dof == 2
+        assert all(math.isfinite(v) for v in (*e.wrench, *np.ravel(e.covariance), e.nis, e.digging_force_n, e.digging_angle_rad))
+    J = np.array(K.jacobian(m, q))
+    seen = np.array([J[0][2], J[1][2]]) / math.hypot(J[0][2], J[1][2])
+    n = np.array([-seen[1], seen[0]])
+    err = force_err_xy(late, lambda k: W0)
+    held = err @ n
+    var_n = np.array([n @ np.array(e.covariance)[:2, :2] @ n for e in late])
+    growth = np.diff(var_n) / (cfg.force_rate_noise_n_per_sqrt_s**2 * DT_S)
+    rms_seen = float(np.sqrt(np.mean((err @ seen) ** 2)))
+    sigma_seen = float(np.sqrt(np.mean([seen @ np.array(e.covariance)[:2, :2] @ seen for e in late])))
+    print(f"\nbucket alone, no tangent: error along n {held[-1]:.0f} N (spread {np.ptp(held):.1e} N), variance growth "
+          f"{growth.min():.4f}–{growth.max():.4f} q_F²Δt a tick; seen part RMS {rms_seen:.0f} N (σ {sigma_seen:.0f} N)")
+    assert np.ptp(held) <= 1.0  # N: no information along n, so no update moves it
+    assert_close(growth, np.ones_like(growth), rtol=1e-6, what="variance growth along n per q_F²Δt")
+    assert abs(held[-1]) <= 3000.0  # held from the three-cylinder estimate (its 3 kN bound)
+    assert rms_seen <= sigma_seen
+    assert max(abs(e.wrench[2]) for e in late) <= 3000.0
 
 
 def test_none_valid_covariance_grows_monotonically():
@@ -258,50 +457,76 @@ def test_replay_is_deterministic():
     assert a == b
 
 
-def test_inertia_is_taken_out_on_a_swinging_arm():
-    """The arm swings at 0.7 Hz (0.05 / 0.15 / 0.3 rad on boom / stick / bucket) under a
-    constant wrench; the ram forces are those of the full dynamics, M q̈ + C q̇ + g − Jᵀ F
-    (`kinematics.dynamics`), with transducer noise (seeded; a noise-free constant back pressure
-    would read as a stuck sensor). The quasi-static filter carries the inertia as error; with
-    the inertia term what is left is the joint observers' lag and the noise. Measured (default
-    machine, |F| = 44.7 kN): 17.0 kN quasi-static, 4.4 kN with the inertia term."""
-    from kinematics.dynamics import Inertia, inertial_torques
-    from kinematics.geometry import moment_arm_linkage
+def noise_budget(cfg: EstimatorConfig, q, sigma_p_pa: float, sigma_l_m: float) -> tuple[float, float, float]:
+    """σ radius √(σ_Fx² + σ_Fy²) of the estimate of an arm at rest at ``q``, N, from the pressure
+    noise alone, the stroke noise alone, and both: the joint observers (`controller.motion`,
+    x ← (I − K c) A x + K z per joint) and the wrench filter in steady state
+    (`steady_state_filter`) as one linear system driven by white noise, its covariance from the
+    discrete Lyapunov equation. The stroke noise enters as σ_L/|dL/dq| on each angle and
+    reaches the filter through the observed q̈ times M(q) (`kinematics.dynamics`, the model the
+    estimator subtracts); the pressure noise as dL/dq·σ_f on each joint torque."""
+    from kinematics.dynamics import mass_matrix
+
+    dt = cfg.sample_period_s
+    A_f, _ = steady_state_filter(cfg, q)
+    arms = np.array(K.moment_arms(cfg.machine, q))
+    m = cfg.machine
+    J = np.array(K.jacobian(m, q))
+    H = np.column_stack([J[0], J[1], np.ones(3)])
+    # the filter's gain from A = I − K H (H is square and regular with three cylinders)
+    gain = (np.eye(3) - A_f) @ np.linalg.inv(H)
+    a_obs = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+    c = np.array([[1.0, 0.0, 0.0]])
+    ks = [np.array(g).reshape(3, 1) for g in cfg.motion.gains]
+    A_o = scipy.linalg.block_diag(*[(np.eye(3) - k @ c) @ a_obs for k in ks])
+    B_o = scipy.linalg.block_diag(*ks)
+    qdd = np.zeros((3, 9))
+    qdd[0, 2] = qdd[1, 5] = qdd[2, 8] = 1.0
+    MS = np.array(mass_matrix(cfg.inertia, q)) @ qdd
+    # s = (observer states, wrench error); n = (angle noise, torque noise):
+    # x_o ← A_o x_o + B_o v,  e ← A_f e + K (w + M q̈(x_o))
+    phi = np.block([[A_o, np.zeros((9, 3))], [gain @ MS @ A_o, A_f]])
+    gam = np.block([[B_o, np.zeros((9, 3))], [gain @ MS @ B_o, gain]])
+    var_v = (sigma_l_m / np.abs(arms)) ** 2
+    var_w = (arms * sigma_p_pa * np.array([math.hypot(ci.cap_area_m2, ci.rod_area_m2) for ci in m.cylinders])) ** 2
+    out = []
+    for w in (np.r_[0.0 * var_v, var_w], np.r_[var_v, 0.0 * var_w], np.r_[var_v, var_w]):
+        S = scipy.linalg.solve_discrete_lyapunov(phi, gam @ np.diag(w) @ gam.T)
+        out.append(math.sqrt(S[9, 9] + S[10, 10]))
+    return out[0], out[1], out[2]
+
+
+def test_noise_at_rest_follows_the_noise_budget():
+    """The arm at rest in the `probe` scenario's pose under its first probe wrench
+    (−20, 5, 0) kN·(m), with the simulator's transducer figures: 0.5 % FS (200 kPa) white on
+    every pressure, 0.2 mm noise and 0.1 mm steps on every stroke (`sim.sensors` defaults). The
+    RMS of |ΔF| over 9 s is the `noise_budget` within ±10 % (its sampling spread is ≈ 2 %).
+    Budget (default machine): 1.24 kN from the pressures, 1.10 kN from the strokes through the
+    q̈ observers, 1.66 kN together; measured 1.71 kN."""
+    from sim.plant import SimMachine
 
     m = K.default_machine()
-    inertia = Inertia.of(m)
-    w = 2 * math.pi * 0.7
-    amp = (0.05, 0.15, 0.3)
-    wrench = W0
+    q = SimMachine("probe", m).ground_truth().q  # the start pose, boom raised clear of the ground
+    wrench = (-20e3, 5e3, 0.0)
+    cfg = EstimatorConfig(m, sample_period_s=DT_S, backend="scalar")
+    sigma_l, res = 0.2e-3, 0.1e-3
+    p_only, l_only, total = noise_budget(cfg, q, SIGMA_P_PA, math.sqrt(sigma_l**2 + res**2 / 12.0))
+    rng = np.random.default_rng(21)
     sc = SensingConfig(m, control_period_s=DT_S)
-    rms = {}
-    for dyn in (False, True):
-        rng = np.random.default_rng(4)
-        ec = EstimatorConfig(m, sample_period_s=DT_S, dynamics=dyn, backend="scalar")
-        ss, es = sensing_init(), estimator_init(ec)
-        err = []
-        for k in range(300):
-            t = k * DT_S
-            q = tuple(m.q_ref[i] + amp[i] * math.sin(w * t) for i in range(3))
-            qd = tuple(amp[i] * w * math.cos(w * t) for i in range(3))
-            qdd = tuple(-amp[i] * w * w * math.sin(w * t) for i in range(3))
-            tin = inertial_torques(inertia, q[1], q[2], qd, qdd)
-            f = [fi + ti / moment_arm_linkage(m.linkage, i, q[i]) for i, (fi, ti) in enumerate(zip(K.ram_forces_for_wrench(m, q, wrench), tin))]
-            pc, pr = chamber_pressures(m, f)
-            n = rng.standard_normal(6) * SIGMA_P_PA
-            cap = tuple(CAL.to_v(p + n[i]) for i, p in enumerate(pc))
-            rod = tuple(CAL.to_v(p + n[3 + i]) for i, p in enumerate(pr))
-            meas = Measurement(k, t, cap, rod, tuple(K.ram_lengths(m, q)), T3, T3, T3, CALS, CALS)
-            s, ss = convert(sc, ss, meas)
-            e, es = estimator_step(ec, es, s, s.q_rad, 0.0, False)
-            assert s.reasons == ()
-            if k >= 150:
-                err.append(math.hypot(e.wrench[0] - wrench[0], e.wrench[1] - wrench[1]))
-        rms[dyn] = float(np.sqrt(np.mean(np.square(err))))
-    size = math.hypot(wrench[0], wrench[1])
-    print(f"\nRMS |ΔF| quasi-static {rms[False]:.0f} N, with inertia {rms[True]:.0f} N (|F| = {size:.0f} N)")
-    assert rms[True] < 0.3 * rms[False]
-    assert rms[True] < 0.1 * size
+    ss, es = sensing_init(), estimator_init(cfg)
+    lengths = np.array(K.ram_lengths(m, q))
+    err = []
+    for k in range(1000):
+        meas = measurement(m, k, q, wrench, rng)
+        noisy = res * np.round((lengths + sigma_l * rng.standard_normal(3)) / res)
+        s, ss = convert(sc, ss, dataclasses.replace(meas, length_m=tuple(noisy.tolist())))
+        e, es = estimator_step(cfg, es, s, s.q_rad, 0.0, False)
+        assert s.reasons == ()
+        if k >= 100:
+            err.append((e.wrench[0] - wrench[0], e.wrench[1] - wrench[1]))
+    rms = float(np.sqrt(np.mean(np.sum(np.square(err), axis=1))))
+    print(f"\nat rest: budget {p_only:.0f} N (pressures) ⊕ {l_only:.0f} N (strokes) = {total:.0f} N; measured RMS {rms:.0f} N")
+    assert 0.9 * total <= rms <= 1.1 * total
 
 
 # Every documented parameter of EstimatorConfig and values it must refuse, with the field named.
@@ -357,3 +582,226 @@ def test_config_rejects_a_singular_measurement_noise():
     with pytest.raises(ValueError, match=r"^pressure_noise_pa, dynamics_torque_nm: "):
         EstimatorConfig(K.default_machine(), pressure_noise_pa=0.0, dynamics_torque_nm=(0.0, 1.0, 1.0))
     EstimatorConfig(K.default_machine(), pressure_noise_pa=0.0)  # σ_dyn alone keeps R regular
+
+
+# ---------------------------------------------------------------------------------------------
+# An independent Lagrangian of the front linkage (no `kinematics.dynamics`)
+
+# Bodies with kinetic energy (`kinematics.dynamics` docstring: boom, stick, bucket + payload as
+# slender bodies of length ℓ, the largest distance between the pins on the body): name, the two
+# pins that carry the body frame (origin, x axis), the pins on the body.
+_KINETIC = (
+    ("boom", ("boom_joint", "stick_joint"), ("boom_joint", "boom_cyl_rod", "stick_cyl_base", "stick_joint")),
+    ("stick", ("stick_joint", "bucket_joint"), ("stick_joint", "stick_cyl_rod", "bucket_cyl_base", "rocker_pivot", "bucket_joint")),
+    ("bucket", ("bucket_joint", "tool_point"), ("bucket_joint", "link_pin", "tool_point")),
+)
+# Bodies with weight only (their inertia is neglected in the model): the bucket four-bar's
+# rocker and link, and the cylinders with their CoG at mid-length (seed 000 eq. 13).
+_FOURBAR = (("rocker", ("rocker_pivot", "linkage_pin")), ("link", ("linkage_pin", "link_pin")))
+_CYLINDER_PINS = (("boom_cyl_base", "boom_cyl_rod"), ("stick_cyl_base", "stick_cyl_rod"), ("bucket_cyl_base", "linkage_pin"))
+
+
+def _d5(f, h: float = 1e-3):
+    """f′(0) by the five-point central difference, error O(h⁴)."""
+    return (f(-2.0 * h) - 8.0 * f(-h) + 8.0 * f(h) - f(2.0 * h)) / (12.0 * h)
+
+
+def _d3(f, h: float = 1e-4):
+    """f′(0) by the three-point central difference, error O(h²)."""
+    return (f(h) - f(-h)) / (2.0 * h)
+
+
+def _pin_frame(pins, names) -> tuple[float, float, float]:
+    (ax, ay), (bx, by) = getattr(pins, names[0]), getattr(pins, names[1])
+    return ax, ay, math.atan2(by - ay, bx - ax)
+
+
+class Lagrangian:
+    """L(q, q̇) = T − V of the front linkage, and the joint torques of a motion from it.
+
+    Built from what the machine file says, by another route than `kinematics.dynamics`: each
+    body's CoG (given globally in the reference pose) moves rigidly with the two pins that
+    carry it (`kinematics.pin_positions`); its velocity and angular rate are the
+    finite-difference Jacobians of that position and of the pin line's angle times q̇;
+    T = Σ ½ m_k |v_k|² + ½ I_k ω_k² over boom, stick and bucket (+ payload at the bucket's CoG,
+    sharing its ℓ), I_k = m_k ℓ_k²/12; V = g Σ m_k y_k over every body with a mass (boom,
+    stick, bucket, payload, rocker, link, cylinders at mid-length). The torques of a motion are
+    τ = d/dt ∂L/∂q̇ − ∂L/∂q (Euler–Lagrange) by finite differences of L.
+    """
+
+    def __init__(self, m: K.Machine, payload_kg: float = 0.0, precise: bool = True) -> None:
+        self.machine = m
+        #: five-point differences (≈ 1e-10 of the torques) or three-point ones (≈ 1e-8, a
+        #: quarter of the pin evaluations)
+        self._d = _d5 if precise else _d3
+        ref = m.pins
+
+        def local(frame_pins, p):
+            ox, oy, th = _pin_frame(ref, frame_pins)
+            dx, dy = p[0] - ox, p[1] - oy
+            return (math.cos(th) * dx + math.sin(th) * dy, -math.sin(th) * dx + math.cos(th) * dy)
+
+        #: (mass kg, rotational inertia about the CoG kg·m², frame pins, CoG in the frame or
+        #: None for the mid-point of the two pins); the first `n_kinetic` carry kinetic energy
+        self.bodies = []
+        for name, frame_pins, on in _KINETIC:
+            b = m.body(name)
+            mass = b.mass_kg + (payload_kg if name == "bucket" else 0.0)
+            ell = max(math.dist(getattr(ref, u), getattr(ref, v)) for i, u in enumerate(on) for v in on[i + 1:])
+            self.bodies.append((mass, mass * ell * ell / 12.0, frame_pins, local(frame_pins, b.cog)))
+        self.n_kinetic = len(self.bodies)
+        for name, frame_pins in _FOURBAR:
+            b = m.body(name)
+            if b is not None:
+                self.bodies.append((b.mass_kg, 0.0, frame_pins, local(frame_pins, b.cog)))
+        for cyl, pins in zip(m.cylinders, _CYLINDER_PINS):
+            self.bodies.append((cyl.count * cyl.mass_kg, 0.0, pins, None))
+        self._kin: dict = {}
+
+    def points(self, q, n: int | None = None) -> list[tuple[float, float, float]]:
+        """(x, y, θ) of the CoG and frame of every body (of the first ``n``) at joint angles q,
+        m, m, rad."""
+        p = K.pin_positions(self.machine, q)
+        out = []
+        for _, _, frame_pins, c in self.bodies[:n]:
+            if c is None:
+                (ax, ay), (bx, by) = getattr(p, frame_pins[0]), getattr(p, frame_pins[1])
+                out.append((0.5 * (ax + bx), 0.5 * (ay + by), 0.0))
+            else:
+                ox, oy, th = _pin_frame(p, frame_pins)
+                ct, st = math.cos(th), math.sin(th)
+                out.append((ox + ct * c[0] - st * c[1], oy + st * c[0] + ct * c[1], th))
+        return out
+
+    def _kinematics(self, q):
+        """Points at q, and the Jacobian columns ∂(x, y, θ)/∂q_j of the kinetic bodies'."""
+        key = tuple(q)
+        hit = self._kin.get(key)
+        if hit is None:
+            cols = []
+            for j in range(3):
+                def moved(h, j=j):
+                    qq = list(key)
+                    qq[j] += h
+                    return np.array(self.points(qq, self.n_kinetic))
+                cols.append(self._d(moved))
+            hit = self._kin[key] = (np.array(self.points(key)), np.stack(cols, axis=-1))
+        return hit
+
+    def kinetic(self, q, qd) -> float:
+        """T, J."""
+        _, jac = self._kinematics(q)
+        t = 0.0
+        for k in range(self.n_kinetic):
+            mass, inertia = self.bodies[k][0], self.bodies[k][1]
+            vx, vy, w = jac[k] @ np.asarray(qd, dtype=float)
+            t += 0.5 * mass * (vx * vx + vy * vy) + 0.5 * inertia * w * w
+        return t
+
+    def potential(self, q) -> float:
+        """V, J (zero at y = 0)."""
+        pts, _ = self._kinematics(q)
+        return G_ACC * sum(b[0] * y for b, y in zip(self.bodies, pts[:, 1]))
+
+    def torques(self, q, qd, qdd, gravity: bool = True) -> tuple[float, float, float]:
+        """τ = d/dt ∂L/∂q̇ − ∂L/∂q, N·m, of the motion through (q, q̇, q̈): along the path
+        q(s) = q + q̇ s + q̈ s²/2 for d/dt, at fixed q̇ for ∂/∂q. T is quadratic in q̇ (its
+        velocities are linear in q̇), so ∂L/∂q̇ is a central difference with no truncation
+        error. ``gravity=False`` leaves V out (the inertia torques M q̈ + C q̇ alone)."""
+        q, qd, qdd = (np.asarray(v, dtype=float) for v in (q, qd, qdd))
+
+        def lag(qq, vv):
+            return self.kinetic(qq, vv) - (self.potential(qq) if gravity else 0.0)
+
+        def momentum(s, i):
+            qs, vs = q + qd * s + 0.5 * qdd * s * s, qd + qdd * s
+            e = np.eye(3)[i]
+            return 0.5 * (lag(qs, vs + e) - lag(qs, vs - e))
+
+        d = self._d
+        tau = tuple(float(d(lambda s: momentum(s, i)) - d(lambda h: lag(q + h * np.eye(3)[i], qd))) for i in range(3))
+        self._kin.clear()
+        return tau
+
+
+def test_lagrangian_torques_agree_with_kinematics_dynamics():
+    """Identity (Lagrange's equations ≡ the closed form of `kinematics.dynamics`, and ∂V/∂q ≡
+    `kinematics.gravity_torques`, i.e. virtual work): at seeded states (q, q̇, q̈) of both
+    shipped machines, empty and with a payload of the bucket's own mass, the Euler–Lagrange
+    torques of `Lagrangian` equal M(q) q̈ + C(q, q̇) q̇ + g(q) to 1e-8 of the largest torque,
+    with and without gravity (the three-point variant to 1e-6). Measured: ≤ 3.4e-10 (three-point
+    ≈ 1e-8)."""
+    from kinematics.dynamics import Inertia, bias_torques, inertial_torques, mass_matrix
+
+    worst = 0.0
+    for name in MACHINES:
+        m = K.shipped_machine(name)
+        inertia = Inertia.of(m)
+        rng = np.random.default_rng(30)
+        for payload in (0.0, m.body("bucket").mass_kg):
+            lag, fast = Lagrangian(m, payload), Lagrangian(m, payload, precise=False)
+            for _ in range(4):
+                q, qd, qdd = rng.uniform(m.q_min, m.q_max), rng.uniform(-1.0, 1.0, 3), rng.uniform(-3.0, 3.0, 3)
+                inert = np.array(mass_matrix(inertia, q, payload)) @ qdd + np.array(bias_torques(inertia, q, qd, payload))
+                full = inert + np.array(K.gravity_torques(m, q, payload))
+                for got, want, what in (
+                    (lag.torques(q, qd, qdd, gravity=False), inert, "M q̈ + C q̇"),
+                    (lag.torques(q, qd, qdd), full, "M q̈ + C q̇ + g"),
+                ):
+                    scale = float(np.max(np.abs(want)))
+                    assert_close(got, want, rtol=0.0, atol=1e-8 * scale, what=f"{name}, payload {payload} kg: {what}")
+                    worst = max(worst, float(np.max(np.abs(np.subtract(got, want)))) / scale)
+                # the three-point variant the swinging-arm test uses
+                assert_close(fast.torques(q, qd, qdd), full, rtol=0.0, atol=1e-6 * float(np.max(np.abs(full))), what="three-point")
+                # the one-pass kernel the estimator calls is the same M q̈ + C q̇
+                assert_close(inertial_torques(inertia, q[1], q[2], qd, qdd, payload), inert, rtol=1e-12, atol=1e-9, what="inertial_torques")
+    print(f"\nEuler–Lagrange by finite differences vs kinematics.dynamics: worst {worst:.1e} of the largest torque")
+
+
+def test_inertia_is_taken_out_on_a_swinging_arm():
+    """The arm swings at 0.7 Hz (0.05 / 0.15 / 0.3 rad on boom / stick / bucket) under a
+    constant wrench; the ram forces are those of the independent Euler–Lagrange torques
+    (`Lagrangian`, not `kinematics.dynamics`): f_i = (τ_i − (Jᵀ F)_i) / (dL_i/dq_i), with
+    transducer noise (seeded; a noise-free constant back pressure would read as a stuck
+    sensor). The quasi-static filter carries the inertia as error; with the inertia term what
+    is left is the joint observers' lag and the noise. Measured (default machine,
+    |F| = 44.7 kN): 17.0 kN quasi-static, 4.4 kN with the inertia term."""
+    m = K.default_machine()
+    lag = Lagrangian(m, precise=False)
+    w = 2 * math.pi * 0.7
+    amp = (0.05, 0.15, 0.3)
+    wrench = W0
+    n_ticks = 300
+    forces = []
+    for k in range(n_ticks):
+        t = k * DT_S
+        q = tuple(m.q_ref[i] + amp[i] * math.sin(w * t) for i in range(3))
+        qd = tuple(amp[i] * w * math.cos(w * t) for i in range(3))
+        qdd = tuple(-amp[i] * w * w * math.sin(w * t) for i in range(3))
+        tau = lag.torques(q, qd, qdd)
+        J = K.jacobian(m, q)
+        arms = K.moment_arms(m, q)
+        forces.append((q, [(tau[i] - (J[0][i] * wrench[0] + J[1][i] * wrench[1] + wrench[2])) / arms[i] for i in range(3)]))
+    sc = SensingConfig(m, control_period_s=DT_S)
+    rms = {}
+    for dyn in (False, True):
+        rng = np.random.default_rng(4)
+        ec = EstimatorConfig(m, sample_period_s=DT_S, dynamics=dyn, backend="scalar")
+        ss, es = sensing_init(), estimator_init(ec)
+        err = []
+        for k, (q, f) in enumerate(forces):
+            pc, pr = chamber_pressures(m, f)
+            n = rng.standard_normal(6) * SIGMA_P_PA
+            cap = tuple(CAL.to_v(p + n[i]) for i, p in enumerate(pc))
+            rod = tuple(CAL.to_v(p + n[3 + i]) for i, p in enumerate(pr))
+            meas = Measurement(k, k * DT_S, cap, rod, tuple(K.ram_lengths(m, q)), T3, T3, T3, CALS, CALS)
+            s, ss = convert(sc, ss, meas)
+            e, es = estimator_step(ec, es, s, s.q_rad, 0.0, False)
+            assert s.reasons == ()
+            if k >= 150:
+                err.append(math.hypot(e.wrench[0] - wrench[0], e.wrench[1] - wrench[1]))
+        rms[dyn] = float(np.sqrt(np.mean(np.square(err))))
+    size = math.hypot(wrench[0], wrench[1])
+    print(f"\nRMS |ΔF| quasi-static {rms[False]:.0f} N, with inertia {rms[True]:.0f} N (|F| = {size:.0f} N)")
+    assert rms[True] < 0.3 * rms[False]
+    assert rms[True] < 0.1 * size
