@@ -48,6 +48,15 @@ def test_probe_wrench_recovered_with_sensor_noise():
         e = r[sel, 4:6] - r[sel, 1:3]
         size = math.hypot(*r[sel, 1:3][0])
         assert np.hypot(*e.mean(axis=0)) <= 0.015 * size, e.mean(axis=0)
+        # The noise floor of the estimate on an arm at rest in this pose, from the transducer
+        # figures (0.5 % FS on each pressure, 0.2 mm noise and 0.1 mm steps on each stroke):
+        # 1.24 kN through the filter from the pressures ⊕ 1.10 kN from the strokes through the
+        # q̈ observers and M(q) = 1.66 kN, whatever the wrench (the steady-state observers and
+        # filter as one linear system, test_estimator.py::test_noise_at_rest_follows_the_noise_budget).
+        # With the 1.5 % bias the line above allows that is 1.69 kN, 8.2 % of the first probe's
+        # 20.6 kN: an 8 % bound sits below what the design can deliver. The RMS of 3.5 s of this
+        # noise scatters by σ ≈ 3 %, so 3σ above the floor is 1.85 kN (9.0 %); 10 % (2.06 kN)
+        # leaves the rest for the arm ringing on its oil springs after the probe comes on.
         assert np.sqrt((e**2).sum(axis=1).mean()) <= 0.1 * size
     # settling after the step: every 0.1 s mean error within 5 % of |F| from 0.6 s after it
     # (the arm rings on its oil springs after the load step; the quasi-static estimate sees
