@@ -112,17 +112,22 @@ def test_sensor_fault_latches_a_safe_stop(kind):
 
 
 def test_stale_measurements_stop_the_machine():
+    """The shipped stale fault for 0.2 s from 3 s: the watchdog's own reason stops the machine
+    within ``watchdog_s`` plus one tick, and the dig goes on once the stream returns."""
     base = load_scenario("faults")
     fault = next(f for f in base.faults if f.kind == "stale")
     sc = dataclasses.replace(base, faults=(dataclasses.replace(fault, start_s=3.0, duration_s=0.2),))
+    wd = ControllerConfig.build(K.default_machine(), sc.control_period_s).safety.watchdog_s
     stopped = []
 
     def watch(info, plant):
         if 3.0 <= info.time_s < 3.2 and info.valve == (0.0, 0.0, 0.0) and info.safety_reasons:
-            stopped.append(info.time_s)
+            stopped.append((info.time_s, info.safety_reasons[0]))
 
-    run_dig(sc, on_tick=watch)
-    assert stopped and stopped[0] <= 3.0 + 0.06
+    s = run_dig(sc, on_tick=watch)
+    assert stopped and stopped[0][1].startswith("safe stop: watchdog"), stopped[:1]
+    assert stopped[0][0] <= 3.0 + wd + sc.control_period_s + 1e-9
+    assert s.finished and not s.stopped
 
 
 def test_stroke_drift_is_detected_while_it_drifts():
