@@ -107,21 +107,27 @@ def test_dig_text_states_the_json_figures(dig_runs):
     s, text = dig_runs
     head = text.splitlines()[0]
     assert head == f"dig: scenario loam, machine {s['machine']}, seed 4 — finished at t = {s['sim_time_s']:.2f} s"
-    assert _number(text, "dig time (penetrate + drag + curl)")[0] == pytest.approx(s["dig_time_s"], abs=0.005)
+    assert _number(text, "dig time (penetrate + drag + curl)")[0] == _as_printed(s["dig_time_s"], 2)
     fill, kg = _number(text, "bucket fill")
-    assert fill == pytest.approx(100 * s["fill_frac"], abs=0.05) and kg == pytest.approx(s["payload_kg"], abs=0.5)
+    assert fill == _as_printed(100 * s["fill_frac"], 1) and kg == _as_printed(s["payload_kg"], 0)
     true_kn, est_kn = _number(text, "peak digging force, true / est.")
-    assert true_kn == pytest.approx(s["peak_digging_force_n"] / 1e3, abs=0.05)
-    assert est_kn == pytest.approx(s["peak_digging_force_est_n"] / 1e3, abs=0.05)
+    assert true_kn == _as_printed(s["peak_digging_force_n"] / 1e3, 1)
+    assert est_kn == _as_printed(s["peak_digging_force_est_n"] / 1e3, 1)
     err_kn, err_pct = _number(text, "estimator RMS force error")
-    assert err_kn == pytest.approx(s["estimator_rms_error_n"] / 1e3, abs=0.005)
-    assert err_pct == pytest.approx(100 * s["estimator_rms_error_frac"], abs=0.05)
-    assert _number(text, "direction error (|F| > 20 % rating)")[0] == pytest.approx(s["direction_error_deg"], abs=0.05)
+    assert err_kn == _as_printed(s["estimator_rms_error_n"] / 1e3, 2)
+    assert err_pct == _as_printed(100 * s["estimator_rms_error_frac"], 1)
+    assert _number(text, "direction error (|F| > 20 % rating)")[0] == _as_printed(s["direction_error_deg"], 1)
     rms_mm, max_mm = _number(text, "tool-point tracking error RMS / max")
-    assert rms_mm == pytest.approx(1e3 * s["tracking_rms_m"], abs=0.5) and max_mm == pytest.approx(1e3 * s["tracking_max_m"], abs=0.5)
+    assert rms_mm == _as_printed(1e3 * s["tracking_rms_m"], 0) and max_mm == _as_printed(1e3 * s["tracking_max_m"], 0)
     assert _number(text, "safety interventions") == [s["safety_interventions"]]
     median_us, p99_us = _number(text, "controller tick median / p99")
-    assert median_us == pytest.approx(s["tick_median_us"], abs=0.05) and p99_us == pytest.approx(s["tick_p99_us"], abs=0.05)
+    assert median_us == _as_printed(s["tick_median_us"], 1) and p99_us == _as_printed(s["tick_p99_us"], 1)
+
+
+def _as_printed(value: float, decimals: int) -> float:
+    """``value`` as the text shows it at ``decimals`` (the same rounding as the f-string; a
+    tolerance of half a step fails on values that sit on the step's edge)."""
+    return float(f"{value:.{decimals}f}")
 
 
 # ------------------------------------------------------------------------------------ usage errors
