@@ -328,7 +328,6 @@ def _supervise(config, state, command_valves, q, q_rates, ram_lengths, tool_xy, 
             if v[i] != 0.0 and comp[i] * sign > 0.0:
                 reasons.append(f"{NAMES[i]}: e-fence {name} ({where}): motion through it stopped")
                 v[i] = 0.0
-                xd[i] = yd[i] = 0.0
     return (v[0], v[1], v[2]), st, tuple(reasons)
 
 
