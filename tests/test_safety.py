@@ -323,3 +323,293 @@ def test_stopped_flag_says_whether_the_command_was_a_safe_stop(cfg, m):
     assert v == (0.0, 0.0, 0.0) and r and not st.stopped
     _, st, _ = _call(cfg, m, (0.1, 0.1, 0.1), faults=("length_sensor",))
     assert st.stopped and not reset(st).stopped
+
+
+# -- a reference implementation of rules 2–4, written from the module docstring in vector form,
+#    against which the supervisor is checked on seeded random inputs
+
+
+def _reference(cfg, m, u, q, qd, lengths, tool):
+    """Rules 2–4 of `controller.safety` from the docstring, with numpy and the public kinematics
+    (`K.jacobian`, `K.moment_arms`): the expected valve commands."""
+    v = np.clip(np.asarray(u, float), -1.0, 1.0)
+    arm = np.asarray(K.moment_arms(m, q))
+    qd = np.asarray(qd, float)
+    la = cfg.lookahead_s
+    v_ext, v_ret = np.asarray(cfg.valve_speed_mps), np.asarray(cfg.valve_speed_retract_mps)
+    lo = np.asarray(lengths) - np.asarray(cfg.length_min_m)
+    hi = np.asarray(cfg.length_max_m) - np.asarray(lengths)
+    ld = arm * qd
+    margin = np.asarray(cfg.stroke_margin_m)
+    into_max = (v > 0) & (hi - la * np.maximum(v * v_ext, ld) <= margin)
+    into_min = (v < 0) & (lo + la * np.minimum(v * v_ret, ld) <= margin)
+    v[into_max | into_min] = 0.0
+    speed_at_full = np.where(v >= 0, v_ext, v_ret)
+    qd_pred = v * speed_at_full / arm
+    speed = np.abs(qd_pred)
+    same_way = (v != 0) & (qd * qd_pred > 0)
+    speed[same_way] = np.maximum(speed[same_way], np.abs(qd[same_way]))
+    lim = np.asarray(cfg.joint_speed_max_radps)
+    over = speed > lim
+    factor = float(np.min(lim[over] / speed[over])) if over.any() else 1.0
+    v, qd_pred = v * factor, qd_pred * factor
+    jac = np.asarray(K.jacobian(m, q))[:2]  # d(x, y)/dq
+    contrib = jac * qd_pred  # column i: joint i's share of the tool velocity
+    x, y = tool
+    meas = jac @ qd
+    pred = contrib.sum(axis=1)
+    crossed = (
+        (y + la * min(pred[1], meas[1]) <= cfg.floor_y_m, contrib[1], -1.0),
+        (x + la * min(pred[0], meas[0]) <= cfg.wall_x_min_m, contrib[0], -1.0),
+        (x + la * max(pred[0], meas[0]) >= cfg.wall_x_max_m, contrib[0], 1.0),
+    )
+    for hit, comp, outward in crossed:
+        if hit:
+            v[(v != 0) & (comp * outward > 0)] = 0.0
+    return v
+
+
+def test_supervisor_agrees_with_the_reference_on_random_inputs(m):
+    """2000 seeded cases: poses over the joint range, valves in ±1.3, measured joint rates
+    around the limits, rams near either stroke end, fences within the look-ahead of the tool.
+    The supervisor (with and without the tick's pose record) gives the reference's commands,
+    and at least a tenth of the cases exercise each rule."""
+    from kinematics.fused import pose_terms
+
+    rng = np.random.default_rng(2026)
+    terms = pose_terms(m)
+    hits = {"stroke": 0, "speed": 0, "floor": 0, "wall_min": 0, "wall_max": 0}
+    base = SafetyConfig.for_machine(m)
+    for _ in range(2000):
+        q = tuple(rng.uniform(lo + 0.05 * (hi - lo), hi - 0.05 * (hi - lo)) for lo, hi in zip(m.q_min, m.q_max))
+        u = tuple(rng.uniform(-1.3, 1.3, 3))
+        qd = tuple(rng.uniform(-1.5, 1.5) * lim for lim in base.joint_speed_max_radps)
+        lengths = list(K.ram_lengths(m, q))
+        for i in rng.choice(3, size=rng.integers(0, 3), replace=False):
+            c = m.cylinders[i]
+            gap = rng.uniform(0.0, 0.15)
+            lengths[i] = c.length_max_m - gap if rng.random() < 0.5 else c.length_min_m + gap
+        x, y = fk_jac(m.linkage, *q)[:2]
+        d = rng.uniform(-0.05, 0.3, 3)
+        wall = rng.random()  # one wall at a time: either may be crossed already (d < 0)
+        cfg = SafetyConfig.for_machine(
+            m, floor_y_m=y - d[0] if rng.random() < 0.6 else -math.inf,
+            wall_x_min_m=x - d[1] if wall < 0.4 else -math.inf,
+            wall_x_max_m=x + d[2] if wall > 0.6 else math.inf,
+        )
+        want = _reference(cfg, m, u, q, qd, tuple(lengths), (x, y))
+        for geom in (None, terms(*q)):
+            got, st, reasons = supervise(cfg, SafetyState(), u, q, qd, tuple(lengths), (x, y), 1.0, 1.0, (), geom)
+            assert not st.stopped
+            assert_close(got, want, rtol=1e-9, atol=1e-12, what=f"q={q} u={u} qd={qd} L={lengths}")
+        wall_key = "wall_min" if cfg.wall_x_min_m > -math.inf else "wall_max"
+        for key, word in (("stroke", "stroke end"), ("speed", "joint speed"), ("floor", "e-fence floor"), (wall_key, "e-fence wall")):
+            if any(word in r for r in reasons):
+                hits[key] += 1
+    assert min(hits.values()) >= 100, hits
+
+
+def test_valve_commands_are_clipped_component_by_component(m):
+    cfg = SafetyConfig.for_machine(m, joint_speed_max_radps=(10.0, 10.0, 10.0))
+    for i in range(3):
+        for big in (1.5, -1.5):
+            u = [0.1, 0.1, 0.1]
+            u[i] = big
+            v, _, r = _call(cfg, m, tuple(u))
+            want = [0.1, 0.1, 0.1]
+            want[i] = math.copysign(1.0, big)
+            assert v == tuple(want) and r == ("valve command clipped to [-1, 1]",)
+
+
+def test_reason_texts(m):
+    """What an operator reads: the exact texts of the latch, the watchdog and the stroke margins."""
+    cfg = SafetyConfig.for_machine(m, lookahead_s=0.0)
+    _, st, r = _call(cfg, m, (0.1, 0.1, 0.1), faults=("pressure_sensor", "length_sensor"))
+    assert r == ("safe stop (latched): fault pressure_sensor, length_sensor",)
+    assert st.latch_reasons == ("pressure_sensor", "length_sensor")
+    _, st, _ = _call(cfg, m, (0.1, 0.1, 0.1), stamp=1.0, now=1.0)
+    _, _, r = _call(cfg, m, (0.1, 0.1, 0.1), state=st, stamp=1.0, now=1.5)
+    assert r == ("safe stop: watchdog (no fresh measurement for 500.0 ms > 50.0 ms)",)
+    _, _, r = _call(cfg, m, (0.1, 0.1, 0.1), stamp=math.nan, now=1.0)  # nothing fresh ever
+    assert r == ("safe stop: watchdog (no fresh measurement for inf ms > 50.0 ms)",)
+    lengths = list(K.ram_lengths(m, m.q_ref))
+    lengths[0] = m.cylinders[0].length_max_m - 0.0155
+    lengths[2] = m.cylinders[2].length_min_m + 0.0125
+    _, _, r = _call(cfg, m, (0.2, 0.0, -0.2), lengths=tuple(lengths))
+    assert r == ("boom: stroke end margin (15.5 mm to length_max)", "bucket: stroke end margin (12.5 mm to length_min)")
+    cfg = SafetyConfig.for_machine(m, stroke_margin_m=(0.2, 0.2, 0.2), lookahead_s=0.0)
+    lengths = list(K.ram_lengths(m, m.q_ref))
+    lengths[1] = m.cylinders[1].length_min_m + 0.1005
+    _, _, r = _call(cfg, m, (0.0, -0.2, 0.0), lengths=tuple(lengths))
+    assert r == ("stick: stroke end margin (100.5 mm to length_min)",)
+    lengths[1] = m.cylinders[1].length_max_m - 0.1005
+    _, _, r = _call(cfg, m, (0.0, 0.2, 0.0), lengths=tuple(lengths))
+    assert r == ("stick: stroke end margin (100.5 mm to length_max)",)
+    # the fences name themselves and where the tool is
+    x, y = fk_jac(m.linkage, *m.q_ref)[:2]
+    for kw, text in (
+        ({"floor_y_m": 0.5}, f"e-fence floor (y = {y:.3f} m, floor 0.500 m)"),
+        ({"wall_x_min_m": 8.25}, f"e-fence wall (x = {x:.3f} m, wall 8.250 m)"),
+        ({"wall_x_max_m": 1.5}, f"e-fence wall (x = {x:.3f} m, wall 1.500 m)"),
+    ):
+        c = SafetyConfig.for_machine(m, **kw)
+        said = [r for r in (_call(c, m, u)[2] for u in ((0.3, 0.0, 0.0), (-0.3, 0.0, 0.0))) if r]
+        assert said == [(f"boom: {text}: motion through it stopped",)], said
+
+
+def test_limits_are_inclusive_at_exact_boundaries(m):
+    """At the boundary itself (values exact in binary, no look-ahead) the rule acts: a ram exactly
+    at its margin, a tool exactly on the floor or a wall, a stamp exactly ``watchdog_s`` old
+    does not yet trip the watchdog (it trips past it)."""
+    lk = m.linkage
+    q = m.q_ref
+    x, y = fk_jac(lk, *q)[:2]
+    # ram lengths of exact binary values and margins of exact binary values
+    cfg = SafetyConfig(lk, (1.0, 1.0, 1.0), (2.0, 2.0, 2.0), stroke_margin_m=(0.25, 0.25, 0.25), lookahead_s=0.0, watchdog_s=0.25)
+    for lengths, u in (((1.75, 1.5, 1.5), (0.1, 0.0, 0.0)), ((1.25, 1.5, 1.5), (-0.1, 0.0, 0.0))):
+        v, _, r = supervise(cfg, SafetyState(), u, q, (0.0, 0.0, 0.0), lengths, (x, y), 1.0, 1.0)
+        assert v == (0.0, 0.0, 0.0) and r and "stroke end margin" in r[0]
+    # the same rams a hair outside the margin pass
+    v, _, r = supervise(cfg, SafetyState(), (0.1, 0.0, 0.0), q, (0.0, 0.0, 0.0), (1.74, 1.5, 1.5), (x, y), 1.0, 1.0)
+    assert v == (0.1, 0.0, 0.0) and r == ()
+    # a ram inside its margin with its valve closed: nothing to say
+    v, _, r = supervise(cfg, SafetyState(), (0.0, 0.1, 0.0), q, (0.0, 0.0, 0.0), (1.9, 1.5, 1.1), (x, y), 1.0, 1.0)
+    assert r == () and v == (0.0, 0.1, 0.0)
+    # watchdog: exactly watchdog_s old passes, past it stops
+    _, st, _ = supervise(cfg, SafetyState(), (0.1, 0.0, 0.0), q, (0.0, 0.0, 0.0), (1.5,) * 3, (x, y), 1.0, 1.0)
+    v, _, r = supervise(cfg, st, (0.1, 0.0, 0.0), q, (0.0, 0.0, 0.0), (1.5,) * 3, (x, y), 1.0, 1.25)
+    assert v == (0.1, 0.0, 0.0) and r == ()
+    v, _, r = supervise(cfg, st, (0.1, 0.0, 0.0), q, (0.0, 0.0, 0.0), (1.5,) * 3, (x, y), 1.0, 1.375)
+    assert v == (0.0, 0.0, 0.0) and r[0].startswith("safe stop: watchdog")
+    # fences: the tool exactly on the floor / a wall, driven through it
+    for i in range(3):
+        for valve in (0.3, -0.3):
+            xd, yd = _tool_rates(m, q, i, valve, SafetyConfig.for_machine(m))
+            u = [0.0, 0.0, 0.0]
+            u[i] = valve
+            for kw, through in (({"floor_y_m": y}, yd < 0), ({"wall_x_min_m": x}, xd < 0), ({"wall_x_max_m": x}, xd > 0)):
+                c = SafetyConfig.for_machine(m, lookahead_s=0.0, **kw)
+                v, _, r = _call(c, m, tuple(u))
+                assert (v == (0.0, 0.0, 0.0)) is bool(through), (kw, i, valve, v, r)
+    with pytest.raises(ValueError, match="wall_x_max_m"):
+        SafetyConfig.for_machine(m, wall_x_min_m=3.0, wall_x_max_m=3.0)
+
+
+def test_joint_speed_uses_the_measured_rate_only_where_the_command_drives_that_way(m):
+    """A joint turning fast with its own valve closed does not scale the other valves; a joint
+    commanded at full valve and measured faster than predicted in that direction does."""
+    cfg = SafetyConfig.for_machine(m)
+    lim = cfg.joint_speed_max_radps
+    v, _, r = _call(cfg, m, (0.0, 0.1, 0.1), qd=(3.0 * lim[0], 0.0, 0.0))
+    assert v == (0.0, 0.1, 0.1) and r == ()
+    arm = K.moment_arms(m, m.q_ref)[2]
+    pred = 1.0 * cfg.valve_speed_mps[2] / arm
+    cfg2 = SafetyConfig.for_machine(m, joint_speed_max_radps=(lim[0], lim[1], 1.2 * abs(pred)))
+    v, _, r = _call(cfg2, m, (0.0, 0.0, 1.0), qd=(0.0, 0.0, 2.4 * pred))
+    assert v[2] == pytest.approx(0.5) and r[0].startswith("bucket: joint speed limit")
+
+
+def test_degenerate_moment_arm_predicts_no_joint_speed(m):
+    """A pose record whose moment arm is 0 or NaN (a dead centre of a linkage) predicts no joint
+    speed from that valve instead of dividing by it."""
+    from kinematics.fused import pose_terms
+
+    geom = list(pose_terms(m)(*m.q_ref))
+    cfg = SafetyConfig.for_machine(m, joint_speed_max_radps=(0.01, 10.0, 10.0))
+    x, y = geom[0], geom[1]
+    for bad in (0.0, math.nan):
+        g = tuple(geom[:12] + [bad] + geom[13:])
+        for qd in ((0.0, 0.0, 0.0), (1.0, 0.0, 0.0)):  # measured fast, too: no prediction to compare with
+            v, st, r = supervise(cfg, SafetyState(), (0.5, 0.0, 0.0), m.q_ref, qd, K.ram_lengths(m, m.q_ref), (x, y), 1.0, 1.0, (), g)
+            assert v == (0.5, 0.0, 0.0) and r == () and not st.stopped
+        # on the floor: a valve that moves no joint (no predicted contribution) is let through
+        on_floor = SafetyConfig.for_machine(m, floor_y_m=y + 0.01)
+        v, _, r = supervise(on_floor, SafetyState(), (0.5, 0.0, 0.0), m.q_ref, (0.0, 0.0, 0.0), K.ram_lengths(m, m.q_ref), (x, y), 1.0, 1.0, (), g)
+        assert v == (0.5, 0.0, 0.0) and r == ()
+
+
+def test_scaled_commands_are_what_the_fence_predicts_with(m):
+    """After joint-speed scaling the e-fence predicts with the scaled speeds: a floor the unscaled
+    command would reach within the look-ahead but the scaled one would not lets it through."""
+    q = m.q_ref
+    base = SafetyConfig.for_machine(m)
+    xd, yd = _tool_rates(m, q, 0, -1.0, base)  # boom down at full valve
+    assert yd < 0
+    qd_full = abs(-1.0 * base.valve_speed_retract_mps[0] / K.moment_arms(m, q)[0])
+    lim = 0.25 * qd_full  # scales the command by 0.25
+    y = fk_jac(m.linkage, *q)[1]
+    cfg = SafetyConfig.for_machine(m, joint_speed_max_radps=(lim, 10.0, 10.0), floor_y_m=y + 0.5 * base.lookahead_s * yd)
+    v, _, r = _call(cfg, m, (-1.0, 0.0, 0.0))
+    assert v[0] == pytest.approx(-0.25) and len(r) == 1 and "joint speed" in r[0]
+
+
+def test_reset_keeps_the_watchdog_memory(cfg, m):
+    _, st, _ = _call(cfg, m, (0.1, 0.1, 0.1), stamp=1.0, now=1.0, faults=("length_sensor",))
+    assert st.latched and st.last_stamp_s == 1.0 and st.fresh_at_s == 1.0
+    assert reset(st) == SafetyState(False, (), 1.0, 1.0, False)
+    # the stamp is still the one seen at 1.0: 60 ms later it is stale for the watchdog
+    v, _, r = _call(cfg, m, (0.1, 0.1, 0.1), state=reset(st), stamp=1.0, now=1.06)
+    assert v == (0.0, 0.0, 0.0) and r[0].startswith("safe stop: watchdog")
+
+
+def test_a_stop_keeps_counting_the_watchdog(cfg, m):
+    """The stamp memory advances on ticks that stop for another reason too: a stamp seen while
+    the inputs were invalid is not fresh again 60 ms later."""
+    nan3 = (math.nan,) * 3
+    _, st, r = _call(cfg, m, (0.1, 0.1, 0.1), lengths=nan3, stamp=1.0, now=1.0)
+    assert r == ("safe stop: NaN or infinite input",) and st.last_stamp_s == 1.0 and st.fresh_at_s == 1.0
+    assert st == SafetyState(False, (), 1.0, 1.0, True)
+    v, st, r = _call(cfg, m, (0.1, 0.1, 0.1), state=st, stamp=1.0, now=1.06)
+    assert v == (0.0, 0.0, 0.0) and r[0].startswith("safe stop: watchdog")
+
+
+def test_healthy_tick_state(cfg, m):
+    _, st, _ = _call(cfg, m, (0.1, 0.1, 0.1), stamp=2.0, now=2.5)
+    assert st == SafetyState(False, (), 2.0, 2.5, False)
+    assert st.latched is False and st.stopped is False
+
+
+@pytest.mark.parametrize("where", ["stamp", "now"])
+def test_a_nan_time_after_fresh_samples_is_an_invalid_input(cfg, m, where):
+    _, st, _ = _call(cfg, m, (0.1, 0.1, 0.1), stamp=1.0, now=1.0)
+    kw = {"stamp": math.nan, "now": 1.01} if where == "stamp" else {"stamp": 1.01, "now": math.nan}
+    v, _, r = _call(cfg, m, (0.1, 0.1, 0.1), state=st, **kw)
+    assert v == (0.0, 0.0, 0.0) and r == ("safe stop: NaN or infinite input",)
+
+
+def test_supervisor_error_latches_a_stop_and_keeps_the_watchdog_memory(cfg, m):
+    state = SafetyState(False, (), 3.0, 3.5, False)
+    v, st, r = supervise(cfg, state, (0.1, 0.1, 0.1), None, (), (), (), "x", 1.0)  # type: ignore[arg-type]
+    assert v == (0.0, 0.0, 0.0) and r == ("safe stop: supervisor error (TypeError)",)
+    assert st.latched is True and st.stopped is True and st.latch_reasons[0].startswith("supervisor error: TypeError")
+    assert (st.last_stamp_s, st.fresh_at_s) == (3.0, 3.5)
+
+
+def test_config_validation_names_the_field(m):
+    lk = m.linkage
+    lo, hi = (1.0, 1.0, 1.0), (2.0, 2.0, 2.0)
+    for f in ("stroke_margin_m", "valve_speed_mps", "valve_speed_retract_mps", "joint_speed_max_radps"):
+        for bad in ((0.1, 0.1), (0.1, -0.1, 0.1), (0.1, math.inf, 0.1), (0.1, math.nan, 0.1)):
+            with pytest.raises(ValueError, match=f"^{f}: expected 3 finite values >= 0"):
+                SafetyConfig(lk, lo, hi, **{f: bad})
+        SafetyConfig(lk, lo, hi, **{f: (0.0, 0.0, 0.0)})  # zero is allowed
+    for f in ("lookahead_s", "watchdog_s"):
+        for bad in (-0.1, math.inf, math.nan):
+            with pytest.raises(ValueError, match=f"^{f}: must be a finite number >= 0"):
+                SafetyConfig(lk, lo, hi, **{f: bad})
+        SafetyConfig(lk, lo, hi, **{f: 0.0})
+    for f in ("floor_y_m", "wall_x_min_m", "wall_x_max_m"):
+        with pytest.raises(ValueError, match=f"^{f}: must not be NaN"):
+            SafetyConfig(lk, lo, hi, **{f: math.nan})
+    for name in ("joint_speed_frac", "stroke_margin_frac"):
+        for bad in (0.0, -1.0, math.inf, True, "0.3"):
+            with pytest.raises(ValueError, match=f"^{name}: must be a finite number > 0"):
+                SafetyConfig.for_machine(m, **{name: bad})
+
+
+def test_a_vanishing_moment_arm_asks_for_the_limits(m, monkeypatch):
+    import controller.safety as S
+
+    monkeypatch.setattr(S, "moment_arm_linkage", lambda lk, i, q: 0.0 if i == 1 else 1.0)
+    with pytest.raises(ValueError, match="^joint_speed_max_radps: the stick moment arm vanishes"):
+        SafetyConfig.for_machine(m)
