@@ -16,7 +16,8 @@ The runs (default machine, 100 Hz, the shipped scenarios' seeds unless named):
   transducer at 6.5 s (a latched ``pressure_sensor`` stop), and 30 ticks after the latch;
 * ``probe``: the probe scenario (soil off, known wrenches on a machine holding still), 6 s.
 
-Stored as plain arrays (no pickle; the reasons as unicode arrays, joined with ``"\\n"``).
+Stored as plain arrays, one per field of `measurement_record` and `tick_record` (no pickle; the
+reasons as unicode arrays, joined with ``"\\n"``).
 """
 
 from __future__ import annotations
@@ -50,29 +51,53 @@ def _runs(m: K.Machine, cfg: ControllerConfig):
     yield "probe", load_scenario("probe"), None, 600
 
 
+_NAN5 = (float("nan"),) * 5
+
+
+def measurement_record(meas) -> dict:
+    """The recorded fields of one `Measurement` (calibrations apart: constant per run)."""
+    return {
+        "tick": meas.tick, "stamp_s": meas.stamp_s, "cap_v": meas.cap_v, "rod_v": meas.rod_v,
+        "length_m": meas.length_m, "cap_valid": meas.cap_valid, "rod_valid": meas.rod_valid,
+        "length_valid": meas.length_valid,
+    }
+
+
+def tick_record(cmd, info, state) -> dict:
+    """What a tick decided, as plain numbers and strings: the command, the tick's record and the
+    parts of the state the next tick starts from (the test compares these)."""
+    sp, est = info.setpoint, info.estimate
+    return {
+        "cmd_tick": cmd.tick, "valve": cmd.valve, "info_tick": info.tick, "time_s": info.time_s,
+        "mode": info.mode, "phase": info.phase, "s": info.s,
+        "setpoint": _NAN5 if sp is None else (sp.x_m, sp.y_m, sp.phi_rad, sp.tangent_rad, sp.path_speed_mps),
+        "ram_length_ref_m": info.ram_length_ref_m, "ram_length_m": info.ram_length_m, "q_rad": info.q_rad,
+        "wrench": est.wrench, "covariance": sum(est.covariance, ()), "digging_force": (est.digging_force_n, est.digging_angle_rad),
+        "nis": est.nis, "nis_dof": est.nis_dof, "used": est.used, "pseudo": " ".join(est.pseudo), "payload_kg": est.payload_kg,
+        "valve_servo": info.valve_servo, "residual_mps": info.residual_mps,
+        "faults": "\n".join(info.faults), "safety_reasons": "\n".join(info.safety_reasons),
+        "sensing_reasons": "\n".join(info.sensing_reasons),
+        "position": (state.position_t_s, *state.position_from_m), "nis_high": state.nis_high,
+        "safety": (state.safety.latched, state.safety.stopped, state.safety.last_stamp_s, state.safety.fresh_at_s),
+        "latch_reasons": "\n".join(state.safety.latch_reasons), "depth_speed": (state.depth_offset_m, state.speed_scale),
+    }
+
+
 def record(m: K.Machine, cfg: ControllerConfig, scenario, q0, max_ticks: int) -> dict[str, np.ndarray]:
     plant = SimMachine(scenario, m, q0=q0)
     steps = round(PERIOD_S / plant.dt_s)
     ctl = Controller(cfg)
-    rows: dict[str, list] = {k: [] for k in FIELDS}
+    rows: dict[str, list] = {}
     cal = None
     after = None
     for _ in range(max_ticks):
         meas = plant.read()
-        cal = cal or (tuple(c.full_scale_pa for c in meas.cap_cal), tuple(c.full_scale_pa for c in meas.rod_cal))
-        assert cal == (tuple(c.full_scale_pa for c in meas.cap_cal), tuple(c.full_scale_pa for c in meas.rod_cal))
+        this_cal = (tuple(c.full_scale_pa for c in meas.cap_cal), tuple(c.full_scale_pa for c in meas.rod_cal))
+        cal = cal or this_cal
+        assert cal == this_cal, "the calibrations are constant over a run"
         cmd = ctl.step(meas)
-        info = ctl.info
-        for k, v in (
-            ("tick", meas.tick), ("stamp_s", meas.stamp_s), ("cap_v", meas.cap_v), ("rod_v", meas.rod_v),
-            ("length_m", meas.length_m), ("cap_valid", meas.cap_valid), ("rod_valid", meas.rod_valid),
-            ("length_valid", meas.length_valid), ("valve", cmd.valve), ("valve_servo", info.valve_servo),
-            ("s", info.s), ("mode", info.mode), ("phase", info.phase), ("ram_length_ref_m", info.ram_length_ref_m),
-            ("wrench", info.estimate.wrench), ("nis", info.estimate.nis), ("residual_mps", info.residual_mps),
-            ("faults", "\n".join(info.faults)), ("safety_reasons", "\n".join(info.safety_reasons)),
-            ("sensing_reasons", "\n".join(info.sensing_reasons)),
-        ):
-            rows[k].append(v)
+        for k, v in {**measurement_record(meas), **tick_record(cmd, ctl.info, ctl.state)}.items():
+            rows.setdefault(k, []).append(v)
         plant.write(cmd)
         plant.advance(steps)
         if after is None and (ctl.done or ctl.stopped):
@@ -84,13 +109,6 @@ def record(m: K.Machine, cfg: ControllerConfig, scenario, q0, max_ticks: int) ->
     out = {k: np.asarray(v) for k, v in rows.items()}
     out["cap_full_scale_pa"], out["rod_full_scale_pa"] = (np.asarray(c) for c in cal)
     return out
-
-
-FIELDS = (
-    "tick", "stamp_s", "cap_v", "rod_v", "length_m", "cap_valid", "rod_valid", "length_valid",
-    "valve", "valve_servo", "s", "mode", "phase", "ram_length_ref_m", "wrench", "nis", "residual_mps",
-    "faults", "safety_reasons", "sensing_reasons",
-)
 
 
 def main() -> int:

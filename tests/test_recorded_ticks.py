@@ -14,6 +14,7 @@ from controller.loop import ControllerConfig, controller_init, step
 from controller.types import Measurement, PressureCalibration
 
 from conftest import assert_close
+from record_ticks import tick_record
 
 DATA = Path(__file__).parent / "data" / "recorded_ticks.npz"
 RUNS = ("positioning", "faults", "probe")
@@ -40,25 +41,18 @@ def test_the_tick_reproduces_the_recorded_run(recorded, config, run):
     cap_cal = tuple(PressureCalibration(float(x)) for x in r["cap_full_scale_pa"])
     rod_cal = tuple(PressureCalibration(float(x)) for x in r["rod_full_scale_pa"])
     state = controller_init(config)
-    n = len(r["tick"])
-    got = {k: [] for k in ("valve", "valve_servo", "s", "ram_length_ref_m", "wrench", "nis", "residual_mps")}
-    for k in range(n):
+    got: dict[str, list] = {}
+    for k in range(len(r["tick"])):
         meas = Measurement(
             int(r["tick"][k]), float(r["stamp_s"][k]), _t(r["cap_v"][k]), _t(r["rod_v"][k]), _t(r["length_m"][k]),
             _t(r["cap_valid"][k]), _t(r["rod_valid"][k]), _t(r["length_valid"][k]), cap_cal, rod_cal,
         )
         cmd, state, info = step(config, state, meas)
-        got["valve"].append(cmd.valve)
-        got["valve_servo"].append(info.valve_servo)
-        got["s"].append(info.s)
-        got["ram_length_ref_m"].append(info.ram_length_ref_m)
-        got["wrench"].append(info.estimate.wrench)
-        got["nis"].append(info.estimate.nis)
-        got["residual_mps"].append(info.residual_mps)
-        for key, value in (("mode", info.mode), ("phase", info.phase), ("faults", "\n".join(info.faults)),
-                           ("safety_reasons", "\n".join(info.safety_reasons)),
-                           ("sensing_reasons", "\n".join(info.sensing_reasons))):
-            assert value == str(r[key][k]), (run, k, key, value, str(r[key][k]))
+        for key, value in tick_record(cmd, info, state).items():
+            if isinstance(value, str):
+                assert value == str(r[key][k]), (run, k, key, value, str(r[key][k]))
+            else:
+                got.setdefault(key, []).append(value)
     for key, values in got.items():
         a, e = np.asarray(values, dtype=float), r[key].astype(float)
         nan_a, nan_e = np.isnan(a), np.isnan(e)
