@@ -199,3 +199,48 @@ def test_a_latched_stop_holds_the_plan_with_healthy_measurements_after(config, r
         cmd, state, _ = step(config, state, m)
         assert cmd.valve == (0.0, 0.0, 0.0)
     assert state.safety.latched and state.s == s_stop and state.setpoint == sp_stop
+
+
+def test_a_jump_does_not_hide_another_signals_fault(config, recorded):
+    """A jump on one signal and a wire break on another in the same tick: the wire break is a
+    fault, whatever order the reasons come in."""
+    meas, _ = recorded
+    state = controller_init(config)
+    for k, m in enumerate(meas[:61]):
+        if k == 60:
+            m = _set(_shift(m, "length_m", 0, 0.1), "rod_v", 2, 0.05)
+        _, state, info = step(config, state, m)
+    kinds = [r.split(": ", 1)[1].split(" ", 1)[0] for r in info.sensing_reasons]
+    assert kinds.index("jump") < kinds.index("wire_break")
+    assert info.faults == ("pressure_sensor",)
+
+
+def test_depth_offset_and_speed_scale_carry_from_tick_to_tick(config, recorded):
+    """The plan's adjustments (set by the envelope logic) stay in the state and shape the
+    setpoint: a deeper offset moves the drag's setpoint down by it, a slower scale slows the
+    progress."""
+    meas, _ = recorded
+    base = controller_init(config)
+    for m in meas[:250]:
+        _, base, _ = step(config, base, m)
+    assert base.mode == "dig"
+    deeper = base._replace(depth_offset_m=0.05, speed_scale=0.5)
+    _, s1, i1 = step(config, deeper, meas[250])
+    _, s0, i0 = step(config, base, meas[250])
+    assert (s1.depth_offset_m, s1.speed_scale) == (0.05, 0.5)
+    assert s1.s - base.s == pytest.approx(0.5 * (s0.s - base.s), rel=0.05)
+    assert i0.phase == i1.phase == "drag"
+    assert i1.setpoint.y_m == pytest.approx(i0.setpoint.y_m - 0.05, abs=2e-3)
+
+
+def test_an_unreachable_setpoint_holds_the_last_one(config, recorded):
+    """A depth offset that takes the path out of reach: the setpoint is the last valid one,
+    flagged, and the servo is not sent chasing an unreachable pose."""
+    meas, _ = recorded
+    state = controller_init(config)
+    for m in meas[:250]:
+        _, state, _ = step(config, state, m)
+    last = state.setpoint
+    _, state, info = step(config, state._replace(depth_offset_m=50.0), meas[250])
+    assert not info.setpoint.ik_ok
+    assert (info.setpoint.x_m, info.setpoint.y_m, info.setpoint.ram_length_m) == (last.x_m, last.y_m, last.ram_length_m)
