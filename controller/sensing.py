@@ -195,8 +195,8 @@ class SensedSample(NamedTuple):
 
 
 def _num(v: object) -> float:
-    """``v`` as a float, NaN if it is not a real number (no raise)."""
-    if isinstance(v, float):
+    """``v`` as a plain float (numpy scalars converted), NaN if it is not a real number (no raise)."""
+    if type(v) is float:
         return v
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         try:
