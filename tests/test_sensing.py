@@ -6,6 +6,7 @@ import math
 from dataclasses import replace
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -207,3 +208,167 @@ def test_never_raises_on_garbage(vals, flags):
     assert not out.rod_ok[0] and not out.rod_ok[2]
     out, _ = convert(CFG, s, object())  # not even a Measurement
     assert out.force_ok == (False, False, False)
+
+
+# -- exact texts, boundaries and per-cylinder conversion on a noise-free stream
+
+L0 = tuple(c.length_min_m + 0.3 * c.stroke_m for c in M.cylinders)
+
+
+def quiet(n, p_cap=(10e6, 11e6, 12e6), p_rod=(2e6, 3e6, 4e6), lengths=L0, dt=DT_S):
+    """``n`` noise-free samples at rest (values exact as given), stamps k·dt."""
+    cap = tuple(CAL.to_v(p) for p in p_cap)
+    rod = tuple(CAL.to_v(p) for p in p_rod)
+    return [Measurement(k, k * dt, cap, rod, tuple(lengths), T3, T3, T3, CALS, CALS) for k in range(n)]
+
+
+def test_conversion_per_cylinder():
+    """p = (v − v0)·p_fs/(v_fs − v0), f = p_cap A_cap − p_rod A_rod with each cylinder's own
+    areas, and each joint angle from its own stroke (Hemami eq. 11–25)."""
+    from kinematics.geometry import joint_angle_linkage
+
+    o = run(quiet(3))[-1]
+    assert o.reasons == () and o.stale is False and o.stamp_s == 2 * DT_S
+    for i, c in enumerate(M.cylinders):
+        assert o.p_cap_pa[i] == pytest.approx((10e6, 11e6, 12e6)[i], rel=1e-12)
+        assert o.p_rod_pa[i] == pytest.approx((2e6, 3e6, 4e6)[i], rel=1e-12)
+        assert o.ram_force_n[i] == pytest.approx(o.p_cap_pa[i] * c.cap_area_m2 - o.p_rod_pa[i] * c.rod_area_m2, rel=1e-12)
+        assert o.q_rad[i] == joint_angle_linkage(M.linkage, i, L0[i], M.q_ref[i]) and o.length_m[i] == L0[i]
+    assert o.cap_ok == o.rod_ok == o.length_ok == o.force_ok == T3
+
+
+def test_signal_range_limits_are_inclusive():
+    """A transducer output exactly at ``v_wire_break`` or ``v_short`` is still in range; a
+    stroke exactly at the end of its tolerance band too."""
+    for v in (CAL.v_wire_break, CAL.v_short):
+        ms = quiet(3)
+        ms[2] = set_cap(ms[2], 0, v)
+        ms[1] = set_cap(ms[1], 0, v)  # reached at once: no rate check in between
+        assert run(ms, SensingConfig(M, control_period_s=DT_S, max_pressure_rate_pa_per_s=1e12))[-1].cap_ok[0]
+    c = M.cylinders[1]
+    for x in (c.length_min_m - CFG.length_margin_m, c.length_max_m + CFG.length_margin_m):
+        lengths = list(L0)
+        lengths[1] = x
+        o = run(quiet(2, lengths=lengths))[-1]
+        assert "out_of_range" not in " ".join(o.reasons)
+
+
+def test_reason_texts():
+    """What an operator reads, for every kind (values chosen so that each printed figure
+    depends on its scale factor)."""
+    c = M.cylinders[0]
+    ms = quiet(6)
+    ms[1] = set_cap(ms[1], 2, 0.05)
+    ms[2] = _with(ms[2], rod_v=(ms[2].rod_v[0], 4.95, ms[2].rod_v[2]))
+    ms[3] = _with(ms[3], length_m=(c.length_min_m - 0.1234, L0[1], L0[2]))
+    ms[4] = _with(ms[4], length_valid=(True, False, True), length_m=(L0[0], math.nan, L0[2]))
+    ms[5] = _with(ms[5], length_m=(c.length_max_m + 0.0567, L0[1], L0[2]))
+    out = run(ms)
+    assert out[1].reasons == ("bucket.cap: wire_break (0.05 V < 0.20 V)",)
+    assert out[2].reasons == ("stick.rod: short (4.95 V > 4.80 V)",)
+    assert out[3].reasons == (f"boom.length: out_of_range ({c.length_min_m - 0.1234:.4f} m < {c.length_min_m - 0.02:.4f} m)",)
+    assert out[4].reasons == ("stick.length: missing (nan)",)
+    assert out[5].reasons == (f"boom.length: out_of_range ({c.length_max_m + 0.0567:.4f} m > {c.length_max_m + 0.02:.4f} m)",)
+    # jumps, a spike and a step, with their figures
+    ms = quiet(8)
+    ms[2] = _with(ms[2], length_m=(L0[0], L0[1], L0[2] + 0.25))  # back the next sample: a spike
+    ms[5] = set_cap(ms[5], 1, ms[5].cap_v[1] + 0.75)
+    ms[6] = set_cap(ms[6], 1, ms[6].cap_v[1] + 0.75)
+    ms[7] = set_cap(ms[7], 1, ms[7].cap_v[1] + 0.75)
+    out = run(ms)
+    assert out[2].reasons == ("bucket.length: jump (|ΔL| = 250.0 mm > 6.0 mm)",)
+    assert out[3].reasons == (f"bucket.length: spike (returned to {L0[2]:.4f} m after a jump)",)
+    assert out[5].reasons == ("stick.cap: jump (|Δp| = 7.50 MPa > 2.20 MPa)",)
+    assert out[6].reasons == ("stick.cap: step (stays 7.50 MPa from 11.00 MPa > 2.40 MPa)",)
+    assert out[7].reasons == ()
+    ms = quiet(8, lengths=L0)
+    ms = ms[:4] + [_with(m, length_m=(L0[0] + 0.125, L0[1], L0[2])) for m in ms[4:]]
+    out = run(ms)
+    assert out[5].reasons == (f"boom.length: step (stays 125.0 mm from {L0[0]:.4f} m > 7.0 mm)",)
+    # a pressure spike
+    ms = quiet(5)
+    ms[2] = set_cap(ms[2], 0, ms[2].cap_v[0] - 0.5)
+    out = run(ms)
+    assert out[3].reasons == ("boom.cap: spike (returned to 10.00 MPa after a jump)",)
+
+
+def _with(m, **kw):
+    return replace(m, **kw)
+
+
+def test_stuck_text_and_boundaries():
+    """Bit-identical output for more than ``stuck_time_s`` while the ram moved more than
+    ``stuck_motion_m``: not at exactly the limits, past them."""
+    n = 120
+    ms = []
+    for k in range(n):
+        lengths = (L0[0] + 0.05 * k * DT_S, L0[1], L0[2])  # boom ram at 50 mm/s
+        cap = (CAL.to_v(10e6), CAL.to_v(11e6 + 1e3 * k), CAL.to_v(12e6 + 1e3 * k))
+        rod = (CAL.to_v(2e6 + 1e3 * k), CAL.to_v(3e6 + 1e3 * k), CAL.to_v(4e6 + 1e3 * k))
+        ms.append(Measurement(k, k * DT_S, cap, rod, lengths, T3, T3, T3, CALS, CALS))
+    out = run(ms)
+    first = next(k for k, o in enumerate(out) if o.reasons)
+    # identical since t = 0: stuck once t > 50 ms and the boom moved > 2 mm (at 2.5 mm by 50 ms)
+    assert first == 51
+    assert out[first].reasons == ("boom.cap: stuck (1.5000 V for 0.051 s > 0.050 s while the ram moved 2.5 mm)",)
+    assert not out[first].cap_ok[0]
+    # the same with the ram moving only 1.9 mm in all: never stuck
+    slow = [replace(m, length_m=(L0[0] + 0.0019 * k / n, L0[1], L0[2])) for k, m in enumerate(ms)]
+    assert all(o.reasons == () for o in run(slow))
+
+
+def test_a_repeated_stamp_holds_the_last_values():
+    """A sample whose stamp did not advance carries nothing new: the pressures keep their last
+    accepted values (the voltages of the repeat are not taken), the strokes their readings;
+    an out-of-range voltage in a repeat is missing."""
+    ms = quiet(4)
+    rep = replace(set_cap(ms[2], 0, CAL.to_v(15e6)), stamp_s=ms[1].stamp_s)
+    out = run([ms[0], ms[1], rep])
+    assert out[2].reasons == () and out[2].p_cap_pa[0] == pytest.approx(10e6, rel=1e-12)
+    bad = replace(set_cap(ms[2], 0, 0.05), stamp_s=ms[1].stamp_s)
+    out = run([ms[0], ms[1], bad])
+    assert out[2].reasons == ("boom.cap: missing (repeated sample)",) and not out[2].cap_ok[0]
+    # a stamp that goes back is not fresh either
+    back = replace(ms[2], stamp_s=0.5 * DT_S)
+    assert run([ms[0], ms[1], back])[2].stale is False
+    s = sensing_init()
+    for m in (ms[0], ms[1], back):
+        _, s = convert(CFG, s, m)
+    assert s.repeats == 1 and s.stamp_s == ms[1].stamp_s
+
+
+def test_rate_limit_is_inclusive():
+    """A change of exactly ṗ_max·Δt + noise is accepted; a little more is a jump."""
+    cfg = SensingConfig(M, control_period_s=0.25, max_pressure_rate_pa_per_s=8e6, pressure_noise_pa=2e6)
+    limit = 8e6 * 0.25 + 2e6  # 4 MPa, exact in binary
+    for dp, jump in ((limit, False), (limit + 0.1e6, True)):
+        cap = (CAL.to_v(8e6), CAL.to_v(8e6), CAL.to_v(8e6))
+        cap2 = (CAL.to_v(8e6 + dp), CAL.to_v(8e6), CAL.to_v(8e6))
+        rod = (CAL.to_v(2e6),) * 3
+        ms = [Measurement(0, 0.0, cap, rod, L0, T3, T3, T3, CALS, CALS), Measurement(1, 0.25, cap2, rod, L0, T3, T3, T3, CALS, CALS)]
+        out = run(ms, cfg)
+        assert any("jump" in r for r in out[1].reasons) is jump, (dp, out[1].reasons)
+
+
+def test_numpy_scalars_are_numbers():
+    ms = quiet(3)
+    m = ms[2]
+    np_m = replace(m, stamp_s=np.float64(m.stamp_s), cap_v=tuple(np.float64(v) for v in m.cap_v), length_m=tuple(np.float64(v) for v in m.length_m))
+    o = run([ms[0], ms[1], np_m])[-1]
+    assert o.reasons == () and o.force_ok == T3 and all(type(v) is float for v in o.p_cap_pa + o.length_m)
+
+
+def test_config_validation_names_the_field():
+    for name in ("control_period_s", "max_pressure_rate_pa_per_s", "stuck_time_s", "max_length_rate_m_per_s"):
+        for bad in (0.0, -1.0, math.inf, math.nan, True, "1"):
+            with pytest.raises(ValueError, match=f"^{name}: must be a finite number > 0"):
+                SensingConfig(M, **{name: bad})
+    for name in ("pressure_noise_pa", "stuck_motion_m", "length_margin_m", "length_noise_m"):
+        for bad in (-1.0, math.inf, math.nan, True, "1"):
+            with pytest.raises(ValueError, match=f"^{name}: must be a finite number ≥ 0"):
+                SensingConfig(M, **{name: bad})
+        SensingConfig(M, **{name: 0.0})
+    for bad in (-1, 1.5, True, "3"):
+        with pytest.raises(ValueError, match="^stale_periods: must be an integer ≥ 0"):
+            SensingConfig(M, stale_periods=bad)
+    SensingConfig(M, stale_periods=0)
