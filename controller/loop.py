@@ -28,14 +28,16 @@ of chasing a setpoint that ran on without it.
 Modes: ``position`` brings the machine from wherever it stands to the start of the dig plan
 with a smooth ramp in ram-length space (limited ram speed); ``dig`` advances the path
 progress s at the plan's speed; ``done`` holds the end pose. The supervisor's safe stop
-overrides every mode and is latched.
+overrides every mode; a fault's stop is latched, the watchdog's and invalid inputs' are not.
 
 Sensor faults: any pressure or stroke signal that `sensing` reports (missing, wire break,
-short, out of range, stuck, a confirmed spike) is a fault that stops the machine
+short, out of range, stuck, a confirmed spike or step) is a fault that stops the machine
 (``pressure_sensor`` / ``length_sensor``); a ``jump`` only drops the signal for that tick; an
 estimator whose normalised innovation squared stays above its 99.9 % χ² bound for
-``nis_ticks`` ticks is a fault too (``estimator_diverged``), which catches a sensor that drifts
-or sticks plausibly. A stroke
+``nis_ticks`` ticks is a fault too (``estimator_diverged``): measurements the filter's model
+cannot explain, such as a chattering transducer that passes every per-signal check. It does not
+catch a slow pressure drift: with three ram forces for three wrench components the filter
+follows any bias, and the estimate drifts with it. A stroke
 sensor whose readings disagree with what the valves did (`controller.residuals`: the valve
 command of the previous tick through the valve model against the measured ram velocity) is a
 ``length_sensor`` fault as well: that catches a stroke drift, which the servo would otherwise
