@@ -244,3 +244,86 @@ def test_an_unreachable_setpoint_holds_the_last_one(config, recorded):
     _, state, info = step(config, state._replace(depth_offset_m=50.0), meas[250])
     assert not info.setpoint.ik_ok
     assert (info.setpoint.x_m, info.setpoint.y_m, info.setpoint.ram_length_m) == (last.x_m, last.y_m, last.ram_length_m)
+
+
+@pytest.mark.parametrize("joint", [0, 1, 2])
+def test_each_rams_lag_holds_the_path(config, recorded, joint):
+    """Any one ram lagging its setpoint by ``lag_stop_m`` stops the path's progress; by half-way
+    between ``lag_slow_m`` and ``lag_stop_m`` it halves the progress rate."""
+    meas, _ = recorded
+    state = controller_init(config)
+    for m in meas[:250]:
+        _, state, _ = step(config, state, m)
+    assert state.mode == "dig"
+    sp = state.setpoint
+    lengths = list(meas[250].length_m)
+
+    def lagging(by):
+        # the last setpoint where the rams are, but one of them ``by`` ahead of it
+        ref = list(lengths)
+        ref[joint] += by
+        return state._replace(setpoint=sp._replace(ram_length_m=tuple(ref)))
+
+    _, on_track, _ = step(config, lagging(0.0), meas[250])
+    assert on_track.s > state.s
+
+    _, held, _ = step(config, lagging(config.lag_stop_m + 1e-3), meas[250])
+    assert held.s == state.s
+    half = 0.5 * (config.lag_slow_m + config.lag_stop_m)
+    _, slow, _ = step(config, lagging(-half), meas[250])
+    assert slow.s - state.s == pytest.approx(0.5 * (on_track.s - state.s), rel=0.02)
+
+
+def test_the_fences_see_the_tool_where_it_is(config, recorded):
+    """The supervisor gets the tool point of the tick's pose: with a near wall in front of it the
+    e-fence reason names the tool's x."""
+    import dataclasses as dc
+
+    from kinematics.geometry import fk_jac
+
+    meas, _ = recorded
+    cfg = dc.replace(config, safety=dc.replace(config.safety, wall_x_min_m=20.0, wall_x_max_m=30.0))
+    state = controller_init(cfg)
+    seen = 0
+    for m in meas[:300]:
+        _, state, info = step(cfg, state, m)
+        walls = [r for r in info.safety_reasons if "e-fence wall" in r]
+        if walls:
+            x = fk_jac(cfg.machine.linkage, *info.q_rad)[0]
+            assert all(f"x = {x:.3f} m, wall 20.000 m" in r for r in walls), (walls, x)
+            seen += 1
+    assert seen > 10
+
+
+def test_a_stroke_drift_is_a_length_sensor_fault(config, recorded):
+    """The valve-velocity residual's verdict reaches the supervisor: the bucket stroke drifting
+    at 30 mm/s from tick 150 (replayed measurements, the controller's own commands) latches a
+    ``length_sensor`` stop with the residual's reason."""
+    meas, _ = recorded
+    state = controller_init(config)
+    trip = None
+    for k, m in enumerate(meas[:300]):
+        if k >= 150:
+            m = _shift(m, "length_m", 2, 0.03 * (k - 150) * config.control_period_s)
+        _, state, info = step(config, state, m)
+        if info.faults and trip is None:
+            trip = (k, info.faults, [r for r in info.sensing_reasons if "drift" in r])
+    assert trip is not None and trip[1] == ("length_sensor",) and trip[2], trip
+    assert state.safety.latch_reasons == ("length_sensor",)
+
+
+def test_a_stop_reports_the_phase_it_held(config, recorded):
+    """A safe stop while positioning reports the positioning phase, in the dig the dig's phase
+    it stopped in, and after the end "done"."""
+    meas, _ = recorded
+    nan3 = (math.nan,) * 3
+    state = controller_init(config)
+    _, _, info = step(config, state, dataclasses.replace(meas[0], length_m=nan3))
+    assert state.mode == "position" and info.safety_reasons and info.phase == "position" and info.mode == "position"
+    for m in meas[:250]:
+        _, state, info = step(config, state, m)
+    _, _, stopped = step(config, state, dataclasses.replace(meas[250], length_m=nan3))
+    assert stopped.safety_reasons and stopped.phase == state.setpoint.phase == info.phase
+    done = state._replace(mode="done", s=1.0)
+    _, _, fin = step(config, done, dataclasses.replace(meas[250], length_m=nan3))
+    assert fin.safety_reasons and fin.mode == "done" and fin.phase == "done"
