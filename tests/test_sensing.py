@@ -372,3 +372,50 @@ def test_config_validation_names_the_field():
         with pytest.raises(ValueError, match="^stale_periods: must be an integer ≥ 0"):
             SensingConfig(M, stale_periods=bad)
     SensingConfig(M, stale_periods=0)
+
+
+def test_a_stale_sample_is_wholly_invalid_and_keeps_the_memory():
+    """Past ``stale_periods`` repeats every value of the sample is NaN and every flag False, and
+    the channels' memory is kept as it was for when fresh samples return."""
+    ms = quiet(4)
+    s = sensing_init()
+    for m in ms[:2]:
+        _, s = convert(CFG, s, m)
+    before = s
+    for j in range(CFG.stale_periods + 1):
+        o, s = convert(CFG, s, replace(ms[1], tick=2 + j))
+    f3 = (False,) * 3
+    assert o.stale is True and o.stamp_s == ms[1].stamp_s
+    for field in ("p_cap_pa", "p_rod_pa", "length_m", "ram_force_n", "q_rad"):
+        assert all(math.isnan(v) for v in getattr(o, field)), field
+    assert (o.cap_ok, o.rod_ok, o.length_ok, o.force_ok) == (f3, f3, f3, f3)
+    assert (s.cap, s.rod, s.length) == (before.cap, before.rod, before.length)
+    assert s.repeats == CFG.stale_periods + 1 and s.stamp_s == before.stamp_s
+
+
+def test_one_signals_fault_does_not_hide_the_next_ones():
+    """Defects on the boom's and the bucket's signals in the same sample: each is reported, the
+    stick's signals are valid, and a cylinder's force needs both of its pressures."""
+    c0, c2 = M.cylinders[0], M.cylinders[2]
+    base = quiet(3)
+    cases = [
+        {"length_valid": (False, True, True), "length_m": (c0.length_min_m - 0.5, L0[1], c2.length_max_m + 0.5)},
+        {"length_m": (c0.length_max_m + 0.5, L0[1], c2.length_min_m - 0.5)},
+        {"length_m": (L0[0] + 0.2, L0[1], L0[2] + 0.2)},  # jumps on both
+    ]
+    for kw in cases:
+        o = run([base[0], base[1], replace(base[2], **kw)])[-1]
+        names = [r.split(":", 1)[0] for r in o.reasons]
+        assert names == ["boom.length", "bucket.length"], o.reasons
+        assert o.length_ok == (False, True, False) and o.q_rad[1] == o.q_rad[1]
+    # the step verdict on both, the sample after the jumps
+    ms = base[:2] + [replace(m, length_m=(L0[0] + 0.2, L0[1], L0[2] + 0.2)) for m in quiet(4)[2:]]
+    o = run(ms)[3]
+    assert [r.split(": ")[1].split(" ")[0] for r in o.reasons] == ["step", "step"]
+    for i in range(3):
+        for field in ("cap_valid", "rod_valid"):
+            flags = [True, True, True]
+            flags[i] = False
+            o = run([base[0], base[1], replace(base[2], **{field: tuple(flags)})])[-1]
+            assert o.force_ok[i] is False and all(o.force_ok[k] for k in range(3) if k != i)
+            assert math.isnan(o.ram_force_n[i])
