@@ -18,8 +18,9 @@ Every signal goes through these checks, first failing one wins and is named in
   |Δp| > ṗ_max·Δt + p_noise (and |ΔL| > L̇_max·Δt + L_noise for strokes); the value is held
   back (invalid this tick) until the next sample tells what it was. A ``jump`` alone is not a
   fault;
-* ``spike``     — the next sample is back within the rate bound of the level before the jump:
-  a one-off glitch, confirmed one sample late. The returned value itself is valid;
+* ``spike``     — the next sample is back within the rate bound of the level before the jump,
+  and nearer to it than to the jumped value: a one-off glitch, confirmed one sample late. The
+  returned value itself is valid;
 * ``step``      — the next sample stays away from the level before the jump: a change no ram
   can make (a ram moves ≈ 3–9 mm in 10 ms at full valve) and no hydraulics can make, so an
   offset or a slipped sensor, not motion. The value is invalid; the channel follows the new
@@ -123,11 +124,10 @@ class _Channel(NamedTuple):
 
     last: float = math.nan  # last accepted value (Pa or m), NaN before the first
     last_stamp_s: float = math.nan  # its stamp
-    reject_since_s: float = math.nan  # start of the current spike rejection, NaN if none
     raw: float = math.nan  # last raw output (V or m), for the stuck check
     raw_since_s: float = math.nan  # stamp since which ``raw`` has been bit-identical
     length_at_raw_m: float = math.nan  # the ram length when ``raw`` was first seen
-    rejected: float = math.nan  # the value held back by a pending jump
+    rejected: float = math.nan  # the value held back by a pending jump, NaN if none
 
 
 _FRESH = _Channel()
@@ -230,16 +230,16 @@ def _rate_check(
     ``length_at_raw_m`` are the stuck-check memory to keep in the channel."""
     last, last_t = ch.last, ch.last_stamp_s
     if last != last or not stamp > last_t:  # first value, or no time has passed
-        return "ok", _Channel(value, stamp, math.nan, raw, raw_since_s, length_at_raw_m), math.nan
-    pending = ch.reject_since_s == ch.reject_since_s
+        return "ok", _Channel(value, stamp, raw, raw_since_s, length_at_raw_m), math.nan
+    pending = ch.rejected == ch.rejected  # a jump is waiting for this sample
     # |Δx| ≤ ẋ_max·Δt + noise, Δt since the last accepted value
     limit = rate * (stamp - last_t) + noise
     back = abs(value - last)
-    accepted = _Channel(value, stamp, math.nan, raw, raw_since_s, length_at_raw_m)
+    accepted = _Channel(value, stamp, raw, raw_since_s, length_at_raw_m)
     if not pending:
         if back <= limit:
             return "ok", accepted, limit
-        return "jump", _Channel(last, last_t, stamp, raw, raw_since_s, length_at_raw_m, value), limit
+        return "jump", _Channel(last, last_t, raw, raw_since_s, length_at_raw_m, value), limit
     # the sample after a jump: a glitch if it came back (over two periods the bound alone would
     # also pass a step smaller than twice the one-period bound, so the nearer level decides)
     if back <= limit and back <= abs(value - ch.rejected):
