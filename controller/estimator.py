@@ -270,10 +270,10 @@ def _rows(
     config: EstimatorConfig, forces: Triple, geom: tuple[float, ...], tangent_rad: float, inertial: Triple
 ) -> tuple[list[tuple[float, float, float]], list[float], list[float], list[bool], list[str]]:
     """Measurement rows (h, z, r) for this tick from the pose record ``geom``
-    (`kinematics.fused.GEOM_FIELDS`); empty when nothing is usable."""
-    j00, j01, j02, j10, j11, j12 = geom[3], geom[4], geom[5], geom[6], geom[7], geom[8]
-    arms = (geom[12], geom[13], geom[14])
-    grav = (geom[15], geom[16], geom[17]) if config.gravity else (0.0, 0.0, 0.0)
+    (`kinematics.fused.PoseTerms`); empty when nothing is usable."""
+    j00, j01, j02, j10, j11, j12 = geom.j00, geom.j01, geom.j02, geom.j10, geom.j11, geom.j12
+    arms = (geom.arm1_m, geom.arm2_m, geom.arm3_m)
+    grav = (geom.grav1_nm, geom.grav2_nm, geom.grav3_nm) if config.gravity else (0.0, 0.0, 0.0)
     h_all = ((j00, j10, 1.0), (j01, j11, 1.0), (j02, j12, 1.0))
     sf = config._sigma_f_n
     dyn = config._dyn_sq

@@ -297,7 +297,7 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
     u_servo, servo_state = servo_step(config.servo, state.servo, l_ref, ld_ref, lengths)
     # measured joint speeds for the supervisor: the estimator's joint observers (controller.motion)
     q_rates = est_state.motion.qd
-    tool = (geom[0], geom[1]) if geom is not None else (math.nan, math.nan)
+    tool = (geom.x_m, geom.y_m) if geom is not None else (math.nan, math.nan)
     # a stroke sensor that disagrees with what the valves did (drift): the residual
     res_state, res_reasons = residual_step(
         config.residual, state.residual, state.valve_prev, sensed.stamp_s, lengths, sensed.p_cap_pa, sensed.p_rod_pa

@@ -214,7 +214,7 @@ def supervise(
 ) -> tuple[Triple, SafetyState, tuple[str, ...]]:
     """Supervise one tick's valve commands (see the module docstring). Never raises.
 
-    ``geom``: the tick's pose record at ``q`` (`kinematics.fused.GEOM_FIELDS`: moment arms and
+    ``geom``: the tick's pose record at ``q`` (`kinematics.fused.PoseTerms`: moment arms and
     Jacobian are taken from it) if the caller has one; computed here otherwise.
 
     Returns
@@ -265,9 +265,10 @@ def _supervise(config, state, command_valves, q, q_rates, ram_lengths, tool_xy, 
     lk = config.linkage
     if geom is None:
         arms = [moment_arm_linkage(lk, i, q[i]) for i in range(3)]
-        j = fk_jac(lk, q[0], q[1], q[2])
+        j = fk_jac(lk, q[0], q[1], q[2])[3:]
     else:
-        arms, j = (geom[12], geom[13], geom[14]), geom
+        arms = (geom.arm1_m, geom.arm2_m, geom.arm3_m)
+        j = (geom.j00, geom.j01, geom.j02, geom.j10, geom.j11, geom.j12)
     la = config.lookahead_s
     # --- stroke ends, looking ahead at the commanded (u·v_max) and the measured (dL/dq·q̇) ram speed
     for i in range(3):
@@ -304,12 +305,13 @@ def _supervise(config, state, command_valves, q, q_rates, ram_lengths, tool_xy, 
         qd_pred = [x * factor for x in qd_pred]
     # --- e-fence: tool velocity contribution of each joint, J[:, i]·q̇_i (Hemami eq. 8)
     x, y = tool_xy
-    xd = [j[3] * qd_pred[0], j[4] * qd_pred[1], j[5] * qd_pred[2]]
-    yd = [j[6] * qd_pred[0], j[7] * qd_pred[1], j[8] * qd_pred[2]]
+    j00, j01, j02, j10, j11, j12 = j
+    xd = [j00 * qd_pred[0], j01 * qd_pred[1], j02 * qd_pred[2]]
+    yd = [j10 * qd_pred[0], j11 * qd_pred[1], j12 * qd_pred[2]]
     xd_sum, yd_sum = xd[0] + xd[1] + xd[2], yd[0] + yd[1] + yd[2]
     # the measured tool velocity J·q̇: where the tool goes anyway while the valves close
-    xm = j[3] * q_rates[0] + j[4] * q_rates[1] + j[5] * q_rates[2]
-    ym = j[6] * q_rates[0] + j[7] * q_rates[1] + j[8] * q_rates[2]
+    xm = j00 * q_rates[0] + j01 * q_rates[1] + j02 * q_rates[2]
+    ym = j10 * q_rates[0] + j11 * q_rates[1] + j12 * q_rates[2]
     # (which, crossed within the look-ahead, velocity components, outward sign)
     fences = (
         (0, y + la * min(yd_sum, ym) <= config.floor_y_m, yd, -1.0),

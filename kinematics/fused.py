@@ -1,43 +1,90 @@
 """Everything that depends on the pose alone, in one fused pass on plain floats (tick paths).
 
-`pose_terms(machine)` returns a closure ``terms(q1, q2, q3) -> tuple`` (indices `GEOM_FIELDS`):
+`pose_terms(machine)` returns the kernel ``pose(q1, q2, q3) -> PoseTerms``, one named record of:
 
 * the tool pose and Jacobian, as `geometry.fk_jac` (Hemami eq. 5–8);
 * the ram lengths L and moment arms r = dL/dq, as `geometry.ram_lengths` / `moment_arms`
   (Hemami eq. 11–16; the four-bar by seed 000 eq. 15);
 * gravity g = gs + payload·gp: gs = `statics.gravity_torques` of the linkage, gp its change per
   kg of payload at the bucket's CoG;
+* the rocker's and the link's angular rates per unit bucket-joint rate (seed 000 eq. 15);
 * cos/sin of the absolute angles.
 
-The closure repeats the kinematics formulas term by term with the machine's constants hoisted
+The kernel repeats the kinematics formulas term by term with the machine's constants hoisted
 out of the call (a tick computes them once and shares them: the plant step, the force
-estimator, the supervisor); `tests/test_arm.py` holds it to the reference functions at
-round-off level.
+estimator, the supervisor, the setpoint's ram lengths). `geometry` and `statics` stay the
+readable reference implementations; `tests/test_arm.py` holds the kernel to them at round-off
+level, and `kinematics.batch` is its vectorised twin. Consumers read the record by name.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import NamedTuple
 
 from .machine import Machine
 from .statics import G_ACC
 
-# Indices into the tuple the closure returns.
-GEOM_FIELDS = (
-    "x", "y", "phi",
-    "j00", "j01", "j02", "j10", "j11", "j12",
-    "L1", "L2", "L3",
-    "r1", "r2", "r3",
-    "gs1", "gs2", "gs3",
-    "gp1", "gp2", "gp3",
-    "c1", "s1", "c12", "s12", "c123", "s123",
-)
+
+class PoseTerms(NamedTuple):
+    """Everything a tick needs at one pose (SI; arrays ordered boom, stick, bucket).
+
+    Attributes
+    ----------
+    x_m, y_m, phi_rad : float
+        Tool-point pose (Hemami eq. 5–7), φ = q1 + q2 + q3.
+    j00, j01, j02, j10, j11, j12 : float
+        Jacobian rows ∂x/∂q and ∂y/∂q, m/rad (Hemami eq. 8); the third row is (1, 1, 1).
+    length1_m, length2_m, length3_m : float
+        Ram pin-to-pin lengths L (Hemami eq. 11–16; the bucket's by the four-bar).
+    arm1_m, arm2_m, arm3_m : float
+        Moment arms dL_i/dq_i, m/rad.
+    grav1_nm, grav2_nm, grav3_nm : float
+        Gravity torques ∂V/∂q of the empty linkage, N·m (`statics.gravity_torques`).
+    payload1_nm_per_kg, payload2_nm_per_kg, payload3_nm_per_kg : float
+        Their change per kg of payload at the bucket's CoG, N·m/kg.
+    rocker_rate, link_rate : float
+        Rocker and link angular rates per unit bucket-joint rate q̇3 (four-bar, seed 000 eq. 15).
+    c1, s1, c12, s12, c123, s123 : float
+        cos/sin of the absolute link angles q1, q1 + q2, q1 + q2 + q3.
+    """
+
+    x_m: float
+    y_m: float
+    phi_rad: float
+    j00: float
+    j01: float
+    j02: float
+    j10: float
+    j11: float
+    j12: float
+    length1_m: float
+    length2_m: float
+    length3_m: float
+    arm1_m: float
+    arm2_m: float
+    arm3_m: float
+    grav1_nm: float
+    grav2_nm: float
+    grav3_nm: float
+    payload1_nm_per_kg: float
+    payload2_nm_per_kg: float
+    payload3_nm_per_kg: float
+    rocker_rate: float
+    link_rate: float
+    c1: float
+    s1: float
+    c12: float
+    s12: float
+    c123: float
+    s123: float
 
 
-def pose_terms(machine: Machine) -> Callable[[float, float, float], tuple[float, ...]]:
-    """``terms(q1, q2, q3) -> tuple`` (fields `GEOM_FIELDS`) for machine ``machine``: the
-    closure over its constants (see the module docstring)."""
+def pose_terms(machine: Machine) -> Callable[[float, float, float], PoseTerms]:
+    """The kernel ``pose(q1, q2, q3) -> PoseTerms`` for ``machine``: a closure over its
+    constants (see the module docstring). Angles must be finite (the callers check); where the
+    four-bar cannot be assembled the bucket's fields are NaN."""
     lk, ms = machine.linkage, machine.mass
     cos, sin, sqrt = math.cos, math.sin, math.sqrt
     a1, a2, a3, x0, y0 = lk.a1, lk.a2, lk.a3, lk.x0, lk.y0
@@ -68,7 +115,9 @@ def pose_terms(machine: Machine) -> Callable[[float, float, float], tuple[float,
     m_beyond = m_stick + m_bucket + m_rocker + m_link + m_bucket_cyl
     g_acc = G_ACC
 
-    def geometry(q1: float, q2: float, q3: float) -> tuple[float, ...]:
+    record = PoseTerms
+
+    def pose(q1: float, q2: float, q3: float) -> PoseTerms:
         t12 = q1 + q2
         t123 = t12 + q3
         c1 = cos(q1)
@@ -151,17 +200,18 @@ def pose_terms(machine: Machine) -> Callable[[float, float, float], tuple[float,
         g2 = beyond - m_beyond * dx + m_stick_cyl * (exg - dx) / 2.0
         g3 = (m_bucket * (bucket - hx) + m_rocker * w_r * (rocker - gxg)
               + m_link * ((nxg - hx) + w_l * (link - nxg)) + m_bucket_cyl * w_r * (kxg - gxg) / 2.0)
-        return (
+        return record(
             x0 + x1, y0 + y1, t123,
             -y1, -y2, -y3, x1, x2, x3,
             L1, L2, L3,
             r1, r2, r3,
             g_acc * g1, g_acc * g2, g_acc * g3,
             g_acc * (bucket - x0), g_acc * (bucket - dx), g_acc * (bucket - hx),
+            w_r, w_l,
             c1, s1, c12, s12, c123, s123,
         )
 
-    return geometry
+    return pose
 
 
-__all__ = ["GEOM_FIELDS", "pose_terms"]
+__all__ = ["PoseTerms", "pose_terms"]

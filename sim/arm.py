@@ -38,7 +38,7 @@ from typing import Sequence
 
 from kinematics import Machine, gravity_torques, potential_energy
 from kinematics.dynamics import Inertia, bias_torques, mass_matrix
-from kinematics.fused import GEOM_FIELDS, pose_terms
+from kinematics.fused import pose_terms
 
 Triple = tuple[float, float, float]
 Matrix3 = tuple[Triple, Triple, Triple]
@@ -79,11 +79,8 @@ class ArmModel:
         self.inertia_kgm2 = self.inertia.inertia_kgm2
         self.q_min = machine.q_min
         self.q_max = machine.q_max
-        #: ``geometry(q1, q2, q3) -> tuple`` (fields `GEOM_FIELDS`): everything the step needs at
-        #: one pose — tool pose and Jacobian as `kinematics.fk_jac`, ram lengths L and moment
-        #: arms r = dL/dq as `kinematics.ram_lengths` / `moment_arms`, gravity g = gs + payload·gp
-        #: (gs = `kinematics.gravity_torques` of the linkage, gp its change per kg of payload),
-        #: and cos/sin of the absolute angles. Plain floats; a closure over the constants.
+        #: ``geometry(q1, q2, q3) -> kinematics.fused.PoseTerms``: everything the step needs at
+        #: one pose (tool pose, Jacobian, ram lengths, moment arms, gravity, cos/sin).
         self.geometry = pose_terms(machine)
         #: ``advance(geom, q1, q2, q3, qd1, qd2, qd3, f01, f02, f03, c1, c2, c3, fx, fy, mz,
         #: kxx, kxy, kyx, kyy, payload_kg, dt) -> (q1, q2, q3, qd1, qd2, qd3)``: one
@@ -162,8 +159,11 @@ def _make_advance(model: ArmModel):
 
     def advance(geom, q1, q2, q3, qd1, qd2, qd3, f01, f02, f03, c1_, c2_, c3_,
                 fx, fy, mz, kxx, kxy, kyx, kyy, payload_kg, dt):
-        (_, _, _, j00, j01, j02, j10, j11, j12, _, _, _, r1, r2, r3,
-         gs1, gs2, gs3, gp1, gp2, gp3, c1, s1, c12, s12, c123, s123) = geom
+        j00, j01, j02, j10, j11, j12 = geom.j00, geom.j01, geom.j02, geom.j10, geom.j11, geom.j12
+        r1, r2, r3 = geom.arm1_m, geom.arm2_m, geom.arm3_m
+        gs1, gs2, gs3 = geom.grav1_nm, geom.grav2_nm, geom.grav3_nm
+        gp1, gp2, gp3 = geom.payload1_nm_per_kg, geom.payload2_nm_per_kg, geom.payload3_nm_per_kg
+        c1, s1, c12, s12, c123, s123 = geom.c1, geom.s1, geom.c12, geom.s12, geom.c123, geom.s123
         m3 = m3_0 + payload_kg
         # relative angles from the absolute ones
         cq2 = c1 * c12 + s1 * s12
@@ -352,4 +352,4 @@ def _solve_small(A, b):
     ]
 
 
-__all__ = ["ArmModel", "ArmState", "GEOM_FIELDS"]
+__all__ = ["ArmModel", "ArmState"]

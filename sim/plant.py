@@ -299,7 +299,8 @@ class SimMachine:
         # transducer lag is integrated exactly across the gap between computed samples (for a
         # pressure varying linearly in between), so a reader at 100 Hz costs 100 samples/s, not
         # 1000, and sees what a 1 kHz acquisition would deliver at that instant.
-        self._due: tuple | None = (0, 0.0, self.hydraulics.force_n, (self._geom[9], self._geom[10], self._geom[11]))
+        g = self._geom
+        self._due: tuple | None = (0, 0.0, self.hydraulics.force_n, (g.length1_m, g.length2_m, g.length3_m))
         self._meas = self._take_sample()
 
     # ------------------------------------------------------------------ Machine protocol
@@ -340,7 +341,9 @@ class SimMachine:
         geom = self._geom
         q1, q2, q3 = self._q
         qd1, qd2, qd3 = self._qd
-        (x, y, phi, j00, j01, j02, j10, j11, j12, _, _, _, r1, r2, r3) = geom[:15]
+        x, y, phi = geom.x_m, geom.y_m, geom.phi_rad
+        j00, j01, j02, j10, j11, j12 = geom.j00, geom.j01, geom.j02, geom.j10, geom.j11, geom.j12
+        r1, r2, r3 = geom.arm1_m, geom.arm2_m, geom.arm3_m
         ld1, ld2, ld3 = self._ldot
         f01, f02, f03, c1, c2, c3 = self._hyd_begin(ld1, ld2, ld3)
 
@@ -414,10 +417,10 @@ class SimMachine:
         self._n = n
 
         if soil is not None:
-            self._cut(x, y, geom[0], geom[1], geom[2])
+            self._cut(x, y, geom.x_m, geom.y_m, geom.phi_rad)
         if n % self._sample_every == 0:
-            g = self._geom
-            self._due = (n // self._sample_every, n * dt, self.hydraulics.force_n, (g[9], g[10], g[11]))
+            self._due = (n // self._sample_every, n * dt, self.hydraulics.force_n,
+                         (geom.length1_m, geom.length2_m, geom.length3_m))
 
     # ------------------------------------------------------------------ internals
 
@@ -464,16 +467,16 @@ class SimMachine:
             step=self._n,
             q=self._q,
             qd=qd,
-            ram_length_m=(g[9], g[10], g[11]),
-            ram_velocity_m_s=(g[12] * qd[0], g[13] * qd[1], g[14] * qd[2]),
+            ram_length_m=(g.length1_m, g.length2_m, g.length3_m),
+            ram_velocity_m_s=(g.arm1_m * qd[0], g.arm2_m * qd[1], g.arm3_m * qd[2]),
             p_cap_pa=pc,
             p_rod_pa=pr,
             ram_force_n=(f[0], f[1], f[2]),
             soil_wrench=soil_w,
             probe_wrench=probe_w,
             wrench=(soil_w[0] + probe_w[0], soil_w[1] + probe_w[1], soil_w[2] + probe_w[2]),
-            tool_pose=(g[0], g[1], g[2]),
-            tool_velocity_m_s=(g[3] * qd[0] + g[4] * qd[1] + g[5] * qd[2], g[6] * qd[0] + g[7] * qd[1] + g[8] * qd[2]),
+            tool_pose=(g.x_m, g.y_m, g.phi_rad),
+            tool_velocity_m_s=(g.j00 * qd[0] + g.j01 * qd[1] + g.j02 * qd[2], g.j10 * qd[0] + g.j11 * qd[1] + g.j12 * qd[2]),
             valve=self.hydraulics.u,
             v_ref_m_s=tuple(self.hydraulics.v_ref),  # type: ignore[arg-type]
             at_relief=self.hydraulics.saturated,

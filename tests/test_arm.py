@@ -11,7 +11,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import kinematics as K
-from sim.arm import GEOM_FIELDS, ArmModel, ArmState
+from kinematics.fused import PoseTerms
+from kinematics.geometry import fourbar_rates
+from sim.arm import ArmModel, ArmState
+
+GEOM_FIELDS = PoseTerms._fields
 
 DT_S = 1e-3
 
@@ -51,10 +55,12 @@ def test_fused_geometry_matches_kinematics(name, frac, payload):
     g = dict(zip(GEOM_FIELDS, arm.geometry(*q)))
     t = K.fk_jac(m.linkage, *q)
     assert_close([g[f] for f in GEOM_FIELDS[:9]], t[:9], rtol=1e-12, atol=1e-12, what="fk_jac")
-    assert_close([g["L1"], g["L2"], g["L3"]], K.ram_lengths(m, q), rtol=1e-12, what="ram lengths")
-    assert_close([g["r1"], g["r2"], g["r3"]], K.moment_arms(m, q), rtol=1e-10, atol=1e-12, what="moment arms")
-    grav = [g[f"gs{i}"] + payload * g[f"gp{i}"] for i in (1, 2, 3)]
+    assert_close([g["length1_m"], g["length2_m"], g["length3_m"]], K.ram_lengths(m, q), rtol=1e-12, what="ram lengths")
+    assert_close([g["arm1_m"], g["arm2_m"], g["arm3_m"]], K.moment_arms(m, q), rtol=1e-10, atol=1e-12, what="moment arms")
+    grav = [g[f"grav{i}_nm"] + payload * g[f"payload{i}_nm_per_kg"] for i in (1, 2, 3)]
     assert_close(grav, K.gravity_torques(m, q, payload), rtol=1e-10, atol=1e-6, what="gravity")
+    _, _, w_r, _, _, w_l = fourbar_rates(m.linkage, q[2])
+    assert_close([g["rocker_rate"], g["link_rate"]], [w_r, w_l], rtol=1e-10, atol=1e-12, what="four-bar rates")
 
 
 # ------------------------------------------------------------------------------------ mass matrix

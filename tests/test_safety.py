@@ -514,11 +514,11 @@ def test_degenerate_moment_arm_predicts_no_joint_speed(m):
     speed from that valve instead of dividing by it."""
     from kinematics.fused import pose_terms
 
-    geom = list(pose_terms(m)(*m.q_ref))
+    geom = pose_terms(m)(*m.q_ref)
     cfg = SafetyConfig.for_machine(m, joint_speed_max_radps=(0.01, 10.0, 10.0))
-    x, y = geom[0], geom[1]
+    x, y = geom.x_m, geom.y_m
     for bad in (0.0, math.nan):
-        g = tuple(geom[:12] + [bad] + geom[13:])
+        g = geom._replace(arm1_m=bad)
         for qd in ((0.0, 0.0, 0.0), (1.0, 0.0, 0.0)):  # measured fast, too: no prediction to compare with
             v, st, r = supervise(cfg, SafetyState(), (0.5, 0.0, 0.0), m.q_ref, qd, K.ram_lengths(m, m.q_ref), (x, y), 1.0, 1.0, (), g)
             assert v == (0.5, 0.0, 0.0) and r == () and not st.stopped
