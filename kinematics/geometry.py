@@ -59,7 +59,16 @@ def forward(m: Machine, q: Sequence[float]) -> Pose:
 
     Parameters
     ----------
-    q : (3,) joint angles, rad (boom, stick, bucket; D-H convention of ARCHITECTURE.md).
+    m : Machine
+        The machine; only ``m.linkage`` is read (boom-joint position x0, y0 and D-H link
+        lengths a1–a3, m).
+    q : sequence of 3 float
+        Joint angles, rad (boom, stick, bucket; D-H convention of ARCHITECTURE.md).
+
+    Returns
+    -------
+    Pose
+        Tool-point position x, y, m, and bucket orientation φ = q1 + q2 + q3, rad.
     """
     r = fk_jac(m.linkage, q[0], q[1], q[2])
     return Pose(r[0], r[1], r[2])
