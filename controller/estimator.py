@@ -73,19 +73,21 @@ from filterpy.kalman import predict as _kf_predict
 from filterpy.kalman import update as _kf_update
 
 from kinematics.dynamics import Inertia, inertial_torques
-from kinematics.fused import pose_terms
+from kinematics.fused import PoseTerms, pose_terms
 from kinematics.machine import Machine
 from kinematics.statics import G_ACC, digging_force
 
-from .motion import MotionConfig, MotionState, motion_step
+from . import motion as _motion
+from .motion import MotionConfig, MotionState
 from .sensing import SensedSample
-from .types import BoolTriple, Triple
+from .types import BoolTriple, Reason, Triple
 
 _BACKENDS = ("filterpy", "scalar")
 _EYE3 = np.eye(3)
 # |b_i| beyond this, N·m, is not a reading (the largest machines stay below 10⁷ N·m)
 _B_MAX_NM = 1e9
 _NO_ROWS: tuple = ((), (), (), (False, False, False), ())
+_NON_FINITE = Reason("estimator", "non_finite", "update dropped, prediction kept")
 
 
 @dataclass(frozen=True, slots=True)
@@ -112,8 +114,10 @@ class EstimatorConfig:
     digging_angle_rad : float
         Assumed angle γ of the digging force to the path tangent when only one cylinder is
         valid, rad (seed 000 eq. 19–25 convention of `kinematics.digging_force`).
-    initial_sigma_n : float, initial_sigma_nm : float
-        Prior σ of Fx, Fy (N) and Mz (N·m); the prior mean is zero.
+    initial_sigma_n : float
+        Prior σ of Fx and Fy, N; the prior mean is zero.
+    initial_sigma_nm : float
+        Prior σ of Mz, N·m; the prior mean is zero.
     payload_time_constant_s : float
         τ_payload of the payload low-pass, s.
     gravity : bool
@@ -123,7 +127,7 @@ class EstimatorConfig:
     jerk_density : tuple of 3 float
         q_j per joint of the joint-rate observers, rad/s³/√Hz (`controller.motion.MotionConfig`).
     backend : str
-        ``"filterpy"`` or ``"scalar"``.
+        ``"scalar"`` (the default: plain floats, the tick's) or ``"filterpy"``.
     """
 
     machine: Machine
@@ -141,12 +145,12 @@ class EstimatorConfig:
     gravity: bool = True
     dynamics: bool = True
     jerk_density: Triple = (0.5, 2.0, 2.0)
-    backend: str = "filterpy"
+    backend: str = "scalar"
     # derived once in __post_init__: the inertia model and the joint-rate observers
     inertia: Inertia = field(init=False, repr=False, compare=False)
     motion: MotionConfig = field(init=False, repr=False, compare=False)
     #: ``pose(q1, q2, q3)``: the machine's one-pass pose record (`kinematics.fused.pose_terms`)
-    pose: Callable[[float, float, float], tuple[float, ...]] = field(init=False, repr=False, compare=False)
+    pose: Callable[[float, float, float], PoseTerms] = field(init=False, repr=False, compare=False)
     _dyn_sq: Triple = field(init=False, repr=False, compare=False, default=(0.0, 0.0, 0.0))
     # derived once in __post_init__ (tick path): σ_f per ram, N, and the diagonal of Q
     _sigma_f_n: Triple = field(init=False, repr=False, compare=False, default=(0.0, 0.0, 0.0))
@@ -238,6 +242,8 @@ class ForceEstimate(NamedTuple):
         Pseudo-measurements applied: ``"Mz=0"``, ``"u×F=0"``.
     payload_kg : float
         Low-passed payload estimate, kg.
+    reason : Reason or None
+        Why the update was dropped (``estimator: non_finite``), None normally.
     """
 
     wrench: Triple
@@ -249,6 +255,7 @@ class ForceEstimate(NamedTuple):
     used: BoolTriple
     pseudo: tuple[str, ...]
     payload_kg: float
+    reason: Reason | None = None
 
 
 def _is_triple(v: object) -> bool:
@@ -260,14 +267,14 @@ def _is_triple(v: object) -> bool:
     )
 
 
-def estimator_init(config: EstimatorConfig) -> EstimatorState:
+def init(config: EstimatorConfig) -> EstimatorState:
     """The prior: zero wrench, covariance diag(σ0_F², σ0_F², σ0_M²)."""
     sf, sm = config.initial_sigma_n**2, config.initial_sigma_nm**2
     return EstimatorState((0.0, 0.0, 0.0), (sf, 0.0, 0.0, 0.0, sf, 0.0, 0.0, 0.0, sm), 0.0, 0)
 
 
 def _rows(
-    config: EstimatorConfig, forces: Triple, geom: tuple[float, ...], tangent_rad: float, inertial: Triple
+    config: EstimatorConfig, forces: Triple, geom: PoseTerms, tangent_rad: float, inertial: Triple
 ) -> tuple[list[tuple[float, float, float]], list[float], list[float], list[bool], list[str]]:
     """Measurement rows (h, z, r) for this tick from the pose record ``geom``
     (`kinematics.fused.PoseTerms`); empty when nothing is usable."""
@@ -304,8 +311,8 @@ def _rows(
     rs.append(config.pseudo_moment_sigma_nm**2)
     pseudo.append("Mz=0")
     if n == 1:
-        ang = _f((tangent_rad,), 0)
-        if math.isfinite(ang):
+        ang = tangent_rad
+        if ang - ang == 0.0:  # finite
             # the force on the bucket is opposite to the digging force at γ from the tangent
             a = ang + config.digging_angle_rad + math.pi
             ux, uy = math.cos(a), math.sin(a)
@@ -314,23 +321,6 @@ def _rows(
             rs.append(config.pseudo_perp_sigma_n**2)
             pseudo.append("u×F=0")
     return hs, zs, rs, used, pseudo
-
-
-def _f3(seq: object) -> Triple:
-    """Three floats from ``seq``; NaN for any entry that is not a number (never raises)."""
-    try:
-        a, b, c = seq  # type: ignore[misc]
-        return (float(a), float(b), float(c))
-    except Exception:  # noqa: BLE001 - garbage in, NaN out (entry by entry)
-        return (_f(seq, 0), _f(seq, 1), _f(seq, 2))
-
-
-def _f(seq: object, i: int) -> float:
-    try:
-        v = float(seq[i])  # type: ignore[index]
-    except Exception:  # noqa: BLE001 - garbage in, NaN out
-        return math.nan
-    return v
 
 
 def _predict_q(config: EstimatorConfig) -> Triple:
@@ -389,14 +379,14 @@ def _step_scalar(x, P, qd, hs, zs, rs):
     return (x0, x1, x2), (p00, p01, p02, p01, p11, p12, p02, p12, p22), nis
 
 
-def estimator_step(
+def step(
     config: EstimatorConfig,
     state: EstimatorState,
     sensed_sample: SensedSample,
     q: Triple,
     tangent_rad: float,
     carrying: bool,
-    geom: tuple[float, ...] | None = None,
+    geom: PoseTerms | None = None,
 ) -> tuple[ForceEstimate, EstimatorState]:
     """One predict + update of the wrench filter.
 
@@ -404,7 +394,7 @@ def estimator_step(
     ----------
     config : EstimatorConfig
     state : EstimatorState
-        From `estimator_init` or the previous step.
+        From `init` or the previous step.
     sensed_sample : SensedSample
         Its ``ram_force_n`` (NaN entries are left out).
     q : tuple of 3 float
@@ -414,7 +404,7 @@ def estimator_step(
         Direction of the path tangent (direction of travel), rad from +x.
     carrying : bool
         True while the bucket is carried clear of the soil (payload estimation).
-    geom : tuple, optional
+    geom : PoseTerms, optional
         ``config.pose(*q)`` if the caller has it already (the control tick shares one pose
         record between its blocks); computed here otherwise.
 
@@ -423,39 +413,37 @@ def estimator_step(
     estimate : ForceEstimate
     state : EstimatorState
 
-    Never raises; a non-finite result leaves the state at the predicted prior.
+    Never raises on plain-float inputs (NaN where unknown); a non-finite result leaves the
+    state at the predicted prior and says so in ``estimate.reason``.
     """
-    q0, q1, q2 = _f3(q)
-    motion = motion_step(config.motion, state.motion, (q0, q1, q2))
+    q0, q1, q2 = q
+    motion, _ = _motion.step(config.motion, state.motion, q)
     hs, zs, rs, used, pseudo = _NO_ROWS
     if q0 - q0 == 0.0 and q1 - q1 == 0.0 and q2 - q2 == 0.0:  # all finite
         inertial = (0.0, 0.0, 0.0)
         if config.dynamics:
             mq = motion.q
             inertial = inertial_torques(config.inertia, mq[1], mq[2], motion.qd, motion.qdd, state.payload_kg)
-        try:
-            if geom is None:
-                geom = config.pose(q0, q1, q2)
-            f = getattr(sensed_sample, "ram_force_n", None)
-            hs, zs, rs, used, pseudo = _rows(config, _f3(f), geom, tangent_rad, inertial)
-        except Exception:  # noqa: BLE001 - a kinematics failure degrades to predict-only
-            hs, zs, rs, used, pseudo = _NO_ROWS
+        if geom is None:
+            geom = config.pose(q0, q1, q2)
+        hs, zs, rs, used, pseudo = _rows(config, sensed_sample.ram_force_n, geom, tangent_rad, inertial)
     qd = _predict_q(config)
-    step = _step_scalar if config.backend == "scalar" else _step_filterpy
-    x, P, nis = step(state.x, state.P, qd, hs, zs, rs)
+    kf_step = _step_scalar if config.backend == "scalar" else _step_filterpy
+    x, P, nis = kf_step(state.x, state.P, qd, hs, zs, rs)
     total = x[0] + x[1] + x[2] + sum(P)
+    reason = None
     if not total - total == 0.0:  # a NaN or an inf somewhere
         # guard: keep the prediction, drop the update
         x, P, _ = _step_scalar(state.x, state.P, qd, [], [], [])
         nis, hs, used, pseudo = math.nan, [], [False, False, False], []
+        reason = _NON_FINITE
     payload = state.payload_kg
     if carrying is True and (used[0] or used[1] or used[2]):
         dt = config.sample_period_s
         alpha = dt / (config.payload_time_constant_s + dt)
         # carried clear of the soil: F_ext is the payload's weight, Fy = −m g
         payload += alpha * (-x[1] / G_ACC - payload)
-    tan = _f((tangent_rad,), 0)
-    p_dig, gamma = digging_force(x, tan if math.isfinite(tan) else 0.0)
+    p_dig, gamma = digging_force(x, tangent_rad if tangent_rad - tangent_rad == 0.0 else 0.0)
     est = ForceEstimate(
         wrench=x,
         covariance=((P[0], P[1], P[2]), (P[3], P[4], P[5]), (P[6], P[7], P[8])),
@@ -466,8 +454,9 @@ def estimator_step(
         used=(used[0], used[1], used[2]),
         pseudo=tuple(pseudo),
         payload_kg=payload,
+        reason=reason,
     )
     return est, EstimatorState(x, P, payload, state.ticks + 1, motion)
 
 
-__all__ = ["EstimatorConfig", "EstimatorState", "ForceEstimate", "estimator_init", "estimator_step"]
+__all__ = ["EstimatorConfig", "EstimatorState", "ForceEstimate", "init", "step"]

@@ -50,15 +50,20 @@ import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
-from kinematics.machine import Machine
+from kinematics.machine import CYLINDER_NAMES, Machine
 
-from .estimator import EstimatorConfig, EstimatorState, ForceEstimate, estimator_init, estimator_step
-from .residuals import ResidualConfig, ResidualState, residual_init, residual_step
-from .safety import SafetyConfig, SafetyState, supervise
-from .sensing import SensedSample, SensingConfig, SensingState, convert, sensing_init
-from .servo import ServoGains, ServoState, initial_state, servo_step
+from . import estimator as _estimator
+from . import residuals as _residuals
+from . import safety as _safety
+from . import sensing as _sensing
+from . import servo as _servo
+from .estimator import EstimatorConfig, EstimatorState, ForceEstimate
+from .residuals import ResidualConfig, ResidualState
+from .safety import SafetyConfig, SafetyState
+from .sensing import MAX_PRESSURE_RATE_PA_PER_S, SensingConfig, SensingState
+from .servo import ServoGains, ServoState
 from .trajectory import DigPlan, Setpoint, advance, sample
-from .types import Command, Measurement
+from .types import Command, Measurement, Reason
 
 Triple = tuple[float, float, float]
 
@@ -103,7 +108,7 @@ class ControllerConfig:
         floor_y_m: float | None = None,
         estimator_backend: str = "scalar",
         estimator_dynamics: bool = True,
-        max_pressure_rate_pa_per_s: float = 600e6,
+        max_pressure_rate_pa_per_s: float = MAX_PRESSURE_RATE_PA_PER_S,
         **plan_fields: float,
     ) -> ControllerConfig:
         """Defaults for machine ``m``: the default dig plan (`DigPlan.for_machine`), sensing
@@ -111,10 +116,8 @@ class ControllerConfig:
         and a supervisor with a virtual floor ``floor_y_m`` (default: 0.3 m below the plan's
         deepest cut, i.e. its depth plus the largest depth offset).
 
-        ``max_pressure_rate_pa_per_s`` bounds a plausible chamber-pressure change: 600 MPa/s,
-        above the load reversals a digging arm produces (a chamber switching from back
-        pressure to carrying the load within a few control periods) and below a transducer
-        spike (1 V ≈ 10 MPa in one sample on a 40 MPa transducer).
+        ``max_pressure_rate_pa_per_s`` bounds a plausible chamber-pressure change
+        (`controller.sensing.MAX_PRESSURE_RATE_PA_PER_S`).
 
         ``estimator_dynamics=False`` gives the quasi-static force estimate (no inertia term)."""
         from .servo import cylinder_models, design_servo
@@ -177,13 +180,14 @@ class TickInfo(NamedTuple):
     estimate: ForceEstimate
     valve_servo: Triple
     valve: Triple
-    sensing_reasons: tuple[str, ...]
-    safety_reasons: tuple[str, ...]
-    faults: tuple[str, ...]
+    sensing_reasons: tuple[Reason, ...]  # the sensor checks' and the residual's
+    safety_reasons: tuple[Reason, ...]
+    faults: tuple[str, ...]  # fault kinds: PRESSURE_SENSOR, LENGTH_SENSOR, ESTIMATOR_DIVERGED
     residual_mps: Triple = (0.0, 0.0, 0.0)  # the low-passed valve-velocity residual (`controller.residuals`)
 
 
 _NAN3: Triple = (math.nan, math.nan, math.nan)
+_NAN2 = (math.nan, math.nan)
 
 
 def controller_init(config: ControllerConfig) -> ControllerState:
@@ -194,12 +198,12 @@ def controller_init(config: ControllerConfig) -> ControllerState:
         position_t_s=0.0,
         position_from_m=_NAN3,
         setpoint=None,
-        sensing=sensing_init(),
-        estimator=estimator_init(config.estimator),
-        servo=initial_state(),
-        safety=SafetyState(),
+        sensing=_sensing.init(config.sensing),
+        estimator=_estimator.init(config.estimator),
+        servo=_servo.init(config.servo),
+        safety=_safety.init(config.safety),
         nis_high=0,
-        residual=residual_init(config.residual),
+        residual=_residuals.init(config.residual),
         valve_prev=(0.0, 0.0, 0.0),
     )
 
@@ -213,30 +217,62 @@ def _smooth(u: float) -> tuple[float, float]:
     return 0.5 - 0.5 * math.cos(math.pi * u), 0.5 * math.pi * math.sin(math.pi * u)
 
 
-def _faults(sensed: SensedSample, nis_high: int, config: ControllerConfig, extra: tuple[str, ...] = ()) -> tuple[str, ...]:
-    """Sensor and estimator faults of this tick. A ``jump`` (a value held back until the next
-    sample shows whether it was a step or a spike) is not a fault; every other sensing reason
-    is (``stale`` is left to the supervisor's watchdog), and so is every reason in ``extra``
-    (the valve-velocity residual's)."""
-    out = []
-    for r in sensed.reasons + extra:
-        where, _, rest = r.partition(": ")
-        kind = rest.split(" ", 1)[0]
-        if kind == "jump" or where == "all":
+# fault kinds the tick raises (the supervisor's ``stop_faults`` latch them)
+PRESSURE_SENSOR = "pressure_sensor"
+LENGTH_SENSOR = "length_sensor"
+ESTIMATOR_DIVERGED = "estimator_diverged"
+_LENGTH_SIGNALS = frozenset(f"{n}.length" for n in CYLINDER_NAMES)
+
+
+def _faults(reasons: tuple[Reason, ...], nis_high: int, config: ControllerConfig) -> tuple[str, ...]:
+    """Sensor and estimator faults of this tick, from the sensing and residual reasons. A
+    ``jump`` (a value held back until the next sample shows whether it was a step or a spike)
+    is not a fault; every other reason about one signal is (a ``stale`` sample, about ``all``,
+    is left to the supervisor's watchdog): a stroke's is a `LENGTH_SENSOR` fault, a
+    transducer's a `PRESSURE_SENSOR` fault."""
+    out: list[str] = []
+    for r in reasons:
+        if r.kind == "jump" or r.where == "all":
             continue
-        fault = "length_sensor" if where.endswith(".length") else "pressure_sensor"
+        fault = LENGTH_SENSOR if r.where in _LENGTH_SIGNALS else PRESSURE_SENSOR
         if fault not in out:
             out.append(fault)
     if nis_high >= config.nis_ticks:
-        out.append("estimator_diverged")
+        out.append(ESTIMATOR_DIVERGED)
     return tuple(out)
 
 
+def _phase(mode: str, sp: Setpoint | None) -> str:
+    """The phase a tick reports: the mode, or the plan's phase while digging."""
+    if mode == "dig" and sp is not None:
+        return sp.phase
+    return mode
+
+
 def step(config: ControllerConfig, state: ControllerState, measurement: Measurement) -> tuple[Command, ControllerState, TickInfo]:
-    """One control tick (see the module docstring). Never raises in normal operation."""
+    """One control tick (see the module docstring).
+
+    Parameters
+    ----------
+    config : ControllerConfig
+    state : ControllerState
+        From `controller_init` or the previous tick.
+    measurement : Measurement
+        As `Measurement.checked` leaves it (plain floats and bools; NaN where missing) — the
+        simulator's are built that way; a real machine's adapter builds them with ``checked``.
+
+    Returns
+    -------
+    command : Command
+    state : ControllerState
+    info : TickInfo
+
+    Nothing is caught here: on such a measurement no block raises, and a bug in a block
+    propagates (the tests must see it).
+    """
     dt = config.control_period_s
     now = state.tick * dt
-    sensed, sensing_state = convert(config.sensing, state.sensing, measurement)
+    sensed, sensing_state = _sensing.step(config.sensing, state.sensing, measurement)
     q = sensed.q_rad
     lengths = sensed.length_m
     # one pose record for the estimator and the supervisor (tool pose, J, moment arms, gravity)
@@ -282,11 +318,11 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
         sp = sample(config.plan, s, state.depth_offset_m, rate, last=sp)
         l_ref = sp.ram_length_m
         ld_ref = sp.ram_rate_mps if mode == "dig" else (0.0, 0.0, 0.0)
-        phase = sp.phase if mode == "dig" else "done"
+        phase = _phase(mode, sp)
         tangent = sp.tangent_rad
 
     # -- force estimate
-    estimate, est_state = estimator_step(
+    estimate, est_state = _estimator.step(
         config.estimator, state.estimator, sensed, q, tangent, phase in _CARRY_PHASES or mode == "done", geom
     )
     dof = estimate.nis_dof
@@ -294,58 +330,60 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
     nis_high = state.nis_high + 1 if (estimate.nis == estimate.nis and estimate.nis > bound) else 0
 
     # -- servo, then the supervisor has the last word
-    u_servo, servo_state = servo_step(config.servo, state.servo, l_ref, ld_ref, lengths)
+    u_servo, servo_state = _servo.step(config.servo, state.servo, l_ref, ld_ref, lengths)
     # measured joint speeds for the supervisor: the estimator's joint observers (controller.motion)
     q_rates = est_state.motion.qd
-    tool = (geom.x_m, geom.y_m) if geom is not None else (math.nan, math.nan)
+    tool = (geom.x_m, geom.y_m) if geom is not None else _NAN2
     # a stroke sensor that disagrees with what the valves did (drift): the residual
-    res_state, res_reasons = residual_step(
+    res_reasons, res_state = _residuals.step(
         config.residual, state.residual, state.valve_prev, sensed.stamp_s, lengths, sensed.p_cap_pa, sensed.p_rod_pa
     )
-    faults = _faults(sensed, nis_high, config, res_reasons)
-    valves, safety_state, reasons = supervise(
+    reasons = sensed.reasons + res_reasons if res_reasons else sensed.reasons
+    faults = _faults(reasons, nis_high, config) if reasons or nis_high >= config.nis_ticks else ()
+    supervised, safety_state = _safety.step(
         config.safety, state.safety, u_servo, q, q_rates, lengths, tool, sensed.stamp_s, now, faults, geom
     )
+    valves = supervised.valves
     if safety_state.stopped:
         # a safe stop commits nothing of the plan (module docstring)
         mode, s, pos_t, pos_from, sp = state.mode, state.s, state.position_t_s, state.position_from_m, state.setpoint
         servo_state = state.servo
-        phase = "position" if mode == "position" else (sp.phase if mode == "dig" and sp is not None else mode)
+        phase = _phase(mode, sp)
     cmd = Command(state.tick, valves)
     new_state = ControllerState(
-        tick=state.tick + 1,
-        mode=mode,
-        s=s,
-        position_t_s=pos_t,
-        position_from_m=pos_from,
-        setpoint=sp,
-        sensing=sensing_state,
-        estimator=est_state,
-        servo=servo_state,
-        safety=safety_state,
-        nis_high=nis_high,
-        residual=res_state,
-        valve_prev=valves,
-        depth_offset_m=state.depth_offset_m,
-        speed_scale=state.speed_scale,
+        state.tick + 1,
+        mode,
+        s,
+        pos_t,
+        pos_from,
+        sp,
+        sensing_state,
+        est_state,
+        servo_state,
+        safety_state,
+        nis_high,
+        res_state,
+        valves,
+        state.depth_offset_m,
+        state.speed_scale,
     )
     info = TickInfo(
-        tick=state.tick,
-        time_s=now,
-        mode=mode,
-        phase=phase,
-        s=s,
-        setpoint=sp,
-        ram_length_ref_m=l_ref,  # type: ignore[arg-type]
-        ram_length_m=lengths,
-        q_rad=q,
-        estimate=estimate,
-        valve_servo=u_servo,
-        valve=valves,
-        sensing_reasons=sensed.reasons + res_reasons,
-        safety_reasons=reasons,
-        faults=faults,
-        residual_mps=res_state.residual_mps,
+        state.tick,
+        now,
+        mode,
+        phase,
+        s,
+        sp,
+        l_ref,  # type: ignore[arg-type]
+        lengths,
+        q,
+        estimate,
+        u_servo,
+        valves,
+        reasons,
+        supervised.reasons,
+        faults,
+        res_state.residual_mps,
     )
     return cmd, new_state, info
 
@@ -371,4 +409,7 @@ class Controller:
         return self.state.safety.latched
 
 
-__all__ = ["Controller", "ControllerConfig", "ControllerState", "TickInfo", "controller_init", "step"]
+__all__ = [
+    "ESTIMATOR_DIVERGED", "LENGTH_SENSOR", "PRESSURE_SENSOR", "Controller", "ControllerConfig", "ControllerState",
+    "TickInfo", "controller_init", "step",
+]

@@ -123,16 +123,33 @@ def _joint(q: float, qd: float, qdd: float, gap: int, z: float, gain: Gain, dt: 
     return (q, qd, qdd, gap + 1)
 
 
-def motion_step(config: MotionConfig, state: MotionState, q_meas: Triple) -> MotionState:
-    """One predict + steady-state update per joint. Never raises; NaN angles predict only (for at
-    most ``max_predict_s``, then the joint restarts)."""
+def init(config: MotionConfig) -> MotionState:
+    """The observers before the first angle: not started (``config`` for the shape every block
+    shares)."""
+    return MotionState()
+
+
+def step(config: MotionConfig, state: MotionState, q_meas: Triple) -> tuple[MotionState, MotionState]:
+    """One predict + steady-state update per joint: ``(estimate, state)``, the same record twice
+    (an observer's output is its state). Never raises; NaN angles predict only (for at most
+    ``max_predict_s``, then the joint restarts).
+
+    Parameters
+    ----------
+    config : MotionConfig
+    state : MotionState
+        From `init` or the previous step.
+    q_meas : tuple of 3 float
+        Joint angles from the strokes, rad (NaN where invalid).
+    """
     dt = config.sample_period_s
     h2 = 0.5 * dt * dt
     q, qd, qdd, gap, g, n = state.q, state.qd, state.qdd, state.gap, config.gains, config.max_predict_ticks
     a = _joint(q[0], qd[0], qdd[0], gap[0], q_meas[0], g[0], dt, h2, n)
     b = _joint(q[1], qd[1], qdd[1], gap[1], q_meas[1], g[1], dt, h2, n)
     c = _joint(q[2], qd[2], qdd[2], gap[2], q_meas[2], g[2], dt, h2, n)
-    return MotionState((a[0], b[0], c[0]), (a[1], b[1], c[1]), (a[2], b[2], c[2]), (a[3], b[3], c[3]))
+    new = MotionState((a[0], b[0], c[0]), (a[1], b[1], c[1]), (a[2], b[2], c[2]), (a[3], b[3], c[3]))
+    return new, new
 
 
-__all__ = ["MotionConfig", "MotionState", "motion_step"]
+__all__ = ["MotionConfig", "MotionState", "init", "step"]

@@ -68,7 +68,7 @@ from kinematics.geometry import moment_arm_linkage
 from kinematics.machine import Machine
 
 from .servo import CylinderModel, cylinder_models, nominal_flows
-from .types import CYLINDER_NAMES
+from .types import CYLINDER_NAMES, Reason
 
 Triple = tuple[float, float, float]
 IntTriple = tuple[int, int, int]
@@ -262,7 +262,7 @@ class ResidualConfig:
 
 
 class ResidualState(NamedTuple):
-    """Memory of the residual between ticks (immutable; `residual_init` builds the first).
+    """Memory of the residual between ticks (immutable; `init` builds the first).
 
     Attributes
     ----------
@@ -298,7 +298,7 @@ class ResidualState(NamedTuple):
 _ZERO3: Triple = (0.0, 0.0, 0.0)
 
 
-def residual_init(config: ResidualConfig) -> ResidualState:
+def init(config: ResidualConfig) -> ResidualState:
     """The state before the first tick: valves closed, no flow in the lines."""
     return ResidualState(delay_line=(_ZERO3,) * config.delay_ticks)
 
@@ -316,7 +316,7 @@ def _dead_band(u: float, d: float) -> float:
     return math.copysign((a - d) / (1.0 - d), u)
 
 
-def residual_step(
+def step(
     config: ResidualConfig,
     state: ResidualState,
     valve_cmd: Triple,
@@ -324,14 +324,14 @@ def residual_step(
     length_m: Triple,
     p_cap_pa: Triple,
     p_rod_pa: Triple,
-) -> tuple[ResidualState, tuple[str, ...]]:
+) -> tuple[tuple[Reason, ...], ResidualState]:
     """One tick of the valve-velocity residual (see the module docstring).
 
     Parameters
     ----------
     config : ResidualConfig
     state : ResidualState
-        From `residual_init` or the previous call.
+        From `init` or the previous call.
     valve_cmd : tuple of 3 float
         The valve commands that went to the machine at the previous tick (boom, stick, bucket;
         normalised spool travel in [−1, 1], + extends): they moved the rams since then.
@@ -344,10 +344,11 @@ def residual_step(
 
     Returns
     -------
+    reasons : tuple of Reason
+        One per cylinder whose residual has tripped, e.g. ``Reason("bucket.length", "drift",
+        "valve-velocity residual +21 mm/s > 10 mm/s for 0.20 s")``; the residual itself is
+        ``state.residual_mps``.
     state : ResidualState
-    reasons : tuple of str
-        One per cylinder whose residual has tripped, e.g.
-        ``"bucket.length: drift (valve-velocity residual +21 mm/s > 10 mm/s for 0.20 s)"``.
 
     Never raises: a NaN input gates the cylinders it touches.
     """
@@ -386,15 +387,17 @@ def residual_step(
         (a[6], b[6], c[6]),
     )
     if a[5] < cfg.persist_ticks and b[5] < cfg.persist_ticks and c[5] < cfg.persist_ticks:
-        return new, ()
+        return (), new
     dt = cfg.control_period_s
     reasons = tuple(
-        f"{CYLINDER_NAMES[i]}.length: drift (valve-velocity residual {r[4] * 1e3:+.0f} mm/s"
-        f" > {cfg.threshold_mps * 1e3:.0f} mm/s for {r[5] * dt:.2f} s)"
+        Reason(
+            f"{CYLINDER_NAMES[i]}.length", "drift",
+            f"valve-velocity residual {r[4] * 1e3:+.0f} mm/s > {cfg.threshold_mps * 1e3:.0f} mm/s for {r[5] * dt:.2f} s",
+        )
         for i, r in enumerate((a, b, c))
         if r[5] >= cfg.persist_ticks
     )
-    return new, reasons
+    return reasons, new
 
 
 def _joint_step(
@@ -437,4 +440,4 @@ def _joint_step(
     return (fl, ln, fsn, tn, r, over, 0)
 
 
-__all__ = ["ResidualConfig", "ResidualState", "residual_init", "residual_step"]
+__all__ = ["ResidualConfig", "ResidualState", "init", "step"]

@@ -1,7 +1,7 @@
 """The safety supervisor: the last block before the valves.
 
-`supervise` takes the servo's valve commands and returns what may go to the machine, with a
-reason string for every intervention. Rules, in order:
+`step` takes the servo's valve commands and returns what may go to the machine, with a
+`Reason` for every intervention. Rules, in order:
 
 1. safe stop (all valves 0), in this order of precedence: a fault in ``stop_faults`` (latched
    until `reset`); a stale measurement (stamp unchanged for more than ``watchdog_s``: the
@@ -24,7 +24,7 @@ reason string for every intervention. Rules, in order:
    ∫ v(t) dt = v·(T_d + τ) after the cut — 0.2 m at the drag's 1.1 m/s. `SafetyConfig.for_machine`
    sets ``lookahead_s`` to that T_d + τ.
 
-Plain floats; never raises.
+Plain floats; nothing raises on plain-float inputs.
 """
 
 from __future__ import annotations
@@ -33,12 +33,14 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
+from kinematics.fused import PoseTerms
 from kinematics.geometry import fk_jac, moment_arm_linkage
-from kinematics.machine import Linkage, Machine
+from kinematics.machine import CYLINDER_NAMES, Linkage, Machine
 
 from .servo import cylinder_models
+from .types import Reason
 
-NAMES = ("boom", "stick", "bucket")
+NAMES = CYLINDER_NAMES
 Triple = tuple[float, float, float]
 
 # `SafetyConfig.for_machine`: joint-speed limits as a fraction of the largest joint speed the
@@ -183,12 +185,19 @@ class SafetyState(NamedTuple):
     stopped: bool = False
 
 
+def init(config: SafetyConfig) -> SafetyState:
+    """Nothing latched, no stamp seen yet (``config`` for the shape every block shares)."""
+    return SafetyState()
+
+
 def reset(state: SafetyState) -> SafetyState:
     """Clear the latch (operator acknowledgement); the watchdog memory is kept."""
     return SafetyState(False, (), state.last_stamp_s, state.fresh_at_s, False)
 
 
 _STOP: Triple = (0.0, 0.0, 0.0)
+_INVALID = Reason("safe stop", "invalid_input", "", "safe stop: NaN or infinite input")
+_CLIPPED = Reason("supervisor", "clipped", "", "valve command clipped to [-1, 1]")
 
 
 def _finite(*vals: float) -> bool:
@@ -199,7 +208,16 @@ def _finite(*vals: float) -> bool:
     return t - t == 0.0
 
 
-def supervise(
+class Supervised(NamedTuple):
+    """The supervisor's output: the valve commands that may go to the machine, in [−1, 1]
+    (boom, stick, bucket), and one `Reason` per intervention (empty when the command passed
+    unchanged)."""
+
+    valves: Triple
+    reasons: tuple[Reason, ...]
+
+
+def step(
     config: SafetyConfig,
     state: SafetyState,
     command_valves: Triple,
@@ -210,31 +228,44 @@ def supervise(
     stamp_s: float,
     now_s: float,
     faults: tuple[str, ...] = (),
-    geom: tuple[float, ...] | None = None,
-) -> tuple[Triple, SafetyState, tuple[str, ...]]:
-    """Supervise one tick's valve commands (see the module docstring). Never raises.
+    geom: PoseTerms | None = None,
+) -> tuple[Supervised, SafetyState]:
+    """Supervise one tick's valve commands (see the module docstring).
 
-    ``geom``: the tick's pose record at ``q`` (`kinematics.fused.PoseTerms`: moment arms and
-    Jacobian are taken from it) if the caller has one; computed here otherwise.
+    Parameters
+    ----------
+    config : SafetyConfig
+    state : SafetyState
+        From `init` or the previous step.
+    command_valves : tuple of 3 float
+        The servo's valve commands (any real values).
+    q : tuple of 3 float
+        Measured joint angles, rad.
+    q_rates : tuple of 3 float
+        Measured joint speeds, rad/s.
+    ram_lengths : tuple of 3 float
+        Measured ram lengths, m.
+    tool_xy : tuple of 2 float
+        Tool point, m.
+    stamp_s : float
+        Stamp of the measurement, s (the watchdog's input).
+    now_s : float
+        Controller time, s.
+    faults : tuple of str
+        Fault kinds raised this tick; those in ``stop_faults`` latch a safe stop.
+    geom : PoseTerms, optional
+        The tick's pose record at ``q`` (moment arms and Jacobian are read from it) if the
+        caller has one; computed here otherwise.
 
     Returns
     -------
-    valves : tuple of 3 float
-        Commands to send, in [−1, 1].
+    out : Supervised
+        Valve commands and the reasons for each intervention.
     state : SafetyState
-    reasons : tuple of str
-        One per intervention (empty when the command passed unchanged).
+
+    Never raises on plain-float inputs: NaN or ±inf anywhere is a safe stop with its reason.
     """
-    try:
-        return _supervise(config, state, command_valves, q, q_rates, ram_lengths, tool_xy, stamp_s, now_s, faults, geom)
-    except Exception as exc:  # noqa: BLE001 — the supervisor must not raise inside the tick
-        return _STOP, SafetyState(True, (f"supervisor error: {exc!r}",), state.last_stamp_s, state.fresh_at_s, True), (
-            f"safe stop: supervisor error ({type(exc).__name__})",
-        )
-
-
-def _supervise(config, state, command_valves, q, q_rates, ram_lengths, tool_xy, stamp_s, now_s, faults, geom):
-    reasons: list[str] = []
+    reasons: list[Reason] = []
     # --- watchdog memory
     last, fresh = state.last_stamp_s, state.fresh_at_s
     if stamp_s == stamp_s and stamp_s != last and now_s == now_s:
@@ -248,27 +279,28 @@ def _supervise(config, state, command_valves, q, q_rates, ram_lengths, tool_xy, 
             latch_reasons = latch_reasons + new
     stop = SafetyState(latched, latch_reasons, last, fresh, True)
     if latched:
-        return _STOP, stop, (f"safe stop (latched): fault {', '.join(latch_reasons)}",)
+        which = ", ".join(latch_reasons)
+        return Supervised(_STOP, (Reason("safe stop (latched)", "fault", which, f"safe stop (latched): fault {which}"),)), stop
     # --- watchdog
     if fresh != fresh or now_s - fresh > config.watchdog_s:
         age = math.inf if fresh != fresh else now_s - fresh
-        return _STOP, stop, (f"safe stop: watchdog (no fresh measurement for {age * 1e3:.1f} ms > {config.watchdog_s * 1e3:.1f} ms)",)
+        detail = f"no fresh measurement for {age * 1e3:.1f} ms > {config.watchdog_s * 1e3:.1f} ms"
+        return Supervised(_STOP, (Reason("safe stop", "watchdog", detail),)), stop
     # --- invalid inputs
-    u = tuple(command_valves)
-    if len(u) != 3 or not _finite(*u, *q, *q_rates, *ram_lengths, *tool_xy, stamp_s, now_s):
-        return _STOP, stop, ("safe stop: NaN or infinite input",)
+    u0, u1, u2 = command_valves
+    if not _finite(u0, u1, u2, *q, *q_rates, *ram_lengths, *tool_xy, stamp_s, now_s):
+        return Supervised(_STOP, (_INVALID,)), stop
     st = SafetyState(latched, latch_reasons, last, fresh, False)
-    u0, u1, u2 = u
     v = [min(max(u0, -1.0), 1.0), min(max(u1, -1.0), 1.0), min(max(u2, -1.0), 1.0)]
     if v[0] != u0 or v[1] != u1 or v[2] != u2:
-        reasons.append("valve command clipped to [-1, 1]")
-    lk = config.linkage
+        reasons.append(_CLIPPED)
     if geom is None:
-        arms = [moment_arm_linkage(lk, i, q[i]) for i in range(3)]
-        j = fk_jac(lk, q[0], q[1], q[2])[3:]
+        lk = config.linkage
+        arms = (moment_arm_linkage(lk, 0, q[0]), moment_arm_linkage(lk, 1, q[1]), moment_arm_linkage(lk, 2, q[2]))
+        j00, j01, j02, j10, j11, j12 = fk_jac(lk, q[0], q[1], q[2])[3:]
     else:
         arms = (geom.arm1_m, geom.arm2_m, geom.arm3_m)
-        j = (geom.j00, geom.j01, geom.j02, geom.j10, geom.j11, geom.j12)
+        j00, j01, j02, j10, j11, j12 = geom.j00, geom.j01, geom.j02, geom.j10, geom.j11, geom.j12
     la = config.lookahead_s
     # --- stroke ends, looking ahead at the commanded (u·v_max) and the measured (dL/dq·q̇) ram speed
     for i in range(3):
@@ -276,10 +308,10 @@ def _supervise(config, state, command_valves, q, q_rates, ram_lengths, tool_xy, 
         hi = config.length_max_m[i] - ram_lengths[i]
         ld = arms[i] * q_rates[i]
         if v[i] > 0.0 and hi - la * max(v[i] * config.valve_speed_mps[i], ld) <= config.stroke_margin_m[i]:
-            reasons.append(f"{NAMES[i]}: stroke end margin ({hi * 1e3:.1f} mm to length_max)")
+            reasons.append(Reason(NAMES[i], "stroke end margin", f"{hi * 1e3:.1f} mm to length_max"))
             v[i] = 0.0
         elif v[i] < 0.0 and lo + la * min(v[i] * config.valve_speed_retract_mps[i], ld) <= config.stroke_margin_m[i]:
-            reasons.append(f"{NAMES[i]}: stroke end margin ({lo * 1e3:.1f} mm to length_min)")
+            reasons.append(Reason(NAMES[i], "stroke end margin", f"{lo * 1e3:.1f} mm to length_min"))
             v[i] = 0.0
     # --- joint speeds: predicted from the command, and measured where the command drives it
     qd_pred = [0.0, 0.0, 0.0]
@@ -297,15 +329,15 @@ def _supervise(config, state, command_valves, q, q_rates, ram_lengths, tool_xy, 
             if f < factor:
                 factor, worst = f, i
     if factor < 1.0:
-        reasons.append(
-            f"{NAMES[worst]}: joint speed limit ({config.joint_speed_max_radps[worst]:.3f} rad/s), "
-            f"commands scaled by {factor:.3f}"
-        )
+        lim = config.joint_speed_max_radps[worst]
+        reasons.append(Reason(
+            NAMES[worst], "joint speed limit", f"{lim:.3f} rad/s",
+            f"{NAMES[worst]}: joint speed limit ({lim:.3f} rad/s), commands scaled by {factor:.3f}",
+        ))
         v = [x * factor for x in v]
         qd_pred = [x * factor for x in qd_pred]
     # --- e-fence: tool velocity contribution of each joint, J[:, i]·q̇_i (Hemami eq. 8)
     x, y = tool_xy
-    j00, j01, j02, j10, j11, j12 = j
     xd = [j00 * qd_pred[0], j01 * qd_pred[1], j02 * qd_pred[2]]
     yd = [j10 * qd_pred[0], j11 * qd_pred[1], j12 * qd_pred[2]]
     xd_sum, yd_sum = xd[0] + xd[1] + xd[2], yd[0] + yd[1] + yd[2]
@@ -321,16 +353,16 @@ def _supervise(config, state, command_valves, q, q_rates, ram_lengths, tool_xy, 
     for which, hit, comp, sign in fences:
         if not hit:
             continue
-        name, where = (
-            ("floor", f"y = {y:.3f} m, floor {config.floor_y_m:.3f} m"),
-            ("wall", f"x = {x:.3f} m, wall {config.wall_x_min_m:.3f} m"),
-            ("wall", f"x = {x:.3f} m, wall {config.wall_x_max_m:.3f} m"),
+        kind, where = (
+            ("e-fence floor", f"y = {y:.3f} m, floor {config.floor_y_m:.3f} m"),
+            ("e-fence wall", f"x = {x:.3f} m, wall {config.wall_x_min_m:.3f} m"),
+            ("e-fence wall", f"x = {x:.3f} m, wall {config.wall_x_max_m:.3f} m"),
         )[which]
         for i in range(3):
             if v[i] != 0.0 and comp[i] * sign > 0.0:
-                reasons.append(f"{NAMES[i]}: e-fence {name} ({where}): motion through it stopped")
+                reasons.append(Reason(NAMES[i], kind, where, f"{NAMES[i]}: {kind} ({where}): motion through it stopped"))
                 v[i] = 0.0
-    return (v[0], v[1], v[2]), st, tuple(reasons)
+    return Supervised((v[0], v[1], v[2]), tuple(reasons) if reasons else ()), st
 
 
-__all__ = ["JOINT_SPEED_FRAC", "NAMES", "STROKE_MARGIN_FRAC", "SafetyConfig", "SafetyState", "reset", "supervise"]
+__all__ = ["JOINT_SPEED_FRAC", "NAMES", "STROKE_MARGIN_FRAC", "SafetyConfig", "SafetyState", "Supervised", "init", "reset", "step"]

@@ -1,17 +1,21 @@
 """Sensor validation and conversion: `Measurement` → pressures, ram forces and joint angles.
 
-One pure step per control tick (STYLE.md items 2, 7, 12)::
+One pure step per control tick, in the shape every block of the tick has (STYLE.md items 2, 7,
+12, 17)::
 
-    sample, state = convert(config, state, measurement)
+    state = init(config)
+    sample, state = step(config, state, measurement)
 
 Every signal goes through these checks, first failing one wins and is named in
-``SensedSample.reasons`` as ``"<cylinder>.<signal>: <kind> (<detail>)"``:
+``SensedSample.reasons`` as a `Reason` (``where`` = ``"<cylinder>.<signal>"``, ``kind`` as below,
+``detail`` the figures; ``str`` gives ``"<cylinder>.<signal>: <kind> (<detail>)"``):
 
 * ``missing``   — the acquisition layer marked the sample invalid, or it is not a finite number;
 * ``stale``     — ``stamp_s`` has not advanced for more than ``stale_periods`` control periods
   (every signal of the tick is then invalid);
-* ``wire_break`` / ``short`` — transducer output below ``cal.v_wire_break`` / above
-  ``cal.v_short`` (Bosch Rexroth PR4 signal-range check, `PressureCalibration`);
+* ``wire_break`` / ``short`` — transducer output below ``v_wire_break`` / above ``v_short`` of
+  its calibration (Bosch Rexroth PR4 signal-range check, `kinematics.PressureCalibration`, from
+  the machine's ``[sensors]`` table);
 * ``out_of_range`` — a stroke (pin-to-pin length) outside the cylinder's
   ``[length_min_m − margin, length_max_m + margin]``;
 * ``jump``      — the change since the last accepted value exceeds what the hydraulics can do:
@@ -31,8 +35,9 @@ Every signal goes through these checks, first failing one wins and is named in
 * ``not_assemblable`` — a valid stroke for which the linkage cannot be assembled (joint angle
   NaN from `kinematics.geometry.joint_angle_linkage`).
 
-Nothing here raises: garbage (NaN, ±inf, wrong types inside the tuples) gives invalid signals
-with a reason. Values on the tick path are plain floats.
+The measurement is trusted to be what `Measurement.checked` makes of anything (plain floats
+and bools, NaN where a value is missing): NaN and ±inf give invalid signals with a reason, and
+nothing here raises. Values on the tick path are plain floats.
 """
 
 from __future__ import annotations
@@ -44,10 +49,21 @@ from typing import NamedTuple
 from kinematics.geometry import joint_angle_linkage
 from kinematics.machine import Machine
 
-from .types import CYLINDER_NAMES, BoolTriple, Measurement, Triple
+from .types import CYLINDER_NAMES, BoolTriple, Measurement, Reason, Triple
 
-_NAN3: Triple = (math.nan, math.nan, math.nan)
+_NAN = math.nan
+_NAN3: Triple = (_NAN, _NAN, _NAN)
+# builds a NamedTuple from a tuple without its keyword-handling __new__ (half the cost; the
+# channels are rebuilt nine times a tick)
+_new = tuple.__new__
 _FALSE3: BoolTriple = (False, False, False)
+
+#: ṗ_max of a plausible chamber-pressure change, Pa/s: above the load reversals a digging arm
+#: produces (a chamber switching from back pressure to carrying the load within a few control
+#: periods: a chamber of V ≈ 5 L under β ≈ 1.4 GPa fed by Q ≈ 0.7 L/s alone rises at
+#: β·Q/V ≈ 200 MPa/s, and a load step on the oil spring faster), below a transducer spike
+#: (1 V ≈ 10 MPa in one sample on a 40 MPa transducer).
+MAX_PRESSURE_RATE_PA_PER_S = 600e6
 
 
 @dataclass(frozen=True, slots=True)
@@ -57,12 +73,12 @@ class SensingConfig:
     Parameters
     ----------
     machine : kinematics.Machine
-        Cylinder areas and strokes, linkage for the joint angles.
+        Cylinder areas and strokes, linkage for the joint angles, and the pressure
+        transducers' calibrations (``cap_cal``, ``rod_cal``).
     control_period_s : float
-        Nominal period between `convert` calls, s (the stale limit is counted in these).
+        Nominal period between `step` calls, s (the stale limit is counted in these).
     max_pressure_rate_pa_per_s : float
-        ṗ_max, Pa/s. Default 200 MPa/s: a chamber of V ≈ 5 L under β ≈ 1.4 GPa fed by
-        Q ≈ 0.7 L/s (≈ 40 L/min) rises at β·Q/V ≈ 200 MPa/s.
+        ṗ_max, Pa/s. Default `MAX_PRESSURE_RATE_PA_PER_S`.
     pressure_noise_pa : float
         Allowance added to the rate limit for sensor noise, Pa. Default 2 MPa = 10σ of a
         0.5 % FS noise on a 40 MPa transducer (7σ of the difference of two samples).
@@ -85,7 +101,7 @@ class SensingConfig:
 
     machine: Machine
     control_period_s: float = 0.001
-    max_pressure_rate_pa_per_s: float = 200e6
+    max_pressure_rate_pa_per_s: float = MAX_PRESSURE_RATE_PA_PER_S
     pressure_noise_pa: float = 2e6
     stale_periods: int = 3
     stuck_time_s: float = 0.05
@@ -93,8 +109,12 @@ class SensingConfig:
     length_margin_m: float = 0.02
     max_length_rate_m_per_s: float = 1.0
     length_noise_m: float = 0.005
-    # derived once for the tick: per cylinder (lowest, highest plausible length, A_cap, A_rod)
+    # derived once for the tick: per cylinder (lowest, highest plausible length, A_cap, A_rod),
+    # and per transducer (v_wire_break, v_short, v_zero, full scale, v_full − v_zero) from the
+    # machine's calibrations
     _cyl: tuple[tuple[float, float, float, float], ...] = field(init=False, repr=False, compare=False, default=())
+    _cap_cal: tuple[tuple[float, ...], ...] = field(init=False, repr=False, compare=False, default=())
+    _rod_cal: tuple[tuple[float, ...], ...] = field(init=False, repr=False, compare=False, default=())
 
     def __post_init__(self) -> None:
         for name in (
@@ -116,6 +136,10 @@ class SensingConfig:
             (c.length_min_m - self.length_margin_m, c.length_max_m + self.length_margin_m, c.cap_area_m2, c.rod_area_m2)
             for c in self.machine.cylinders
         ))
+        for name, cals in (("_cap_cal", self.machine.cap_cal), ("_rod_cal", self.machine.rod_cal)):
+            object.__setattr__(self, name, tuple(
+                (c.v_wire_break, c.v_short, c.v_zero, c.full_scale_pa, c.v_full - c.v_zero) for c in cals
+            ))
 
 
 class _Channel(NamedTuple):
@@ -150,8 +174,8 @@ class SensingState(NamedTuple):
     length: tuple[_Channel, _Channel, _Channel] = (_FRESH, _FRESH, _FRESH)
 
 
-def sensing_init() -> SensingState:
-    """The state before the first measurement."""
+def init(config: SensingConfig) -> SensingState:
+    """The state before the first measurement (``config`` for the shape every block shares)."""
     return SensingState()
 
 
@@ -176,8 +200,8 @@ class SensedSample(NamedTuple):
         ``cap_ok and rod_ok`` per cylinder.
     stale : bool
         The whole sample was rejected as stale.
-    reasons : tuple of str
-        One entry per invalid signal, e.g. ``"bucket.cap: wire_break (0.05 V < 0.20 V)"``.
+    reasons : tuple of Reason
+        One entry per invalid signal, e.g. ``Reason("bucket.cap", "wire_break", "0.05 V < 0.20 V")``.
     """
 
     stamp_s: float
@@ -191,32 +215,7 @@ class SensedSample(NamedTuple):
     length_ok: BoolTriple
     force_ok: BoolTriple
     stale: bool
-    reasons: tuple[str, ...]
-
-
-def _num(v: object) -> float:
-    """``v`` as a plain float (numpy scalars converted), NaN if it is not a real number (no raise)."""
-    if type(v) is float:
-        return v
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        try:
-            return float(v)  # numpy scalars
-        except Exception:  # noqa: BLE001 - garbage in, NaN out
-            return math.nan
-    return float(v)
-
-
-def _as3(seq: object) -> tuple:
-    """``seq`` as a 3-tuple of whatever it holds, ``None`` where it has no entry (no raise)."""
-    if type(seq) is tuple and len(seq) == 3:
-        return seq
-    out = []
-    for i in range(3):
-        try:
-            out.append(seq[i])  # type: ignore[index]
-        except Exception:  # noqa: BLE001
-            out.append(None)
-    return tuple(out)
+    reasons: tuple[Reason, ...]
 
 
 def _rate_check(
@@ -229,63 +228,52 @@ def _rate_check(
     (it is not: a fault; the channel follows the new level). ``raw``, ``raw_since_s``,
     ``length_at_raw_m`` are the stuck-check memory to keep in the channel."""
     last, last_t = ch.last, ch.last_stamp_s
+    accepted = _new(_Channel, (value, stamp, raw, raw_since_s, length_at_raw_m, _NAN))
     if last != last or not stamp > last_t:  # first value, or no time has passed
-        return "ok", _Channel(value, stamp, raw, raw_since_s, length_at_raw_m), math.nan
-    pending = ch.rejected == ch.rejected  # a jump is waiting for this sample
+        return "ok", accepted, _NAN
     # |Δx| ≤ ẋ_max·Δt + noise, Δt since the last accepted value
     limit = rate * (stamp - last_t) + noise
     back = abs(value - last)
-    accepted = _Channel(value, stamp, raw, raw_since_s, length_at_raw_m)
-    if not pending:
+    rejected = ch.rejected
+    if rejected != rejected:  # no jump pending
         if back <= limit:
             return "ok", accepted, limit
-        return "jump", _Channel(last, last_t, raw, raw_since_s, length_at_raw_m, value), limit
+        return "jump", _new(_Channel, (last, last_t, raw, raw_since_s, length_at_raw_m, value)), limit
     # the sample after a jump: a glitch if it came back (over two periods the bound alone would
     # also pass a step smaller than twice the one-period bound, so the nearer level decides)
-    if back <= limit and back <= abs(value - ch.rejected):
+    if back <= limit and back <= abs(value - rejected):
         return "spike", accepted, limit
     return "step", accepted, limit
 
 
 def _pressure(
-    cfg: SensingConfig,
-    ch: _Channel,
-    name: str,
-    v_raw: object,
-    valid: object,
-    cal: object,
-    stamp: float,
-    fresh: bool,
-    length_now: float,
-) -> tuple[float, _Channel, str | None]:
-    """One pressure signal → (Pa or NaN, new channel, reason or None)."""
-    v = v_raw if type(v_raw) is float else _num(v_raw)
+    cfg: SensingConfig, ch: _Channel, name: str, v: float, valid: bool,
+    cal: tuple[float, float, float, float, float], stamp: float, fresh: bool, length_now: float,
+) -> tuple[float, _Channel, Reason | None]:
+    """One pressure signal → (Pa or NaN, new channel, reason or None); ``cal`` is
+    (v_wire_break, v_short, v_zero, full_scale_pa, v_full − v_zero) of its transducer."""
     if valid is not True or not v - v == 0.0:  # missing, NaN or ±inf
-        return math.nan, ch, f"{name}: missing ({v_raw!r})"
-    try:
-        lo, hi = cal.v_wire_break, cal.v_short  # type: ignore[union-attr]
-        # p = (v − v0) · p_fs / (v_fs − v0)  (PressureCalibration.to_pa, inlined)
-        p = (v - cal.v_zero) * cal.full_scale_pa / (cal.v_full - cal.v_zero)  # type: ignore[union-attr]
-    except Exception:  # noqa: BLE001
-        return math.nan, ch, f"{name}: missing (no calibration)"
+        return _NAN, ch, Reason(name, "missing", repr(v))
+    lo, hi, v_zero, full_scale, span = cal
     if not fresh:
         # a repeated stamp carries no new information: keep the memory as it is
         if ch.last == ch.last and lo <= v <= hi:
             return ch.last, ch, None
-        return math.nan, ch, f"{name}: missing (repeated sample)"
+        return _NAN, ch, Reason(name, "missing", "repeated sample")
     if v < lo:
-        return math.nan, ch, f"{name}: wire_break ({v:.2f} V < {lo:.2f} V)"
+        return _NAN, ch, Reason(name, "wire_break", f"{v:.2f} V < {lo:.2f} V")
     if v > hi:
-        return math.nan, ch, f"{name}: short ({v:.2f} V > {hi:.2f} V)"
+        return _NAN, ch, Reason(name, "short", f"{v:.2f} V > {hi:.2f} V")
+    # p = (v − v0) · p_fs / (v_fs − v0)  (PressureCalibration.to_pa)
+    p = (v - v_zero) * full_scale / span
     # stuck-check memory: since when the raw output has been bit-identical, and where the ram was
     if v == ch.raw:
         raw_since, length_at_raw = ch.raw_since_s, ch.length_at_raw_m
         if stamp - raw_since > cfg.stuck_time_s and abs(length_now - length_at_raw) > cfg.stuck_motion_m:
-            return (
-                math.nan,
-                ch,
-                f"{name}: stuck ({v:.4f} V for {stamp - raw_since:.3f} s > {cfg.stuck_time_s:.3f} s"
-                f" while the ram moved {abs(length_now - length_at_raw) * 1e3:.1f} mm)",
+            return _NAN, ch, Reason(
+                name, "stuck",
+                f"{v:.4f} V for {stamp - raw_since:.3f} s > {cfg.stuck_time_s:.3f} s"
+                f" while the ram moved {abs(length_now - length_at_raw) * 1e3:.1f} mm",
             )
     else:
         raw_since, length_at_raw = stamp, length_now
@@ -296,114 +284,103 @@ def _pressure(
     if verdict == "ok":
         return p, ch, None
     if verdict == "jump":
-        return math.nan, ch, f"{name}: jump (|Δp| = {abs(p - last) / 1e6:.2f} MPa > {limit / 1e6:.2f} MPa)"
+        return _NAN, ch, Reason(name, "jump", f"|Δp| = {abs(p - last) / 1e6:.2f} MPa > {limit / 1e6:.2f} MPa")
     if verdict == "step":
-        return math.nan, ch, f"{name}: step (stays {abs(p - last) / 1e6:.2f} MPa from {last / 1e6:.2f} MPa > {limit / 1e6:.2f} MPa)"
-    return p, ch, f"{name}: spike (returned to {p / 1e6:.2f} MPa after a jump)"
+        return _NAN, ch, Reason(
+            name, "step", f"stays {abs(p - last) / 1e6:.2f} MPa from {last / 1e6:.2f} MPa > {limit / 1e6:.2f} MPa"
+        )
+    return p, ch, Reason(name, "spike", f"returned to {p / 1e6:.2f} MPa after a jump")
 
 
-def convert(config: SensingConfig, state: SensingState, measurement: Measurement) -> tuple[SensedSample, SensingState]:
+def step(config: SensingConfig, state: SensingState, measurement: Measurement) -> tuple[SensedSample, SensingState]:
     """Validate one measurement and convert it to pressures, ram forces and joint angles.
 
     Parameters
     ----------
     config : SensingConfig
     state : SensingState
-        From `sensing_init` or the previous call.
+        From `init` or the previous call.
     measurement : Measurement
+        As `Measurement.checked` leaves it (plain floats and bools; NaN where missing).
 
     Returns
     -------
     sample : SensedSample
     state : SensingState
 
-    Never raises; see the module docstring for the checks and their reasons.
+    Never raises on such a measurement; see the module docstring for the checks and their reasons.
     """
-    m = config.machine
     cyl = config._cyl
-    lk = m.linkage
-    q_ref = m.q_ref
-    reasons: list[str] = []
-    stamp = _num(getattr(measurement, "stamp_s", math.nan))
+    lk = config.machine.linkage
+    q_ref = config.machine.q_ref
+    reasons: list[Reason] = []
+    stamp = measurement.stamp_s
     # stale: the stamp does not advance (or goes back, or is not a number)
     fresh = stamp == stamp and not stamp <= state.stamp_s
     repeats = 0 if fresh else state.repeats + 1
     new_stamp = stamp if fresh else state.stamp_s
     if not fresh and repeats > config.stale_periods:
-        reasons.append(
-            f"all: stale (stamp {stamp!r} s not advancing for {repeats} periods > {config.stale_periods})"
-        )
+        reasons.append(Reason("all", "stale", f"stamp {stamp!r} s not advancing for {repeats} periods > {config.stale_periods}"))
         sample = SensedSample(stamp, _NAN3, _NAN3, _NAN3, _NAN3, _NAN3, _FALSE3, _FALSE3, _FALSE3, _FALSE3, True, tuple(reasons))
         return sample, SensingState(new_stamp, repeats, state.cap, state.rod, state.length)
 
-    cap_v = _as3(getattr(measurement, "cap_v", None))
-    rod_v = _as3(getattr(measurement, "rod_v", None))
-    len_m = _as3(getattr(measurement, "length_m", None))
-    cap_valid = _as3(getattr(measurement, "cap_valid", None))
-    rod_valid = _as3(getattr(measurement, "rod_valid", None))
-    len_valid = _as3(getattr(measurement, "length_valid", None))
-    cap_cal = _as3(getattr(measurement, "cap_cal", None))
-    rod_cal = _as3(getattr(measurement, "rod_cal", None))
-
-    lengths = [math.nan, math.nan, math.nan]
-    q = [math.nan, math.nan, math.nan]
+    len_m = measurement.length_m
+    len_valid = measurement.length_valid
+    lengths = [_NAN, _NAN, _NAN]
+    q = [_NAN, _NAN, _NAN]
     length_ch = list(state.length)
-    raw_len = [math.nan, math.nan, math.nan]
     for i in range(3):
         name = _LENGTH_NAMES[i]
-        raw = len_m[i]
-        x = raw if type(raw) is float else _num(raw)
-        raw_len[i] = x
+        x = len_m[i]
         if len_valid[i] is not True or not x - x == 0.0:  # missing, NaN or ±inf
-            reasons.append(f"{name}: missing ({raw!r})")
+            reasons.append(Reason(name, "missing", repr(x)))
             continue
         lo, hi = cyl[i][0], cyl[i][1]
         if x < lo:
-            reasons.append(f"{name}: out_of_range ({x:.4f} m < {lo:.4f} m)")
+            reasons.append(Reason(name, "out_of_range", f"{x:.4f} m < {lo:.4f} m"))
             continue
         if x > hi:
-            reasons.append(f"{name}: out_of_range ({x:.4f} m > {hi:.4f} m)")
+            reasons.append(Reason(name, "out_of_range", f"{x:.4f} m > {hi:.4f} m"))
             continue
         if fresh:
-            last = length_ch[i].last
             lc = length_ch[i]
+            last = lc.last
             verdict, ch, limit = _rate_check(
                 lc, x, stamp, config.max_length_rate_m_per_s, config.length_noise_m,
                 lc.raw, lc.raw_since_s, lc.length_at_raw_m,
             )
             length_ch[i] = ch
-            if verdict == "jump":
-                reasons.append(f"{name}: jump (|ΔL| = {abs(x - last) * 1e3:.1f} mm > {limit * 1e3:.1f} mm)")
-                continue
-            if verdict == "step":
-                reasons.append(f"{name}: step (stays {abs(x - last) * 1e3:.1f} mm from {last:.4f} m > {limit * 1e3:.1f} mm)")
-                continue
-            if verdict == "spike":
-                reasons.append(f"{name}: spike (returned to {x:.4f} m after a jump)")
+            if verdict != "ok":
+                if verdict == "jump":
+                    reasons.append(Reason(name, "jump", f"|ΔL| = {abs(x - last) * 1e3:.1f} mm > {limit * 1e3:.1f} mm"))
+                    continue
+                if verdict == "step":
+                    reasons.append(Reason(name, "step", f"stays {abs(x - last) * 1e3:.1f} mm from {last:.4f} m > {limit * 1e3:.1f} mm"))
+                    continue
+                reasons.append(Reason(name, "spike", f"returned to {x:.4f} m after a jump"))
         # Hemami eq. (11)–(25): stroke → joint angle, branch nearest the reference pose
         qi = joint_angle_linkage(lk, i, x, q_ref[i])
         if qi != qi:
-            reasons.append(f"{name}: not_assemblable ({x:.4f} m)")
+            reasons.append(Reason(name, "not_assemblable", f"{x:.4f} m"))
             continue
         lengths[i] = x
         q[i] = qi
 
-    p_cap = [math.nan, math.nan, math.nan]
-    p_rod = [math.nan, math.nan, math.nan]
+    cap_v, rod_v = measurement.cap_v, measurement.rod_v
+    cap_valid, rod_valid = measurement.cap_valid, measurement.rod_valid
+    p_cap = [_NAN, _NAN, _NAN]
+    p_rod = [_NAN, _NAN, _NAN]
     cap_ch = list(state.cap)
     rod_ch = list(state.rod)
+    cap_cal, rod_cal = config._cap_cal, config._rod_cal
     for i in range(3):
         # the stuck check wants the ram's travel: use the raw stroke when it is a number
-        lnow = lengths[i] if lengths[i] == lengths[i] else raw_len[i]
-        p, cap_ch[i], r = _pressure(
-            config, cap_ch[i], _CAP_NAMES[i], cap_v[i], cap_valid[i], cap_cal[i], stamp, fresh, lnow
-        )
+        lnow = lengths[i] if lengths[i] == lengths[i] else len_m[i]
+        p, cap_ch[i], r = _pressure(config, cap_ch[i], _CAP_NAMES[i], cap_v[i], cap_valid[i], cap_cal[i], stamp, fresh, lnow)
         p_cap[i] = p
         if r is not None:
             reasons.append(r)
-        p, rod_ch[i], r = _pressure(
-            config, rod_ch[i], _ROD_NAMES[i], rod_v[i], rod_valid[i], rod_cal[i], stamp, fresh, lnow
-        )
+        p, rod_ch[i], r = _pressure(config, rod_ch[i], _ROD_NAMES[i], rod_v[i], rod_valid[i], rod_cal[i], stamp, fresh, lnow)
         p_rod[i] = p
         if r is not None:
             reasons.append(r)
@@ -417,18 +394,18 @@ def convert(config: SensingConfig, state: SensingState, measurement: Measurement
     cap_ok = (p_cap[0] == p_cap[0], p_cap[1] == p_cap[1], p_cap[2] == p_cap[2])
     rod_ok = (p_rod[0] == p_rod[0], p_rod[1] == p_rod[1], p_rod[2] == p_rod[2])
     sample = SensedSample(
-        stamp_s=stamp,
-        p_cap_pa=(p_cap[0], p_cap[1], p_cap[2]),
-        p_rod_pa=(p_rod[0], p_rod[1], p_rod[2]),
-        length_m=(lengths[0], lengths[1], lengths[2]),
-        ram_force_n=f,
-        q_rad=(q[0], q[1], q[2]),
-        cap_ok=cap_ok,
-        rod_ok=rod_ok,
-        length_ok=(q[0] == q[0], q[1] == q[1], q[2] == q[2]),
-        force_ok=(cap_ok[0] and rod_ok[0], cap_ok[1] and rod_ok[1], cap_ok[2] and rod_ok[2]),
-        stale=False,
-        reasons=tuple(reasons),
+        stamp,
+        (p_cap[0], p_cap[1], p_cap[2]),
+        (p_rod[0], p_rod[1], p_rod[2]),
+        (lengths[0], lengths[1], lengths[2]),
+        f,
+        (q[0], q[1], q[2]),
+        cap_ok,
+        rod_ok,
+        (q[0] == q[0], q[1] == q[1], q[2] == q[2]),
+        (cap_ok[0] and rod_ok[0], cap_ok[1] and rod_ok[1], cap_ok[2] and rod_ok[2]),
+        False,
+        tuple(reasons) if reasons else (),
     )
     new_state = SensingState(
         new_stamp,
@@ -440,4 +417,4 @@ def convert(config: SensingConfig, state: SensingState, measurement: Measurement
     return sample, new_state
 
 
-__all__ = ["SensedSample", "SensingConfig", "SensingState", "convert", "sensing_init"]
+__all__ = ["MAX_PRESSURE_RATE_PA_PER_S", "SensedSample", "SensingConfig", "SensingState", "init", "step"]

@@ -316,7 +316,7 @@ def loop_step(g: LoopGains, st: ServoState, l_ref_m: float, ld_ref_mps: float, l
     return dead_band_inverse(u, g.dead_band), ServoState(e, w, integ, g.kp * (w + integ), u)
 
 
-def servo_step(
+def step(
     gains: ServoGains,
     state: tuple[ServoState, ServoState, ServoState],
     l_ref_m: Sequence[float],
@@ -334,12 +334,13 @@ def servo_step(
     return (u0, u1, u2), (s0, s1, s2)
 
 
-def initial_state() -> tuple[ServoState, ServoState, ServoState]:
+def init(gains: ServoGains) -> tuple[ServoState, ServoState, ServoState]:
+    """The three loops at rest (``gains`` for the shape every block shares)."""
     return (ServoState(), ServoState(), ServoState())
 
 
 __all__ = [
     "FLOW_20T_M3PS", "CylinderModel", "LoopGains", "ServoGains", "ServoState", "compensator_tf",
-    "cylinder_models", "dead_band_inverse", "nominal_flows", "design_loop", "design_servo", "initial_state",
-    "loop_step", "plant_tf", "servo_step",
+    "cylinder_models", "dead_band_inverse", "nominal_flows", "design_loop", "design_servo", "init",
+    "loop_step", "plant_tf", "step",
 ]

@@ -3,87 +3,34 @@
 These are the only types the simulator and the controller share (``ARCHITECTURE.md``): a
 `Measurement` comes out of `Machine.read`, a `Command` goes into `Machine.write`. They are built
 and read every 1 ms tick, so they are plain frozen dataclasses over tuples of floats, with no
-numpy and no validation in their constructors; `PressureCalibration` is configuration and is
-validated once when it is built.
+numpy and no validation in their plain constructors. Each is checked once where it crosses the
+boundary: `Measurement.checked` on the way in (what an adapter of a real machine builds its
+samples with), `Command.clipped` on the way out. Inside the tick a `Measurement` holds exactly
+what its annotations say; a NaN is a missing value, not an error.
+
+A measurement carries what the machine sends (volts, metres, flags), not how to read it: the
+transducers' calibrations (`PressureCalibration`) are the machine's configuration
+(`kinematics.Machine.cap_cal` / ``rod_cal``, the machine file's ``[sensors]`` table).
 
 Cylinders are always three, in the order of `CYLINDER_NAMES` (index 0, 1, 2). Each has a
 cap-side and a rod-side pressure transducer and a stroke (ram length) sensor.
+
+`Reason` is the record every block uses to say why it did something (sensing, residual,
+estimator, supervisor): decisions read its ``kind``, people read its ``str``.
 """
 
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import NamedTuple, Protocol, runtime_checkable
 
-CYLINDER_NAMES = ("boom", "stick", "bucket")
+from kinematics.machine import CYLINDER_NAMES, PressureCalibration
 
 Triple = tuple[float, float, float]
 BoolTriple = tuple[bool, bool, bool]
-
-
-@dataclass(frozen=True, slots=True)
-class PressureCalibration:
-    """Linear (ratiometric) pressure transducer: volts at the ADC input ↔ pascal.
-
-    ``v_zero`` is the output at 0 Pa and ``v_full`` at ``full_scale_pa`` (0.5 V / 4.5 V on a
-    5 V supply, Hemami et al.). Outputs below ``v_wire_break`` or above ``v_short`` cannot come
-    from a healthy transducer: they mean a broken wire or a short (Bosch Rexroth PR4
-    signal-range check).
-
-    Parameters
-    ----------
-    full_scale_pa : float
-        Pressure at ``v_full``, Pa (e.g. 40e6 for a 400 bar transducer).
-    v_zero, v_full : float
-        Output at 0 Pa and at full scale, V.
-    v_wire_break, v_short : float
-        Signal-range limits, V; a reading outside ``[v_wire_break, v_short]`` is a fault.
-
-    Raises
-    ------
-    ValueError
-        If a value is not a finite number, ``full_scale_pa <= 0``, or the voltages are not
-        ordered ``v_wire_break < v_zero < v_full < v_short``. The message names the field.
-    """
-
-    full_scale_pa: float
-    v_zero: float = 0.5
-    v_full: float = 4.5
-    v_wire_break: float = 0.2
-    v_short: float = 4.8
-
-    def __post_init__(self) -> None:
-        for name in ("full_scale_pa", "v_zero", "v_full", "v_wire_break", "v_short"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ValueError(f"{name}: must be a number, got {value!r}")
-            if not math.isfinite(value):
-                raise ValueError(f"{name}: must be finite, got {value!r}")
-        if self.full_scale_pa <= 0.0:
-            raise ValueError(f"full_scale_pa: must be > 0, got {self.full_scale_pa!r}")
-        if not self.v_wire_break < self.v_zero:
-            raise ValueError(
-                f"v_wire_break: must be < v_zero ({self.v_zero!r}), got {self.v_wire_break!r}"
-            )
-        if not self.v_zero < self.v_full:
-            raise ValueError(f"v_full: must be > v_zero ({self.v_zero!r}), got {self.v_full!r}")
-        if not self.v_full < self.v_short:
-            raise ValueError(f"v_short: must be > v_full ({self.v_full!r}), got {self.v_short!r}")
-
-    def to_pa(self, v: float) -> float:
-        """Pressure for an output voltage, Pa (linear, not clipped; NaN stays NaN)."""
-        # p = (v − v0) · p_fs / (v_fs − v0)
-        return (v - self.v_zero) * self.full_scale_pa / (self.v_full - self.v_zero)
-
-    def to_v(self, p_pa: float) -> float:
-        """Output voltage for a pressure, V (linear, not clipped; NaN stays NaN)."""
-        return self.v_zero + p_pa * (self.v_full - self.v_zero) / self.full_scale_pa
-
-    def in_range(self, v: float) -> bool:
-        """Whether ``v`` passes the signal-range check (False for NaN)."""
-        return self.v_wire_break <= v <= self.v_short
 
 
 @dataclass(frozen=True, slots=True)
@@ -107,8 +54,9 @@ class Measurement:
         Ram pin-to-pin lengths, m, as the stroke sensors deliver them.
     cap_valid, rod_valid, length_valid : tuple of 3 bool
         Whether each sample arrived.
-    cap_cal, rod_cal : tuple of 3 PressureCalibration
-        Calibration of each transducer (shared objects, not copied per sample).
+
+    The plain constructor trusts its input (the simulator builds it from floats); build from
+    untrusted values with `checked`.
     """
 
     tick: int
@@ -119,18 +67,82 @@ class Measurement:
     cap_valid: BoolTriple
     rod_valid: BoolTriple
     length_valid: BoolTriple
-    cap_cal: tuple[PressureCalibration, PressureCalibration, PressureCalibration]
-    rod_cal: tuple[PressureCalibration, PressureCalibration, PressureCalibration]
 
-    def cap_pa(self) -> Triple:
-        """Cap-side pressures, Pa, through ``cap_cal`` (NaN stays NaN; validity not applied)."""
-        v, c = self.cap_v, self.cap_cal
-        return (c[0].to_pa(v[0]), c[1].to_pa(v[1]), c[2].to_pa(v[2]))
+    @classmethod
+    def checked(cls, raw: object) -> Measurement:
+        """``raw`` as a `Measurement` the tick can trust; never raises.
 
-    def rod_pa(self) -> Triple:
-        """Rod-side pressures, Pa, through ``rod_cal`` (NaN stays NaN; validity not applied)."""
-        v, c = self.rod_v, self.rod_cal
-        return (c[0].to_pa(v[0]), c[1].to_pa(v[1]), c[2].to_pa(v[2]))
+        Every value becomes a plain float (numpy scalars included) or NaN where it is not a
+        real number, every flag a bool that is True only for ``True`` (or a numpy true), every
+        triple exactly three entries (missing ones NaN / False); a ``raw`` that is not a
+        `Measurement` at all, or a stamp that is not a number, gives a sample with nothing
+        valid (the tick then stops the machine with a reason).
+
+        Parameters
+        ----------
+        raw : object
+            What the acquisition layer delivered (normally a `Measurement`).
+        """
+        if not isinstance(raw, Measurement):
+            return cls(_int(getattr(raw, "tick", 0)), math.nan, _NAN3, _NAN3, _NAN3, _FALSE3, _FALSE3, _FALSE3)
+        return cls(
+            _int(raw.tick), _real(raw.stamp_s),
+            _reals(raw.cap_v), _reals(raw.rod_v), _reals(raw.length_m),
+            _flags(raw.cap_valid), _flags(raw.rod_valid), _flags(raw.length_valid),
+        )
+
+    def cap_pa(self, cal: Sequence[PressureCalibration]) -> Triple:
+        """Cap-side pressures through the calibrations ``cal`` (one per cylinder), Pa (NaN
+        stays NaN; validity not applied)."""
+        v = self.cap_v
+        return (cal[0].to_pa(v[0]), cal[1].to_pa(v[1]), cal[2].to_pa(v[2]))
+
+    def rod_pa(self, cal: Sequence[PressureCalibration]) -> Triple:
+        """Rod-side pressures through the calibrations ``cal`` (one per cylinder), Pa (NaN
+        stays NaN; validity not applied)."""
+        v = self.rod_v
+        return (cal[0].to_pa(v[0]), cal[1].to_pa(v[1]), cal[2].to_pa(v[2]))
+
+
+_NAN3: Triple = (math.nan, math.nan, math.nan)
+_FALSE3: BoolTriple = (False, False, False)
+
+
+def _real(v: object) -> float:
+    """``v`` as a plain float; NaN unless it is a real number (bools are not)."""
+    if type(v) is float:
+        return v
+    if isinstance(v, bool) or not isinstance(v, numbers.Real):
+        return math.nan
+    return float(v)
+
+
+def _int(v: object) -> int:
+    if isinstance(v, bool) or not isinstance(v, numbers.Integral):
+        return 0
+    return int(v)
+
+
+def _entries(seq: object) -> tuple[object, object, object]:
+    """The first three entries of a tuple, list or 1-d array (``None`` where absent)."""
+    if isinstance(seq, (tuple, list)) or (hasattr(seq, "ndim") and getattr(seq, "ndim", 0) == 1):
+        items = list(seq)[:3]  # type: ignore[call-overload]
+        return tuple(items + [None] * (3 - len(items)))  # type: ignore[return-value]
+    return (None, None, None)
+
+
+def _reals(seq: object) -> Triple:
+    a, b, c = _entries(seq)
+    return (_real(a), _real(b), _real(c))
+
+
+def _flags(seq: object) -> BoolTriple:
+    a, b, c = _entries(seq)
+    return (_true(a), _true(b), _true(c))
+
+
+def _true(v: object) -> bool:
+    return v is True or (type(v).__name__ == "bool_" and bool(v))
 
 
 def _clip_unit(u: float) -> float:
@@ -180,6 +192,34 @@ class Command:
     def stop(cls, tick: int) -> Command:
         """All valves closed (0.0)."""
         return cls(tick, (0.0, 0.0, 0.0))
+
+
+class Reason(NamedTuple):
+    """Why a block did something: where, what kind, and the figures (for people).
+
+    Attributes
+    ----------
+    where : str
+        The signal or part, e.g. ``"bucket.cap"``, ``"all"`` (the whole sample), ``"stick"``
+        (a cylinder), ``"supervisor"``.
+    kind : str
+        What happened, one word a decision can read: ``"wire_break"``, ``"jump"``,
+        ``"watchdog"``, ``"e_fence"`` …
+    detail : str
+        The figures behind it, e.g. ``"0.05 V < 0.20 V"``.
+    text : str
+        The full sentence for people (`str` returns it); empty means ``"<where>: <kind> (<detail>)"``.
+    """
+
+    where: str
+    kind: str
+    detail: str = ""
+    text: str = ""
+
+    def __str__(self) -> str:
+        if self.text:
+            return self.text
+        return f"{self.where}: {self.kind} ({self.detail})" if self.detail else f"{self.where}: {self.kind}"
 
 
 @runtime_checkable

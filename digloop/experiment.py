@@ -155,7 +155,7 @@ class _Accumulator:
         if info.safety_reasons:
             self.interventions += 1
             for r in info.safety_reasons:
-                key = r.split(" (")[0]
+                key = f"{r.where}: {r.kind}"
                 if key not in self.reasons:
                     self.reasons.append(key)
         if info.mode != "dig" or info.phase not in _DIG_PHASES:

@@ -22,6 +22,7 @@ from .geometry import (
     ram_lengths,
 )
 from .machine import (
+    PressureCalibration,
     CYLINDER_NAMES,
     Body,
     Cylinder,
@@ -61,6 +62,7 @@ __all__ = [
     "MachineError",
     "MachineRatings",
     "PinPositions",
+    "PressureCalibration",
     "Pose",
     "ToolForceRating",
     "check_joint_range",

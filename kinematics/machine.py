@@ -18,6 +18,19 @@ whose range crosses ±π is still one continuous interval.
 Cylinder bodies (``bodies.boom_cylinder`` …) take only ``mass``: their centre of gravity is at
 mid-length, as seed 000 eq. (13) assumes; the mass is that of one cylinder, multiplied by
 ``count``. The payload in the bucket is placed at the bucket's centre of gravity.
+
+The optional ``[sensors]`` table describes the pressure transducers (one characteristic for
+all six, cap and rod side; `PressureCalibration`): the controller converts volts with it, so it
+is the machine's configuration, not part of a measurement::
+
+    [sensors]
+    full_scale = 40e6      # Pa at v_full; one number, or [boom, stick, bucket]
+    v_zero = 0.5           # V at 0 Pa
+    v_full = 4.5           # V at full scale
+    v_wire_break = 0.2     # V; a reading below it is a broken wire
+    v_short = 4.8          # V; a reading above it is a short
+
+Absent keys take these values (a 400 bar, 0.5–4.5 V ratiometric transducer, Hemami et al.).
 """
 
 from __future__ import annotations
@@ -61,6 +74,75 @@ class MachineError(ValueError):
 
 
 Vec = tuple[float, float]
+
+
+@dataclass(frozen=True, slots=True)
+class PressureCalibration:
+    """Linear (ratiometric) pressure transducer: volts at the ADC input ↔ pascal.
+
+    ``v_zero`` is the output at 0 Pa and ``v_full`` at ``full_scale_pa`` (0.5 V / 4.5 V on a
+    5 V supply, Hemami et al.). Outputs below ``v_wire_break`` or above ``v_short`` cannot come
+    from a healthy transducer: they mean a broken wire or a short (Bosch Rexroth PR4
+    signal-range check).
+
+    Parameters
+    ----------
+    full_scale_pa : float
+        Pressure at ``v_full``, Pa (e.g. 40e6 for a 400 bar transducer).
+    v_zero, v_full : float
+        Output at 0 Pa and at full scale, V.
+    v_wire_break, v_short : float
+        Signal-range limits, V; a reading outside ``[v_wire_break, v_short]`` is a fault.
+
+    Raises
+    ------
+    ValueError
+        If a value is not a finite number, ``full_scale_pa <= 0``, or the voltages are not
+        ordered ``v_wire_break < v_zero < v_full < v_short``. The message names the field.
+    """
+
+    full_scale_pa: float
+    v_zero: float = 0.5
+    v_full: float = 4.5
+    v_wire_break: float = 0.2
+    v_short: float = 4.8
+
+    def __post_init__(self) -> None:
+        for name in ("full_scale_pa", "v_zero", "v_full", "v_wire_break", "v_short"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f"{name}: must be a number, got {value!r}")
+            if not math.isfinite(value):
+                raise ValueError(f"{name}: must be finite, got {value!r}")
+        if self.full_scale_pa <= 0.0:
+            raise ValueError(f"full_scale_pa: must be > 0, got {self.full_scale_pa!r}")
+        if not self.v_wire_break < self.v_zero:
+            raise ValueError(
+                f"v_wire_break: must be < v_zero ({self.v_zero!r}), got {self.v_wire_break!r}"
+            )
+        if not self.v_zero < self.v_full:
+            raise ValueError(f"v_full: must be > v_zero ({self.v_zero!r}), got {self.v_full!r}")
+        if not self.v_full < self.v_short:
+            raise ValueError(f"v_short: must be > v_full ({self.v_full!r}), got {self.v_short!r}")
+
+    def to_pa(self, v: float) -> float:
+        """Pressure for an output voltage, Pa (linear, not clipped; NaN stays NaN)."""
+        # p = (v − v0) · p_fs / (v_fs − v0)
+        return (v - self.v_zero) * self.full_scale_pa / (self.v_full - self.v_zero)
+
+    def to_v(self, p_pa: float) -> float:
+        """Output voltage for a pressure, V (linear, not clipped; NaN stays NaN)."""
+        return self.v_zero + p_pa * (self.v_full - self.v_zero) / self.full_scale_pa
+
+    def in_range(self, v: float) -> bool:
+        """Whether ``v`` passes the signal-range check (False for NaN)."""
+        return self.v_wire_break <= v <= self.v_short
+
+
+#: The transducers of a machine file without a ``[sensors]`` table (400 bar, 0.5–4.5 V).
+DEFAULT_CALIBRATION = PressureCalibration(40e6)
+_DEFAULT_CALS = (DEFAULT_CALIBRATION, DEFAULT_CALIBRATION, DEFAULT_CALIBRATION)
+_SENSOR_KEYS = ("full_scale", "v_zero", "v_full", "v_wire_break", "v_short")
 
 
 @dataclass(frozen=True, slots=True)
@@ -219,6 +301,9 @@ class Machine:
     q_ref: tuple[float, float, float]
     q_min: tuple[float, float, float]
     q_max: tuple[float, float, float]
+    #: pressure transducers of the cap and rod sides, boom, stick, bucket (``[sensors]``)
+    cap_cal: tuple[PressureCalibration, PressureCalibration, PressureCalibration] = _DEFAULT_CALS
+    rod_cal: tuple[PressureCalibration, PressureCalibration, PressureCalibration] = _DEFAULT_CALS
 
     @property
     def a(self) -> tuple[float, float, float]:
@@ -326,7 +411,8 @@ def machine_from_dict(data: dict, src: str = "<machine>") -> Machine:
         src,
         "",
         data,
-        ("schema", "name", "source", "origin", "ground_y", "slew_axis_x", "pins", "cylinders", "bodies", "bucket", "hydraulics"),
+        ("schema", "name", "source", "origin", "ground_y", "slew_axis_x", "pins", "cylinders", "bodies", "bucket", "hydraulics",
+         "sensors"),
         ("schema", "name", "pins", "cylinders", "bodies", "bucket", "hydraulics"),
     )
     if data["schema"] != 1 or isinstance(data["schema"], bool):
@@ -441,6 +527,7 @@ def machine_from_dict(data: dict, src: str = "<machine>") -> Machine:
     if p_hold <= 0.0:
         raise _err(src, "hydraulics.holding_pressure", f"must be > 0, got {p_hold}")
 
+    cals = _read_sensors(src, data.get("sensors", {}))
     linkage, q_ref = _derive_linkage(pins)
 
     # The reference pose must lie within the strokes.
@@ -476,7 +563,36 @@ def machine_from_dict(data: dict, src: str = "<machine>") -> Machine:
         q_ref=q_ref,
         q_min=q_min,
         q_max=q_max,
+        cap_cal=cals,
+        rod_cal=cals,
     )
+
+
+def _read_sensors(src: str, st: Any) -> tuple[PressureCalibration, PressureCalibration, PressureCalibration]:
+    """The ``[sensors]`` table → one calibration per cylinder (cap and rod alike)."""
+    if not isinstance(st, dict):
+        raise _err(src, "sensors", "expected a table")
+    _check_keys(src, "sensors", st, _SENSOR_KEYS, ())
+    if not st:
+        return _DEFAULT_CALS
+    d = DEFAULT_CALIBRATION
+    volts = {k: _number(src, f"sensors.{k}", st.get(k, getattr(d, k))) for k in _SENSOR_KEYS[1:]}
+    fs = st.get("full_scale", d.full_scale_pa)
+    if isinstance(fs, list):
+        if len(fs) != 3:
+            raise _err(src, "sensors.full_scale", f"expected one number or 3 (boom, stick, bucket), got {len(fs)}")
+        scales = tuple(_number(src, f"sensors.full_scale[{i}]", v) for i, v in enumerate(fs))
+    else:
+        scales = (_number(src, "sensors.full_scale", fs),) * 3
+    out = []
+    for i, p in enumerate(scales):
+        try:
+            out.append(PressureCalibration(p, **volts))
+        except ValueError as e:
+            field, _, why = str(e).partition(": ")
+            key = "full_scale" + (f"[{i}]" if isinstance(fs, list) else "") if field == "full_scale_pa" else field
+            raise _err(src, f"sensors.{key}", why) from None
+    return (out[0], out[1], out[2])
 
 
 def _tri(fixed: Vec, moving: Vec, q: float) -> tuple[float, float, float, float]:

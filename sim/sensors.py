@@ -34,7 +34,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller.types import CYLINDER_NAMES, Measurement, PressureCalibration
+from controller.types import CYLINDER_NAMES, Measurement
+from kinematics.machine import PressureCalibration
 
 FAULT_KINDS = ("dropout", "stuck", "wire_break", "short", "spike", "drift", "stale")
 FAULT_SIGNALS = ("cap", "rod", "length", "all")
@@ -307,9 +308,10 @@ class SensorModel:
     seed : int
         Seed of ``numpy.random.default_rng``; ≥ 0.
     cap_cal, rod_cal : tuple of 3 PressureCalibration, optional
-        Characteristics of the transducers, used to produce volts and attached to every
-        `Measurement`. Default: `SensorSettings.calibrations`. Their ``full_scale_pa`` must
-        equal ``settings.full_scale_pa``.
+        Characteristics of the transducers, used to produce volts (the controller reads them
+        with the machine's calibrations, `kinematics.Machine.cap_cal` / ``rod_cal``). Default:
+        `SensorSettings.calibrations`. Their ``full_scale_pa`` must equal
+        ``settings.full_scale_pa``.
 
     Raises
     ------
@@ -560,8 +562,7 @@ class SensorModel:
                 if start_s <= time_s < end_s:
                     last = self._last
                     return Measurement(tick, last.stamp_s, last.cap_v, last.rod_v, last.length_m,
-                                       last.cap_valid, last.rod_valid, last.length_valid,
-                                       self._cap_cal, self._rod_cal)
+                                       last.cap_valid, last.rod_valid, last.length_valid)
 
         if invalid:
             ok = [x == x for x in out]
@@ -571,7 +572,6 @@ class SensorModel:
         else:
             cap_valid = rod_valid = length_valid = _ALL_VALID
         m = Measurement(tick, time_s, (out[0], out[1], out[2]), (out[3], out[4], out[5]),
-                        (out[6], out[7], out[8]), cap_valid, rod_valid, length_valid,
-                        self._cap_cal, self._rod_cal)
+                        (out[6], out[7], out[8]), cap_valid, rod_valid, length_valid)
         self._last = m
         return m

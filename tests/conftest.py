@@ -39,6 +39,12 @@ def examples(n: int) -> int:
 MACHINES = tuple(n for n in ("default", "mini") if n in K.shipped_machine_names())
 
 
+def texts(reasons) -> tuple[str, ...]:
+    """The people's texts of a tuple of `controller.types.Reason` records (what assertions on
+    the wording compare; decisions in the code read ``kind``)."""
+    return tuple(str(r) for r in reasons)
+
+
 def assert_close(actual, expected, rtol: float = 1e-9, atol: float = 0.0, what: str = "") -> None:
     """The suite's one tolerance check: |actual − expected| ≤ atol + rtol·|expected|, elementwise."""
     a = np.asarray(actual, dtype=float)

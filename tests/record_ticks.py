@@ -75,8 +75,8 @@ def tick_record(cmd, info, state) -> dict:
         "wrench": est.wrench, "covariance": sum(est.covariance, ()), "digging_force": (est.digging_force_n, est.digging_angle_rad),
         "nis": est.nis, "nis_dof": est.nis_dof, "used": est.used, "pseudo": " ".join(est.pseudo), "payload_kg": est.payload_kg,
         "valve_servo": info.valve_servo, "residual_mps": info.residual_mps,
-        "faults": "\n".join(info.faults), "safety_reasons": "\n".join(info.safety_reasons),
-        "sensing_reasons": "\n".join(info.sensing_reasons),
+        "faults": "\n".join(info.faults), "safety_reasons": "\n".join(map(str, info.safety_reasons)),
+        "sensing_reasons": "\n".join(map(str, info.sensing_reasons)),
         "position": (state.position_t_s, *state.position_from_m), "nis_high": state.nis_high,
         "safety": (state.safety.latched, state.safety.stopped, state.safety.last_stamp_s, state.safety.fresh_at_s),
         "latch_reasons": "\n".join(state.safety.latch_reasons), "depth_speed": (state.depth_offset_m, state.speed_scale),
@@ -92,7 +92,7 @@ def record(m: K.Machine, cfg: ControllerConfig, scenario, q0, max_ticks: int) ->
     after = None
     for _ in range(max_ticks):
         meas = plant.read()
-        this_cal = (tuple(c.full_scale_pa for c in meas.cap_cal), tuple(c.full_scale_pa for c in meas.rod_cal))
+        this_cal = (tuple(c.full_scale_pa for c in plant.sensors.cap_cal), tuple(c.full_scale_pa for c in plant.sensors.rod_cal))
         cal = cal or this_cal
         assert cal == this_cal, "the calibrations are constant over a run"
         cmd = ctl.step(meas)

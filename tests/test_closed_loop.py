@@ -10,9 +10,13 @@ import numpy as np
 import pytest
 
 import kinematics as K
-from controller.estimator import EstimatorConfig, estimator_init, estimator_step
+from controller.estimator import EstimatorConfig
+from controller.estimator import init as estimator_init
+from controller.estimator import step as estimator_step
 from controller.loop import ControllerConfig
-from controller.sensing import SensingConfig, convert, sensing_init
+from controller.sensing import SensingConfig
+from controller.sensing import init as sensing_init
+from controller.sensing import step as convert
 from digloop.experiment import run_dig
 from sim.plant import SimMachine
 from sim.scenario import load_scenario
@@ -25,7 +29,7 @@ def _estimate(sim: SimMachine, ticks: int) -> list:
     m = sim.machine
     sc = SensingConfig(m, control_period_s=0.01, max_pressure_rate_pa_per_s=600e6)
     ec = EstimatorConfig(m, sample_period_s=0.01, backend="scalar")
-    ss, es = sensing_init(), estimator_init(ec)
+    ss, es = sensing_init(sc), estimator_init(ec)
     out = []
     for _ in range(ticks):
         sensed, ss = convert(sc, ss, sim.read())
@@ -103,7 +107,7 @@ def test_sensor_fault_latches_a_safe_stop(kind):
     stop = {}
 
     def watch(info, plant):
-        if "t" not in stop and info.valve == (0.0, 0.0, 0.0) and any("latched" in r for r in info.safety_reasons):
+        if "t" not in stop and info.valve == (0.0, 0.0, 0.0) and any("latched" in str(r) for r in info.safety_reasons):
             stop["t"] = info.time_s
 
     s = run_dig(sc, on_tick=watch)
@@ -125,7 +129,7 @@ def test_stale_measurements_stop_the_machine():
             stopped.append((info.time_s, info.safety_reasons[0]))
 
     s = run_dig(sc, on_tick=watch)
-    assert stopped and stopped[0][1].startswith("safe stop: watchdog"), stopped[:1]
+    assert stopped and str(stopped[0][1]).startswith("safe stop: watchdog"), stopped[:1]
     assert stopped[0][0] <= 3.0 + wd + sc.control_period_s + 1e-9
     assert s.finished and not s.stopped
 
@@ -141,7 +145,7 @@ def test_stroke_drift_is_detected_while_it_drifts():
     assert seen
     first = seen[0]
     assert first.time_s >= 3.0 and first.faults == ("length_sensor",)
-    assert any(r.startswith("bucket.length: drift") for r in first.sensing_reasons)
+    assert any(str(r).startswith("bucket.length: drift") for r in first.sensing_reasons)
 
 
 @pytest.mark.parametrize("scenario, machine, seed", [("loam", "default", 2), ("stiff_clay", "default", 3), ("loam", "mini", 2)])
@@ -194,7 +198,7 @@ def test_mini_loam_dig_is_not_held_back_by_joint_speed_limits():
     room for the margin)."""
     s = run_dig("loam", machine=K.shipped_machine("mini"))
     assert s.finished and not s.stopped
-    assert not any("joint speed" in r for r in s.intervention_reasons), s.intervention_reasons
+    assert not any("joint speed" in str(r) for r in s.intervention_reasons), s.intervention_reasons
     assert s.safety_interventions <= 5
     assert s.tracking_rms_m < 0.05
 

@@ -33,13 +33,16 @@ import scipy.linalg
 from conftest import MACHINES, assert_close
 
 import kinematics as K
-from controller.estimator import EstimatorConfig, estimator_init, estimator_step
-from controller.sensing import SensingConfig, convert, sensing_init
+from controller.estimator import EstimatorConfig
+from controller.estimator import init as estimator_init
+from controller.estimator import step as estimator_step
+from controller.sensing import SensingConfig
+from controller.sensing import init as sensing_init
+from controller.sensing import step as convert
 from controller.types import Measurement, PressureCalibration
 from kinematics.statics import G_ACC
 
 CAL = PressureCalibration(40e6)
-CALS = (CAL, CAL, CAL)
 P_BACK_PA = 1e6
 SIGMA_P_PA = 0.005 * 40e6
 DT_S = 0.01
@@ -64,7 +67,7 @@ def measurement(m, k, q, wrench, rng, bias_pa=(0.0, 0.0, 0.0), valid=T3, payload
     n = rng.standard_normal(6) * SIGMA_P_PA
     cap = tuple(CAL.to_v(pc[i] + n[i] + bias_pa[i]) if valid[i] else math.nan for i in range(3))
     rod = tuple(CAL.to_v(pr[i] + n[3 + i]) if valid[i] else math.nan for i in range(3))
-    return Measurement(k, k * DT_S, cap, rod, tuple(K.ram_lengths(m, q)), valid, valid, T3, CALS, CALS)
+    return Measurement(k, k * DT_S, cap, rod, tuple(K.ram_lengths(m, q)), valid, valid, T3)
 
 
 def good_poses(m: K.Machine, wrench, n: int, seed: int):
@@ -92,7 +95,7 @@ def run(m, q, wrench_at, n_ticks, seed, cfg=None, valid_at=None, bias_pa=(0.0, 0
     rng = np.random.default_rng(seed)
     sc = sc or SensingConfig(m, control_period_s=DT_S)
     ec = cfg or EstimatorConfig(m, sample_period_s=DT_S)
-    ss, es = sensing_init(), state or estimator_init(ec)
+    ss, es = sensing_init(sc), state or estimator_init(ec)
     out = []
     for k in range(n_ticks):
         valid = valid_at(k) if valid_at else T3
@@ -397,7 +400,7 @@ def test_nis_is_chi2_consistent_and_flags_bias():
 def run_biased(m, q, walk, n, onset, cfg):
     rng = np.random.default_rng(12)
     sc = SensingConfig(m, control_period_s=DT_S)
-    ss, es = sensing_init(), estimator_init(cfg)
+    ss, es = sensing_init(sc), estimator_init(cfg)
     out = []
     for k in range(n):
         bias = (0.0, 3e6, 0.0) if k >= onset else (0.0, 0.0, 0.0)
@@ -434,16 +437,20 @@ def test_scalar_backend_agrees_with_filterpy():
 
 
 @pytest.mark.parametrize("backend", ["filterpy", "scalar"])
-def test_nan_and_garbage_do_not_raise(backend):
+def test_nan_does_not_raise_and_a_wrong_type_does(backend):
     m = K.default_machine()
     cfg = EstimatorConfig(m, sample_period_s=DT_S, backend=backend)
     q = good_poses(m, W0, 1, seed=17)[0]
     rng = np.random.default_rng(18)
-    s, _ = convert(SensingConfig(m), sensing_init(), measurement(m, 0, q, W0, rng))
+    s, _ = convert(SensingConfig(m), sensing_init(SensingConfig(m)), measurement(m, 0, q, W0, rng))
     es = estimator_init(cfg)
-    for qq, tan in [((math.nan, 0.0, 0.0), 0.0), (q, math.nan), (q, math.inf), ((1e9, 1e9, 1e9), 0.0), (None, "x"), (q, None)]:
+    for qq, tan in [((math.nan, 0.0, 0.0), 0.0), (q, math.nan), (q, math.inf), ((1e9, 1e9, 1e9), 0.0)]:
         e, es2 = estimator_step(cfg, es, s, qq, tan, False)
         assert all(math.isfinite(v) for v in e.wrench)
+    # the inputs are plain floats (the tick's blocks make them): a wrong type is a bug and raises
+    for qq, tan in [(None, 0.0), (q, None)]:
+        with pytest.raises(TypeError):
+            estimator_step(cfg, es, s, qq, tan, False)
     bad = s._replace(ram_force_n=(math.inf, math.nan, 1e300))
     e, _ = estimator_step(cfg, es, bad, q, 0.0, True)
     assert all(math.isfinite(v) for v in e.wrench)
@@ -513,7 +520,7 @@ def test_noise_at_rest_follows_the_noise_budget():
     p_only, l_only, total = noise_budget(cfg, q, SIGMA_P_PA, math.sqrt(sigma_l**2 + res**2 / 12.0))
     rng = np.random.default_rng(21)
     sc = SensingConfig(m, control_period_s=DT_S)
-    ss, es = sensing_init(), estimator_init(cfg)
+    ss, es = sensing_init(sc), estimator_init(cfg)
     lengths = np.array(K.ram_lengths(m, q))
     err = []
     for k in range(1000):
@@ -787,14 +794,14 @@ def test_inertia_is_taken_out_on_a_swinging_arm():
     for dyn in (False, True):
         rng = np.random.default_rng(4)
         ec = EstimatorConfig(m, sample_period_s=DT_S, dynamics=dyn, backend="scalar")
-        ss, es = sensing_init(), estimator_init(ec)
+        ss, es = sensing_init(sc), estimator_init(ec)
         err = []
         for k, (q, f) in enumerate(forces):
             pc, pr = chamber_pressures(m, f)
             n = rng.standard_normal(6) * SIGMA_P_PA
             cap = tuple(CAL.to_v(p + n[i]) for i, p in enumerate(pc))
             rod = tuple(CAL.to_v(p + n[3 + i]) for i, p in enumerate(pr))
-            meas = Measurement(k, k * DT_S, cap, rod, tuple(K.ram_lengths(m, q)), T3, T3, T3, CALS, CALS)
+            meas = Measurement(k, k * DT_S, cap, rod, tuple(K.ram_lengths(m, q)), T3, T3, T3)
             s, ss = convert(sc, ss, meas)
             e, es = estimator_step(ec, es, s, s.q_rad, 0.0, False)
             assert s.reasons == ()

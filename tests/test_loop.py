@@ -9,6 +9,7 @@ import math
 import pytest
 
 import kinematics as K
+from conftest import texts
 from controller.loop import Controller, ControllerConfig, controller_init, step
 from controller.trajectory import sample
 from sim.plant import SimMachine
@@ -81,7 +82,7 @@ def test_stale_measurements_trip_the_watchdog(config, recorded):
             stopped_after = k
             break
     assert cmd.valve == (0.0, 0.0, 0.0)
-    assert ctl.info.safety_reasons[0].startswith("safe stop: watchdog"), ctl.info.safety_reasons
+    assert str(ctl.info.safety_reasons[0]).startswith("safe stop: watchdog"), ctl.info.safety_reasons
     wd = config.safety.watchdog_s / config.control_period_s
     assert wd <= stopped_after <= wd + 1, stopped_after
     assert not ctl.stopped  # the watchdog does not latch: fresh samples resume
@@ -136,7 +137,7 @@ def test_a_jump_alone_is_no_fault(config, recorded):
     state = controller_init(config)
     for k, m in enumerate(meas[:61]):
         _, state, info = step(config, state, _shift(m, "length_m", 2, 0.1) if k == 60 else m)
-    assert any("jump" in r for r in info.sensing_reasons) and info.faults == ()
+    assert any("jump" in str(r) for r in info.sensing_reasons) and info.faults == ()
     assert info.valve == (0.0, 0.0, 0.0) and not state.safety.latched
 
 
@@ -210,7 +211,7 @@ def test_a_jump_does_not_hide_another_signals_fault(config, recorded):
         if k == 60:
             m = _set(_shift(m, "length_m", 0, 0.1), "rod_v", 2, 0.05)
         _, state, info = step(config, state, m)
-    kinds = [r.split(": ", 1)[1].split(" ", 1)[0] for r in info.sensing_reasons]
+    kinds = [str(r).split(": ", 1)[1].split(" ", 1)[0] for r in info.sensing_reasons]
     assert kinds.index("jump") < kinds.index("wire_break")
     assert info.faults == ("pressure_sensor",)
 
@@ -287,10 +288,10 @@ def test_the_fences_see_the_tool_where_it_is(config, recorded):
     seen = 0
     for m in meas[:300]:
         _, state, info = step(cfg, state, m)
-        walls = [r for r in info.safety_reasons if "e-fence wall" in r]
+        walls = [r for r in info.safety_reasons if "e-fence wall" in str(r)]
         if walls:
             x = fk_jac(cfg.machine.linkage, *info.q_rad)[0]
-            assert all(f"x = {x:.3f} m, wall 20.000 m" in r for r in walls), (walls, x)
+            assert all(f"x = {x:.3f} m, wall 20.000 m" in str(r) for r in walls), (walls, x)
             seen += 1
     assert seen > 10
 
@@ -307,9 +308,9 @@ def test_a_stroke_drift_is_a_length_sensor_fault(config, recorded):
             m = _shift(m, "length_m", 2, 0.03 * (k - 150) * config.control_period_s)
         _, state, info = step(config, state, m)
         if info.faults and trip is None:
-            trip = (k, info.faults, [r for r in info.sensing_reasons if "drift" in r])
+            trip = (k, info.faults, [r for r in info.sensing_reasons if "drift" in str(r)])
     assert trip is not None and trip[1] == ("length_sensor",) and trip[2], trip
-    assert state.safety.latch_reasons == ("length_sensor",)
+    assert texts(state.safety.latch_reasons) == ("length_sensor",)
 
 
 def test_a_stop_reports_the_phase_it_held(config, recorded):

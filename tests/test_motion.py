@@ -9,7 +9,8 @@ from filterpy.common import Q_continuous_white_noise
 from filterpy.kalman import KalmanFilter
 
 import kinematics as K
-from controller.motion import MotionConfig, MotionState, motion_step
+from controller.motion import MotionConfig, MotionState
+from controller.motion import step as motion_step
 from kinematics.geometry import moment_arm_linkage
 
 from conftest import assert_close
@@ -41,7 +42,7 @@ def test_constant_acceleration_is_tracked_without_error():
     st = MotionState()
     for k in range(1500):
         t = k * DT_S
-        st = motion_step(cfg, st, tuple(q0 + v * t + 0.5 * a * t * t))
+        _, st = motion_step(cfg, st, tuple(q0 + v * t + 0.5 * a * t * t))
     t = 1499 * DT_S
     assert_close(st.q, q0 + v * t + 0.5 * a * t * t, atol=1e-9, what="q")
     assert_close(st.qd, v + a * t, atol=1e-7, what="q̇")
@@ -61,7 +62,7 @@ def test_noisy_sinusoid_rates_are_bounded():
     for k in range(600):
         t = k * DT_S
         q = [m.q_ref[i] + 0.1 * math.sin(w * t) + sigma[i] * rng.standard_normal() for i in range(3)]
-        st = motion_step(cfg, st, tuple(q))
+        _, st = motion_step(cfg, st, tuple(q))
         if k >= 200:
             e_qd.append(np.array(st.qd) - 0.1 * w * math.cos(w * t))
             e_qdd.append(np.array(st.qdd) + 0.1 * w * w * math.sin(w * t))
@@ -74,10 +75,10 @@ def test_noisy_sinusoid_rates_are_bounded():
 def test_missing_angle_predicts_only():
     cfg = MotionConfig(K.default_machine(), DT_S)
     st = MotionState((0.1, 0.2, 0.3), (1.0, 0.0, 0.0), (0.0, 0.0, 2.0))
-    out = motion_step(cfg, st, (math.nan, math.inf, math.nan))
+    _, out = motion_step(cfg, st, (math.nan, math.inf, math.nan))
     assert_close(out.q, (0.1 + DT_S, 0.2, 0.3 + DT_S * DT_S), rtol=1e-12, what="predicted q")
     assert_close(out.qd, (1.0, 0.0, 2.0 * DT_S), rtol=1e-12, what="predicted q̇")
-    assert math.isnan(motion_step(cfg, MotionState(), (math.nan, 0.0, 0.0)).q[0])
+    assert math.isnan(motion_step(cfg, MotionState(), (math.nan, 0.0, 0.0))[1].q[0])
 
 
 def test_a_long_gap_restarts_the_joint_at_rest():
@@ -90,16 +91,16 @@ def test_a_long_gap_restarts_the_joint_at_rest():
     st = MotionState((0.1, 0.2, 0.3), (0.5, -0.2, 0.0), (1.0, 0.0, -2.0))
     nan3 = (math.nan, math.nan, math.nan)
     for k in range(cfg.max_predict_ticks):
-        st = motion_step(cfg, st, nan3)
+        _, st = motion_step(cfg, st, nan3)
         assert st.gap == (k + 1,) * 3 and all(math.isfinite(v) for v in st.q)
-    st = motion_step(cfg, st, nan3)
+    _, st = motion_step(cfg, st, nan3)
     assert all(math.isnan(v) for v in st.q) and st.qd == (0.0, 0.0, 0.0) and st.qdd == (0.0, 0.0, 0.0)
     assert st.gap == (0, 0, 0)
-    st = motion_step(cfg, st, (0.4, 0.5, 0.6))
+    _, st = motion_step(cfg, st, (0.4, 0.5, 0.6))
     assert st.q == (0.4, 0.5, 0.6) and st.qd == (0.0, 0.0, 0.0) and st.qdd == (0.0, 0.0, 0.0)
     # a gap of the limit's length, then a valid angle: an update of the prediction, gap reset
     st = MotionState((0.1, 0.2, 0.3), (0.5, -0.2, 0.0), (1.0, 0.0, -2.0))
     for _ in range(cfg.max_predict_ticks):
-        st = motion_step(cfg, st, nan3)
-    st = motion_step(cfg, st, (0.1, 0.2, 0.3))
+        _, st = motion_step(cfg, st, nan3)
+    _, st = motion_step(cfg, st, (0.1, 0.2, 0.3))
     assert st.gap == (0, 0, 0) and st.qd[0] != 0.0 and all(math.isfinite(v) for v in st.q)

@@ -84,7 +84,7 @@ def test_sensors_sampled_at_their_rate():
     # the measured pressures are the true ones through the transducer model (0.5 % FS noise)
     sm.advance(200)
     meas, gt = sm.read(), sm.ground_truth()
-    assert_close(meas.cap_pa(), gt.p_cap_pa, atol=5 * 0.01 * 40e6, what="cap pressures")
+    assert_close(meas.cap_pa(sm.machine.cap_cal), gt.p_cap_pa, atol=5 * 0.01 * 40e6, what="cap pressures")
     assert_close(meas.length_m, gt.ram_length_m, atol=2e-3, what="ram lengths")
 
 

@@ -15,6 +15,7 @@ import math
 import pytest
 
 import kinematics as K
+from conftest import texts
 from controller.loop import Controller, ControllerConfig
 from controller.runner import run_simulated
 from controller.trajectory import sample
@@ -65,7 +66,7 @@ def test_a_frozen_stream_is_stopped_by_the_watchdog_and_the_plan_waits(base):
     wd = base.safety.watchdog_s
     ticks, ctl = _run(base, [Fault(kind="stale", start_s=onset, duration_s=length, signal="all")])
     first = next(i for i, _ in ticks if i.time_s >= onset and i.safety_reasons)
-    assert first.safety_reasons[0].startswith("safe stop: watchdog"), first.safety_reasons
+    assert str(first.safety_reasons[0]).startswith("safe stop: watchdog"), first.safety_reasons
     assert onset + wd - DT - EPS <= first.time_s <= onset + wd + DT + EPS, first.time_s
     frozen = [i for i, _ in ticks if first.time_s <= i.time_s < onset + length - EPS]
     assert all(i.valve == (0.0, 0.0, 0.0) for i in frozen)
@@ -101,7 +102,7 @@ def test_a_step_no_ram_can_make_latches_a_stop(base, signal, cylinder, magnitude
     assert ctl.stopped and ctl.state.safety.latch_reasons == (fault,)
     latched = next(i for i, _ in ticks if i.faults)
     assert latched.time_s <= onset + 1 * DT + EPS
-    assert any(r.startswith(f"{cylinder}.{signal}: step") for r in latched.sensing_reasons), latched.sensing_reasons
+    assert any(str(r).startswith(f"{cylinder}.{signal}: step") for r in latched.sensing_reasons), latched.sensing_reasons
 
 
 # -- the estimator's divergence fault
@@ -122,7 +123,7 @@ def test_an_implausible_pressure_sequence_trips_the_divergence_fault(base):
     covariance every tick, and after ``nis_ticks`` consecutive ticks above the 99.9 % χ² bound
     the supervisor latches ``estimator_diverged`` (measured: NIS 28–67 against 16.3)."""
     ticks, ctl = _run(base, _chatter(60), duration_s=5.0)
-    assert ctl.stopped and ctl.state.safety.latch_reasons == ("estimator_diverged",)
+    assert ctl.stopped and texts(ctl.state.safety.latch_reasons) == ("estimator_diverged",)
     first = next(i for i, _ in ticks if i.faults)
     assert first.time_s == pytest.approx(3.0 + (base.nis_ticks - 1) * DT, abs=EPS)
     assert not any(i.sensing_reasons for i, _ in ticks if i.time_s <= first.time_s)
@@ -139,7 +140,7 @@ def test_divergence_needs_nis_ticks_in_a_row(base):
 
 
 def _fence(ticks, which: str):
-    return [(i, gt) for i, gt in ticks if any(f"e-fence {which}" in r for r in i.safety_reasons)]
+    return [(i, gt) for i, gt in ticks if any(f"e-fence {which}" in str(r) for r in i.safety_reasons)]
 
 
 # One control period of travel at 1.1 m/s (the drag's tool speed): the tolerance of a fence
@@ -192,7 +193,7 @@ def test_stroke_end_margin_is_held_in_the_curl(base, m):
     ticks, ctl = _run(_safety(base, stroke_margin_m=margins))
     c = m.cylinders[2]
     closest = min(c.length_max_m - gt.ram_length_m[2] for _, gt in ticks)
-    assert any("bucket: stroke end margin" in r for i, _ in ticks for r in i.safety_reasons)
+    assert any("bucket: stroke end margin" in str(r) for i, _ in ticks for r in i.safety_reasons)
     assert closest >= margins[2] - base.safety.valve_speed_retract_mps[2] * DT, closest
     assert ctl.done
 
@@ -206,7 +207,7 @@ def test_joint_speed_limits_bound_every_command(base):
     lim = tuple(0.5 * x for x in base.safety.joint_speed_max_radps)
     cfg = _safety(base, joint_speed_max_radps=lim)
     ticks, ctl = _run(cfg)
-    assert any("joint speed limit" in r for i, _ in ticks for r in i.safety_reasons)
+    assert any("joint speed limit" in str(r) for i, _ in ticks for r in i.safety_reasons)
     arms = K.moment_arms
     for info, _ in ticks:
         a = arms(cfg.machine, info.q_rad)

@@ -11,7 +11,7 @@ import pytest
 
 import kinematics as K
 from controller.loop import ControllerConfig, controller_init, step
-from controller.types import Measurement, PressureCalibration
+from controller.types import Measurement
 
 from conftest import assert_close
 from record_ticks import tick_record
@@ -38,14 +38,15 @@ def _t(a) -> tuple:
 @pytest.mark.parametrize("run", RUNS)
 def test_the_tick_reproduces_the_recorded_run(recorded, config, run):
     r = {k.split("/", 1)[1]: v for k, v in recorded.items() if k.startswith(run + "/")}
-    cap_cal = tuple(PressureCalibration(float(x)) for x in r["cap_full_scale_pa"])
-    rod_cal = tuple(PressureCalibration(float(x)) for x in r["rod_full_scale_pa"])
+    # the recorded volts were made with the calibrations the controller reads them with
+    assert tuple(r["cap_full_scale_pa"].tolist()) == tuple(c.full_scale_pa for c in config.machine.cap_cal)
+    assert tuple(r["rod_full_scale_pa"].tolist()) == tuple(c.full_scale_pa for c in config.machine.rod_cal)
     state = controller_init(config)
     got: dict[str, list] = {}
     for k in range(len(r["tick"])):
         meas = Measurement(
             int(r["tick"][k]), float(r["stamp_s"][k]), _t(r["cap_v"][k]), _t(r["rod_v"][k]), _t(r["length_m"][k]),
-            _t(r["cap_valid"][k]), _t(r["rod_valid"][k]), _t(r["length_valid"][k]), cap_cal, rod_cal,
+            _t(r["cap_valid"][k]), _t(r["rod_valid"][k]), _t(r["length_valid"][k]),
         )
         cmd, state, info = step(config, state, meas)
         for key, value in tick_record(cmd, info, state).items():

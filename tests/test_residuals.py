@@ -13,10 +13,12 @@ import numpy as np
 import pytest
 
 import kinematics as K
-from controller.residuals import ResidualConfig, _dead_band, residual_init, residual_step
+from controller.residuals import ResidualConfig, _dead_band
+from controller.residuals import init as residual_init
+from controller.residuals import step as residual_step
 from controller.servo import CylinderModel, cylinder_models, nominal_flows
 from kinematics.dynamics import Inertia, mass_matrix
-from conftest import MACHINES, assert_close
+from conftest import MACHINES, assert_close, texts
 
 DT = 0.01
 NAMES = ("boom", "stick", "bucket")
@@ -105,7 +107,7 @@ def _run(cfg, m, n, u_of, f_of=None, drift=None, noise_m=0.0, seed=0, stall=None
             meas[drift[0]] += drift[2] * (t - drift[1])
         if noise_m:
             meas = [x + noise_m * rng.standard_normal() for x in meas]
-        st, reasons = residual_step(cfg, st, u_prev, t, tuple(meas), pc, pr)
+        reasons, st = residual_step(cfg, st, u_prev, t, tuple(meas), pc, pr)
         out.append(reasons)
         hist.append(st.residual_mps)
         u_prev = u_of(t)
@@ -159,8 +161,8 @@ def test_trips_on_a_drift_within_the_stated_latency(cfg, m, speed):
     assert 0.0 < latency <= bound + 1e-9, latency
     (reason,) = reasons[first]
     sign = "+" if speed > 0 else "-"
-    assert reason.startswith(f"bucket.length: drift (valve-velocity residual {sign}")
-    assert reason.endswith("> 10 mm/s for 0.20 s)")
+    assert str(reason).startswith(f"bucket.length: drift (valve-velocity residual {sign}")
+    assert str(reason).endswith("> 10 mm/s for 0.20 s)")
 
 
 def _stall(cfg, m, p_cap_frac):
@@ -180,7 +182,7 @@ def test_a_ram_stalled_at_relief_is_not_a_drift(cfg, m):
 
 def test_a_ram_stalled_below_relief_is_implausible(cfg, m):
     """The counter-check: the same stall with the chamber at half the relief pressure trips."""
-    assert any("bucket.length: drift" in r for rs in _stall(cfg, m, 0.5) for r in rs)
+    assert any("bucket.length: drift" in str(r) for rs in _stall(cfg, m, 0.5) for r in rs)
 
 
 def test_an_end_stop_is_not_a_drift(cfg, m):
@@ -206,7 +208,7 @@ def test_nan_and_garbage_never_raise(cfg):
         ((0.5, 0.5, 0.5), 0.01, (1.0, math.nan, 1.0), (math.nan, 1e6, 1e6)),
         ((0.5, 0.5, 0.5), 0.01, (1.0, 1.0, 1.0), (1e6, 1e6, 1e6)),  # stamp repeated
     ]:
-        st, reasons = residual_step(cfg, st, u, t, length, pc, pc)
+        reasons, st = residual_step(cfg, st, u, t, length, pc, pc)
         assert reasons == ()
     assert st.gated == (cfg.gate_hold_ticks,) * 3
 
@@ -450,7 +452,7 @@ def _run_plant(cfg, n, u_of, f_of):
         t = k * DT
         pr = (0.7e6,) * 3
         pc = tuple((fi + 0.7e6 * ar) / ac for fi, ac, ar in zip(f, cfg.cap_area_m2, cfg.rod_area_m2))
-        st, r = residual_step(cfg, st, u, t, lengths, pc, pr)
+        r, st = residual_step(cfg, st, u, t, lengths, pc, pr)
         states.append(st)
         reasons.append(r)
         u, f = u_of(t), f_of(t + DT)
@@ -498,15 +500,15 @@ def test_a_nan_command_is_a_closed_valve(cfg):
     u = (0.7, -0.6, 0.5)
     st = residual_init(cfg)
     for k in range(12):
-        st, _ = residual_step(cfg, st, u, k * DT, (2.5, 2.6, 2.0), (5e6,) * 3, (1e6,) * 3)
+        _, st = residual_step(cfg, st, u, k * DT, (2.5, 2.6, 2.0), (5e6,) * 3, (1e6,) * 3)
     for i in range(3):
         nan_u = tuple(math.nan if j == i else x for j, x in enumerate(u))
         zero_u = tuple(0.0 if j == i else x for j, x in enumerate(u))
-        a, _ = residual_step(cfg, st, nan_u, 0.12, (2.5, 2.6, 2.0), (5e6,) * 3, (1e6,) * 3)
-        b, _ = residual_step(cfg, st, zero_u, 0.12, (2.5, 2.6, 2.0), (5e6,) * 3, (1e6,) * 3)
+        _, a = residual_step(cfg, st, nan_u, 0.12, (2.5, 2.6, 2.0), (5e6,) * 3, (1e6,) * 3)
+        _, b = residual_step(cfg, st, zero_u, 0.12, (2.5, 2.6, 2.0), (5e6,) * 3, (1e6,) * 3)
         assert a.delay_line == b.delay_line and a.delay_line[-1][i] == 0.0
     cfg0 = dataclasses.replace(cfg, models=cylinder_models(K.shipped_machine("default"), delay_s=0.0))
-    a, _ = residual_step(cfg0, residual_init(cfg0), (math.nan, 1.0, 1.0), 0.0, (2.5,) * 3, (5e6,) * 3, (1e6,) * 3)
+    _, a = residual_step(cfg0, residual_init(cfg0), (math.nan, 1.0, 1.0), 0.0, (2.5,) * 3, (5e6,) * 3, (1e6,) * 3)
     assert a.flow_lagged[0] == 0.0 and a.flow_lagged[1] > 0.0
 
 
@@ -531,7 +533,7 @@ def _feed(cfg, ticks):
     st = residual_init(cfg)
     states, reasons = [], []
     for u, t, lengths, pc, pr in ticks:
-        st, r = residual_step(cfg, st, tuple(u), t, tuple(lengths), tuple(pc), tuple(pr))
+        r, st = residual_step(cfg, st, tuple(u), t, tuple(lengths), tuple(pc), tuple(pr))
         states.append(st)
         reasons.append(r)
     return states, reasons
@@ -565,10 +567,10 @@ def test_each_cylinder_trips_on_its_own_after_exactly_persist_ticks(cfg, i):
         else:
             r_mm = _filtered(cfg, delta, j) * 1e3
             secs = (j - j_over + 1) * DT
-            assert rs == (f"{NAMES[i]}.length: drift (valve-velocity residual +{r_mm:.0f} mm/s"
+            assert texts(rs) == (f"{NAMES[i]}.length: drift (valve-velocity residual +{r_mm:.0f} mm/s"
                           f" > 10 mm/s for {secs:.2f} s)",), k
-    assert reasons[trip] == (f"{NAMES[i]}.length: drift (valve-velocity residual +14 mm/s > 10 mm/s for 0.20 s)",)
-    assert reasons[trip + 1][0].endswith("for 0.21 s)")
+    assert texts(reasons[trip]) == (f"{NAMES[i]}.length: drift (valve-velocity residual +14 mm/s > 10 mm/s for 0.20 s)",)
+    assert str(reasons[trip + 1][0]).endswith("for 0.21 s)")
 
 
 def test_several_cylinders_trip_together_each_with_its_counter(cfg):
@@ -580,12 +582,12 @@ def test_several_cylinders_trip_together_each_with_its_counter(cfg):
         for i, v in enumerate(speeds):
             tk[2][i] += v * max(0, k - 100) * DT
     states, reasons = _feed(cfg, ticks)
-    first = [next(k for k, rs in enumerate(reasons) if any(r.startswith(n) for r in rs)) for n in NAMES]
+    first = [next(k for k, rs in enumerate(reasons) if any(str(r).startswith(n) for r in rs)) for n in NAMES]
     assert first[1] < first[0] < first[2] == 147
-    assert [r.split(".")[0] for r in reasons[first[2]]] == list(NAMES)
+    assert [str(r).split(".")[0] for r in reasons[first[2]]] == list(NAMES)
     st = states[first[2]]
     for i, r in enumerate(reasons[first[2]]):
-        assert f"{st.residual_mps[i] * 1e3:+.0f} mm/s" in r and r.endswith(f"for {st.over[i] * DT:.2f} s)")
+        assert f"{st.residual_mps[i] * 1e3:+.0f} mm/s" in str(r) and str(r).endswith(f"for {st.over[i] * DT:.2f} s)")
     assert st.over[2] == cfg.persist_ticks < st.over[0] < st.over[1]
     assert st.residual_mps[1] < 0.0 < st.residual_mps[2] < st.residual_mps[0]
 
@@ -603,7 +605,7 @@ def test_reason_text_prints_the_residual_and_threshold_in_whole_mm_per_s(cfg, si
     assert_close(states[trip].residual_mps[2], _filtered(c, delta, 68), atol=1e-12, what="r at trip")
     assert round(abs(states[trip].residual_mps[2]) * 1001) == 15 and round(0.01249 * 1001) == 13  # the test's power
     s = "+" if sign > 0 else "-"
-    assert reasons[trip] == (f"bucket.length: drift (valve-velocity residual {s}14 mm/s > 12 mm/s for 0.20 s)",)
+    assert texts(reasons[trip]) == (f"bucket.length: drift (valve-velocity residual {s}14 mm/s > 12 mm/s for 0.20 s)",)
 
 
 def test_a_residual_exactly_at_the_threshold_does_not_count(cfg):
@@ -740,12 +742,12 @@ def test_an_invalid_sample_forgets_the_last_reading_and_the_residual_recovers(cf
     f = 10e6 * cfg.cap_area_m2[1] - 2e6 * cfg.rod_area_m2[1]
     assert (nxt.length_m[1], nxt.spring_n[1], nxt.stamp_s[1]) == (ticks[91][2][1], f, ticks[91][1])
     assert nxt.gated[1] == cfg.gate_hold_ticks
-    assert any(r.startswith("stick.length") for rs in reasons[100:] for r in rs)
+    assert any(str(r).startswith("stick.length") for rs in reasons[100:] for r in rs)
 
 
 def test_the_first_valid_sample_starts_from_nothing(cfg):
     """Before the first valid sample everything is NaN; a NaN stroke at the first tick keeps it
     so, and the first valid one stores length, ram force and stamp."""
-    st, _ = residual_step(cfg, residual_init(cfg), (0.0,) * 3, 0.0, (math.nan, 2.5, 2.0), (10e6,) * 3, (2e6,) * 3)
+    _, st = residual_step(cfg, residual_init(cfg), (0.0,) * 3, 0.0, (math.nan, 2.5, 2.0), (10e6,) * 3, (2e6,) * 3)
     assert math.isnan(st.length_m[0]) and math.isnan(st.spring_n[0]) and math.isnan(st.stamp_s[0])
     assert st.stamp_s[1:] == (0.0, 0.0)

@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 
 import kinematics as K
-from controller.safety import JOINT_SPEED_FRAC, STROKE_MARGIN_FRAC, SafetyConfig, SafetyState, reset, supervise
+from controller.safety import JOINT_SPEED_FRAC, STROKE_MARGIN_FRAC, SafetyConfig, SafetyState, reset
+from controller.safety import step as supervise
 from controller.servo import nominal_flows
 from kinematics.geometry import fk_jac, moment_arm_linkage
-from conftest import MACHINES, assert_close
+from conftest import MACHINES, assert_close, texts
 
 
 @pytest.fixture(scope="module")
@@ -32,7 +33,8 @@ def _call(cfg, m, u, q=None, qd=(0.0, 0.0, 0.0), lengths=None, tool=None, state=
     if tool is None:
         p = fk_jac(m.linkage, *q)
         tool = (p[0], p[1])
-    return supervise(cfg, state or SafetyState(), u, q, qd, lengths, tool, stamp, now, faults)
+    (v, reasons), st = supervise(cfg, state or SafetyState(), u, q, qd, lengths, tool, stamp, now, faults)
+    return v, st, reasons
 
 
 def test_healthy_command_passes_unchanged(cfg, m):
@@ -46,12 +48,12 @@ def test_stroke_end_margin_blocks_only_motion_into_it(cfg, m):
     lengths[1] = m.cylinders[1].length_max_m - 0.0021
     v, _, reasons = _call(cfg, m, (0.2, 0.5, 0.2), lengths=tuple(lengths))
     assert v == (0.2, 0.0, 0.2)
-    assert reasons == ("stick: stroke end margin (2.1 mm to length_max)",)
+    assert texts(reasons) == ("stick: stroke end margin (2.1 mm to length_max)",)
     v, _, reasons = _call(cfg, m, (0.2, -0.3, 0.2), lengths=tuple(lengths))  # back out: allowed
     assert v == (0.2, -0.3, 0.2) and reasons == ()
     lengths[2] = m.cylinders[2].length_min_m + 0.001
     v, _, reasons = _call(cfg, m, (0.0, 0.0, -0.3), lengths=tuple(lengths))
-    assert v == (0.0, 0.0, 0.0) and "bucket: stroke end margin (1.0 mm to length_min)" in reasons
+    assert v == (0.0, 0.0, 0.0) and "bucket: stroke end margin (1.0 mm to length_min)" in texts(reasons)
 
 
 def test_joint_speed_limit_scales_all_valves(m):
@@ -61,13 +63,13 @@ def test_joint_speed_limit_scales_all_valves(m):
     arm = K.moment_arms(m, m.q_ref)[0]
     f = 0.05 / (1.0 * cfg.valve_speed_mps[0] / abs(arm))
     assert v == pytest.approx(tuple(x * f for x in u), rel=1e-12)
-    assert len(reasons) == 1 and reasons[0].startswith("boom: joint speed limit")
+    assert len(reasons) == 1 and str(reasons[0]).startswith("boom: joint speed limit")
     # a measured overspeed in the commanded direction scales too
     cfg2 = SafetyConfig.for_machine(m)
     qd_pred1 = 0.1 * cfg2.valve_speed_mps[1] / K.moment_arms(m, m.q_ref)[1]
     lim1 = cfg2.joint_speed_max_radps[1]
     v, _, reasons = _call(cfg2, m, (0.0, 0.1, 0.0), qd=(0.0, math.copysign(2.0 * lim1, qd_pred1), 0.0))
-    assert v[1] == pytest.approx(0.1 * 0.5) and reasons[0].startswith("stick: joint speed limit")
+    assert v[1] == pytest.approx(0.1 * 0.5) and str(reasons[0]).startswith("stick: joint speed limit")
 
 
 def test_joint_speed_prediction_uses_the_commanded_direction(m):
@@ -82,7 +84,7 @@ def test_joint_speed_prediction_uses_the_commanded_direction(m):
     v, _, reasons = _call(cfg, m, (0.0, 0.5, 0.0))
     assert v == (0.0, 0.5, 0.0) and reasons == ()
     v, _, reasons = _call(cfg, m, (0.0, -0.5, 0.0))
-    assert v[1] == pytest.approx(-0.5 * lim / ret) and reasons[0].startswith("stick: joint speed limit")
+    assert v[1] == pytest.approx(-0.5 * lim / ret) and str(reasons[0]).startswith("stick: joint speed limit")
 
 
 @pytest.mark.parametrize("name", MACHINES)
@@ -130,7 +132,7 @@ def test_floor_fence_stops_motion_down_allows_motion_up(m):
     cfg = SafetyConfig.for_machine(m, floor_y_m=p[1] + 0.01)  # tool already 1 cm below the floor
     # boom: dL/dq > 0, so extending the boom raises the tool; retracting lowers it
     v, _, reasons = _call(cfg, m, (-0.3, 0.0, 0.0))
-    assert v == (0.0, 0.0, 0.0) and "e-fence floor" in reasons[0]
+    assert v == (0.0, 0.0, 0.0) and "e-fence floor" in str(reasons[0])
     v, _, reasons = _call(cfg, m, (0.3, 0.0, 0.0))
     assert v == (0.3, 0.0, 0.0) and reasons == ()
 
@@ -143,7 +145,7 @@ def test_wall_fence(m):
     arm = K.moment_arms(m, m.q_ref)[1]
     u_in = -0.3 if (j01 * 1.0 / arm) > 0 else 0.3  # valve sign whose ẋ < 0
     v, _, reasons = _call(cfg, m, (0.0, u_in, 0.0))
-    assert v == (0.0, 0.0, 0.0) and "e-fence wall" in reasons[0]
+    assert v == (0.0, 0.0, 0.0) and "e-fence wall" in str(reasons[0])
     v, _, reasons = _call(cfg, m, (0.0, -u_in, 0.0))
     assert v == (0.0, -u_in, 0.0) and reasons == ()
 
@@ -153,16 +155,16 @@ def test_watchdog_on_stale_stamp(cfg, m):
     v, st, r = _call(cfg, m, (0.1, 0.1, 0.1), state=st, stamp=1.0, now=1.04)
     assert v == (0.1, 0.1, 0.1) and r == ()
     v, st, r = _call(cfg, m, (0.1, 0.1, 0.1), state=st, stamp=1.0, now=1.06)
-    assert v == (0.0, 0.0, 0.0) and r[0].startswith("safe stop: watchdog")
+    assert v == (0.0, 0.0, 0.0) and str(r[0]).startswith("safe stop: watchdog")
     v, st, r = _call(cfg, m, (0.1, 0.1, 0.1), state=st, stamp=1.06, now=1.07)  # fresh again: resumes
     assert v == (0.1, 0.1, 0.1)
 
 
 def test_fault_safe_stop_is_latched_until_reset(cfg, m):
     v, st, r = _call(cfg, m, (0.1, 0.1, 0.1), faults=("length_sensor",))
-    assert v == (0.0, 0.0, 0.0) and st.latched and "length_sensor" in r[0]
+    assert v == (0.0, 0.0, 0.0) and st.latched and "length_sensor" in str(r[0])
     v, st, r = _call(cfg, m, (0.1, 0.1, 0.1), state=st, stamp=1.01, now=1.01)  # fault gone: still stopped
-    assert v == (0.0, 0.0, 0.0) and "latched" in r[0]
+    assert v == (0.0, 0.0, 0.0) and "latched" in str(r[0])
     v, st, r = _call(cfg, m, (0.1, 0.1, 0.1), state=reset(st), stamp=1.02, now=1.02)
     assert v == (0.1, 0.1, 0.1) and not st.latched
     # an unlisted fault name does not stop
@@ -184,12 +186,14 @@ def test_nan_inputs_give_safe_stop(cfg, m, where):
     }[where]
     u = kw.pop("u", (0.1, 0.1, 0.1))
     v, _, r = _call(cfg, m, u, **kw)
-    assert v == (0.0, 0.0, 0.0) and r and r[0].startswith("safe stop")
+    assert v == (0.0, 0.0, 0.0) and r and str(r[0]).startswith("safe stop")
 
 
-def test_garbage_never_raises(cfg, m):
-    v, st, r = supervise(cfg, SafetyState(), (0.1,), None, (), (), (), "x", 1.0)  # type: ignore[arg-type]
-    assert v == (0.0, 0.0, 0.0) and r[0].startswith("safe stop")
+def test_a_wrong_type_is_a_bug_that_propagates(cfg, m):
+    """Inputs are plain floats (the tick's blocks make them): a wrong type is a bug, and it
+    fails loudly instead of turning into a quiet safe stop."""
+    with pytest.raises((TypeError, ValueError)):
+        supervise(cfg, SafetyState(), (0.1,), None, (), (), (), "x", 1.0)  # type: ignore[arg-type]
 
 
 def test_config_validation(m):
@@ -238,7 +242,7 @@ def test_fence_acts_within_the_lookahead_from_inside(m, fence):
                 cfg = SafetyConfig.for_machine(m, **kw)
                 v, _, reasons = _call(cfg, m, tuple(u))
                 if blocked:
-                    assert v == (0.0, 0.0, 0.0) and reasons and "e-fence" in reasons[0], (fence, joint, valve, reasons)
+                    assert v == (0.0, 0.0, 0.0) and reasons and "e-fence" in str(reasons[0]), (fence, joint, valve, reasons)
                 else:
                     assert v == tuple(u) and reasons == (), (fence, joint, valve, reasons)
             checked += 1
@@ -259,7 +263,7 @@ def test_fence_looks_ahead_at_the_measured_velocity_too(m):
     cfg = SafetyConfig.for_machine(m, floor_y_m=y + 0.5 * cfg0.lookahead_s * yd)
     # a small boom-down command (predicted alone it would not reach the floor in time)
     v, _, reasons = _call(cfg, m, (-0.01, 0.0, 0.0), qd=qd_meas)
-    assert v == (0.0, 0.0, 0.0) and "e-fence floor" in reasons[0]
+    assert v == (0.0, 0.0, 0.0) and "e-fence floor" in str(reasons[0])
     v, _, reasons = _call(cfg, m, (0.2, 0.0, 0.0), qd=qd_meas)  # boom up: out of it
     assert v == (0.2, 0.0, 0.0) and reasons == ()
     # the same measured motion far from the floor: nothing to do
@@ -287,7 +291,7 @@ def test_stroke_margin_looks_ahead_at_commanded_and_measured_speed(m, end):
         lengths[i] = c.length_max_m - gap if sign > 0 else c.length_min_m + gap
         v, _, reasons = _call(cfg, m, tuple(u), lengths=tuple(lengths))
         assert (v[i] == 0.0) is blocked, (frac, v, reasons)
-        assert (reasons != () and "stroke end margin" in reasons[0]) is blocked
+        assert (reasons != () and "stroke end margin" in str(reasons[0])) is blocked
     # a slow command, but the ram measured moving fast into the end (4× the commanded speed)
     u[i] = 0.1 * sign
     gap = margin + 0.9 * la * v_cmd
@@ -298,7 +302,7 @@ def test_stroke_margin_looks_ahead_at_commanded_and_measured_speed(m, end):
     v, _, reasons = _call(cfg, m, tuple(u), lengths=tuple(lengths))
     assert v[i] == u[i]  # commanded alone: it would not get there in time
     v, _, reasons = _call(cfg, m, tuple(u), lengths=tuple(lengths), qd=tuple(qd))
-    assert v[i] == 0.0 and "stroke end margin" in reasons[0]
+    assert v[i] == 0.0 and "stroke end margin" in str(reasons[0])
 
 
 def test_watchdog_takes_precedence_over_invalid_inputs(cfg, m):
@@ -307,11 +311,11 @@ def test_watchdog_takes_precedence_over_invalid_inputs(cfg, m):
     _, st, _ = _call(cfg, m, (0.1, 0.1, 0.1), stamp=1.0, now=1.0)
     nan3 = (math.nan,) * 3
     v, st2, r = _call(cfg, m, (0.1, 0.1, 0.1), lengths=nan3, state=st, stamp=1.0, now=1.0 + cfg.watchdog_s + 0.01)
-    assert v == (0.0, 0.0, 0.0) and r[0].startswith("safe stop: watchdog") and st2.stopped
+    assert v == (0.0, 0.0, 0.0) and str(r[0]).startswith("safe stop: watchdog") and st2.stopped
     v, st3, r = _call(cfg, m, (0.1, 0.1, 0.1), lengths=nan3, state=st, stamp=1.0, now=1.0 + 0.01)
-    assert v == (0.0, 0.0, 0.0) and r == ("safe stop: NaN or infinite input",) and st3.stopped
+    assert v == (0.0, 0.0, 0.0) and texts(r) == ("safe stop: NaN or infinite input",) and st3.stopped
     v, st4, r = _call(cfg, m, (0.1, 0.1, 0.1), state=st, stamp=1.0, now=2.0, faults=("pressure_sensor",))
-    assert r[0].startswith("safe stop (latched)") and st4.stopped and st4.latched
+    assert str(r[0]).startswith("safe stop (latched)") and st4.stopped and st4.latched
 
 
 def test_stopped_flag_says_whether_the_command_was_a_safe_stop(cfg, m):
@@ -399,12 +403,12 @@ def test_supervisor_agrees_with_the_reference_on_random_inputs(m):
         )
         want = _reference(cfg, m, u, q, qd, tuple(lengths), (x, y))
         for geom in (None, terms(*q)):
-            got, st, reasons = supervise(cfg, SafetyState(), u, q, qd, tuple(lengths), (x, y), 1.0, 1.0, (), geom)
+            (got, reasons), st = supervise(cfg, SafetyState(), u, q, qd, tuple(lengths), (x, y), 1.0, 1.0, (), geom)
             assert not st.stopped
             assert_close(got, want, rtol=1e-9, atol=1e-12, what=f"q={q} u={u} qd={qd} L={lengths}")
         wall_key = "wall_min" if cfg.wall_x_min_m > -math.inf else "wall_max"
         for key, word in (("stroke", "stroke end"), ("speed", "joint speed"), ("floor", "e-fence floor"), (wall_key, "e-fence wall")):
-            if any(word in r for r in reasons):
+            if any(word in str(r) for r in reasons):
                 hits[key] += 1
     assert min(hits.values()) >= 100, hits
 
@@ -418,33 +422,33 @@ def test_valve_commands_are_clipped_component_by_component(m):
             v, _, r = _call(cfg, m, tuple(u))
             want = [0.1, 0.1, 0.1]
             want[i] = math.copysign(1.0, big)
-            assert v == tuple(want) and r == ("valve command clipped to [-1, 1]",)
+            assert v == tuple(want) and texts(r) == ("valve command clipped to [-1, 1]",)
 
 
 def test_reason_texts(m):
     """What an operator reads: the exact texts of the latch, the watchdog and the stroke margins."""
     cfg = SafetyConfig.for_machine(m, lookahead_s=0.0)
     _, st, r = _call(cfg, m, (0.1, 0.1, 0.1), faults=("pressure_sensor", "length_sensor"))
-    assert r == ("safe stop (latched): fault pressure_sensor, length_sensor",)
-    assert st.latch_reasons == ("pressure_sensor", "length_sensor")
+    assert texts(r) == ("safe stop (latched): fault pressure_sensor, length_sensor",)
+    assert texts(st.latch_reasons) == ("pressure_sensor", "length_sensor")
     _, st, _ = _call(cfg, m, (0.1, 0.1, 0.1), stamp=1.0, now=1.0)
     _, _, r = _call(cfg, m, (0.1, 0.1, 0.1), state=st, stamp=1.0, now=1.5)
-    assert r == ("safe stop: watchdog (no fresh measurement for 500.0 ms > 50.0 ms)",)
+    assert texts(r) == ("safe stop: watchdog (no fresh measurement for 500.0 ms > 50.0 ms)",)
     _, _, r = _call(cfg, m, (0.1, 0.1, 0.1), stamp=math.nan, now=1.0)  # nothing fresh ever
-    assert r == ("safe stop: watchdog (no fresh measurement for inf ms > 50.0 ms)",)
+    assert texts(r) == ("safe stop: watchdog (no fresh measurement for inf ms > 50.0 ms)",)
     lengths = list(K.ram_lengths(m, m.q_ref))
     lengths[0] = m.cylinders[0].length_max_m - 0.0155
     lengths[2] = m.cylinders[2].length_min_m + 0.0125
     _, _, r = _call(cfg, m, (0.2, 0.0, -0.2), lengths=tuple(lengths))
-    assert r == ("boom: stroke end margin (15.5 mm to length_max)", "bucket: stroke end margin (12.5 mm to length_min)")
+    assert texts(r) == ("boom: stroke end margin (15.5 mm to length_max)", "bucket: stroke end margin (12.5 mm to length_min)")
     cfg = SafetyConfig.for_machine(m, stroke_margin_m=(0.2, 0.2, 0.2), lookahead_s=0.0)
     lengths = list(K.ram_lengths(m, m.q_ref))
     lengths[1] = m.cylinders[1].length_min_m + 0.1005
     _, _, r = _call(cfg, m, (0.0, -0.2, 0.0), lengths=tuple(lengths))
-    assert r == ("stick: stroke end margin (100.5 mm to length_min)",)
+    assert texts(r) == ("stick: stroke end margin (100.5 mm to length_min)",)
     lengths[1] = m.cylinders[1].length_max_m - 0.1005
     _, _, r = _call(cfg, m, (0.0, 0.2, 0.0), lengths=tuple(lengths))
-    assert r == ("stick: stroke end margin (100.5 mm to length_max)",)
+    assert texts(r) == ("stick: stroke end margin (100.5 mm to length_max)",)
     # the fences name themselves and where the tool is
     x, y = fk_jac(m.linkage, *m.q_ref)[:2]
     for kw, text in (
@@ -453,7 +457,7 @@ def test_reason_texts(m):
         ({"wall_x_max_m": 1.5}, f"e-fence wall (x = {x:.3f} m, wall 1.500 m)"),
     ):
         c = SafetyConfig.for_machine(m, **kw)
-        said = [r for r in (_call(c, m, u)[2] for u in ((0.3, 0.0, 0.0), (-0.3, 0.0, 0.0))) if r]
+        said = [texts(r) for r in (_call(c, m, u)[2] for u in ((0.3, 0.0, 0.0), (-0.3, 0.0, 0.0))) if r]
         assert said == [(f"boom: {text}: motion through it stopped",)], said
 
 
@@ -467,20 +471,20 @@ def test_limits_are_inclusive_at_exact_boundaries(m):
     # ram lengths of exact binary values and margins of exact binary values
     cfg = SafetyConfig(lk, (1.0, 1.0, 1.0), (2.0, 2.0, 2.0), stroke_margin_m=(0.25, 0.25, 0.25), lookahead_s=0.0, watchdog_s=0.25)
     for lengths, u in (((1.75, 1.5, 1.5), (0.1, 0.0, 0.0)), ((1.25, 1.5, 1.5), (-0.1, 0.0, 0.0))):
-        v, _, r = supervise(cfg, SafetyState(), u, q, (0.0, 0.0, 0.0), lengths, (x, y), 1.0, 1.0)
-        assert v == (0.0, 0.0, 0.0) and r and "stroke end margin" in r[0]
+        (v, r), _ = supervise(cfg, SafetyState(), u, q, (0.0, 0.0, 0.0), lengths, (x, y), 1.0, 1.0)
+        assert v == (0.0, 0.0, 0.0) and r and "stroke end margin" in str(r[0])
     # the same rams a hair outside the margin pass
-    v, _, r = supervise(cfg, SafetyState(), (0.1, 0.0, 0.0), q, (0.0, 0.0, 0.0), (1.74, 1.5, 1.5), (x, y), 1.0, 1.0)
+    (v, r), _ = supervise(cfg, SafetyState(), (0.1, 0.0, 0.0), q, (0.0, 0.0, 0.0), (1.74, 1.5, 1.5), (x, y), 1.0, 1.0)
     assert v == (0.1, 0.0, 0.0) and r == ()
     # a ram inside its margin with its valve closed: nothing to say
-    v, _, r = supervise(cfg, SafetyState(), (0.0, 0.1, 0.0), q, (0.0, 0.0, 0.0), (1.9, 1.5, 1.1), (x, y), 1.0, 1.0)
+    (v, r), _ = supervise(cfg, SafetyState(), (0.0, 0.1, 0.0), q, (0.0, 0.0, 0.0), (1.9, 1.5, 1.1), (x, y), 1.0, 1.0)
     assert r == () and v == (0.0, 0.1, 0.0)
     # watchdog: exactly watchdog_s old passes, past it stops
-    _, st, _ = supervise(cfg, SafetyState(), (0.1, 0.0, 0.0), q, (0.0, 0.0, 0.0), (1.5,) * 3, (x, y), 1.0, 1.0)
-    v, _, r = supervise(cfg, st, (0.1, 0.0, 0.0), q, (0.0, 0.0, 0.0), (1.5,) * 3, (x, y), 1.0, 1.25)
+    _, st = supervise(cfg, SafetyState(), (0.1, 0.0, 0.0), q, (0.0, 0.0, 0.0), (1.5,) * 3, (x, y), 1.0, 1.0)
+    (v, r), _ = supervise(cfg, st, (0.1, 0.0, 0.0), q, (0.0, 0.0, 0.0), (1.5,) * 3, (x, y), 1.0, 1.25)
     assert v == (0.1, 0.0, 0.0) and r == ()
-    v, _, r = supervise(cfg, st, (0.1, 0.0, 0.0), q, (0.0, 0.0, 0.0), (1.5,) * 3, (x, y), 1.0, 1.375)
-    assert v == (0.0, 0.0, 0.0) and r[0].startswith("safe stop: watchdog")
+    (v, r), _ = supervise(cfg, st, (0.1, 0.0, 0.0), q, (0.0, 0.0, 0.0), (1.5,) * 3, (x, y), 1.0, 1.375)
+    assert v == (0.0, 0.0, 0.0) and str(r[0]).startswith("safe stop: watchdog")
     # fences: the tool exactly on the floor / a wall, driven through it
     for i in range(3):
         for valve in (0.3, -0.3):
@@ -506,7 +510,7 @@ def test_joint_speed_uses_the_measured_rate_only_where_the_command_drives_that_w
     pred = 1.0 * cfg.valve_speed_mps[2] / arm
     cfg2 = SafetyConfig.for_machine(m, joint_speed_max_radps=(lim[0], lim[1], 1.2 * abs(pred)))
     v, _, r = _call(cfg2, m, (0.0, 0.0, 1.0), qd=(0.0, 0.0, 2.4 * pred))
-    assert v[2] == pytest.approx(0.5) and r[0].startswith("bucket: joint speed limit")
+    assert v[2] == pytest.approx(0.5) and str(r[0]).startswith("bucket: joint speed limit")
 
 
 def test_degenerate_moment_arm_predicts_no_joint_speed(m):
@@ -520,11 +524,11 @@ def test_degenerate_moment_arm_predicts_no_joint_speed(m):
     for bad in (0.0, math.nan):
         g = geom._replace(arm1_m=bad)
         for qd in ((0.0, 0.0, 0.0), (1.0, 0.0, 0.0)):  # measured fast, too: no prediction to compare with
-            v, st, r = supervise(cfg, SafetyState(), (0.5, 0.0, 0.0), m.q_ref, qd, K.ram_lengths(m, m.q_ref), (x, y), 1.0, 1.0, (), g)
+            (v, r), st = supervise(cfg, SafetyState(), (0.5, 0.0, 0.0), m.q_ref, qd, K.ram_lengths(m, m.q_ref), (x, y), 1.0, 1.0, (), g)
             assert v == (0.5, 0.0, 0.0) and r == () and not st.stopped
         # on the floor: a valve that moves no joint (no predicted contribution) is let through
         on_floor = SafetyConfig.for_machine(m, floor_y_m=y + 0.01)
-        v, _, r = supervise(on_floor, SafetyState(), (0.5, 0.0, 0.0), m.q_ref, (0.0, 0.0, 0.0), K.ram_lengths(m, m.q_ref), (x, y), 1.0, 1.0, (), g)
+        (v, r), _ = supervise(on_floor, SafetyState(), (0.5, 0.0, 0.0), m.q_ref, (0.0, 0.0, 0.0), K.ram_lengths(m, m.q_ref), (x, y), 1.0, 1.0, (), g)
         assert v == (0.5, 0.0, 0.0) and r == ()
 
 
@@ -540,7 +544,7 @@ def test_scaled_commands_are_what_the_fence_predicts_with(m):
     y = fk_jac(m.linkage, *q)[1]
     cfg = SafetyConfig.for_machine(m, joint_speed_max_radps=(lim, 10.0, 10.0), floor_y_m=y + 0.5 * base.lookahead_s * yd)
     v, _, r = _call(cfg, m, (-1.0, 0.0, 0.0))
-    assert v[0] == pytest.approx(-0.25) and len(r) == 1 and "joint speed" in r[0]
+    assert v[0] == pytest.approx(-0.25) and len(r) == 1 and "joint speed" in str(r[0])
 
 
 def test_reset_keeps_the_watchdog_memory(cfg, m):
@@ -549,7 +553,7 @@ def test_reset_keeps_the_watchdog_memory(cfg, m):
     assert reset(st) == SafetyState(False, (), 1.0, 1.0, False)
     # the stamp is still the one seen at 1.0: 60 ms later it is stale for the watchdog
     v, _, r = _call(cfg, m, (0.1, 0.1, 0.1), state=reset(st), stamp=1.0, now=1.06)
-    assert v == (0.0, 0.0, 0.0) and r[0].startswith("safe stop: watchdog")
+    assert v == (0.0, 0.0, 0.0) and str(r[0]).startswith("safe stop: watchdog")
 
 
 def test_a_stop_keeps_counting_the_watchdog(cfg, m):
@@ -557,10 +561,10 @@ def test_a_stop_keeps_counting_the_watchdog(cfg, m):
     the inputs were invalid is not fresh again 60 ms later."""
     nan3 = (math.nan,) * 3
     _, st, r = _call(cfg, m, (0.1, 0.1, 0.1), lengths=nan3, stamp=1.0, now=1.0)
-    assert r == ("safe stop: NaN or infinite input",) and st.last_stamp_s == 1.0 and st.fresh_at_s == 1.0
+    assert texts(r) == ("safe stop: NaN or infinite input",) and st.last_stamp_s == 1.0 and st.fresh_at_s == 1.0
     assert st == SafetyState(False, (), 1.0, 1.0, True)
     v, st, r = _call(cfg, m, (0.1, 0.1, 0.1), state=st, stamp=1.0, now=1.06)
-    assert v == (0.0, 0.0, 0.0) and r[0].startswith("safe stop: watchdog")
+    assert v == (0.0, 0.0, 0.0) and str(r[0]).startswith("safe stop: watchdog")
 
 
 def test_healthy_tick_state(cfg, m):
@@ -574,15 +578,15 @@ def test_a_nan_time_after_fresh_samples_is_an_invalid_input(cfg, m, where):
     _, st, _ = _call(cfg, m, (0.1, 0.1, 0.1), stamp=1.0, now=1.0)
     kw = {"stamp": math.nan, "now": 1.01} if where == "stamp" else {"stamp": 1.01, "now": math.nan}
     v, _, r = _call(cfg, m, (0.1, 0.1, 0.1), state=st, **kw)
-    assert v == (0.0, 0.0, 0.0) and r == ("safe stop: NaN or infinite input",)
+    assert v == (0.0, 0.0, 0.0) and texts(r) == ("safe stop: NaN or infinite input",)
 
 
-def test_supervisor_error_latches_a_stop_and_keeps_the_watchdog_memory(cfg, m):
+def test_a_supervisor_error_propagates(cfg, m):
+    """Nothing in the supervisor catches everything: a bug (here a pose that is not a number
+    sequence) raises out of ``step``."""
     state = SafetyState(False, (), 3.0, 3.5, False)
-    v, st, r = supervise(cfg, state, (0.1, 0.1, 0.1), None, (), (), (), "x", 1.0)  # type: ignore[arg-type]
-    assert v == (0.0, 0.0, 0.0) and r == ("safe stop: supervisor error (TypeError)",)
-    assert st.latched is True and st.stopped is True and st.latch_reasons[0].startswith("supervisor error: TypeError")
-    assert (st.last_stamp_s, st.fresh_at_s) == (3.0, 3.5)
+    with pytest.raises(TypeError):
+        supervise(cfg, state, (0.1, 0.1, 0.1), None, (), (), (), "x", 1.0)  # type: ignore[arg-type]
 
 
 def test_config_validation_names_the_field(m):

@@ -11,17 +11,18 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import kinematics as K
-from controller.sensing import SensedSample, SensingConfig, convert, sensing_init
+from controller.sensing import SensedSample, SensingConfig
+from controller.sensing import init as sensing_init
+from controller.sensing import step as convert
 from controller.types import Measurement, PressureCalibration
 
-from conftest import examples
+from conftest import examples, texts
 
 CAL = PressureCalibration(40e6)
-CALS = (CAL, CAL, CAL)
 T3 = (True, True, True)
 DT_S = 0.001
 M = K.default_machine()
-CFG = SensingConfig(M, control_period_s=DT_S)
+CFG = SensingConfig(M, control_period_s=DT_S, max_pressure_rate_pa_per_s=200e6)  # the figures below use 200 MPa/s
 
 
 def stream(n, seed=0, speed_m_per_s=0.1):
@@ -35,12 +36,12 @@ def stream(n, seed=0, speed_m_per_s=0.1):
         cap = tuple(CAL.to_v(10e6 + 1e6 * math.sin(2 * t) + n6[i]) for i in range(3))
         rod = tuple(CAL.to_v(2e6 + n6[3 + i]) for i in range(3))
         L = tuple(L0[i] + speed_m_per_s * t for i in range(3))
-        out.append(Measurement(k, t, cap, rod, L, T3, T3, T3, CALS, CALS))
+        out.append(Measurement(k, t, cap, rod, L, T3, T3, T3))
     return out
 
 
 def run(ms, cfg=CFG):
-    s, out = sensing_init(), []
+    s, out = sensing_init(cfg), []
     for m in ms:
         x, s = convert(cfg, s, m)
         out.append(x)
@@ -68,9 +69,9 @@ def test_wire_break_and_short():
     ms[10] = set_cap(ms[10], 2, 0.05)
     ms[12] = set_cap(ms[12], 0, 4.95)
     out = run(ms)
-    assert out[10].reasons == ("bucket.cap: wire_break (0.05 V < 0.20 V)",)
+    assert texts(out[10].reasons) == ("bucket.cap: wire_break (0.05 V < 0.20 V)",)
     assert out[10].force_ok == (True, True, False) and math.isnan(out[10].ram_force_n[2])
-    assert out[12].reasons == ("boom.cap: short (4.95 V > 4.80 V)",)
+    assert texts(out[12].reasons) == ("boom.cap: short (4.95 V > 4.80 V)",)
     assert all(o.reasons == () for k, o in enumerate(out) if k not in (10, 12))
 
 
@@ -78,10 +79,10 @@ def test_spike_held_back_then_confirmed():
     ms = stream(100)
     ms[50] = set_cap(ms[50], 1, ms[50].cap_v[1] + 1.0)  # +10 MPa in 1 ms ≫ 200 MPa/s
     out = run(ms)
-    assert len(out[50].reasons) == 1 and out[50].reasons[0].startswith("stick.cap: jump")
+    assert len(out[50].reasons) == 1 and str(out[50].reasons[0]).startswith("stick.cap: jump")
     assert not out[50].cap_ok[1]
     # the next sample is back at the old level: a confirmed spike, on a valid value
-    assert len(out[51].reasons) == 1 and out[51].reasons[0].startswith("stick.cap: spike")
+    assert len(out[51].reasons) == 1 and str(out[51].reasons[0]).startswith("stick.cap: spike")
     assert out[51].cap_ok[1]
     assert all(o.reasons == () for k, o in enumerate(out) if k not in (50, 51))
 
@@ -95,8 +96,8 @@ def test_a_pressure_step_no_hydraulics_can_make_is_a_fault():
     out = run(ms)
     flagged = [k for k, o in enumerate(out) if o.reasons]
     assert flagged == [50, 51]
-    assert out[50].reasons[0].startswith("stick.cap: jump") and not out[50].cap_ok[1]
-    assert out[51].reasons == (out[51].reasons[0],) and out[51].reasons[0].startswith("stick.cap: step")
+    assert str(out[50].reasons[0]).startswith("stick.cap: jump") and not out[50].cap_ok[1]
+    assert out[51].reasons == (out[51].reasons[0],) and str(out[51].reasons[0]).startswith("stick.cap: step")
     assert not out[51].cap_ok[1] and math.isnan(out[51].ram_force_n[1])
     assert all(o.cap_ok[1] for o in out[52:])
     # the same level reached at the hydraulics' own rate (10 MPa over 100 ms ≪ 200 MPa/s) is motion
@@ -115,15 +116,15 @@ def test_a_step_within_twice_the_rate_bound_is_still_a_step():
 
     def at(k, p_stick):
         cap = (CAL.to_v(10e6), CAL.to_v(p_stick), CAL.to_v(10e6))
-        return Measurement(k, 0.01 * k, cap, rod, L, T3, T3, T3, CALS, CALS)
+        return Measurement(k, 0.01 * k, cap, rod, L, T3, T3, T3)
 
     out = run([at(k, 5e6 if k < 5 else 15e6) for k in range(10)], cfg)
-    assert out[5].reasons[0].startswith("stick.cap: jump")
-    assert out[6].reasons[0].startswith("stick.cap: step") and not out[6].cap_ok[1]
+    assert str(out[5].reasons[0]).startswith("stick.cap: jump")
+    assert str(out[6].reasons[0]).startswith("stick.cap: step") and not out[6].cap_ok[1]
     assert all(o.reasons == () for k, o in enumerate(out) if k not in (5, 6))
     # one sample at +10 MPa and back: a spike
     out = run([at(k, 15e6 if k == 5 else 5e6) for k in range(10)], cfg)
-    assert out[6].reasons[0].startswith("stick.cap: spike") and out[6].cap_ok[1]
+    assert str(out[6].reasons[0]).startswith("stick.cap: spike") and out[6].cap_ok[1]
 
 
 def test_a_stroke_step_faster_than_a_ram_can_move_is_a_fault():
@@ -133,8 +134,8 @@ def test_a_stroke_step_faster_than_a_ram_can_move_is_a_fault():
     ms = stream(60)
     ms = ms[:30] + [replace(m, length_m=m.length_m[:2] + (m.length_m[2] + 0.1,)) for m in ms[30:]]
     out = run(ms)
-    assert out[30].reasons[0].startswith("bucket.length: jump") and not out[30].length_ok[2]
-    assert out[31].reasons[0].startswith("bucket.length: step") and not out[31].length_ok[2]
+    assert str(out[30].reasons[0]).startswith("bucket.length: jump") and not out[30].length_ok[2]
+    assert str(out[31].reasons[0]).startswith("bucket.length: step") and not out[31].length_ok[2]
     assert math.isnan(out[31].q_rad[2]) and math.isnan(out[31].length_m[2])
     assert all(o.reasons == () for k, o in enumerate(out) if k not in (30, 31))
 
@@ -148,7 +149,7 @@ def test_stale_after_n_periods():
         if j < CFG.stale_periods:
             assert o.reasons == () and not o.stale and o.force_ok == T3
         else:
-            assert o.stale and o.reasons[0].startswith("all: stale") and o.force_ok == (False, False, False)
+            assert o.stale and str(o.reasons[0]).startswith("all: stale") and o.force_ok == (False, False, False)
     assert all(o.reasons == () for o in out[16:])
 
 
@@ -158,7 +159,7 @@ def test_stuck_only_while_ram_moves():
     ms = ms[:50] + [replace(m, rod_v=(held,) + m.rod_v[1:]) for m in ms[50:]]
     out = run(ms)
     first = next(k for k, o in enumerate(out) if o.reasons)
-    assert out[first].reasons[0].startswith("boom.rod: stuck")
+    assert str(out[first].reasons[0]).startswith("boom.rod: stuck")
     assert 50 + CFG.stuck_time_s / DT_S <= first <= 50 + CFG.stuck_time_s / DT_S + 2
     assert all(len(o.reasons) == 1 for o in out[first:])
     # the same hold with the rams still: not stuck
@@ -177,10 +178,10 @@ def test_stroke_range_and_rate():
     L[2] += 0.05  # 50 mm in 1 ms
     ms[20] = replace(ms[20], length_m=tuple(L))
     out = run(ms)
-    assert out[10].reasons == (f"stick.length: out_of_range ({c.length_max_m + 0.05:.4f} m > {c.length_max_m + 0.02:.4f} m)",)
+    assert texts(out[10].reasons) == (f"stick.length: out_of_range ({c.length_max_m + 0.05:.4f} m > {c.length_max_m + 0.02:.4f} m)",)
     assert math.isnan(out[10].q_rad[1]) and out[10].length_ok == (True, False, True)
-    assert len(out[20].reasons) == 1 and out[20].reasons[0].startswith("bucket.length: jump")
-    assert out[21].reasons[0].startswith("bucket.length: spike") and out[21].length_ok[2]
+    assert len(out[20].reasons) == 1 and str(out[20].reasons[0]).startswith("bucket.length: jump")
+    assert str(out[21].reasons[0]).startswith("bucket.length: spike") and out[21].length_ok[2]
     assert all(o.reasons == () for k, o in enumerate(out) if k not in (10, 20, 21))
 
 
@@ -188,7 +189,7 @@ def test_missing_flag():
     ms = stream(5)
     ms[3] = replace(ms[3], rod_valid=(True, False, True), rod_v=(ms[3].rod_v[0], math.nan, ms[3].rod_v[2]))
     out = run(ms)
-    assert out[3].reasons == ("stick.rod: missing (nan)",) and out[3].force_ok == (True, False, True)
+    assert texts(out[3].reasons) == ("stick.rod: missing (nan)",) and out[3].force_ok == (True, False, True)
 
 
 garbage = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.none(), st.text(max_size=3), st.integers(), st.booleans())
@@ -198,15 +199,18 @@ garbage = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.none(), s
 @given(st.lists(garbage, min_size=7, max_size=7), st.lists(st.one_of(st.booleans(), garbage), min_size=3, max_size=3))
 def test_never_raises_on_garbage(vals, flags):
     m0 = stream(3)
-    s = sensing_init()
+    s = sensing_init(CFG)
     _, s = convert(CFG, s, m0[0])
-    bad = Measurement(1, vals[0], tuple(vals[1:4]), (vals[4], vals[5], vals[6]), tuple(vals[4:7]), tuple(flags), T3, tuple(flags), CALS, (None, CAL, "x"))
+    raw = Measurement(1, vals[0], tuple(vals[1:4]), (vals[4], vals[5], vals[6]), tuple(vals[4:7]), tuple(flags), T3, tuple(flags))
+    bad = Measurement.checked(raw)  # the boundary: what an adapter of a real machine does
     out, s = convert(CFG, s, bad)
     assert isinstance(out, SensedSample)
     for v in out.p_cap_pa + out.p_rod_pa + out.ram_force_n + out.q_rad:
         assert isinstance(v, float)
-    assert not out.rod_ok[0] and not out.rod_ok[2]
-    out, _ = convert(CFG, s, object())  # not even a Measurement
+    real = [isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in vals]
+    for i in range(3):  # a value that is not a finite real number is never a valid signal
+        assert out.cap_ok[i] <= real[1 + i] and out.rod_ok[i] <= real[4 + i] and out.length_ok[i] <= real[4 + i]
+    out, _ = convert(CFG, s, Measurement.checked(object()))  # not even a Measurement
     assert out.force_ok == (False, False, False)
 
 
@@ -219,7 +223,7 @@ def quiet(n, p_cap=(10e6, 11e6, 12e6), p_rod=(2e6, 3e6, 4e6), lengths=L0, dt=DT_
     """``n`` noise-free samples at rest (values exact as given), stamps k·dt."""
     cap = tuple(CAL.to_v(p) for p in p_cap)
     rod = tuple(CAL.to_v(p) for p in p_rod)
-    return [Measurement(k, k * dt, cap, rod, tuple(lengths), T3, T3, T3, CALS, CALS) for k in range(n)]
+    return [Measurement(k, k * dt, cap, rod, tuple(lengths), T3, T3, T3) for k in range(n)]
 
 
 def test_conversion_per_cylinder():
@@ -264,11 +268,11 @@ def test_reason_texts():
     ms[4] = _with(ms[4], length_valid=(True, False, True), length_m=(L0[0], math.nan, L0[2]))
     ms[5] = _with(ms[5], length_m=(c.length_max_m + 0.0567, L0[1], L0[2]))
     out = run(ms)
-    assert out[1].reasons == ("bucket.cap: wire_break (0.05 V < 0.20 V)",)
-    assert out[2].reasons == ("stick.rod: short (4.95 V > 4.80 V)",)
-    assert out[3].reasons == (f"boom.length: out_of_range ({c.length_min_m - 0.1234:.4f} m < {c.length_min_m - 0.02:.4f} m)",)
-    assert out[4].reasons == ("stick.length: missing (nan)",)
-    assert out[5].reasons == (f"boom.length: out_of_range ({c.length_max_m + 0.0567:.4f} m > {c.length_max_m + 0.02:.4f} m)",)
+    assert texts(out[1].reasons) == ("bucket.cap: wire_break (0.05 V < 0.20 V)",)
+    assert texts(out[2].reasons) == ("stick.rod: short (4.95 V > 4.80 V)",)
+    assert texts(out[3].reasons) == (f"boom.length: out_of_range ({c.length_min_m - 0.1234:.4f} m < {c.length_min_m - 0.02:.4f} m)",)
+    assert texts(out[4].reasons) == ("stick.length: missing (nan)",)
+    assert texts(out[5].reasons) == (f"boom.length: out_of_range ({c.length_max_m + 0.0567:.4f} m > {c.length_max_m + 0.02:.4f} m)",)
     # jumps, a spike and a step, with their figures
     ms = quiet(8)
     ms[2] = _with(ms[2], length_m=(L0[0], L0[1], L0[2] + 0.25))  # back the next sample: a spike
@@ -276,20 +280,20 @@ def test_reason_texts():
     ms[6] = set_cap(ms[6], 1, ms[6].cap_v[1] + 0.75)
     ms[7] = set_cap(ms[7], 1, ms[7].cap_v[1] + 0.75)
     out = run(ms)
-    assert out[2].reasons == ("bucket.length: jump (|ΔL| = 250.0 mm > 6.0 mm)",)
-    assert out[3].reasons == (f"bucket.length: spike (returned to {L0[2]:.4f} m after a jump)",)
-    assert out[5].reasons == ("stick.cap: jump (|Δp| = 7.50 MPa > 2.20 MPa)",)
-    assert out[6].reasons == ("stick.cap: step (stays 7.50 MPa from 11.00 MPa > 2.40 MPa)",)
+    assert texts(out[2].reasons) == ("bucket.length: jump (|ΔL| = 250.0 mm > 6.0 mm)",)
+    assert texts(out[3].reasons) == (f"bucket.length: spike (returned to {L0[2]:.4f} m after a jump)",)
+    assert texts(out[5].reasons) == ("stick.cap: jump (|Δp| = 7.50 MPa > 2.20 MPa)",)
+    assert texts(out[6].reasons) == ("stick.cap: step (stays 7.50 MPa from 11.00 MPa > 2.40 MPa)",)
     assert out[7].reasons == ()
     ms = quiet(8, lengths=L0)
     ms = ms[:4] + [_with(m, length_m=(L0[0] + 0.125, L0[1], L0[2])) for m in ms[4:]]
     out = run(ms)
-    assert out[5].reasons == (f"boom.length: step (stays 125.0 mm from {L0[0]:.4f} m > 7.0 mm)",)
+    assert texts(out[5].reasons) == (f"boom.length: step (stays 125.0 mm from {L0[0]:.4f} m > 7.0 mm)",)
     # a pressure spike
     ms = quiet(5)
     ms[2] = set_cap(ms[2], 0, ms[2].cap_v[0] - 0.5)
     out = run(ms)
-    assert out[3].reasons == ("boom.cap: spike (returned to 10.00 MPa after a jump)",)
+    assert texts(out[3].reasons) == ("boom.cap: spike (returned to 10.00 MPa after a jump)",)
 
 
 def _with(m, **kw):
@@ -305,12 +309,12 @@ def test_stuck_text_and_boundaries():
         lengths = (L0[0] + 0.05 * k * DT_S, L0[1], L0[2])  # boom ram at 50 mm/s
         cap = (CAL.to_v(10e6), CAL.to_v(11e6 + 1e3 * k), CAL.to_v(12e6 + 1e3 * k))
         rod = (CAL.to_v(2e6 + 1e3 * k), CAL.to_v(3e6 + 1e3 * k), CAL.to_v(4e6 + 1e3 * k))
-        ms.append(Measurement(k, k * DT_S, cap, rod, lengths, T3, T3, T3, CALS, CALS))
+        ms.append(Measurement(k, k * DT_S, cap, rod, lengths, T3, T3, T3))
     out = run(ms)
     first = next(k for k, o in enumerate(out) if o.reasons)
     # identical since t = 0: stuck once t > 50 ms and the boom moved > 2 mm (at 2.5 mm by 50 ms)
     assert first == 51
-    assert out[first].reasons == ("boom.cap: stuck (1.5000 V for 0.051 s > 0.050 s while the ram moved 2.5 mm)",)
+    assert texts(out[first].reasons) == ("boom.cap: stuck (1.5000 V for 0.051 s > 0.050 s while the ram moved 2.5 mm)",)
     assert not out[first].cap_ok[0]
     # the same with the ram moving only 1.9 mm in all: never stuck
     slow = [replace(m, length_m=(L0[0] + 0.0019 * k / n, L0[1], L0[2])) for k, m in enumerate(ms)]
@@ -327,11 +331,11 @@ def test_a_repeated_stamp_holds_the_last_values():
     assert out[2].reasons == () and out[2].p_cap_pa[0] == pytest.approx(10e6, rel=1e-12)
     bad = replace(set_cap(ms[2], 0, 0.05), stamp_s=ms[1].stamp_s)
     out = run([ms[0], ms[1], bad])
-    assert out[2].reasons == ("boom.cap: missing (repeated sample)",) and not out[2].cap_ok[0]
+    assert texts(out[2].reasons) == ("boom.cap: missing (repeated sample)",) and not out[2].cap_ok[0]
     # a stamp that goes back is not fresh either
     back = replace(ms[2], stamp_s=0.5 * DT_S)
     assert run([ms[0], ms[1], back])[2].stale is False
-    s = sensing_init()
+    s = sensing_init(CFG)
     for m in (ms[0], ms[1], back):
         _, s = convert(CFG, s, m)
     assert s.repeats == 1 and s.stamp_s == ms[1].stamp_s
@@ -345,16 +349,16 @@ def test_rate_limit_is_inclusive():
         cap = (CAL.to_v(8e6), CAL.to_v(8e6), CAL.to_v(8e6))
         cap2 = (CAL.to_v(8e6 + dp), CAL.to_v(8e6), CAL.to_v(8e6))
         rod = (CAL.to_v(2e6),) * 3
-        ms = [Measurement(0, 0.0, cap, rod, L0, T3, T3, T3, CALS, CALS), Measurement(1, 0.25, cap2, rod, L0, T3, T3, T3, CALS, CALS)]
+        ms = [Measurement(0, 0.0, cap, rod, L0, T3, T3, T3), Measurement(1, 0.25, cap2, rod, L0, T3, T3, T3)]
         out = run(ms, cfg)
-        assert any("jump" in r for r in out[1].reasons) is jump, (dp, out[1].reasons)
+        assert any("jump" in str(r) for r in out[1].reasons) is jump, (dp, out[1].reasons)
 
 
 def test_numpy_scalars_are_numbers():
     ms = quiet(3)
     m = ms[2]
     np_m = replace(m, stamp_s=np.float64(m.stamp_s), cap_v=tuple(np.float64(v) for v in m.cap_v), length_m=tuple(np.float64(v) for v in m.length_m))
-    o = run([ms[0], ms[1], np_m])[-1]
+    o = run([ms[0], ms[1], Measurement.checked(np_m)])[-1]
     assert o.reasons == () and o.force_ok == T3 and all(type(v) is float for v in o.p_cap_pa + o.length_m)
 
 
@@ -378,7 +382,7 @@ def test_a_stale_sample_is_wholly_invalid_and_keeps_the_memory():
     """Past ``stale_periods`` repeats every value of the sample is NaN and every flag False, and
     the channels' memory is kept as it was for when fresh samples return."""
     ms = quiet(4)
-    s = sensing_init()
+    s = sensing_init(CFG)
     for m in ms[:2]:
         _, s = convert(CFG, s, m)
     before = s
@@ -405,13 +409,13 @@ def test_one_signals_fault_does_not_hide_the_next_ones():
     ]
     for kw in cases:
         o = run([base[0], base[1], replace(base[2], **kw)])[-1]
-        names = [r.split(":", 1)[0] for r in o.reasons]
+        names = [str(r).split(":", 1)[0] for r in o.reasons]
         assert names == ["boom.length", "bucket.length"], o.reasons
         assert o.length_ok == (False, True, False) and o.q_rad[1] == o.q_rad[1]
     # the step verdict on both, the sample after the jumps
     ms = base[:2] + [replace(m, length_m=(L0[0] + 0.2, L0[1], L0[2] + 0.2)) for m in quiet(4)[2:]]
     o = run(ms)[3]
-    assert [r.split(": ")[1].split(" ")[0] for r in o.reasons] == ["step", "step"]
+    assert [str(r).split(": ")[1].split(" ")[0] for r in o.reasons] == ["step", "step"]
     for i in range(3):
         for field in ("cap_valid", "rod_valid"):
             flags = [True, True, True]

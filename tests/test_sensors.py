@@ -67,7 +67,7 @@ def test_quiet_reading_reproduces_true_pressure(p_pa):
     rod = (0.1 * p_pa, 0.9 * p_pa, p_pa)
     for tick in range(20):
         m = model.sample(tick, tick * DT_S, cap, rod, LENGTHS_M)
-    for got, want in zip(m.cap_pa() + m.rod_pa(), cap + rod):
+    for got, want in zip(m.cap_pa(model.cap_cal) + m.rod_pa(model.rod_cal), cap + rod):
         assert abs(got - want) <= LSB_PA
     for got, want in zip(m.length_m, LENGTHS_M):
         assert abs(got - want) <= 0.1e-3
@@ -75,12 +75,12 @@ def test_quiet_reading_reproduces_true_pressure(p_pa):
     assert m.stamp_s == 19 * DT_S and m.tick == 19
 
 
-def test_calibrations_attached_and_shared():
+def test_calibrations_follow_the_settings_and_stay_out_of_the_message():
     model = SensorModel(SensorSettings(full_scale_pa=(40e6, 35e6, 25e6)), seed=0)
     a, b = _run(model, 2)
-    assert a.cap_cal is b.cap_cal and a.rod_cal is b.rod_cal
-    assert [c.full_scale_pa for c in a.cap_cal] == [40e6, 35e6, 25e6]
-    assert [c.full_scale_pa for c in a.rod_cal] == [40e6, 35e6, 25e6]
+    assert not hasattr(a, "cap_cal") and not hasattr(a, "rod_cal")
+    assert [c.full_scale_pa for c in model.cap_cal] == [40e6, 35e6, 25e6]
+    assert [c.full_scale_pa for c in model.rod_cal] == [40e6, 35e6, 25e6]
 
 
 def test_noise_std_matches_setting():
@@ -88,7 +88,7 @@ def test_noise_std_matches_setting():
     model = SensorModel(settings, seed=3)
     cap, rod = (15e6, 20e6, 5e6), (5e6, 10e6, 25e6)
     ms = [model.sample(k, k * DT_S, cap, rod, LENGTHS_M) for k in range(10_000)]
-    pa = np.array([m.cap_pa() + m.rod_pa() for m in ms])
+    pa = np.array([m.cap_pa(model.cap_cal) + m.rod_pa(model.rod_cal) for m in ms])
     std_pa = pa.std(axis=0, ddof=1)
     np.testing.assert_allclose(std_pa, 0.005 * FS_PA, rtol=0.10)
     np.testing.assert_allclose(pa.mean(axis=0), cap + rod, atol=4 * 0.005 * FS_PA / 100)
@@ -106,7 +106,7 @@ def test_offsets_bounded_fixed_and_seeded():
     cap, rod = (15e6, 20e6, 5e6), (5e6, 10e6, 25e6)
     for k in range(5):
         m = model.sample(k, k * DT_S, cap, rod, LENGTHS_M)
-        for got, want, b in zip(m.cap_pa() + m.rod_pa(), cap + rod, offsets):
+        for got, want, b in zip(m.cap_pa(model.cap_cal) + m.rod_pa(model.rod_cal), cap + rod, offsets):
             assert abs(got - (want + b)) <= LSB_PA
     assert SensorModel(settings, seed=5).offsets_pa == model.offsets_pa
     assert SensorModel(settings, seed=6).offsets_pa != model.offsets_pa
@@ -126,7 +126,7 @@ def test_lag_reaches_63_percent_after_tau(dt_s):
         p = step_pa if t_s >= t_step_s - 1e-12 else 0.0
         m = model.sample(tick, t_s, (p, 0.0, 0.0), (0.0, 0.0, 0.0), LENGTHS_M)
         if t_s >= t_step_s - 1e-12:
-            rises.append((t_s - t_step_s, m.cap_pa()[0] / step_pa))
+            rises.append((t_s - t_step_s, m.cap_pa(model.cap_cal)[0] / step_pa))
     tol = LSB_PA / step_pa
     first_above = next(t for t, frac in rises if frac >= 1.0 - math.exp(-1.0) - tol)
     assert first_above == pytest.approx(tau_s, abs=dt_s + 1e-12)
@@ -144,7 +144,7 @@ def test_lag_tracks_a_ramp_with_delay_tau():
         t_s = tick * DT_S
         m = model.sample(tick, t_s, (rate_pa_s * t_s, 0.0, 0.0), (0.0,) * 3, LENGTHS_M)
     t_s = 49 * DT_S
-    assert m.cap_pa()[0] == pytest.approx(rate_pa_s * (t_s - QUIET.lag_s), abs=LSB_PA)
+    assert m.cap_pa(model.cap_cal)[0] == pytest.approx(rate_pa_s * (t_s - QUIET.lag_s), abs=LSB_PA)
 
 
 def test_no_lag_when_tau_zero():
@@ -152,7 +152,7 @@ def test_no_lag_when_tau_zero():
     model = SensorModel(settings, seed=0)
     model.sample(0, 0.0, (0.0,) * 3, (0.0,) * 3, LENGTHS_M)
     m = model.sample(1, DT_S, (20e6,) * 3, (0.0,) * 3, LENGTHS_M)
-    assert m.cap_pa()[0] == pytest.approx(20e6, abs=LSB_PA)
+    assert m.cap_pa(model.cap_cal)[0] == pytest.approx(20e6, abs=LSB_PA)
 
 
 def test_quantisation_step_is_5v_over_4096():
@@ -453,4 +453,4 @@ def test_custom_calibration_used_for_volts():
     model = SensorModel(QUIET, seed=0, cap_cal=(cal, cal, cal))
     m = model.sample(0, 0.0, (0.0, 20e6, 40e6), (0.0,) * 3, LENGTHS_M)
     assert m.cap_v == pytest.approx((1.0, 2.5, 4.0), abs=LSB_V / 2)
-    assert m.cap_pa() == pytest.approx((0.0, 20e6, 40e6), abs=LSB_V * 40e6 / 3.0)
+    assert m.cap_pa(model.cap_cal) == pytest.approx((0.0, 20e6, 40e6), abs=LSB_V * 40e6 / 3.0)

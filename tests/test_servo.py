@@ -19,12 +19,12 @@ from controller.servo import (
     cylinder_models,
     dead_band_inverse,
     design_servo,
-    initial_state,
     loop_step,
     plant_tf,
-    servo_step,
 )
 from conftest import assert_close
+from controller.servo import init as servo_init
+from controller.servo import step as servo_step
 
 TS = 0.01  # 100 Hz control
 V_RAMP = 0.2  # m/s, a drag-like ram rate (the default plan's stick runs at up to 0.33 m/s)
@@ -193,14 +193,14 @@ def test_dead_band_inverse():
 
 
 def test_servo_step_never_raises_and_nan_gives_zero(gains):
-    u, st = servo_step(gains, initial_state(), (3.0, math.nan, 2.5), (0.0, 0.0, math.inf), (3.0, 3.0, 2.5))
+    u, st = servo_step(gains, servo_init(gains), (3.0, math.nan, 2.5), (0.0, 0.0, math.inf), (3.0, 3.0, 2.5))
     assert u[1] == 0.0 and u[2] == 0.0
     assert all(type(x) is float for x in u)
-    assert all(-1.0 <= x <= 1.0 for x in servo_step(gains, initial_state(), (9.0,) * 3, (5.0,) * 3, (0.0,) * 3)[0])
+    assert all(-1.0 <= x <= 1.0 for x in servo_step(gains, servo_init(gains), (9.0,) * 3, (5.0,) * 3, (0.0,) * 3)[0])
 
 
 def test_feedforward_only_at_zero_error(gains, models):
-    u, _ = servo_step(gains, initial_state(), (3.0, 3.0, 2.5), (0.1, -0.2, 0.05), (3.0, 3.0, 2.5))
+    u, _ = servo_step(gains, servo_init(gains), (3.0, 3.0, 2.5), (0.1, -0.2, 0.05), (3.0, 3.0, 2.5))
     for ui, lg, ld in zip(u, gains.loops, (0.1, -0.2, 0.05)):
         vmax = lg.v_max_extend_mps if ld > 0 else lg.v_max_retract_mps
         assert_close(ui, dead_band_inverse(ld / vmax, lg.dead_band), rtol=1e-12)

@@ -19,6 +19,7 @@ CAL = PressureCalibration(40e6)
 
 
 def _measurement(cap_v=(0.5, 2.5, 4.5), rod_v=(1.0, math.nan, 0.5)):
+    """A measurement and the calibrations its volts are read with (the stick's 35 MPa)."""
     cals = (CAL, PressureCalibration(35e6), CAL)
     return Measurement(
         tick=7,
@@ -29,9 +30,7 @@ def _measurement(cap_v=(0.5, 2.5, 4.5), rod_v=(1.0, math.nan, 0.5)):
         cap_valid=(True, True, True),
         rod_valid=(True, False, True),
         length_valid=(True, True, True),
-        cap_cal=cals,
-        rod_cal=cals,
-    )
+    ), cals
 
 
 def test_cylinder_order():
@@ -83,18 +82,19 @@ def test_calibration_validation_names_field(kwargs, field):
 
 
 def test_measurement_pa_helpers():
-    m = _measurement()
-    cap = m.cap_pa()  # each cylinder through its own calibration (stick: 35 MPa)
+    m, cals = _measurement()
+    cap = m.cap_pa(cals)  # each cylinder through its own calibration (stick: 35 MPa)
     assert cap == pytest.approx((0.0, 17.5e6, 40e6), rel=1e-15)
-    rod = m.rod_pa()
+    rod = m.rod_pa(cals)
     assert rod[0] == pytest.approx(5e6, rel=1e-15)
     assert math.isnan(rod[1])  # NaN stays NaN, uses the stick's 35 MPa calibration
     assert rod[2] == 0.0
-    assert _measurement(rod_v=(1.0, 4.5, 0.5)).rod_pa()[1] == pytest.approx(35e6, rel=1e-15)
+    m, cals = _measurement(rod_v=(1.0, 4.5, 0.5))
+    assert m.rod_pa(cals)[1] == pytest.approx(35e6, rel=1e-15)
 
 
 def test_measurement_is_frozen():
-    m = _measurement()
+    m, _ = _measurement()
     with pytest.raises(dataclasses.FrozenInstanceError):
         m.tick = 8
 
@@ -136,14 +136,14 @@ def test_machine_protocol():
             self.written = []
 
         def read(self):
-            return _measurement()
+            return _measurement()[0]
 
         def write(self, command):
             self.written.append(command)
 
     class NotAMachine:
         def read(self):
-            return _measurement()
+            return _measurement()[0]
 
     fake = Fake()
     assert isinstance(fake, Machine)
