@@ -20,7 +20,11 @@ diagonal) and X_ij = Σ_k m_k ρ_ik × ρ_jk (scalar cross product, antisymmetri
 
     D(θ) ω̇ + h = Q,    h_i = −Σ_j X_ij ω_j²,     M = Sᵀ D S,   C(q, q̇) q̇ = Sᵀ h.
 
-Plain floats (a handful of products per call: the estimator calls it every tick).
+D and X depend on the relative angles q2, q3 only, so neither M nor C does on q1. Their
+formulas live in one plain-float kernel, `inertia_dx`, fed with cos/sin of q2, q3, q2 + q3 (a
+tick has them already); `inertia_terms` maps them to M and C q̇ for `mass_matrix`,
+`bias_torques` and the plant's step (`sim.arm`, every 1 ms), and `inertial_torques` (the force
+estimator, every tick) forms Sᵀ (D ω̇ + h) from them in one pass.
 """
 
 from __future__ import annotations
@@ -57,16 +61,15 @@ class Inertia:
 
     length_m: Triple
     inertia_kgm2: Triple
-    # constants of D (see the module docstring); the bucket's mass is m3 = bucket_kg + payload
+    # constants of D and X (see the module docstring); the bucket's mass is m3 = bucket_kg + payload
     _a1: float
     _a2: float
-    _m2: float
     _m3: float
     _d11_0: float  # I1 + m1|c1|² + m2 a1²
     _d22_0: float  # I2 + m2|c2|²
     _d33_u: float  # ℓ3²/12 + |c3|², per kg of bucket + payload
-    _s2x: float  # stick CoG in its frame, m
-    _s2y: float
+    _p2x: float  # m2 a1 c2: the stick's part of ρ12·ρ22, ρ12×ρ22 (c2 its CoG in its frame), kg·m²
+    _p2y: float
     _b3x: float  # bucket CoG in its frame, m
     _b3y: float
 
@@ -86,61 +89,115 @@ class Inertia:
         )
         a1, a2, m2 = lk.a1, lk.a2, ms.stick_kg
         return cls(
-            length, inertia, a1, a2, m2, ms.bucket_kg,
+            length, inertia, a1, a2, ms.bucket_kg,
             inertia[0] + ms.boom_kg * (ms.boom_x ** 2 + ms.boom_y ** 2) + m2 * a1 * a1,
             inertia[1] + m2 * (ms.stick_x ** 2 + ms.stick_y ** 2),
             length[2] ** 2 / 12.0 + ms.bucket_x ** 2 + ms.bucket_y ** 2,
-            ms.stick_x, ms.stick_y, ms.bucket_x, ms.bucket_y,
+            m2 * a1 * ms.stick_x, m2 * a1 * ms.stick_y, ms.bucket_x, ms.bucket_y,
         )
 
 
-def _dx(c: Inertia, q2: float, q3: float, payload_kg: float) -> tuple[float, ...]:
-    """D (6 entries) and X12, X13, X23; they depend on the relative angles q2, q3 only."""
+def inertia_dx(
+    c: Inertia, cq2: float, sq2: float, cq3: float, sq3: float, cq23: float, sq23: float,
+    payload_kg: float = 0.0,
+) -> tuple[float, float, float, float, float, float, float, float, float]:
+    """D (its six unique entries) and X12, X13, X23 of the module docstring, kg·m².
+
+    They depend on the relative angles q2, q3 only; this is the one place their formulas live
+    (`inertia_terms` maps them to joint space, `inertial_torques` uses them directly).
+
+    Parameters
+    ----------
+    c : Inertia
+        The machine's inertia model.
+    cq2, sq2, cq3, sq3, cq23, sq23 : float
+        cos/sin of the stick and bucket joint angles q2, q3 and of q2 + q3.
+    payload_kg : float
+        Payload at the bucket's CoG, kg.
+
+    Returns
+    -------
+    tuple of 9 float
+        ``(d11, d22, d33, d12, d13, d23, x12, x13, x23)``.
+    """
     m3 = c._m3 + payload_kg
     a1, a2 = c._a1, c._a2
-    cq2, sq2 = math.cos(q2), math.sin(q2)
-    cq3, sq3 = math.cos(q3), math.sin(q3)
-    cq23, sq23 = math.cos(q2 + q3), math.sin(q2 + q3)
     # ρ12·ρ22 = a1 (sx cos q2 − sy sin q2), ρ12×ρ22 = a1 (sx sin q2 + sy cos q2), likewise
-    p2x, p2y = c._m2 * a1 * c._s2x, c._m2 * a1 * c._s2y
+    p2x, p2y, b3x, b3y = c._p2x, c._p2y, c._b3x, c._b3y
     d11 = c._d11_0 + m3 * a1 * a1
     d22 = c._d22_0 + m3 * a2 * a2
     d33 = m3 * c._d33_u
-    d12 = p2x * cq2 - p2y * sq2 + m3 * a1 * a2 * cq2
-    x12 = p2x * sq2 + p2y * cq2 + m3 * a1 * a2 * sq2
     t = m3 * a1
-    d13 = t * (c._b3x * cq23 - c._b3y * sq23)
-    x13 = t * (c._b3x * sq23 + c._b3y * cq23)
+    d13 = t * (b3x * cq23 - b3y * sq23)
+    x13 = t * (b3x * sq23 + b3y * cq23)
+    t = t * a2
+    d12 = p2x * cq2 - p2y * sq2 + t * cq2
+    x12 = p2x * sq2 + p2y * cq2 + t * sq2
     t = m3 * a2
-    d23 = t * (c._b3x * cq3 - c._b3y * sq3)
-    x23 = t * (c._b3x * sq3 + c._b3y * cq3)
+    d23 = t * (b3x * cq3 - b3y * sq3)
+    x23 = t * (b3x * sq3 + b3y * cq3)
     return d11, d22, d33, d12, d13, d23, x12, x13, x23
+
+
+def inertia_terms(
+    c: Inertia, cq2: float, sq2: float, cq3: float, sq3: float, cq23: float, sq23: float,
+    qd1: float, qd2: float, qd3: float, payload_kg: float = 0.0,
+) -> tuple[float, float, float, float, float, float, float, float, float]:
+    """The unique entries of M(q) and the bias torques C(q, q̇) q̇, in joint coordinates.
+
+    M = Sᵀ D S and C q̇ = Sᵀ h from `inertia_dx`: the kernel behind `mass_matrix`,
+    `bias_torques` and the plant's step (`sim.arm`, which has the cos/sin from its pose record).
+
+    Parameters
+    ----------
+    c : Inertia
+        The machine's inertia model.
+    cq2, sq2, cq3, sq3, cq23, sq23 : float
+        cos/sin of the stick and bucket joint angles q2, q3 and of q2 + q3.
+    qd1, qd2, qd3 : float
+        Joint rates q̇, rad/s (boom, stick, bucket).
+    payload_kg : float
+        Payload at the bucket's CoG, kg.
+
+    Returns
+    -------
+    tuple of 9 float
+        ``(m11, m12, m13, m22, m23, m33, h1, h2, h3)``: M, kg·m² (symmetric), and
+        C(q, q̇) q̇ = (h1, h2, h3), N·m.
+    """
+    d11, d22, d33, d12, d13, d23, x12, x13, x23 = inertia_dx(c, cq2, sq2, cq3, sq3, cq23, sq23, payload_kg)
+    # M = Sᵀ D S (S lower-triangular ones)
+    m23 = d23 + d33
+    m22 = d22 + d23 + m23
+    m13 = d13 + m23
+    m12 = d12 + d13 + m22
+    m11 = d11 + d22 + d33 + 2.0 * (d12 + d13 + d23)
+    # C q̇ = Sᵀ h, h_i = −Σ_j X_ij ω_j² (X antisymmetric), ω = S q̇
+    w1s = qd1 * qd1
+    w2 = qd1 + qd2
+    w2s = w2 * w2
+    w3 = w2 + qd3
+    w3s = w3 * w3
+    h3 = x13 * w1s + x23 * w2s
+    h23 = x12 * w1s - x23 * w3s + h3
+    return m11, m12, m13, m22, m23, d33, h23 - (x12 * w2s + x13 * w3s), h23, h3
+
+
+def _terms_at(c: Inertia, q2: float, q3: float, qd: Sequence[float], payload_kg: float):
+    return inertia_terms(c, math.cos(q2), math.sin(q2), math.cos(q3), math.sin(q3),
+                         math.cos(q2 + q3), math.sin(q2 + q3), qd[0], qd[1], qd[2], payload_kg)
 
 
 def mass_matrix(c: Inertia, q: Sequence[float], payload_kg: float = 0.0) -> Matrix3:
     """M(q) = Sᵀ D S, kg·m², symmetric positive definite (joint coordinates)."""
-    d11, d22, d33, d12, d13, d23, _, _, _ = _dx(c, q[1], q[2], payload_kg)
-    m33 = d33
-    m23 = d23 + d33
-    m22 = d22 + 2.0 * d23 + d33
-    m13 = d13 + d23 + d33
-    m12 = d12 + d13 + d22 + 2.0 * d23 + d33
-    m11 = d11 + d22 + d33 + 2.0 * (d12 + d13 + d23)
+    m11, m12, m13, m22, m23, m33, _, _, _ = _terms_at(c, q[1], q[2], (0.0, 0.0, 0.0), payload_kg)
     return ((m11, m12, m13), (m12, m22, m23), (m13, m23, m33))
 
 
 def bias_torques(c: Inertia, q: Sequence[float], qd: Sequence[float], payload_kg: float = 0.0) -> Triple:
     """C(q, q̇) q̇ = Sᵀ h, N·m: the Coriolis and centrifugal torques in joint coordinates."""
-    *_, x12, x13, x23 = _dx(c, q[1], q[2], payload_kg)
-    w1 = qd[0]
-    w2 = w1 + qd[1]
-    w3 = w2 + qd[2]
-    w1s, w2s, w3s = w1 * w1, w2 * w2, w3 * w3
-    # h_i = −Σ_j X_ij ω_j², X antisymmetric
-    h1 = -(x12 * w2s + x13 * w3s)
-    h2 = x12 * w1s - x23 * w3s
-    h3 = x13 * w1s + x23 * w2s
-    return (h1 + h2 + h3, h2 + h3, h3)
+    *_, h1, h2, h3 = _terms_at(c, q[1], q[2], qd, payload_kg)
+    return (h1, h2, h3)
 
 
 def inertial_torques(
@@ -151,7 +208,9 @@ def inertial_torques(
     ``q2``, ``q3``: stick and bucket joint angles, rad; ``qd``, ``qdd``: joint rates (rad/s)
     and accelerations (rad/s²), boom, stick, bucket.
     """
-    d11, d22, d33, d12, d13, d23, x12, x13, x23 = _dx(c, q2, q3, payload_kg)
+    d11, d22, d33, d12, d13, d23, x12, x13, x23 = inertia_dx(
+        c, math.cos(q2), math.sin(q2), math.cos(q3), math.sin(q3), math.cos(q2 + q3), math.sin(q2 + q3),
+        payload_kg)
     # absolute angular rates and accelerations ω = S q̇, ω̇ = S q̈
     w1 = qd[0]
     w2 = w1 + qd[1]
@@ -167,4 +226,4 @@ def inertial_torques(
     return (t1 + t2 + t3, t2 + t3, t3)
 
 
-__all__ = ["Inertia", "bias_torques", "inertial_torques", "mass_matrix"]
+__all__ = ["Inertia", "bias_torques", "inertia_dx", "inertia_terms", "inertial_torques", "mass_matrix"]

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from typing import Sequence
 
 from .geometry import fk_jac, fourbar_points, fourbar_rates, joint_angle_linkage
+from .linalg import solve2
 from .machine import Machine
 
 G_ACC = 9.80665  # m/s², standard gravity
@@ -201,14 +202,11 @@ def gravity_torques(m: Machine, q: Sequence[float], payload_kg: float = 0.0) -> 
 
 
 def _solve3_jt(t: tuple[float, ...], b0: float, b1: float, b2: float) -> Wrench:
-    """Solve Jᵀ F = b for F, J from `fk_jac` (third row ones), by Cramer's rule."""
-    j00, j01, j02, j10, j11, j12 = t[3], t[4], t[5], t[6], t[7], t[8]
+    """Solve Jᵀ F = b for F, J from `fk_jac` (third row ones): a 2×2 solve after eliminating Mz
+    (NaN where boom and stick are in line)."""
+    j02, j12 = t[5], t[8]
     # Jᵀ rows: (j0i, j1i, 1). Subtracting row 2 removes Mz:
-    a00, a01, r0 = j00 - j02, j10 - j12, b0 - b2
-    a10, a11, r1 = j01 - j02, j11 - j12, b1 - b2
-    det = a00 * a11 - a01 * a10
-    fx = (r0 * a11 - a01 * r1) / det
-    fy = (a00 * r1 - a10 * r0) / det
+    fx, fy = solve2(t[3] - j02, t[6] - j12, t[4] - j02, t[7] - j12, b0 - b2, b1 - b2)
     return (fx, fy, b2 - j02 * fx - j12 * fy)
 
 
@@ -261,15 +259,13 @@ def tool_force_two(
 
     ``cylinders=(0, 1)``: boom + stick, as Hemami et al. measured on LUCIE; ``(1, 2)``: stick +
     bucket, seed 000 case b. The third ram force is not used (it may be NaN).
-    Returns (Fx, Fy, 0.0).
+    Returns (Fx, Fy, 0.0); NaN where the two rows are parallel.
     """
     i, j = cylinders
     t, b = joint_residuals(m, q, ram_forces, gravity, payload_kg)
     # rows i and j of Jᵀ F = b with Mz = 0: j0i Fx + j1i Fy = b_i
-    ai0, ai1 = t[3 + i], t[6 + i]
-    aj0, aj1 = t[3 + j], t[6 + j]
-    det = ai0 * aj1 - ai1 * aj0
-    return ((b[i] * aj1 - ai1 * b[j]) / det, (ai0 * b[j] - aj0 * b[i]) / det, 0.0)
+    fx, fy = solve2(t[3 + i], t[6 + i], t[3 + j], t[6 + j], b[i], b[j])
+    return (fx, fy, 0.0)
 
 
 def tool_force_along(

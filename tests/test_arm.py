@@ -162,7 +162,8 @@ def test_advance_is_the_stated_implicit_step(arm):
 
 
 def test_one_joint_on_its_stop_matches_the_general_path(arm):
-    """The inline single-stop solve equals the general constrained solve of `_stopped`."""
+    """A joint driven into its stop lands on it at rest, and the step is the constrained solve of
+    `_stopped` on the stated linear system (M, g, C q̇ from the kinematics reference functions)."""
     from sim import arm as arm_mod
 
     m = arm.machine
@@ -189,6 +190,41 @@ def test_one_joint_on_its_stop_matches_the_general_path(arm):
             b = M @ np.array(qd) + DT_S * tau
             ref = arm_mod._stopped(tuple(map(tuple, M)), tuple(b), q, tuple(np.linalg.solve(M, b)), m.q_min, m.q_max, DT_S)
             assert_close(out, ref, rtol=1e-9, atol=1e-12, what=f"joint {i} on its {'upper' if end else 'lower'} stop")
+
+
+def test_held_joints_prescribe_their_velocity_to_the_free_rows():
+    """`_stopped` against numpy: the held joints get the velocity that lands them on the stop,
+    the free ones solve their own rows A_ff v_f = b_f − A_fh v_h; held joints end at rest."""
+    from sim import arm as arm_mod
+
+    rng = np.random.default_rng(12)
+    lo, hi = (-1.0, -1.0, -1.0), (1.0, 1.0, 1.0)
+    dt = 0.1
+    for held in ((0,), (1,), (2,), (0, 1), (0, 2), (1, 2)):
+        for _ in range(5):
+            X = rng.normal(size=(3, 3))
+            A = X @ X.T + 3.0 * np.eye(3) + 0.3 * rng.normal(size=(3, 3))  # not symmetric
+            q = rng.uniform(-0.5, 0.5, 3)
+            # unconstrained velocities: the held joints overshoot a stop, the free ones stay inside
+            qd = rng.uniform(-1.0, 1.0, 3)
+            for i in held:
+                qd[i] = rng.choice((-1.0, 1.0)) * rng.uniform(16.0, 20.0)
+            b = A @ qd
+            free = [i for i in range(3) if i not in held]
+            v = np.zeros(3)
+            for i in held:
+                v[i] = ((hi[i] if qd[i] > 0 else lo[i]) - q[i]) / dt
+            v[free] = np.linalg.solve(A[np.ix_(free, free)], b[free] - A[np.ix_(free, held)] @ v[list(held)])
+            if np.any(np.abs(q[free] + dt * v[free]) > 1.0):
+                continue  # a free joint would reach a stop too: another case
+            out = arm_mod._stopped(tuple(map(tuple, A)), tuple(b), tuple(q), tuple(qd), lo, hi, dt)
+            want_q = q + dt * v
+            want_v = v.copy()
+            for i in held:
+                want_q[i] = hi[i] if qd[i] > 0 else lo[i]
+                want_v[i] = 0.0
+            assert_close(out[:3], want_q, rtol=1e-12, atol=1e-12, what=f"q⁺, held {held}")
+            assert_close(out[3:], want_v, rtol=1e-9, atol=1e-12, what=f"q̇⁺, held {held}")
 
 
 # ------------------------------------------------------------------------------------ energy
