@@ -400,6 +400,14 @@ class Controller:
         cmd, self.state, self.info = step(self.config, self.state, measurement)
         return cmd
 
+    def warm_up(self, measurement: Measurement, ticks: int) -> None:
+        """Run the pure tick ``ticks`` times on ``measurement`` from the current state and throw
+        the results away (the state is not touched): the first calls of a tick cost several
+        times the later ones (bytecode specialisation, caches), so a real-time loop pays them
+        before its first deadline."""
+        for _ in range(ticks):
+            step(self.config, self.state, measurement)
+
     @property
     def done(self) -> bool:
         return self.state.mode == "done"

@@ -9,16 +9,32 @@
 
 Both measure the controller's own latency per tick (`time.perf_counter_ns` around `step`); the
 controller itself never reads a clock.
+
+Before the first deadline both warm the tick up (`Controller.warm_up`: ``warmup_ticks`` calls of
+the pure `controller.loop.step` on the first measurement, their results thrown away: the interpreter
+specialises the tick's bytecode and fills its caches on the first few hundred calls), and while
+they run the cyclic garbage collector is kept out of the loop: everything allocated at start-up
+is frozen into the permanent generation (`gc.freeze`) and automatic collection is off. The tick
+builds only tuples and floats, which reference counting frees, so nothing accumulates; a
+collection pass over a heap of a few hundred thousand objects is what made the first run's
+worst ticks several times the typical one. Both are restored when the loop ends.
 """
 
 from __future__ import annotations
 
+import gc
+import math
 import time
-from dataclasses import dataclass
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
 from typing import Callable, Protocol
 
 from .loop import Controller, TickInfo
 from .types import Machine
+
+#: calls of the tick before the first deadline (see the module docstring)
+WARMUP_TICKS = 300
 
 
 class SteppablePlant(Machine, Protocol):
@@ -36,6 +52,8 @@ class RunStats:
     latency_median_us: float
     latency_p99_us: float
     latency_max_us: float
+    #: the 99.9th percentile, µs (left out of comparisons: it joined the record later)
+    latency_p999_us: float = field(default=math.nan, compare=False)
 
 
 def _stats(lat_ns: list[int], overruns: int) -> RunStats:
@@ -43,7 +61,25 @@ def _stats(lat_ns: list[int], overruns: int) -> RunStats:
         return RunStats(0, overruns, 0.0, 0.0, 0.0)
     s = sorted(lat_ns)
     n = len(s)
-    return RunStats(n, overruns, s[n // 2] / 1e3, s[min(n - 1, int(0.99 * n))] / 1e3, s[-1] / 1e3)
+    return RunStats(
+        n, overruns, s[n // 2] / 1e3, s[min(n - 1, int(0.99 * n))] / 1e3, s[-1] / 1e3, s[min(n - 1, int(0.999 * n))] / 1e3
+    )
+
+
+@contextmanager
+def quiet_gc() -> Iterator[None]:
+    """The cyclic garbage collector out of a real-time loop: collect and freeze what exists, no
+    automatic collection inside; the previous state is restored on exit."""
+    was_enabled = gc.isenabled()
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+        if was_enabled:
+            gc.enable()
 
 
 def run_simulated(
@@ -52,9 +88,11 @@ def run_simulated(
     duration_s: float,
     on_tick: Callable[[TickInfo, SteppablePlant], None] | None = None,
     stop_when_done: bool = True,
+    warmup_ticks: int = WARMUP_TICKS,
 ) -> RunStats:
     """Run the closed loop in simulated time for ``duration_s`` (or until the dig is done or
-    the supervisor has stopped the machine, with ``stop_when_done``)."""
+    the supervisor has stopped the machine, with ``stop_when_done``), after ``warmup_ticks``
+    throw-away ticks, with the garbage collector out of the loop (module docstring)."""
     period = controller.config.control_period_s
     n = round(period / plant.dt_s)
     if n < 1 or abs(n * plant.dt_s - period) > 1e-9:
@@ -62,19 +100,28 @@ def run_simulated(
     lat: list[int] = []
     overruns = 0
     period_ns = period * 1e9
-    for _ in range(round(duration_s / period)):
-        meas = plant.read()
-        t0 = time.perf_counter_ns()
-        cmd = controller.step(meas)
-        dt_ns = time.perf_counter_ns() - t0
-        lat.append(dt_ns)
-        overruns += dt_ns > period_ns
-        plant.write(cmd)
-        if on_tick is not None and controller.info is not None:
-            on_tick(controller.info, plant)
-        plant.advance(n)
-        if stop_when_done and (controller.done or controller.stopped):
-            break
+    n_ticks = round(duration_s / period)
+    if n_ticks <= 0:
+        return _stats(lat, overruns)
+    meas = plant.read()
+    if warmup_ticks:
+        controller.warm_up(meas, warmup_ticks)
+    clock = time.perf_counter_ns
+    with quiet_gc():
+        for k in range(n_ticks):
+            if k:
+                meas = plant.read()
+            t0 = clock()
+            cmd = controller.step(meas)
+            dt_ns = clock() - t0
+            lat.append(dt_ns)
+            overruns += dt_ns > period_ns
+            plant.write(cmd)
+            if on_tick is not None and controller.info is not None:
+                on_tick(controller.info, plant)
+            plant.advance(n)
+            if stop_when_done and (controller.done or controller.stopped):
+                break
     return _stats(lat, overruns)
 
 
@@ -84,24 +131,37 @@ def run_realtime(
     duration_s: float,
     clock: Callable[[], float] = time.monotonic,
     sleep: Callable[[float], None] = time.sleep,
+    warmup_ticks: int = WARMUP_TICKS,
 ) -> RunStats:
-    """Run against a real (or wall-clock) machine with absolute deadlines."""
+    """Run against a real (or wall-clock) machine with absolute deadlines, after
+    ``warmup_ticks`` throw-away ticks on its first reading, with the garbage collector out of
+    the loop (module docstring)."""
     period = controller.config.control_period_s
     lat: list[int] = []
     overruns = 0
-    start = clock()
-    for k in range(round(duration_s / period)):
-        due = start + k * period
-        wait = due - clock()
-        if wait > 0:
-            sleep(wait)
-        elif -wait > period:
-            overruns += 1  # this tick started more than one period late
-        t0 = time.perf_counter_ns()
-        cmd = controller.step(machine.read())
-        lat.append(time.perf_counter_ns() - t0)
-        machine.write(cmd)
+    n_ticks = round(duration_s / period)
+    if n_ticks <= 0:
+        return _stats(lat, overruns)
+    meas = machine.read()
+    if warmup_ticks:
+        controller.warm_up(meas, warmup_ticks)
+    ns = time.perf_counter_ns
+    with quiet_gc():
+        start = clock()
+        for k in range(n_ticks):
+            due = start + k * period
+            wait = due - clock()
+            if wait > 0:
+                sleep(wait)
+            elif -wait > period:
+                overruns += 1  # this tick started more than one period late
+            if k:
+                meas = machine.read()
+            t0 = ns()
+            cmd = controller.step(meas)
+            lat.append(ns() - t0)
+            machine.write(cmd)
     return _stats(lat, overruns)
 
 
-__all__ = ["RunStats", "SteppablePlant", "run_realtime", "run_simulated"]
+__all__ = ["WARMUP_TICKS", "RunStats", "SteppablePlant", "quiet_gc", "run_realtime", "run_simulated"]

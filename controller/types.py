@@ -142,7 +142,8 @@ def _flags(seq: object) -> BoolTriple:
 
 
 def _true(v: object) -> bool:
-    return v is True or (type(v).__name__ == "bool_" and bool(v))
+    # a numpy boolean (numpy.bool_) counts as the bool it is; nothing else is a flag
+    return v is True or (getattr(getattr(v, "dtype", None), "kind", "") == "b" and getattr(v, "ndim", 1) == 0 and bool(v))
 
 
 def _clip_unit(u: float) -> float:

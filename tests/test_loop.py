@@ -328,3 +328,34 @@ def test_a_stop_reports_the_phase_it_held(config, recorded):
     done = state._replace(mode="done", s=1.0)
     _, _, fin = step(config, done, dataclasses.replace(meas[250], length_m=nan3))
     assert fin.safety_reasons and fin.mode == "done" and fin.phase == "done"
+
+
+@pytest.mark.parametrize("block", ["sensing", "estimator", "servo", "residuals", "safety"])
+def test_an_exception_inside_a_block_propagates(config, recorded, block, monkeypatch):
+    """Nothing in the tick catches everything: a bug inside any block (here an injected
+    RuntimeError) raises out of `step` instead of turning into a quiet degradation."""
+    import importlib
+
+    mod = importlib.import_module(f"controller.{block}")
+
+    def broken(*args, **kwargs):
+        raise RuntimeError(f"injected into {block}")
+
+    monkeypatch.setattr(mod, "step", broken)
+    meas, _ = recorded
+    with pytest.raises(RuntimeError, match=f"injected into {block}"):
+        step(config, controller_init(config), meas[0])
+
+
+def test_an_exception_inside_the_kinematics_propagates(config, recorded, monkeypatch):
+    """The estimator's measurement rows used to sit in a try that made any error predict-only;
+    now an error there (injected into the rows) propagates."""
+    import controller.estimator as est
+
+    def broken(*args, **kwargs):
+        raise ZeroDivisionError("injected")
+
+    monkeypatch.setattr(est, "_rows", broken)
+    meas, _ = recorded
+    with pytest.raises(ZeroDivisionError):
+        step(config, controller_init(config), meas[0])

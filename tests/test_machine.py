@@ -79,6 +79,13 @@ CASES = [
     ("bucket width ≤ 0", _set("bucket.width", 0.0), r"bucket\.width: must be > 0"),
     ("bucket capacity ≤ 0", _set("bucket.capacity", -1.0), r"bucket\.capacity: must be > 0"),
     ("name not text", _set("name", 3), r"name: expected a string"),
+    ("sensors not a table", _set("sensors", 3), r"sensors: expected a table"),
+    ("sensors unknown key", _set("sensors", {"full_scale_pa": 40e6}), r"sensors\.full_scale_pa: unknown key"),
+    ("sensors full scale ≤ 0", _set("sensors", {"full_scale": 0.0}), r"sensors\.full_scale: must be > 0"),
+    ("sensors full scale count", _set("sensors", {"full_scale": [40e6, 40e6]}), r"sensors\.full_scale: expected one number or 3"),
+    ("sensors full scale entry", _set("sensors", {"full_scale": [40e6, "x", 40e6]}), r"sensors\.full_scale\[1\]: expected a number"),
+    ("sensors volts out of order", _set("sensors", {"v_zero": 0.1}), r"sensors\.v_wire_break: must be < v_zero"),
+    ("sensors volts not finite", _set("sensors", {"v_short": math.inf}), r"sensors\.v_short: must be finite"),
 ]
 
 
@@ -150,3 +157,17 @@ def test_stick_stroke_through_the_boom_line_is_rejected():
     path = Path(__file__).parent / "data" / "stick_through_boom_line.toml"
     with pytest.raises(K.MachineError, match=r"cylinders\.stick: the stroke takes the stick line through the boom line"):
         K.load_machine(path)
+
+
+def test_sensors_table_gives_the_transducer_calibrations():
+    """Without a ``[sensors]`` table every transducer is the 400 bar, 0.5–4.5 V default; with one
+    its values apply to the cap and the rod side, a full scale per cylinder if given as three."""
+    m = K.machine_from_dict(_data())
+    assert m.cap_cal == m.rod_cal == (K.PressureCalibration(40e6),) * 3
+    d = _data()
+    d["sensors"] = {"full_scale": [40e6, 35e6, 25e6], "v_zero": 1.0, "v_full": 4.0, "v_wire_break": 0.5, "v_short": 4.5}
+    m = K.machine_from_dict(d)
+    want = tuple(K.PressureCalibration(fs, 1.0, 4.0, 0.5, 4.5) for fs in (40e6, 35e6, 25e6))
+    assert m.cap_cal == want and m.rod_cal == want
+    d["sensors"] = {"full_scale": 25e6}
+    assert K.machine_from_dict(d).rod_cal == (K.PressureCalibration(25e6),) * 3

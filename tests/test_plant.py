@@ -370,3 +370,17 @@ def test_every_shipped_scenario_runs(name):
     gt = sm.ground_truth()
     assert gt.step == round(1.5 / sm.dt_s) and math.isfinite(sum(gt.q + gt.qd + gt.p_cap_pa + gt.p_rod_pa))
     assert sm.read().stamp_s <= gt.time_s
+
+
+def test_the_simulator_sends_what_the_boundary_would_make():
+    """`SimMachine.read` builds its measurements with the trusted constructor: they must already
+    be what `Measurement.checked` makes of them (plain floats and bools), faults included."""
+    from controller.types import Measurement
+
+    sm = SimMachine("faults", K.default_machine())
+    for _ in range(60):
+        m = sm.read()
+        assert Measurement.checked(m) == m or any(v != v for v in m.cap_v + m.rod_v + m.length_m)
+        assert all(type(v) is float for v in (m.stamp_s, *m.cap_v, *m.rod_v, *m.length_m))
+        assert all(type(b) is bool for b in m.cap_valid + m.rod_valid + m.length_valid)
+        sm.advance(100)

@@ -76,7 +76,9 @@ def _run(monkeypatch, compute_ns: list[int], duration_s: float):
     # the runner times `step` with time.perf_counter_ns: give it the fake clock too
     monkeypatch.setattr(runner, "time", types.SimpleNamespace(perf_counter_ns=clock.perf_counter_ns))
     log: list = []
-    stats = run_realtime(FakeMachine(clock, log), FakeController(clock, log, compute_ns), duration_s, clock=clock.clock, sleep=clock.sleep)
+    # no warm-up: the fake controller is not a tick (`Controller.warm_up` is tested below)
+    stats = run_realtime(FakeMachine(clock, log), FakeController(clock, log, compute_ns), duration_s, clock=clock.clock,
+                         sleep=clock.sleep, warmup_ticks=0)
     return stats, log, clock
 
 
@@ -158,7 +160,7 @@ def test_simulated_rejects_a_period_that_is_not_a_whole_number_of_plant_steps(dt
     ctl = FakeController(plant.clock, plant.log, [0] * 5)
     ctl.done = ctl.stopped = False
     with pytest.raises(ValueError, match=rf"control period 0.01 s is not a whole multiple of the plant step {dt_s} s"):
-        run_simulated(plant, ctl, 0.05)
+        run_simulated(plant, ctl, 0.05, warmup_ticks=0)  # the fake controller is not a tick
     assert plant.log == [] and plant.advanced == []  # checked before the first tick
 
 
@@ -167,6 +169,27 @@ def test_simulated_advances_the_plant_one_period_per_tick():
     ctl = FakeController(plant.clock, plant.log, [0] * 5)
     ctl.done = ctl.stopped = False
     ctl.info = None
-    stats = run_simulated(plant, ctl, 0.05)
+    stats = run_simulated(plant, ctl, 0.05, warmup_ticks=0)  # the fake controller is not a tick
     assert stats.ticks == 5 and plant.advanced == [10] * 5
     assert [what for what, _, _ in plant.log] == ["read", "step", "write"] * 5
+
+
+def test_warm_up_leaves_the_controller_as_it_was_and_the_gc_as_it_was():
+    """`Controller.warm_up` runs the tick without committing it; `quiet_gc` turns automatic
+    collection off inside and restores it (and thaws what it froze) on exit."""
+    import gc
+
+    import kinematics as K
+    from controller.loop import Controller, ControllerConfig
+    from sim.plant import SimMachine
+
+    m = K.default_machine()
+    ctl = Controller(ControllerConfig.build(m, 0.01))
+    plant = SimMachine("loam", m)
+    before = ctl.state
+    ctl.warm_up(plant.read(), 50)
+    assert ctl.state is before and ctl.info is None
+    assert gc.isenabled()
+    with runner.quiet_gc():
+        assert not gc.isenabled() and gc.get_freeze_count() > 0
+    assert gc.isenabled() and gc.get_freeze_count() == 0

@@ -150,3 +150,26 @@ def test_machine_protocol():
     assert not isinstance(NotAMachine(), Machine)
     fake.write(Command.stop(0))
     assert fake.written == [Command.stop(0)]
+
+
+def test_checked_makes_plain_floats_and_bools_and_never_raises():
+    import numpy as np
+
+    m, _ = _measurement()
+    assert Measurement.checked(m) == m  # a clean measurement passes unchanged
+    raw = Measurement(np.int64(3), np.float64(0.5), [np.float64(1.0), "x", None], (1.0,), (2.0, True, math.inf),
+                      (np.bool_(True), 1, "yes"), [True, True, True, True], None)  # type: ignore[arg-type]
+    c = Measurement.checked(raw)
+    assert c.tick == 3 and type(c.stamp_s) is float and c.stamp_s == 0.5
+    assert c.cap_v[0] == 1.0 and type(c.cap_v[0]) is float and math.isnan(c.cap_v[1]) and math.isnan(c.cap_v[2])
+    assert c.rod_v[0] == 1.0 and math.isnan(c.rod_v[1]) and math.isnan(c.rod_v[2])
+    assert c.length_m[0] == 2.0 and math.isnan(c.length_m[1]) and c.length_m[2] == math.inf  # ±inf is data: sensing rejects it
+    assert c.cap_valid == (True, False, False) and c.rod_valid == (True, True, True) and c.length_valid == (False, False, False)
+    nothing = Measurement.checked(object())
+    assert math.isnan(nothing.stamp_s) and not any(nothing.cap_valid + nothing.rod_valid + nothing.length_valid)
+
+
+@given(st.lists(st.one_of(st.floats(), st.none(), st.text(max_size=2), st.integers(), st.booleans()), min_size=7, max_size=7))
+def test_checked_values_are_floats(vals):
+    c = Measurement.checked(Measurement(0, vals[0], tuple(vals[1:4]), tuple(vals[4:7]), tuple(vals[4:7]), (True,) * 3, (True,) * 3, (True,) * 3))  # type: ignore[arg-type]
+    assert all(type(v) is float for v in (c.stamp_s, *c.cap_v, *c.rod_v, *c.length_m))
