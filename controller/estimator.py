@@ -444,17 +444,17 @@ def step(
         # carried clear of the soil: F_ext is the payload's weight, Fy = −m g
         payload += alpha * (-x[1] / G_ACC - payload)
     p_dig, gamma = digging_force(x, tangent_rad if tangent_rad - tangent_rad == 0.0 else 0.0)
-    est = ForceEstimate(
-        wrench=x,
-        covariance=((P[0], P[1], P[2]), (P[3], P[4], P[5]), (P[6], P[7], P[8])),
-        digging_force_n=p_dig,
-        digging_angle_rad=gamma,
-        nis=nis,
-        nis_dof=len(hs),
-        used=(used[0], used[1], used[2]),
-        pseudo=tuple(pseudo),
-        payload_kg=payload,
-        reason=reason,
+    est = ForceEstimate(  # positional: a NamedTuple built by keyword costs twice as much
+        x,
+        ((P[0], P[1], P[2]), (P[3], P[4], P[5]), (P[6], P[7], P[8])),
+        p_dig,
+        gamma,
+        nis,
+        len(hs),
+        (used[0], used[1], used[2]),
+        tuple(pseudo) if pseudo else (),
+        payload,
+        reason,
     )
     return est, EstimatorState(x, P, payload, state.ticks + 1, motion)
 

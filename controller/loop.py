@@ -306,7 +306,8 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
             l0, l1, l2 = lengths
             if sp is not None and l0 - l0 == 0.0 and l1 - l1 == 0.0 and l2 - l2 == 0.0:
                 r0, r1, r2 = sp.ram_length_m
-                lag = max(abs(r0 - l0), abs(r1 - l1), abs(r2 - l2))
+                e0, e1, e2 = abs(r0 - l0), abs(r1 - l1), abs(r2 - l2)
+                lag = e0 if e0 >= e1 and e0 >= e2 else (e1 if e1 >= e2 else e2)
             e0, e1 = config.lag_slow_m, config.lag_stop_m
             pace = 1.0 if lag <= e0 else (0.0 if lag >= e1 else (e1 - lag) / (e1 - e0))
             rate = state.speed_scale * pace
@@ -326,7 +327,7 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
         config.estimator, state.estimator, sensed, q, tangent, phase in _CARRY_PHASES or mode == "done", geom
     )
     dof = estimate.nis_dof
-    bound = _CHI2_999[min(dof, 3)] if dof > 0 else math.inf
+    bound = _CHI2_999[dof if dof < 3 else 3] if dof > 0 else math.inf
     nis_high = state.nis_high + 1 if (estimate.nis == estimate.nis and estimate.nis > bound) else 0
 
     # -- servo, then the supervisor has the last word

@@ -200,14 +200,6 @@ _INVALID = Reason("safe stop", "invalid_input", "", "safe stop: NaN or infinite 
 _CLIPPED = Reason("supervisor", "clipped", "", "valve command clipped to [-1, 1]")
 
 
-def _finite(*vals: float) -> bool:
-    # the sum is NaN or ±inf if any term is (t − t is then NaN); the inputs are lengths,
-    # angles, rates, valve fractions and times, so a finite sum cannot overflow — a term
-    # near 1e308 is garbage and counts as not finite, which stops the machine too
-    t = sum(vals)
-    return t - t == 0.0
-
-
 class Supervised(NamedTuple):
     """The supervisor's output: the valve commands that may go to the machine, in [−1, 1]
     (boom, stick, bucket), and one `Reason` per intervention (empty when the command passed
@@ -277,91 +269,118 @@ def step(
         if new:
             latched = True
             latch_reasons = latch_reasons + new
-    stop = SafetyState(latched, latch_reasons, last, fresh, True)
     if latched:
         which = ", ".join(latch_reasons)
+        stop = SafetyState(latched, latch_reasons, last, fresh, True)
         return Supervised(_STOP, (Reason("safe stop (latched)", "fault", which, f"safe stop (latched): fault {which}"),)), stop
     # --- watchdog
     if fresh != fresh or now_s - fresh > config.watchdog_s:
         age = math.inf if fresh != fresh else now_s - fresh
         detail = f"no fresh measurement for {age * 1e3:.1f} ms > {config.watchdog_s * 1e3:.1f} ms"
-        return Supervised(_STOP, (Reason("safe stop", "watchdog", detail),)), stop
-    # --- invalid inputs
+        return Supervised(_STOP, (Reason("safe stop", "watchdog", detail),)), SafetyState(latched, latch_reasons, last, fresh, True)
+    # --- invalid inputs: the sum is NaN or ±inf if any term is (t − t is then NaN); the inputs
+    # are lengths, angles, rates, valve fractions and times, so a finite sum cannot overflow —
+    # a term near 1e308 is garbage and counts as not finite, which stops the machine too
     u0, u1, u2 = command_valves
-    if not _finite(u0, u1, u2, *q, *q_rates, *ram_lengths, *tool_xy, stamp_s, now_s):
-        return Supervised(_STOP, (_INVALID,)), stop
+    q0, q1, q2 = q
+    w0, w1, w2 = q_rates
+    l0, l1, l2 = ram_lengths
+    x, y = tool_xy
+    t = u0 + u1 + u2 + q0 + q1 + q2 + w0 + w1 + w2 + l0 + l1 + l2 + x + y + stamp_s + now_s
+    if not t - t == 0.0:
+        return Supervised(_STOP, (_INVALID,)), SafetyState(latched, latch_reasons, last, fresh, True)
     st = SafetyState(latched, latch_reasons, last, fresh, False)
-    v = [min(max(u0, -1.0), 1.0), min(max(u1, -1.0), 1.0), min(max(u2, -1.0), 1.0)]
+    # clipped to [−1, 1] (written out: a third of the cost of min/max calls on the tick path)
+    v = [-1.0 if u0 < -1.0 else (1.0 if u0 > 1.0 else u0),
+         -1.0 if u1 < -1.0 else (1.0 if u1 > 1.0 else u1),
+         -1.0 if u2 < -1.0 else (1.0 if u2 > 1.0 else u2)]
     if v[0] != u0 or v[1] != u1 or v[2] != u2:
         reasons.append(_CLIPPED)
     if geom is None:
         lk = config.linkage
-        arms = (moment_arm_linkage(lk, 0, q[0]), moment_arm_linkage(lk, 1, q[1]), moment_arm_linkage(lk, 2, q[2]))
-        j00, j01, j02, j10, j11, j12 = fk_jac(lk, q[0], q[1], q[2])[3:]
+        arms = (moment_arm_linkage(lk, 0, q0), moment_arm_linkage(lk, 1, q1), moment_arm_linkage(lk, 2, q2))
+        j00, j01, j02, j10, j11, j12 = fk_jac(lk, q0, q1, q2)[3:]
     else:
         arms = (geom.arm1_m, geom.arm2_m, geom.arm3_m)
         j00, j01, j02, j10, j11, j12 = geom.j00, geom.j01, geom.j02, geom.j10, geom.j11, geom.j12
     la = config.lookahead_s
+    v_ext, v_ret = config.valve_speed_mps, config.valve_speed_retract_mps
     # --- stroke ends, looking ahead at the commanded (u·v_max) and the measured (dL/dq·q̇) ram speed
+    lmin, lmax, margin = config.length_min_m, config.length_max_m, config.stroke_margin_m
     for i in range(3):
-        lo = ram_lengths[i] - config.length_min_m[i]
-        hi = config.length_max_m[i] - ram_lengths[i]
+        vi = v[i]
+        if vi == 0.0:
+            continue
         ld = arms[i] * q_rates[i]
-        if v[i] > 0.0 and hi - la * max(v[i] * config.valve_speed_mps[i], ld) <= config.stroke_margin_m[i]:
-            reasons.append(Reason(NAMES[i], "stroke end margin", f"{hi * 1e3:.1f} mm to length_max"))
-            v[i] = 0.0
-        elif v[i] < 0.0 and lo + la * min(v[i] * config.valve_speed_retract_mps[i], ld) <= config.stroke_margin_m[i]:
-            reasons.append(Reason(NAMES[i], "stroke end margin", f"{lo * 1e3:.1f} mm to length_min"))
-            v[i] = 0.0
+        if vi > 0.0:
+            hi = lmax[i] - ram_lengths[i]
+            cmd = vi * v_ext[i]
+            if hi - la * (ld if ld > cmd else cmd) <= margin[i]:
+                reasons.append(Reason(NAMES[i], "stroke end margin", f"{hi * 1e3:.1f} mm to length_max"))
+                v[i] = 0.0
+        else:
+            lo = ram_lengths[i] - lmin[i]
+            cmd = vi * v_ret[i]
+            if lo + la * (ld if ld < cmd else cmd) <= margin[i]:
+                reasons.append(Reason(NAMES[i], "stroke end margin", f"{lo * 1e3:.1f} mm to length_min"))
+                v[i] = 0.0
     # --- joint speeds: predicted from the command, and measured where the command drives it
     qd_pred = [0.0, 0.0, 0.0]
     factor, worst = 1.0, -1
+    qd_lim = config.joint_speed_max_radps
     for i in range(3):
+        vi = v[i]
+        if vi == 0.0:
+            continue  # predicts no speed, and the measured one counts only where a valve drives
         arm = arms[i]
-        vmax = config.valve_speed_mps[i] if v[i] >= 0.0 else config.valve_speed_retract_mps[i]
-        qd_pred[i] = v[i] * vmax / arm if arm == arm and arm != 0.0 else 0.0
-        lim = config.joint_speed_max_radps[i]
-        speed = abs(qd_pred[i])
-        if v[i] != 0.0 and q_rates[i] * qd_pred[i] > 0.0:
-            speed = max(speed, abs(q_rates[i]))
+        pred = vi * (v_ext[i] if vi >= 0.0 else v_ret[i]) / arm if arm == arm and arm != 0.0 else 0.0
+        qd_pred[i] = pred
+        speed = -pred if pred < 0.0 else pred
+        wi = q_rates[i]
+        if wi * pred > 0.0:
+            wa = -wi if wi < 0.0 else wi
+            if wa > speed:
+                speed = wa
+        lim = qd_lim[i]
         if speed > lim:
             f = lim / speed
             if f < factor:
                 factor, worst = f, i
     if factor < 1.0:
-        lim = config.joint_speed_max_radps[worst]
+        lim = qd_lim[worst]
         reasons.append(Reason(
             NAMES[worst], "joint speed limit", f"{lim:.3f} rad/s",
             f"{NAMES[worst]}: joint speed limit ({lim:.3f} rad/s), commands scaled by {factor:.3f}",
         ))
-        v = [x * factor for x in v]
-        qd_pred = [x * factor for x in qd_pred]
+        v = [v[0] * factor, v[1] * factor, v[2] * factor]
+        qd_pred = [qd_pred[0] * factor, qd_pred[1] * factor, qd_pred[2] * factor]
     # --- e-fence: tool velocity contribution of each joint, J[:, i]·q̇_i (Hemami eq. 8)
-    x, y = tool_xy
-    xd = [j00 * qd_pred[0], j01 * qd_pred[1], j02 * qd_pred[2]]
-    yd = [j10 * qd_pred[0], j11 * qd_pred[1], j12 * qd_pred[2]]
+    p0, p1, p2 = qd_pred
+    xd = (j00 * p0, j01 * p1, j02 * p2)
+    yd = (j10 * p0, j11 * p1, j12 * p2)
     xd_sum, yd_sum = xd[0] + xd[1] + xd[2], yd[0] + yd[1] + yd[2]
     # the measured tool velocity J·q̇: where the tool goes anyway while the valves close
-    xm = j00 * q_rates[0] + j01 * q_rates[1] + j02 * q_rates[2]
-    ym = j10 * q_rates[0] + j11 * q_rates[1] + j12 * q_rates[2]
-    # (which, crossed within the look-ahead, velocity components, outward sign)
-    fences = (
-        (0, y + la * min(yd_sum, ym) <= config.floor_y_m, yd, -1.0),
-        (1, x + la * min(xd_sum, xm) <= config.wall_x_min_m, xd, -1.0),
-        (2, x + la * max(xd_sum, xm) >= config.wall_x_max_m, xd, 1.0),
-    )
-    for which, hit, comp, sign in fences:
-        if not hit:
-            continue
-        kind, where = (
-            ("e-fence floor", f"y = {y:.3f} m, floor {config.floor_y_m:.3f} m"),
-            ("e-fence wall", f"x = {x:.3f} m, wall {config.wall_x_min_m:.3f} m"),
-            ("e-fence wall", f"x = {x:.3f} m, wall {config.wall_x_max_m:.3f} m"),
-        )[which]
-        for i in range(3):
-            if v[i] != 0.0 and comp[i] * sign > 0.0:
-                reasons.append(Reason(NAMES[i], kind, where, f"{NAMES[i]}: {kind} ({where}): motion through it stopped"))
-                v[i] = 0.0
+    xm = j00 * w0 + j01 * w1 + j02 * w2
+    ym = j10 * w0 + j11 * w1 + j12 * w2
+    x_lo = xm if xm < xd_sum else xd_sum
+    x_hi = xm if xm > xd_sum else xd_sum
+    floor_hit = y + la * (ym if ym < yd_sum else yd_sum) <= config.floor_y_m
+    wall_min_hit = x + la * x_lo <= config.wall_x_min_m
+    wall_max_hit = x + la * x_hi >= config.wall_x_max_m
+    if floor_hit or wall_min_hit or wall_max_hit:
+        # (crossed within the look-ahead, kind, where, velocity components, outward sign)
+        fences = (
+            (floor_hit, "e-fence floor", f"y = {y:.3f} m, floor {config.floor_y_m:.3f} m", yd, -1.0),
+            (wall_min_hit, "e-fence wall", f"x = {x:.3f} m, wall {config.wall_x_min_m:.3f} m", xd, -1.0),
+            (wall_max_hit, "e-fence wall", f"x = {x:.3f} m, wall {config.wall_x_max_m:.3f} m", xd, 1.0),
+        )
+        for hit, kind, where, comp, sign in fences:
+            if not hit:
+                continue
+            for i in range(3):
+                if v[i] != 0.0 and comp[i] * sign > 0.0:
+                    reasons.append(Reason(NAMES[i], kind, where, f"{NAMES[i]}: {kind} ({where}): motion through it stopped"))
+                    v[i] = 0.0
     return Supervised((v[0], v[1], v[2]), tuple(reasons) if reasons else ()), st
 
 

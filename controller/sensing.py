@@ -277,7 +277,11 @@ def _pressure(
             )
     else:
         raw_since, length_at_raw = stamp, length_now
-    last = ch.last
+    last, last_t = ch.last, ch.last_stamp_s
+    if ch.rejected != ch.rejected and stamp > last_t:
+        # fast path of `_rate_check`: no jump pending, and within the bound
+        if abs(p - last) <= cfg.max_pressure_rate_pa_per_s * (stamp - last_t) + cfg.pressure_noise_pa:
+            return p, _new(_Channel, (p, stamp, v, raw_since, length_at_raw, _NAN)), None
     verdict, ch, limit = _rate_check(
         ch, p, stamp, cfg.max_pressure_rate_pa_per_s, cfg.pressure_noise_pa, v, raw_since, length_at_raw
     )
@@ -344,12 +348,18 @@ def step(config: SensingConfig, state: SensingState, measurement: Measurement) -
             continue
         if fresh:
             lc = length_ch[i]
-            last = lc.last
-            verdict, ch, limit = _rate_check(
-                lc, x, stamp, config.max_length_rate_m_per_s, config.length_noise_m,
-                lc.raw, lc.raw_since_s, lc.length_at_raw_m,
-            )
-            length_ch[i] = ch
+            last, last_t = lc.last, lc.last_stamp_s
+            if lc.rejected != lc.rejected and stamp > last_t and (
+                abs(x - last) <= config.max_length_rate_m_per_s * (stamp - last_t) + config.length_noise_m
+            ):
+                # fast path of `_rate_check`: no jump pending, and within the bound
+                length_ch[i] = _new(_Channel, (x, stamp, lc.raw, lc.raw_since_s, lc.length_at_raw_m, _NAN))
+                verdict = "ok"
+            else:
+                verdict, length_ch[i], limit = _rate_check(
+                    lc, x, stamp, config.max_length_rate_m_per_s, config.length_noise_m,
+                    lc.raw, lc.raw_since_s, lc.length_at_raw_m,
+                )
             if verdict != "ok":
                 if verdict == "jump":
                     reasons.append(Reason(name, "jump", f"|ΔL| = {abs(x - last) * 1e3:.1f} mm > {limit * 1e3:.1f} mm"))

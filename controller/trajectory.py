@@ -160,6 +160,8 @@ class DigPlan:
     length_m: float = field(init=False)
     # derived constants of `_nodes`: cot α, a3·cos φ_drag, a3·sin φ_drag, the start node
     _node_consts: tuple[float, float, float, Node] = field(init=False, repr=False, compare=False)
+    # the nodes of the nominal plan (depth offset 0), which the tick samples most of the time
+    _nodes0: tuple[Node, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         names = (
@@ -194,6 +196,7 @@ class DigPlan:
              self.start_phi_rad),
         ))
         nodes = _nodes(self, self.depth_m)
+        object.__setattr__(self, "_nodes0", nodes)
         lengths = tuple(_seg_len(self, nodes[i], nodes[i + 1]) for i in range(5))
         total = sum(lengths)
         if 2.0 * self.speed_mps * self.accel_time_s / 2.0 > total:
@@ -414,7 +417,7 @@ def _raw_sample(p: DigPlan, s: float, depth_offset_m: float, speed_scale: float)
     lk = p.linkage
     a3 = lk.a3
     i, u = _phase_at(p, s)
-    nodes = _nodes(p, p.depth_m + depth_offset_m)
+    nodes = p._nodes0 if depth_offset_m == 0.0 else _nodes(p, p.depth_m + depth_offset_m)
     na, nb = nodes[i], nodes[i + 1]
     dhx, dhy, dphi = nb[0] - na[0], nb[1] - na[1], nb[2] - na[2]
     hx, hy, phi = na[0] + u * dhx, na[1] + u * dhy, na[2] + u * dphi
@@ -532,14 +535,8 @@ def advance(plan: DigPlan, s: float, dt_s: float, depth_offset_m: float = 0.0, s
     v, ta, total = plan.speed_mps, plan.accel_time_s, plan.length_m
     ell_ramp = 0.5 * v * ta
     ell = s * total
-
-    def stretch(i: int) -> float:
-        if depth_offset_m == 0.0:
-            return 1.0
-        return plan.lengths_m[i] / max(_phase_len(plan, i, depth_offset_m), 1e-12)
-
     i0, _ = _phase_at(plan, s)
-    k0 = stretch(i0)
+    k0 = _stretch(plan, i0, depth_offset_m)
     if ell < ell_ramp:
         t = _ramp_time(v, ta, ell) + dt_s * speed_scale * k0
         if t <= ta:
@@ -551,14 +548,24 @@ def advance(plan: DigPlan, s: float, dt_s: float, depth_offset_m: float = 0.0, s
         t = _ramp_time(v, ta, total - ell) - dt_s * speed_scale * k0
         return 1.0 if t <= 0.0 else min(max(1.0 - _ramp_dist(v, ta, t) / total, s), 1.0)
 
-    def rate(sx: float, k: float) -> float:
-        e = sx * total
-        speed = speed_scale * v * _ramp_shape(plan, min(e, total - e))
-        return speed * k / total
-
-    s_mid = min(s + 0.5 * dt_s * rate(s, k0), 1.0)
+    s_mid = min(s + 0.5 * dt_s * _rate(plan, s, k0, speed_scale), 1.0)
     i1, _ = _phase_at(plan, s_mid)
-    return min(s + dt_s * rate(s_mid, k0 if i1 == i0 else stretch(i1)), 1.0)
+    return min(s + dt_s * _rate(plan, s_mid, k0 if i1 == i0 else _stretch(plan, i1, depth_offset_m), speed_scale), 1.0)
+
+
+def _stretch(plan: DigPlan, i: int, depth_offset_m: float) -> float:
+    """Nominal over actual length of phase i at a depth offset (the s-interval is kept)."""
+    if depth_offset_m == 0.0:
+        return 1.0
+    return plan.lengths_m[i] / max(_phase_len(plan, i, depth_offset_m), 1e-12)
+
+
+def _rate(plan: DigPlan, s: float, k: float, speed_scale: float) -> float:
+    """ṡ at progress s: the path speed at s over the total length, stretched by k."""
+    total = plan.length_m
+    e = s * total
+    speed = speed_scale * plan.speed_mps * _ramp_shape(plan, min(e, total - e))
+    return speed * k / total
 
 
 def _phase_len(p: DigPlan, i: int, depth_offset_m: float) -> float:
