@@ -45,6 +45,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
+from kinematics.machine import REF_20T_CAP_AREA_M2, REF_20T_PUMP_FLOW_M3_S
+
 # Below this |u_eff| the dead-band inverse is a linear ramp through 0 (no chatter at rest);
 # the price is a residual dead zone of about this fraction of v_max.
 _DB_RAMP = 0.005
@@ -92,19 +94,21 @@ class CylinderModel:
         return cls(cylinder.name, flow_m3ps / cylinder.cap_area_m2, flow_m3ps / cylinder.rod_area_m2, **kw)
 
 
-# Nominal pump flow per function of a 20-t machine: two pumps of ≈ 210 L/min; boom and stick use
-# both (flow combining), the bucket one (soil-and-hydraulics.md, "Hydraulics").
-FLOW_20T_M3PS = (420e-3 / 60.0, 420e-3 / 60.0, 210e-3 / 60.0)
-
-
-# Total piston area of the 20-t class the flows above belong to: 2 × Ø120 + Ø140 + Ø120 mm.
-_CAP_AREA_20T_M2 = math.pi / 4.0 * (2 * 0.120**2 + 0.140**2 + 0.120**2)
+# The controller's design flow per pump: the reference pumps' rated flow (kinematics.machine,
+# 2 × 214.5 L/min) at a volumetric efficiency of 420/429 ≈ 0.979, i.e. 210 L/min per pump, the
+# value the servo loops, the supervisor's valve speeds and the residual's valve model were
+# designed with (an axial piston pump delivers 0.93–0.98 of its displacement at working
+# pressure). Boom and stick use both pumps (flow combining), the bucket one
+# (soil-and-hydraulics.md, "Hydraulics").
+PUMP_VOLUMETRIC_EFFICIENCY = 420.0 / 429.0
+_PUMP_20T_M3PS = REF_20T_PUMP_FLOW_M3_S / 2.0 * PUMP_VOLUMETRIC_EFFICIENCY
+FLOW_20T_M3PS = (2.0 * _PUMP_20T_M3PS, 2.0 * _PUMP_20T_M3PS, _PUMP_20T_M3PS)
 
 
 def nominal_flows(m) -> tuple[float, float, float]:
     """Pump flow per function, m³/s, for machine ``m``: the 20-t flows scaled by the machine's
     total piston area, so cylinder speeds are alike at any size."""
-    scale = sum(c.cap_area_m2 for c in m.cylinders) / _CAP_AREA_20T_M2
+    scale = sum(c.cap_area_m2 for c in m.cylinders) / REF_20T_CAP_AREA_M2
     return tuple(q * scale for q in FLOW_20T_M3PS)  # type: ignore[return-value]
 
 
@@ -340,7 +344,7 @@ def init(gains: ServoGains) -> tuple[ServoState, ServoState, ServoState]:
 
 
 __all__ = [
-    "FLOW_20T_M3PS", "CylinderModel", "LoopGains", "ServoGains", "ServoState", "compensator_tf",
+    "FLOW_20T_M3PS", "PUMP_VOLUMETRIC_EFFICIENCY", "CylinderModel", "LoopGains", "ServoGains", "ServoState", "compensator_tf",
     "cylinder_models", "dead_band_inverse", "nominal_flows", "design_loop", "design_servo", "init",
     "loop_step", "plant_tf", "step",
 ]

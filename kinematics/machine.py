@@ -64,6 +64,13 @@ PIN_NAMES = (
     "tool_point",
 )
 CYLINDER_NAMES = ("boom", "stick", "bucket")
+
+# The 20-t reference machine's hydraulics (Caterpillar 320 technical specifications, the
+# shipped default machine; reference/soil-and-hydraulics.md): two pumps of 214.5 L/min, and the
+# total piston area of its cylinders, boom 2 × Ø120, stick Ø140, bucket Ø120 mm. The simulator's
+# pumps and the controller's nominal valve flows scale from these by a machine's piston area.
+REF_20T_PUMP_FLOW_M3_S = 2.0 * 214.5e-3 / 60.0
+REF_20T_CAP_AREA_M2 = math.pi / 4.0 * (2 * 0.120**2 + 0.140**2 + 0.120**2)
 _RIGID_BODIES = ("boom", "stick", "bucket")
 _OPTIONAL_BODIES = ("rocker", "link")
 _CYLINDER_BODIES = ("boom_cylinder", "stick_cylinder", "bucket_cylinder")

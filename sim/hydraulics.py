@@ -50,11 +50,8 @@ from dataclasses import dataclass
 from typing import Sequence
 
 from kinematics import Machine
-
-# Reference 20-t machine (CAT 320, reference/soil-and-hydraulics.md): two pumps of 214.5 L/min,
-# cylinders boom 2 × Ø120, stick Ø140, bucket Ø120 (their total cap area below).
-REF_PUMP_FLOW_M3_S = 2.0 * 214.5e-3 / 60.0
-REF_CAP_AREA_M2 = math.pi / 4.0 * (2 * 0.120**2 + 0.140**2 + 0.120**2)
+from kinematics.machine import REF_20T_CAP_AREA_M2 as REF_CAP_AREA_M2
+from kinematics.machine import REF_20T_PUMP_FLOW_M3_S as REF_PUMP_FLOW_M3_S
 
 
 # A chamber counts as fed by the pump while the lagged flow into it exceeds this fraction of the

@@ -30,6 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from kinematics.statics import G_ACC
+
 __all__ = [
     "GRAVITY_M_S2",
     "SoilClass",
@@ -46,8 +48,9 @@ __all__ = [
     "SoilModel",
 ]
 
-#: Gravitational acceleration used by the soil model, m/s² (the reference's ``g``).
-GRAVITY_M_S2 = 9.81
+#: Gravitational acceleration used by the soil model, m/s²: the project's one value,
+#: `kinematics.statics.G_ACC` (standard gravity).
+GRAVITY_M_S2 = G_ACC
 
 _DEG = math.pi / 180.0
 

@@ -92,22 +92,22 @@ def test_fee_at_beta_loam_by_hand():
     d_fac = math.cos(57 * DEG) + math.sin(57 * DEG) * cot_bphi
     n_gamma = (cot_rho + cot_beta) / (2 * d_fac)          # 1.900404 / 1.602093 = 1.186201
     n_c = (1 + cot_beta * cot_bphi) / d_fac                # 1.275281 / 0.801046 = 1.592019
-    # F = w (γ g d² N_γ + c d N_c) = 1.2 (1700·9.81·0.09·1.186201 + 20000·0.3·1.592019)
-    #   = 2136.49 + 11462.54 = 13599.02 N
-    force = 1.2 * (1700 * 9.81 * 0.3**2 * n_gamma + 20e3 * 0.3 * n_c)
+    # F = w (γ g d² N_γ + c d N_c) = 1.2 (1700·9.80665·0.09·1.186201 + 20000·0.3·1.592019)
+    #   = 2135.76 + 11462.54 = 13598.29 N  (g: standard gravity, kinematics.statics.G_ACC)
+    force = 1.2 * (1700 * GRAVITY_M_S2 * 0.3**2 * n_gamma + 20e3 * 0.3 * n_c)
     assert_close(d_fac, 0.8010464, rtol=1e-6)
     assert_close(n_gamma, 1.1862010, rtol=1e-6)
     assert_close(n_c, 1.5920191, rtol=1e-6)
-    assert_close(force, 13599.02, rtol=1e-6)
+    assert_close(force, 13598.29, rtol=1e-6)
 
     res = fee_at_beta(SOIL_CLASSES["loam"], 1.2, 0.3, 45 * DEG, 48 * DEG)
     assert_close(res.n_gamma, n_gamma, rtol=1e-12)
     assert_close(res.n_c, n_c, rtol=1e-12)
     assert_close(res.n_q, 2 * n_gamma, rtol=1e-12)
     assert_close(res.force_n, force, rtol=1e-12)
-    # H = F sin 57° = 11405.10 N, V = F cos 57° = 7406.56 N
-    assert_close(res.horizontal_n, 11405.10, rtol=1e-6)
-    assert_close(res.vertical_n, 7406.56, rtol=1e-6)
+    # H = F sin 57° = 11404.49 N, V = F cos 57° = 7406.16 N
+    assert_close(res.horizontal_n, 11404.49, rtol=1e-6)
+    assert_close(res.vertical_n, 7406.16, rtol=1e-6)
 
 
 def test_fee_at_beta_clay_with_surcharge_and_adhesion_by_hand():
@@ -122,10 +122,10 @@ def test_fee_at_beta_clay_with_surcharge_and_adhesion_by_hand():
     n_a = (1 - cot_rho * cot_bphi) / d_fac                          # 0.447287
     n_q = 2 * n_gamma
     # F = w (γ g d² N_γ + c d N_c + q d N_q + c_a d N_a)
-    #   = 839.07 + 39890.02 + 1710.63 + 2795.54 = 45235.27 N
-    force = (2000 * 9.81 * 0.25**2 * n_gamma + 100e3 * 0.25 * n_c + 5e3 * 0.25 * n_q
+    #   = 838.78 + 39890.02 + 1710.63 + 2795.54 = 45234.98 N  (g = 9.80665 m/s²)
+    force = (2000 * GRAVITY_M_S2 * 0.25**2 * n_gamma + 100e3 * 0.25 * n_c + 5e3 * 0.25 * n_q
              + 25e3 * 0.25 * n_a)
-    assert_close(force, 45235.27, rtol=1e-6)
+    assert_close(force, 45234.98, rtol=1e-6)
     res = fee_at_beta(SOIL_CLASSES["stiff_clay"], 1.0, 0.25, 60 * DEG, 45 * DEG, 5e3)
     assert_close(res.n_a, n_a, rtol=1e-12)
     assert_close(res.force_n, force, rtol=1e-12)
