@@ -10,9 +10,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple, Sequence
+from typing import TYPE_CHECKING, NamedTuple, Sequence
 
-from .machine import Linkage, Machine, wrap_near
+from .linkage import Linkage, wrap_near
+
+if TYPE_CHECKING:  # for annotations only: machine.py imports this module
+    from .machine import Machine
 
 TWO_PI = 2.0 * math.pi
 # Joint-range checks accept this much beyond the stroke-limited range (round-off of a round trip).

@@ -42,6 +42,9 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from . import geometry
+from .linkage import Linkage, wrap_near
+
 # Pin-to-pin length in the reference pose may differ from the stroke ends by this much.
 REF_LENGTH_TOL_M = 1e-3
 # Sampling of each stroke when checking that the linkage stays assembled and away from dead points.
@@ -207,55 +210,6 @@ class Pins:
 
 
 @dataclass(frozen=True, slots=True)
-class Linkage:
-    """Derived constants of the linkage, flat floats for the scalar hot paths.
-
-    Local coordinates are in the D-H frames (see module docstring). ``tri`` constants describe
-    a cylinder between a point fixed to the previous frame (distance ``rf`` from the joint) and a
-    point on the moving frame (distance ``rm``):
-    L² = rf² + rm² − 2·rf·rm·cos(q + off)  (Hemami eq. 11 and 14 in law-of-cosines form),
-    with ``sgn`` = sign of sin(q + off) on the machine's assembly branch.
-    """
-
-    # boom joint (global) and D-H lengths
-    x0: float
-    y0: float
-    a1: float
-    a2: float
-    a3: float
-    # boom cylinder: chassis point A (global), boom point B (boom frame)
-    ax: float
-    ay: float
-    bx: float
-    by: float
-    b_rf: float
-    b_rm: float
-    b_off: float
-    b_sgn: float
-    # stick cylinder: boom point C (boom frame), stick point E (stick frame)
-    cx: float
-    cy: float
-    ex: float
-    ey: float
-    s_rf: float
-    s_rm: float
-    s_off: float
-    s_sgn: float
-    # bucket four-bar, stick frame: cylinder base F, rocker pivot G, bucket joint H = (a2, 0)
-    fx: float
-    fy: float
-    gx: float
-    gy: float
-    rocker_m: float  # |G K|
-    link_m: float  # |K N|
-    n_r: float  # |H N|
-    n_ang: float  # angle of H→N in the bucket frame
-    br_k: float  # side of line G→N that K lies on (+1 left)
-    br_f: float  # side of line F→G that K lies on
-    br_n: float  # side of line H→K that N lies on
-
-
-@dataclass(frozen=True, slots=True)
 class MassModel:
     """Masses (kg) and centres of gravity in body frames, derived on load.
 
@@ -350,11 +304,6 @@ def _to_local(p: Vec, origin: Vec, theta: float) -> Vec:
     dx, dy = p[0] - origin[0], p[1] - origin[1]
     c, s = math.cos(theta), math.sin(theta)
     return (c * dx + s * dy, -s * dx + c * dy)
-
-
-def wrap_near(angle: float, centre: float) -> float:
-    """``angle`` shifted by a multiple of 2π into (centre − π, centre + π]."""
-    return centre + math.remainder(angle - centre, 2.0 * math.pi)
 
 
 def _sign(v: float) -> float:
@@ -538,8 +487,6 @@ def machine_from_dict(data: dict, src: str = "<machine>") -> Machine:
     linkage, q_ref = _derive_linkage(pins)
 
     # The reference pose must lie within the strokes.
-    from . import geometry  # local import: geometry needs Linkage from this module
-
     ref_len = geometry.ram_lengths_linkage(linkage, q_ref)
     for c, length in zip(cyls, ref_len):
         if not (c.length_min_m - REF_LENGTH_TOL_M <= length <= c.length_max_m + REF_LENGTH_TOL_M):
