@@ -48,6 +48,17 @@ _Q_TOL_RAD = 1e-9
 _CHECK_STEP_M = 0.01
 
 
+class PlanError(ValueError):
+    """A dig plan that cannot be built: ``field`` names the parameter (or parameters, joined by
+    ``/``) most responsible, ``phase`` the phase of the path that fails (None for a plain range
+    check); the message starts with the field, as every configuration error here does."""
+
+    def __init__(self, field: str, problem: str, phase: str | None = None) -> None:
+        super().__init__(f"{field}: {problem}")
+        self.field = field
+        self.phase = phase
+
+
 class Setpoint(NamedTuple):
     """One sample of the dig path; plain floats.
 
@@ -129,8 +140,9 @@ class DigPlan:
 
     Raises
     ------
-    ValueError
-        Naming the field at fault: a non-finite or out-of-range number, or a path (at any depth
+    PlanError
+        A ValueError naming the field at fault (``field``, and the failing ``phase`` if a path
+        check failed): a non-finite or out-of-range number, or a path (at any depth
         offset in ±``depth_offset_max_m``) that leaves reach or the stroke-limited joint range.
     """
 
@@ -172,19 +184,19 @@ class DigPlan:
         for name in names:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ValueError(f"{name}: must be a finite number, got {v!r}")
+                raise PlanError(name, f"must be a finite number, got {v!r}")
         for name in ("depth_m", "drag_length_m", "curl_rad", "speed_mps", "accel_time_s"):
             if getattr(self, name) <= 0.0:
-                raise ValueError(f"{name}: must be > 0, got {getattr(self, name)!r}")
+                raise PlanError(name, f"must be > 0, got {getattr(self, name)!r}")
         for name in ("clearance_m", "curl_lift_m", "lift_height_m", "depth_offset_max_m"):
             if getattr(self, name) < 0.0:
-                raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)!r}")
+                raise PlanError(name, f"must be >= 0, got {getattr(self, name)!r}")
         if not 0.0 < self.penetrate_angle_rad <= math.pi / 2:
-            raise ValueError(f"penetrate_angle_rad: must be in (0, π/2], got {self.penetrate_angle_rad!r}")
+            raise PlanError("penetrate_angle_rad", f"must be in (0, π/2], got {self.penetrate_angle_rad!r}")
         if self.depth_offset_max_m >= self.depth_m:
-            raise ValueError(
-                f"depth_offset_max_m: must be < depth_m ({self.depth_m!r}) so the drag stays below the ground, "
-                f"got {self.depth_offset_max_m!r}"
+            raise PlanError(
+                "depth_offset_max_m",
+                f"must be < depth_m ({self.depth_m!r}) so the drag stays below the ground, got {self.depth_offset_max_m!r}",
             )
         a3 = self.linkage.a3
         object.__setattr__(self, "_node_consts", (
@@ -200,9 +212,9 @@ class DigPlan:
         lengths = tuple(_seg_len(self, nodes[i], nodes[i + 1]) for i in range(5))
         total = sum(lengths)
         if 2.0 * self.speed_mps * self.accel_time_s / 2.0 > total:
-            raise ValueError(
-                f"accel_time_s: the two speed ramps ({self.speed_mps * self.accel_time_s:.3f} m) are longer "
-                f"than the path ({total:.3f} m)"
+            raise PlanError(
+                "accel_time_s",
+                f"the two speed ramps ({self.speed_mps * self.accel_time_s:.3f} m) are longer than the path ({total:.3f} m)",
             )
         ends, acc = [], 0.0
         for ln in lengths:
@@ -303,7 +315,7 @@ class DigPlan:
         q = ik_linkage(lk, x2 - dl, g - d - off, drag_phi_rad, m.q_ref)
         top = min(math.radians(100.0), q[2] - m.q_min[2]) if q[2] == q[2] else math.radians(100.0)
         top = max(top, math.radians(5.0))  # if even that fails, the error names the real culprit
-        error: ValueError | None = None
+        error: PlanError | None = None
         q3_end = _curl_end_rad(m)
         fallback: DigPlan | None = None
         for k in range(20):
@@ -312,8 +324,8 @@ class DigPlan:
                 break
             try:
                 plan = cls(curl_rad=cr, **common)
-            except ValueError as e:
-                if not str(e).startswith(("curl_rad", "lift_height_m")):
+            except PlanError as e:
+                if e.phase not in ("curl", "lift"):  # not the curl's fault: the error stands
                     raise
                 error = e
                 continue
@@ -322,7 +334,7 @@ class DigPlan:
             fallback = fallback or plan
         if fallback is not None:  # no curl keeps the clearance: the largest that fits the stroke
             return fallback
-        raise error if error is not None else ValueError("curl_rad: no curl angle fits the bucket stroke")
+        raise error if error is not None else PlanError("curl_rad", "no curl angle fits the bucket stroke")
 
 
 def _curl_end_rad(m: Machine) -> float:
@@ -583,7 +595,7 @@ def duration_s(plan: DigPlan, dt_s: float = 0.01) -> float:
 
 
 def _check_reachable(p: DigPlan, depth_offset_m: float, phases: tuple[int, ...] = (1, 2, 3, 4, 0)) -> None:
-    """Raise ValueError naming the field most responsible if the path leaves reach or range in
+    """Raise `PlanError` naming the field most responsible if the path leaves reach or range in
     one of ``phases`` (indices into `PHASES`)."""
     blame = {
         "approach": "start_x_m/start_y_m/start_phi_rad or entry_x_m",
@@ -604,10 +616,12 @@ def _check_reachable(p: DigPlan, depth_offset_m: float, phases: tuple[int, ...] 
                     "joint angles " + ", ".join(f"{v:.3f}" for v in q) + " rad outside the stroke-limited range "
                     + ", ".join(f"[{lo:.3f}, {hi:.3f}]" for lo, hi in zip(p.q_min, p.q_max))
                 )
-                raise ValueError(
-                    f"{blame[PHASES[i]]}: the {PHASES[i]} phase (depth offset {depth_offset_m:+.3f} m) reaches "
-                    f"tool pose ({sp.x_m:.3f} m, {sp.y_m:.3f} m, {sp.phi_rad:.3f} rad) at s = {s:.4f}: {why}"
+                raise PlanError(
+                    blame[PHASES[i]],
+                    f"the {PHASES[i]} phase (depth offset {depth_offset_m:+.3f} m) reaches "
+                    f"tool pose ({sp.x_m:.3f} m, {sp.y_m:.3f} m, {sp.phi_rad:.3f} rad) at s = {s:.4f}: {why}",
+                    PHASES[i],
                 )
 
 
-__all__ = ["PHASES", "DigPlan", "Setpoint", "advance", "duration_s", "sample"]
+__all__ = ["PHASES", "DigPlan", "PlanError", "Setpoint", "advance", "duration_s", "sample"]

@@ -191,3 +191,19 @@ def test_default_curl_keeps_the_bucket_ram_off_its_stroke_margin(plan):
             s = plan.s_ends[PHASES.index("drag")] + (1.0 - plan.s_ends[PHASES.index("drag")]) * k / 200
             length = sample(plan, s, off).ram_length_m[2]
             assert min(length - c.length_min_m, c.length_max_m - length) >= 2.0 * STROKE_MARGIN_FRAC * c.stroke_m - 1e-9
+
+
+def test_a_plan_error_names_its_field_and_phase():
+    """The plan's errors are typed: the field at fault and the failing phase are attributes
+    (`DigPlan.for_machine` decides on ``phase``, never on the message text)."""
+    import dataclasses
+
+    from controller.trajectory import PlanError
+
+    plan = DigPlan.for_machine(K.default_machine())
+    with pytest.raises(PlanError) as e:
+        dataclasses.replace(plan, depth_m=-1.0)
+    assert e.value.field == "depth_m" and e.value.phase is None and str(e.value).startswith("depth_m: must be > 0")
+    with pytest.raises(PlanError) as e:
+        dataclasses.replace(plan, lift_height_m=50.0)
+    assert e.value.phase == "lift" and e.value.field == "lift_height_m" and isinstance(e.value, ValueError)
