@@ -1,2 +1,5 @@
-"""The controller: per-tick message contract (`types`), and — to come — sensor conversion,
-force estimator, dig trajectory, servo, safety supervisor and the fixed-rate runner."""
+"""The controller: the per-tick message contract (`types`), sensor checks and conversion
+(`sensing`), joint-motion observers (`motion`), the Kalman estimate of the tool-point force
+(`estimator`), the dig path (`trajectory`), the ram-length servo loops (`servo`), the
+valve-velocity residual (`residuals`), the safety supervisor (`safety`), the tick that composes
+them (`loop`) and the fixed-rate runners (`runner`)."""

@@ -14,11 +14,10 @@ crossover, see `controller.servo`), its inertia term is of the order of 10–25 
 force, and the quasi-static estimate carries all of it as error. q̇ and q̈ come from
 per-joint steady-state Kalman observers on the stroke-derived angles (`controller.motion`),
 M and C from the machine's inertia model (`kinematics.dynamics`), the bucket's payload the
-filter's own estimate (``dynamics=False`` gives the quasi-static filter). On closed-loop digs
-of the default machine (`bench/estimator.py`) the inertia term takes the RMS error from 6.0 %
-to 4.5 % of the rated bucket force in loam; what is left is mostly the accelerations the
-observers cannot follow (from 0.2 mm stroke readings), and the truth's own content above 8 Hz
-is already ≈ 1 % of rating.
+filter's own estimate (``dynamics=False`` gives the quasi-static filter). What the inertia
+term leaves is mostly the accelerations the observers cannot follow (from 0.2 mm stroke
+readings); `bench/estimator.py` measures both filters on closed-loop digs (the README's figures
+table has the last run).
 
 The measurement model is linear in the state with H row i = (J0i, J1i, 1) at the current pose
 (it changes every tick: filterpy's procedural `predict`/`update`). A random walk rather than a

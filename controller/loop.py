@@ -10,12 +10,12 @@ One pure function composes the blocks in the order of the data flow (ARCHITECTUR
 No clock, no global RNG, no I/O, no exceptions in normal operation (STYLE.md items 1, 2, 8):
 time is the tick count × the control period, and everything the next tick needs is in the
 returned state. `Controller` is the thin stateful shell over it. States and per-tick records
-are NamedTuples (immutable, like optax's states, and five times cheaper to build than frozen
-dataclasses; configurations stay frozen dataclasses, validated once).
+are NamedTuples (immutable, like optax's states, and much cheaper to build than frozen
+dataclasses; configurations stay frozen dataclasses, validated once). Every block has the same
+shape, ``init(config) -> state`` and ``step(config, state, ...) -> (output, state)``.
 
-The supervisor's measured joint speeds are the estimator's joint observers (`controller.motion`):
-at rest their noise is 4–9 times lower than that of a raw difference of stroke-derived angles
-(0.004–0.010 against 0.03–0.06 rad/s at 100 Hz).
+The supervisor's measured joint speeds are the estimator's joint observers (`controller.motion`),
+much quieter than a raw difference of stroke-derived angles.
 
 Path progress waits for the machine: when the largest ram-length tracking error exceeds
 ``lag_slow_m`` the progress rate falls linearly, to zero at ``lag_stop_m`` (the setpoint never

@@ -25,7 +25,8 @@ q_j trades lag against noise. The defaults (0.5, 2, 2) rad/s³/√Hz for boom, s
 were chosen on closed-loop loam and clay digs of the default machine (`bench/estimator.py`)
 together with the probe scenario (the machine holding still): the boom's inertia is the
 largest (M₁₁ ≈ 2·10⁵ kg·m²) and its accelerations the smallest, so its observer is the
-slowest — at 2 it would add 2.7 kN RMS of noise to a force estimate at rest.
+slowest: at the others' density its q̈ noise, times that inertia, would dominate a force
+estimate at rest.
 """
 
 from __future__ import annotations

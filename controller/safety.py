@@ -64,7 +64,9 @@ class SafetyConfig:
     stroke_margin_m : tuple of 3 float
         No motion further into the last this-many metres of stroke.
     valve_speed_mps : tuple of 3 float
-        Ram speed at full valve extending, m/s: for the joint-speed prediction.
+        Ram speed at full valve extending, m/s: for the joint-speed prediction. The plain
+        constructor's defaults here and below are round figures for exercising the rules;
+        a machine's limits come from `for_machine`, which derives every machine-dependent field.
     joint_speed_max_radps : tuple of 3 float
         Joint-speed limits, rad/s.
     floor_y_m : float
@@ -133,13 +135,11 @@ class SafetyConfig:
           servo's valve models, the slowest cylinder): the distance a tool still travels after its
           valves close is its speed times that.
 
-        The fractions are chosen so that the 20-t default keeps the limits it was tuned with
-        (stroke margins 17–23 mm against 20, joint speeds 0.43 / 0.89 / 1.56 rad/s against
-        0.5 / 0.8 / 1.5); a small machine, whose joints turn faster for the same ram speeds,
-        gets limits in proportion (the 1.5-t mini: 1.74 / 2.49 / 2.96 rad/s, margins 6–7 mm).
-        The valve speeds are per direction: the earlier single values (0.3, 0.9, 0.6) m/s mixed
-        the boom's extending speed with the stick's and bucket's retracting ones, so an
-        extending stick was predicted twice as fast as it moves.
+        The fractions are chosen so that the 20-t default keeps (within 15–20 %) the limits it
+        was tuned with, 20 mm margins and (0.5, 0.8, 1.5) rad/s (`tests/test_safety.py`); a small
+        machine, whose joints turn faster for the same ram speeds, gets limits in proportion.
+        The valve speeds are per direction: one value per cylinder would mix an extending
+        speed with a retracting one.
 
         Raises
         ------

@@ -23,11 +23,10 @@ the contract is ≥ 45° and ≥ 6 dB.
 Why the M_s bound: the soil's force disturbances (chip failures, rocks) enter the position
 loop at the load, and around the loop's phase crossover (1–1.5 Hz here) the loop amplifies
 them by M_s. The arm then rings, and its inertia — J⁻ᵀ M(q) q̈, invisible to a pressure
-measurement — is the largest error of the force estimate. On closed-loop digs of the default
-machine (`bench/estimator.py`, 3 seeds) the margins alone give ω_c = 4.6 rad/s, M_s = 1.88,
-an estimator error of 6.5 % of rating in loam and a tool-point tracking error of 82 mm RMS;
-M_s ≤ 1.6 gives ω_c = 3.0 rad/s (M_s 1.56), 4.4 % and 95 mm (seed 1). A PI without lead
-(M_s 1.62, ω_c 2.8 rad/s) reaches 3.9 % but tracks at 134 mm.
+measurement — is the largest error of the force estimate. Bounding M_s lowers the crossover
+and with it the ringing: the force estimate gains more than the tracking loses, and a PI
+without lead, lower still, tracks markedly worse for a small further gain in the estimate
+(`bench/estimator.py` measures estimate and tracking on closed-loop digs).
 
 The discrete loop is formed in state space (see `design_loop`), so the design holds at any
 control period from 1 to 10 ms.

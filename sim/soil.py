@@ -940,7 +940,7 @@ class SoilModel:
     def wrench(self, tip_x_m: float, tip_y_m: float, tip_vx_m_s: float, tip_vy_m_s: float,
                bucket_angle_rad: float, surface_y_m: float, fill_frac: float,
                heap_m3: float, dt_s: float) -> tuple[float, float, float]:
-        """Soil wrench on the bucket for one simulator step (hot path, ≈ 2 µs).
+        """Soil wrench on the bucket for one simulator step (the plant's hot path).
 
         Advances the time noise by ``dt_s`` (exact OU discretisation), checks rock contacts
         (may dislodge a rock and record an event), and evaluates the cutting resistance.
