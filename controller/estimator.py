@@ -81,6 +81,9 @@ from .motion import MotionConfig, MotionState
 from .sensing import SensedSample
 from .types import BoolTriple, Reason, Triple
 
+# builds a NamedTuple from a tuple without its generated __new__ (half the cost on the tick path)
+_new = tuple.__new__
+
 _BACKENDS = ("filterpy", "scalar")
 _EYE3 = np.eye(3)
 # |b_i| beyond this, N·m, is not a reading (the largest machines stay below 10⁷ N·m)
@@ -429,7 +432,7 @@ def step(
     qd = _predict_q(config)
     kf_step = _step_scalar if config.backend == "scalar" else _step_filterpy
     x, P, nis = kf_step(state.x, state.P, qd, hs, zs, rs)
-    total = x[0] + x[1] + x[2] + sum(P)
+    total = x[0] + x[1] + x[2] + P[0] + P[1] + P[2] + P[3] + P[4] + P[5] + P[6] + P[7] + P[8]
     reason = None
     if not total - total == 0.0:  # a NaN or an inf somewhere
         # guard: keep the prediction, drop the update
@@ -443,7 +446,7 @@ def step(
         # carried clear of the soil: F_ext is the payload's weight, Fy = −m g
         payload += alpha * (-x[1] / G_ACC - payload)
     p_dig, gamma = digging_force(x, tangent_rad if tangent_rad - tangent_rad == 0.0 else 0.0)
-    est = ForceEstimate(  # positional: a NamedTuple built by keyword costs twice as much
+    est = _new(ForceEstimate, (
         x,
         ((P[0], P[1], P[2]), (P[3], P[4], P[5]), (P[6], P[7], P[8])),
         p_dig,
@@ -454,8 +457,8 @@ def step(
         tuple(pseudo) if pseudo else (),
         payload,
         reason,
-    )
-    return est, EstimatorState(x, P, payload, state.ticks + 1, motion)
+    ))
+    return est, _new(EstimatorState, (x, P, payload, state.ticks + 1, motion))
 
 
 __all__ = ["EstimatorConfig", "EstimatorState", "ForceEstimate", "init", "step"]

@@ -65,6 +65,9 @@ from .servo import ServoGains, ServoState
 from .trajectory import DigPlan, Setpoint, advance, sample
 from .types import Command, Measurement, Reason
 
+# builds a NamedTuple from a tuple without its generated __new__ (half the cost on the tick path)
+_new = tuple.__new__
+
 Triple = tuple[float, float, float]
 
 # 99.9 % quantiles of χ² with 1, 2, 3 (and more: use 3's) degrees of freedom
@@ -351,7 +354,7 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
         servo_state = state.servo
         phase = _phase(mode, sp)
     cmd = Command(state.tick, valves)
-    new_state = ControllerState(
+    new_state = _new(ControllerState, (
         state.tick + 1,
         mode,
         s,
@@ -367,8 +370,8 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
         valves,
         state.depth_offset_m,
         state.speed_scale,
-    )
-    info = TickInfo(
+    ))
+    info = _new(TickInfo, (
         state.tick,
         now,
         mode,
@@ -385,7 +388,7 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
         supervised.reasons,
         faults,
         res_state.residual_mps,
-    )
+    ))
     return cmd, new_state, info
 
 

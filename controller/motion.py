@@ -42,6 +42,9 @@ from filterpy.common import Q_continuous_white_noise
 from kinematics.geometry import moment_arm_linkage
 from kinematics.machine import Machine
 
+# builds a NamedTuple from a tuple without its generated __new__ (half the cost on the tick path)
+_new = tuple.__new__
+
 Triple = tuple[float, float, float]
 Gain = tuple[float, float, float]
 
@@ -149,7 +152,7 @@ def step(config: MotionConfig, state: MotionState, q_meas: Triple) -> tuple[Moti
     a = _joint(q[0], qd[0], qdd[0], gap[0], q_meas[0], g[0], dt, h2, n)
     b = _joint(q[1], qd[1], qdd[1], gap[1], q_meas[1], g[1], dt, h2, n)
     c = _joint(q[2], qd[2], qdd[2], gap[2], q_meas[2], g[2], dt, h2, n)
-    new = MotionState((a[0], b[0], c[0]), (a[1], b[1], c[1]), (a[2], b[2], c[2]), (a[3], b[3], c[3]))
+    new = _new(MotionState, ((a[0], b[0], c[0]), (a[1], b[1], c[1]), (a[2], b[2], c[2]), (a[3], b[3], c[3])))
     return new, new
 
 

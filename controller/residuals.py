@@ -70,6 +70,9 @@ from kinematics.machine import Machine
 from .servo import CylinderModel, cylinder_models, nominal_flows
 from .types import CYLINDER_NAMES, Reason
 
+# builds a NamedTuple from a tuple without its generated __new__ (half the cost on the tick path)
+_new = tuple.__new__
+
 Triple = tuple[float, float, float]
 IntTriple = tuple[int, int, int]
 
@@ -375,7 +378,7 @@ def step(
     a = _joint_step(cfg, jc[0], state, 0, delayed[0], stamp_s, length_m[0], p_cap_pa[0], p_rod_pa[0], warm, p_lim)
     b = _joint_step(cfg, jc[1], state, 1, delayed[1], stamp_s, length_m[1], p_cap_pa[1], p_rod_pa[1], warm, p_lim)
     c = _joint_step(cfg, jc[2], state, 2, delayed[2], stamp_s, length_m[2], p_cap_pa[2], p_rod_pa[2], warm, p_lim)
-    new = ResidualState(
+    new = _new(ResidualState, (
         state.tick + 1,
         line,
         (a[0], b[0], c[0]),
@@ -385,7 +388,7 @@ def step(
         (a[4], b[4], c[4]),
         (a[5], b[5], c[5]),
         (a[6], b[6], c[6]),
-    )
+    ))
     if a[5] < cfg.persist_ticks and b[5] < cfg.persist_ticks and c[5] < cfg.persist_ticks:
         return (), new
     dt = cfg.control_period_s

@@ -403,7 +403,7 @@ def step(config: SensingConfig, state: SensingState, measurement: Measurement) -
     )
     cap_ok = (p_cap[0] == p_cap[0], p_cap[1] == p_cap[1], p_cap[2] == p_cap[2])
     rod_ok = (p_rod[0] == p_rod[0], p_rod[1] == p_rod[1], p_rod[2] == p_rod[2])
-    sample = SensedSample(
+    sample = _new(SensedSample, (
         stamp,
         (p_cap[0], p_cap[1], p_cap[2]),
         (p_rod[0], p_rod[1], p_rod[2]),
@@ -416,14 +416,14 @@ def step(config: SensingConfig, state: SensingState, measurement: Measurement) -
         (cap_ok[0] and rod_ok[0], cap_ok[1] and rod_ok[1], cap_ok[2] and rod_ok[2]),
         False,
         tuple(reasons) if reasons else (),
-    )
-    new_state = SensingState(
+    ))
+    new_state = _new(SensingState, (
         new_stamp,
         repeats,
         (cap_ch[0], cap_ch[1], cap_ch[2]),
         (rod_ch[0], rod_ch[1], rod_ch[2]),
         (length_ch[0], length_ch[1], length_ch[2]),
-    )
+    ))
     return sample, new_state
 
 

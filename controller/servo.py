@@ -46,6 +46,9 @@ from typing import NamedTuple
 
 from kinematics.machine import REF_20T_CAP_AREA_M2, REF_20T_PUMP_FLOW_M3_S
 
+# builds a NamedTuple from a tuple without its generated __new__ (half the cost on the tick path)
+_new = tuple.__new__
+
 # Below this |u_eff| the dead-band inverse is a linear ramp through 0 (no chatter at rest);
 # the price is a residual dead zone of about this fraction of v_max.
 _DB_RAMP = 0.005
@@ -299,7 +302,7 @@ def dead_band_inverse(u_eff: float, dead_band: float) -> float:
 def loop_step(g: LoopGains, st: ServoState, l_ref_m: float, ld_ref_mps: float, l_meas_m: float) -> tuple[float, ServoState]:
     """One cylinder: spool command in [−1, 1] and the new state; never raises (NaN → 0, state kept)."""
     e = l_ref_m - l_meas_m
-    if not (e == e and ld_ref_mps == ld_ref_mps) or math.isinf(e) or math.isinf(ld_ref_mps):
+    if not (e - e == 0.0 and ld_ref_mps - ld_ref_mps == 0.0):  # NaN or ±inf
         return 0.0, st
     # lead, Tustin: w[k] = b0 e[k] + b1 e[k−1] − a1 w[k−1]
     w = g.b0 * e + g.b1 * st.e1 - g.a1 * st.w1
@@ -316,7 +319,7 @@ def loop_step(g: LoopGains, st: ServoState, l_ref_m: float, ld_ref_mps: float, l
             vmax = g.v_max_extend_mps if v >= 0.0 else g.v_max_retract_mps
             u = v / vmax
         u = 1.0 if u > 1.0 else (-1.0 if u < -1.0 else u)
-    return dead_band_inverse(u, g.dead_band), ServoState(e, w, integ, g.kp * (w + integ), u)
+    return dead_band_inverse(u, g.dead_band), _new(ServoState, (e, w, integ, g.kp * (w + integ), u))
 
 
 def step(

@@ -41,6 +41,9 @@ from typing import NamedTuple
 from kinematics.geometry import fk_jac, ik_linkage, joint_angle_linkage, lengths_and_arms_linkage, ram_length_linkage
 from kinematics.machine import Linkage, Machine
 
+# builds a NamedTuple from a tuple without its generated __new__ (half the cost on the tick path)
+_new = tuple.__new__
+
 PHASES = ("approach", "penetrate", "drag", "curl", "lift")
 # Joint angles this far beyond the stroke-limited range still count as reachable (round-off).
 _Q_TOL_RAD = 1e-9
@@ -405,11 +408,14 @@ def _ramp_shape(p: DigPlan, ell_m: float) -> float:
 def _phase_at(p: DigPlan, s: float) -> tuple[int, float]:
     """Phase index and the local fraction u ∈ [0, 1] within it."""
     s0 = 0.0
-    for i, s1 in enumerate(p.s_ends):
+    i = 0
+    for s1 in p.s_ends:
         if s <= s1 or i == 4:
             u = (s - s0) / (s1 - s0) if s1 > s0 else 0.0
-            return i, min(max(u, 0.0), 1.0)
+            # u clipped to [0, 1] (NaN stays NaN, as with min/max)
+            return i, (0.0 if u < 0.0 else (1.0 if u > 1.0 else u))
         s0 = s1
+        i += 1
     return 4, 1.0  # pragma: no cover
 
 
@@ -453,7 +459,7 @@ def _raw_sample(p: DigPlan, s: float, depth_offset_m: float, speed_scale: float)
     # dL/dt = dL/dq · q̇ (∂L/∂q is diagonal)
     v1, v2, v3 = r1 * qd[0], r2 * qd[1], r3 * qd[2]
     ok = ok and (l1 + l2 + l3 + v1 + v2 + v3) - (l1 + l2 + l3 + v1 + v2 + v3) == 0.0  # all finite
-    return Setpoint(s, PHASES[i], x, y, phi, tangent, speed, xd, yd, phid, q, qd, (l1, l2, l3), (v1, v2, v3), ok)
+    return _new(Setpoint, (s, PHASES[i], x, y, phi, tangent, speed, xd, yd, phid, q, qd, (l1, l2, l3), (v1, v2, v3), ok))
 
 
 def sample(
@@ -541,7 +547,7 @@ def advance(plan: DigPlan, s: float, dt_s: float, depth_offset_m: float = 0.0, s
     """
     if not (s == s and dt_s == dt_s and speed_scale == speed_scale and depth_offset_m == depth_offset_m):
         return s if s == s else 0.0
-    s = min(max(s, 0.0), 1.0)
+    s = 0.0 if s < 0.0 else (1.0 if s > 1.0 else s)
     if dt_s <= 0.0 or speed_scale <= 0.0 or s >= 1.0:
         return s
     v, ta, total = plan.speed_mps, plan.accel_time_s, plan.length_m

@@ -26,6 +26,9 @@ from typing import NamedTuple
 from .machine import Machine
 from .statics import G_ACC
 
+# builds a NamedTuple from a tuple without its generated __new__ (half the cost on the tick path)
+_new = tuple.__new__
+
 
 class PoseTerms(NamedTuple):
     """Everything a tick needs at one pose (SI; arrays ordered boom, stick, bucket).
@@ -200,7 +203,7 @@ def pose_terms(machine: Machine) -> Callable[[float, float, float], PoseTerms]:
         g2 = beyond - m_beyond * dx + m_stick_cyl * (exg - dx) / 2.0
         g3 = (m_bucket * (bucket - hx) + m_rocker * w_r * (rocker - gxg)
               + m_link * ((nxg - hx) + w_l * (link - nxg)) + m_bucket_cyl * w_r * (kxg - gxg) / 2.0)
-        return record(
+        return _new(record, (
             x0 + x1, y0 + y1, t123,
             -y1, -y2, -y3, x1, x2, x3,
             L1, L2, L3,
@@ -209,7 +212,7 @@ def pose_terms(machine: Machine) -> Callable[[float, float, float], PoseTerms]:
             g_acc * (bucket - x0), g_acc * (bucket - dx), g_acc * (bucket - hx),
             w_r, w_l,
             c1, s1, c12, s12, c123, s123,
-        )
+        ))
 
     return pose
 
