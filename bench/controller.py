@@ -10,7 +10,13 @@
 * beside one filterpy `KalmanFilter.predict()+update()` (dim_x=6, dim_z=3) timed in the same
   run;
 * the median of each block of the full tick (``block_*_us``: sensing, trajectory sample and
-  advance, estimator, servo, residual, supervisor, and the rest of `step`). time.perf_counter_ns throughout. Targets for the full tick: ≤ 50 µs median, ≤ 150 µs p99.
+  advance, estimator, servo, residual, supervisor, and the rest of `step`);
+* the tick in a real-time loop at 1 kHz (`controller.runner.run_realtime`, warm-up and garbage
+  collector out of the loop) for ``--realtime-s`` seconds (default 60) on a replayed 1 kHz
+  dig: ``tick_p999_us``, ``tick_max_us`` (and its p99 and overruns).
+
+time.perf_counter_ns throughout; the full tick is timed as the runners run it (garbage
+collector frozen and off). Targets for the full tick: ≤ 50 µs median, ≤ 150 µs p99.
 The last line is one JSON object of the figures.
 """
 
@@ -30,8 +36,12 @@ import numpy as np  # noqa: E402
 from filterpy.kalman import KalmanFilter  # noqa: E402
 
 import kinematics as K  # noqa: E402
-from controller.estimator import EstimatorConfig, estimator_init, estimator_step  # noqa: E402
-from controller.sensing import SensingConfig, convert, sensing_init  # noqa: E402
+from controller.estimator import EstimatorConfig
+from controller.estimator import init as estimator_init
+from controller.estimator import step as estimator_step  # noqa: E402
+from controller.sensing import SensingConfig
+from controller.sensing import init as sensing_init
+from controller.sensing import step as convert  # noqa: E402
 from controller.types import Measurement, PressureCalibration  # noqa: E402
 
 N_TICKS = 20_000
@@ -56,14 +66,14 @@ def stream(m: K.Machine, n: int, seed: int = 0) -> list[Measurement]:
                 pc, pr = 1e6, (1e6 * c.cap_area_m2 - fi) / c.rod_area_m2
             cap.append(cal.to_v(pc + rng.normal(0, 200e3)))
             rod.append(cal.to_v(pr + rng.normal(0, 200e3)))
-        out.append(Measurement(k, k * DT_S, tuple(cap), tuple(rod), K.ram_lengths(m, q), t3, t3, t3, cals, cals))
+        out.append(Measurement(k, k * DT_S, tuple(cap), tuple(rod), K.ram_lengths(m, q), t3, t3, t3))
     return out
 
 
 def time_ticks(m, ms, backend):
     sc = SensingConfig(m, control_period_s=DT_S)
     ec = EstimatorConfig(m, sample_period_s=DT_S, backend=backend)
-    ss, es = sensing_init(), estimator_init(ec)
+    ss, es = sensing_init(sc), estimator_init(ec)
     ns = np.empty(len(ms))
     clock = time.perf_counter_ns
     for k, meas in enumerate(ms):
@@ -76,7 +86,7 @@ def time_ticks(m, ms, backend):
 
 def time_convert(m, ms):
     sc = SensingConfig(m, control_period_s=DT_S)
-    ss = sensing_init()
+    ss = sensing_init(sc)
     ns = np.empty(len(ms))
     clock = time.perf_counter_ns
     for k, meas in enumerate(ms):
@@ -137,17 +147,31 @@ def time_full_tick(cfg, meas, n_min: int = N_TICKS) -> tuple[float, float]:
     return float(np.median(arr)), float(np.percentile(arr, 99))
 
 
+BLOCKS = (
+    # (figure name, module, function): the blocks `controller.loop.step` calls, by attribute
+    ("sensing", "controller.sensing", "step"),
+    ("sample", "controller.loop", "sample"),
+    ("advance", "controller.loop", "advance"),
+    ("estimator", "controller.estimator", "step"),
+    ("servo", "controller.servo", "step"),
+    ("residual", "controller.residuals", "step"),
+    ("safety", "controller.safety", "step"),
+)
+
+
 def time_blocks(cfg, meas, n_runs: int = 5) -> dict[str, float]:
     """Median µs of each block of `step` on the recorded dig, timed by wrapping the functions
-    `controller.loop` calls; ``block_rest_us`` is `step` itself (the pose record, mode logic,
-    records) with every block replaced by a replay of its recorded outputs."""
+    the tick calls; ``block_rest_us`` is `step` itself (the pose record, mode logic, records)
+    with every block replaced by a replay of its recorded outputs."""
+    import importlib
+
     import controller.loop as loop
 
-    names = ("convert", "sample", "advance", "estimator_step", "servo_step", "residual_step", "supervise")
-    acc: dict[str, list[int]] = {n: [] for n in names}
-    outputs: dict[str, list] = {n: [] for n in names}
+    mods = {name: importlib.import_module(mod) for name, mod, _ in BLOCKS}
+    saved = {name: getattr(mods[name], fn) for name, _, fn in BLOCKS}
+    acc: dict[str, list[int]] = {n: [] for n in saved}
+    outputs: dict[str, list] = {n: [] for n in saved}
     clock = time.perf_counter_ns
-    saved = {n: getattr(loop, n) for n in names}
 
     def timed(name, f):
         def call(*a, **kw):
@@ -158,8 +182,8 @@ def time_blocks(cfg, meas, n_runs: int = 5) -> dict[str, float]:
             return r
         return call
 
-    def replayed(name):
-        it = iter(outputs[name])
+    def replayed(rows):
+        it = iter(rows)
         return lambda *a, **kw: next(it)
 
     def run(n: int) -> list[int]:
@@ -173,30 +197,84 @@ def time_blocks(cfg, meas, n_runs: int = 5) -> dict[str, float]:
         return ns
 
     try:
-        for n in names:
-            setattr(loop, n, timed(n, saved[n]))
+        for name, _, fn in BLOCKS:
+            setattr(mods[name], fn, timed(name, saved[name]))
         run(n_runs)
         rest = []
         for k in range(n_runs):
-            for n in names:
+            for name, _, fn in BLOCKS:
                 # the outputs of run k, in call order
-                per_run = len(outputs[n]) // n_runs
-                outputs[n + "@"] = outputs[n][k * per_run:(k + 1) * per_run]
-                setattr(loop, n, replayed(n + "@"))
+                per_run = len(outputs[name]) // n_runs
+                setattr(mods[name], fn, replayed(outputs[name][k * per_run:(k + 1) * per_run]))
             rest += run(1)
     finally:
-        for n in names:
-            setattr(loop, n, saved[n])
+        for name, _, fn in BLOCKS:
+            setattr(mods[name], fn, saved[name])
     out = {f"block_{n}_us": float(np.median(v)) / 1e3 for n, v in acc.items()}
     out["block_rest_us"] = float(np.median(rest)) / 1e3
     return out
 
 
+def realtime_jitter(m: K.Machine, seconds: float) -> tuple[float, float, float, int]:
+    """p99, p99.9 and max µs of the tick in a real-time loop at 1 kHz (`run_realtime`, with its
+    warm-up and the garbage collector out of the loop) for ``seconds``, on the measurements of
+    a 1 kHz closed-loop loam dig replayed in a cycle (the controller restarts with the
+    recording); and the overruns."""
+    from controller.loop import Controller, ControllerConfig, controller_init
+    from controller.runner import run_realtime
+    from controller.trajectory import sample
+    from sim.plant import SimMachine
+
+    cfg = ControllerConfig.build(m, DT_S)
+    plant = SimMachine("loam", m, q0=sample(cfg.plan, 0.0).q_rad)
+    ctl = Controller(cfg)
+    rec = []
+    steps = round(DT_S / plant.dt_s)
+    for _ in range(round(9.0 / DT_S)):
+        mm = plant.read()
+        rec.append(mm)
+        plant.write(ctl.step(mm))
+        plant.advance(steps)
+
+    class Replay:
+        k = 0
+
+        def read(self):
+            mm = rec[self.k % len(rec)]
+            self.k += 1
+            return mm
+
+        def write(self, command):
+            pass
+
+    class Cycling(Controller):
+        n = 0
+
+        def step(self, measurement):
+            if self.n % len(rec) == 0:
+                self.state = controller_init(self.config)
+            self.n += 1
+            return super().step(measurement)
+
+    st = run_realtime(Replay(), Cycling(cfg), seconds)
+    return st.latency_p99_us, st.latency_p999_us, st.latency_max_us, st.overruns
+
+
 def main() -> None:
+    import argparse
+
+    from controller.runner import quiet_gc
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--realtime-s", type=float, default=60.0, help="length of the 1 kHz real-time loop, s (default 60)")
+    args = ap.parse_args()
     m = K.default_machine()
     cfg, recorded = recorded_dig(m)
-    full_med, full_p99 = time_full_tick(cfg, recorded)
+    time_full_tick(cfg, recorded, 2000)  # warm-up
+    with quiet_gc():  # as the runners run the tick
+        full_med, full_p99 = time_full_tick(cfg, recorded)
     blocks = time_blocks(cfg, recorded)
+    rt_p99, rt_p999, rt_max, rt_over = realtime_jitter(m, args.realtime_s)
     ms = stream(m, N_TICKS)
     # warm-up so that first-call costs do not land in the figures
     time_ticks(m, ms[:500], "filterpy")
@@ -211,11 +289,18 @@ def main() -> None:
     print(f"sensing + estimator (filterpy backend): median {fp_med:7.1f} µs, p99 {fp_p99:7.1f} µs")
     print(f"sensing + estimator (scalar backend):   median {sc_med:7.1f} µs, p99 {sc_p99:7.1f} µs")
     print(f"filterpy KalmanFilter predict+update (dim_x=6, dim_z=3): median {kf_us:.1f} µs")
+    print(f"real-time loop at 1 kHz for {args.realtime_s:.0f} s: p99 {rt_p99:.1f} µs, p99.9 {rt_p999:.1f} µs, "
+          f"max {rt_max:.1f} µs, {rt_over} overruns")
     print("blocks of the full tick (median µs): " + ", ".join(f"{k[6:-3]} {v:.1f}" for k, v in blocks.items()))
     print(f"final wrench filterpy {tuple(round(v, 3) for v in e_fp.wrench)} vs scalar {tuple(round(v, 3) for v in e_sc.wrench)}")
     print(json.dumps({
         "tick_median_us": round(full_med, 2),
         "tick_p99_us": round(full_p99, 2),
+        "tick_p999_us": round(rt_p999, 2),
+        "tick_max_us": round(rt_max, 2),
+        "realtime_p99_us": round(rt_p99, 2),
+        "realtime_overruns": rt_over,
+        "realtime_s": args.realtime_s,
         "filterpy_kf_us": round(kf_us, 2),
         "sense_est_filterpy_median_us": round(fp_med, 2),
         "sense_est_filterpy_p99_us": round(fp_p99, 2),

@@ -12,8 +12,8 @@ suite would let through. The code measured is what protects the machine:
 * ``safety``    — `controller/safety.py`, all of it (the supervisor);
 * ``sensing``   — `controller/sensing.py`, all of it (the sensor checks);
 * ``residuals`` — `controller/residuals.py`, all of it (the stroke-drift residual);
-* ``loop``      — the fault and mode logic of `controller/loop.py`: ``_faults``, ``step`` and
-  ``_smooth`` (not the config builder, not the `Controller` shell).
+* ``loop``      — the fault and mode logic of `controller/loop.py`: ``_faults``, ``step``, ``_phase``
+  and ``_smooth`` (not the config builder, not the `Controller` shell).
 
 The working tree is left alone: its tracked and untracked-but-not-ignored files are copied to
 a temporary directory, the mutmut configuration is written into the copy's pyproject.toml,
@@ -76,7 +76,8 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
     "residuals": ("controller/residuals.py", ("controller.residuals.*",)),
     "loop": (
         "controller/loop.py",
-        ("controller.loop.x__faults__mutmut_*", "controller.loop.x_step__mutmut_*", "controller.loop.x__smooth__mutmut_*"),
+        ("controller.loop.x__faults__mutmut_*", "controller.loop.x_step__mutmut_*", "controller.loop.x__smooth__mutmut_*",
+         "controller.loop.x__phase__mutmut_*"),
     ),
 }
 
