@@ -159,3 +159,26 @@ def test_batch_chain_equals_scalar(machine):
     bad[3, 2] = 100.0
     out = batch.wrench_from_sensors(machine, bad, p_cap, p_rod)
     assert np.isnan(out[3]).all() and np.isfinite(out[4]).all()
+
+
+def test_batch_is_the_twin_of_the_tick_kernel(machine):
+    """`kinematics.batch.tool_wrench` gives, at seeded poses, ram forces and payloads, the wrench
+    the tick's pose record implies: Jᵀ F = g(q) + payload·g_p(q) − (∂L/∂q)ᵀ f solved with the
+    kernel's own J, moment arms and gravity (`kinematics.fused.pose_terms`)."""
+    from kinematics.fused import pose_terms
+    from kinematics.linalg import solve3
+
+    rng = np.random.default_rng(31)
+    q = seeded_poses(machine, 300, seed=32)
+    f = rng.uniform(-400e3, 400e3, (300, 3))
+    payload = rng.uniform(0, 2000, 300)
+    pose = pose_terms(machine)
+    kernel = []
+    for qq, ff, pl in zip(q, f, payload):
+        g = pose(*qq)
+        b = (g.grav1_nm + pl * g.payload1_nm_per_kg - ff[0] * g.arm1_m,
+             g.grav2_nm + pl * g.payload2_nm_per_kg - ff[1] * g.arm2_m,
+             g.grav3_nm + pl * g.payload3_nm_per_kg - ff[2] * g.arm3_m)
+        # rows of Jᵀ: (∂x/∂q_i, ∂y/∂q_i, 1)
+        kernel.append(solve3(g.j00, g.j10, 1.0, g.j01, g.j11, 1.0, g.j02, g.j12, 1.0, *b))
+    assert_close(batch.tool_wrench(machine, q, f, payload_kg=payload), np.array(kernel), rtol=1e-8, atol=1e-3, what="batch vs kernel")
