@@ -82,6 +82,18 @@ def quiet_gc() -> Iterator[None]:
             gc.enable()
 
 
+def _start(machine: Machine, controller: Controller, duration_s: float, warmup_ticks: int):
+    """``(ticks to run, first measurement)``: the first reading (none for a run of no ticks),
+    with the controller warmed up on it."""
+    n_ticks = max(0, round(duration_s / controller.config.control_period_s))
+    if not n_ticks:
+        return 0, None
+    meas = machine.read()
+    if warmup_ticks:
+        controller.warm_up(meas, warmup_ticks)
+    return n_ticks, meas
+
+
 def run_simulated(
     plant: SteppablePlant,
     controller: Controller,
@@ -100,12 +112,9 @@ def run_simulated(
     lat: list[int] = []
     overruns = 0
     period_ns = period * 1e9
-    n_ticks = round(duration_s / period)
-    if n_ticks <= 0:
+    n_ticks, meas = _start(plant, controller, duration_s, warmup_ticks)
+    if not n_ticks:
         return _stats(lat, overruns)
-    meas = plant.read()
-    if warmup_ticks:
-        controller.warm_up(meas, warmup_ticks)
     clock = time.perf_counter_ns
     with quiet_gc():
         for k in range(n_ticks):
@@ -139,12 +148,9 @@ def run_realtime(
     period = controller.config.control_period_s
     lat: list[int] = []
     overruns = 0
-    n_ticks = round(duration_s / period)
-    if n_ticks <= 0:
+    n_ticks, meas = _start(machine, controller, duration_s, warmup_ticks)
+    if not n_ticks:
         return _stats(lat, overruns)
-    meas = machine.read()
-    if warmup_ticks:
-        controller.warm_up(meas, warmup_ticks)
     ns = time.perf_counter_ns
     with quiet_gc():
         start = clock()
