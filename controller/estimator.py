@@ -151,8 +151,8 @@ class EstimatorConfig:
     # derived once in __post_init__: the inertia model and the joint-rate observers
     inertia: Inertia = field(init=False, repr=False, compare=False)
     motion: MotionConfig = field(init=False, repr=False, compare=False)
-    #: ``pose(q1, q2, q3)``: the machine's one-pass pose record (`kinematics.fused.pose_terms`)
-    pose: Callable[[float, float, float], PoseTerms] = field(init=False, repr=False, compare=False)
+    #: ``pose_terms(q1, q2, q3)``: the machine's pose-record kernel (`kinematics.fused.pose_terms`)
+    pose_terms: Callable[[float, float, float], PoseTerms] = field(init=False, repr=False, compare=False)
     _dyn_sq: Triple = field(init=False, repr=False, compare=False, default=(0.0, 0.0, 0.0))
     # derived once in __post_init__ (tick path): σ_f per ram, N, and the diagonal of Q
     _sigma_f_n: Triple = field(init=False, repr=False, compare=False, default=(0.0, 0.0, 0.0))
@@ -200,7 +200,7 @@ class EstimatorConfig:
         qf, qm = self.force_rate_noise_n_per_sqrt_s**2 * dt, self.moment_rate_noise_nm_per_sqrt_s**2 * dt
         object.__setattr__(self, "_q_diag", (qf, qf, qm))
         object.__setattr__(self, "inertia", Inertia.of(self.machine))
-        object.__setattr__(self, "pose", pose_terms(self.machine))
+        object.__setattr__(self, "pose_terms", pose_terms(self.machine))
         object.__setattr__(self, "_dyn_sq", tuple(v * v for v in d))
         object.__setattr__(self, "motion", MotionConfig(self.machine, dt, jerk_density=tuple(self.jerk_density)))
 
@@ -276,13 +276,13 @@ def init(config: EstimatorConfig) -> EstimatorState:
 
 
 def _rows(
-    config: EstimatorConfig, forces: Triple, geom: PoseTerms, tangent_rad: float, inertial: Triple
+    config: EstimatorConfig, forces: Triple, terms: PoseTerms, tangent_rad: float, inertial: Triple
 ) -> tuple[list[tuple[float, float, float]], list[float], list[float], list[bool], list[str]]:
-    """Measurement rows (h, z, r) for this tick from the pose record ``geom``
+    """Measurement rows (h, z, r) for this tick from the pose record ``terms``
     (`kinematics.fused.PoseTerms`); empty when nothing is usable."""
-    j00, j01, j02, j10, j11, j12 = geom.j00, geom.j01, geom.j02, geom.j10, geom.j11, geom.j12
-    arms = (geom.arm1_m, geom.arm2_m, geom.arm3_m)
-    grav = (geom.grav1_nm, geom.grav2_nm, geom.grav3_nm) if config.gravity else (0.0, 0.0, 0.0)
+    j00, j01, j02, j10, j11, j12 = terms.j00, terms.j01, terms.j02, terms.j10, terms.j11, terms.j12
+    arms = (terms.arm1_m, terms.arm2_m, terms.arm3_m)
+    grav = (terms.grav1_nm, terms.grav2_nm, terms.grav3_nm) if config.gravity else (0.0, 0.0, 0.0)
     h_all = ((j00, j10, 1.0), (j01, j11, 1.0), (j02, j12, 1.0))
     sf = config._sigma_f_n
     dyn = config._dyn_sq
@@ -388,7 +388,7 @@ def step(
     q: Triple,
     tangent_rad: float,
     carrying: bool,
-    geom: PoseTerms | None = None,
+    terms: PoseTerms | None = None,
 ) -> tuple[ForceEstimate, EstimatorState]:
     """One predict + update of the wrench filter.
 
@@ -406,8 +406,8 @@ def step(
         Direction of the path tangent (direction of travel), rad from +x.
     carrying : bool
         True while the bucket is carried clear of the soil (payload estimation).
-    geom : PoseTerms, optional
-        ``config.pose(*q)`` if the caller has it already (the control tick shares one pose
+    terms : PoseTerms, optional
+        ``config.pose_terms(*q)`` if the caller has it already (the control tick shares one pose
         record between its blocks); computed here otherwise.
 
     Returns
@@ -426,9 +426,9 @@ def step(
         if config.dynamics:
             mq = motion.q
             inertial = inertial_torques(config.inertia, mq[1], mq[2], motion.qd, motion.qdd, state.payload_kg)
-        if geom is None:
-            geom = config.pose(q0, q1, q2)
-        hs, zs, rs, used, pseudo = _rows(config, sensed_sample.ram_force_n, geom, tangent_rad, inertial)
+        if terms is None:
+            terms = config.pose_terms(q0, q1, q2)
+        hs, zs, rs, used, pseudo = _rows(config, sensed_sample.ram_force_n, terms, tangent_rad, inertial)
     qd = _predict_q(config)
     kf_step = _step_scalar if config.backend == "scalar" else _step_filterpy
     x, P, nis = kf_step(state.x, state.P, qd, hs, zs, rs)

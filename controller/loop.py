@@ -280,7 +280,7 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
     lengths = sensed.length_m
     # one pose record for the estimator and the supervisor (tool pose, J, moment arms, gravity)
     q0, q1, q2 = q
-    geom = config.estimator.pose(q0, q1, q2) if (q0 - q0 == 0.0 and q1 - q1 == 0.0 and q2 - q2 == 0.0) else None
+    terms = config.estimator.pose_terms(q0, q1, q2) if (q0 - q0 == 0.0 and q1 - q1 == 0.0 and q2 - q2 == 0.0) else None
 
     # -- where the tool should be
     mode, s, pos_t, pos_from = state.mode, state.s, state.position_t_s, state.position_from_m
@@ -327,7 +327,7 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
 
     # -- force estimate
     estimate, est_state = _estimator.step(
-        config.estimator, state.estimator, sensed, q, tangent, phase in _CARRY_PHASES or mode == "done", geom
+        config.estimator, state.estimator, sensed, q, tangent, phase in _CARRY_PHASES or mode == "done", terms
     )
     dof = estimate.nis_dof
     bound = _CHI2_999[dof if dof < 3 else 3] if dof > 0 else math.inf
@@ -337,7 +337,7 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
     u_servo, servo_state = _servo.step(config.servo, state.servo, l_ref, ld_ref, lengths)
     # measured joint speeds for the supervisor: the estimator's joint observers (controller.motion)
     q_rates = est_state.motion.qd
-    tool = (geom.x_m, geom.y_m) if geom is not None else _NAN2
+    tool = (terms.x_m, terms.y_m) if terms is not None else _NAN2
     # a stroke sensor that disagrees with what the valves did (drift): the residual
     res_reasons, res_state = _residuals.step(
         config.residual, state.residual, state.valve_prev, sensed.stamp_s, lengths, sensed.p_cap_pa, sensed.p_rod_pa
@@ -345,7 +345,7 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
     reasons = sensed.reasons + res_reasons if res_reasons else sensed.reasons
     faults = _faults(reasons, nis_high, config) if reasons or nis_high >= config.nis_ticks else ()
     supervised, safety_state = _safety.step(
-        config.safety, state.safety, u_servo, q, q_rates, lengths, tool, sensed.stamp_s, now, faults, geom
+        config.safety, state.safety, u_servo, q, q_rates, lengths, tool, sensed.stamp_s, now, faults, terms
     )
     valves = supervised.valves
     if safety_state.stopped:

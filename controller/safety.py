@@ -223,7 +223,7 @@ def step(
     stamp_s: float,
     now_s: float,
     faults: tuple[str, ...] = (),
-    geom: PoseTerms | None = None,
+    terms: PoseTerms | None = None,
 ) -> tuple[Supervised, SafetyState]:
     """Supervise one tick's valve commands (see the module docstring).
 
@@ -248,7 +248,7 @@ def step(
         Controller time, s.
     faults : tuple of str
         Fault kinds raised this tick; those in ``stop_faults`` latch a safe stop.
-    geom : PoseTerms, optional
+    terms : PoseTerms, optional
         The tick's pose record at ``q`` (moment arms and Jacobian are read from it) if the
         caller has one; computed here otherwise.
 
@@ -299,13 +299,13 @@ def step(
          -1.0 if u2 < -1.0 else (1.0 if u2 > 1.0 else u2)]
     if v[0] != u0 or v[1] != u1 or v[2] != u2:
         reasons.append(_CLIPPED)
-    if geom is None:
+    if terms is None:
         lk = config.linkage
         arms = (moment_arm_linkage(lk, 0, q0), moment_arm_linkage(lk, 1, q1), moment_arm_linkage(lk, 2, q2))
         j00, j01, j02, j10, j11, j12 = fk_jac(lk, q0, q1, q2)[3:]
     else:
-        arms = (geom.arm1_m, geom.arm2_m, geom.arm3_m)
-        j00, j01, j02, j10, j11, j12 = geom.j00, geom.j01, geom.j02, geom.j10, geom.j11, geom.j12
+        arms = (terms.arm1_m, terms.arm2_m, terms.arm3_m)
+        j00, j01, j02, j10, j11, j12 = terms.j00, terms.j01, terms.j02, terms.j10, terms.j11, terms.j12
     la = config.lookahead_s
     v_ext, v_ret = config.valve_speed_mps, config.valve_speed_retract_mps
     # --- stroke ends, looking ahead at the commanded (u·v_max) and the measured (dL/dq·q̇) ram speed

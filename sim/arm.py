@@ -8,7 +8,7 @@ Equation of motion (Lagrange), joint angles q of the D-H chain (``ARCHITECTURE.m
   and the cylinders (CoG at mid-length) — plus the payload at the bucket CoG, exactly as
   `kinematics.gravity_torques` computes it, so the plant and any estimator agree on statics.
   The hot path evaluates it in the fused float routine `kinematics.fused.pose_terms`
-  (`ArmModel.geometry`), which repeats the kinematics formulas term by term; the tests hold it
+  (`ArmModel.pose_terms`), which repeats the kinematics formulas term by term; the tests hold it
   to `kinematics.gravity_torques`, `ram_lengths`, `moment_arms` and `fk_jac` at round-off level.
 * M(q) and C(q, q̇) q̇ are `kinematics.dynamics` (slender-body inertia of boom, stick and bucket
   + payload, in closed form); the step takes them from its kernel
@@ -82,12 +82,12 @@ class ArmModel:
         self.inertia_kgm2 = self.inertia.inertia_kgm2
         self.q_min = machine.q_min
         self.q_max = machine.q_max
-        #: ``geometry(q1, q2, q3) -> kinematics.fused.PoseTerms``: everything the step needs at
+        #: ``pose_terms(q1, q2, q3) -> kinematics.fused.PoseTerms``: everything the step needs at
         #: one pose (tool pose, Jacobian, ram lengths, moment arms, gravity, cos/sin).
-        self.geometry = pose_terms(machine)
-        #: ``advance(geom, q1, q2, q3, qd1, qd2, qd3, f01, f02, f03, c1, c2, c3, fx, fy, mz,
+        self.pose_terms = pose_terms(machine)
+        #: ``advance(terms, q1, q2, q3, qd1, qd2, qd3, f01, f02, f03, c1, c2, c3, fx, fy, mz,
         #: kxx, kxy, kyx, kyy, payload_kg, dt) -> (q1, q2, q3, qd1, qd2, qd3)``: one
-        #: semi-implicit Euler step from q, with ``geom = geometry(q)``. Ram i delivers
+        #: semi-implicit Euler step from q, with ``terms = pose_terms(q)``. Ram i delivers
         #: f0_i − c_i L̇_i⁺ (L̇⁺ = r_i q̇_i⁺); the tool point receives (fx, fy, mz) − K v_tip⁺,
         #: K = [[kxx, kxy], [kyx, kyy]] N·s/m; gravity includes ``payload_kg``; the end stops
         #: are applied (if enabled).
@@ -132,9 +132,9 @@ class ArmModel:
         Deterministic; semi-implicit Euler; end stops as in the module docstring.
         """
         q, qd = state.q, state.qd
-        geom = self.geometry(q[0], q[1], q[2])
+        terms = self.pose_terms(q[0], q[1], q[2])
         r = self.advance(
-            geom, q[0], q[1], q[2], qd[0], qd[1], qd[2],
+            terms, q[0], q[1], q[2], qd[0], qd[1], qd[2],
             ram_forces[0], ram_forces[1], ram_forces[2], 0.0, 0.0, 0.0,
             wrench_ext[0], wrench_ext[1], wrench_ext[2], 0.0, 0.0, 0.0, 0.0,
             payload_kg, dt,
@@ -149,22 +149,22 @@ def _make_advance(model: ArmModel):
     lo1, lo2, lo3 = lo
     hi1, hi2, hi3 = hi
 
-    def advance(geom, q1, q2, q3, qd1, qd2, qd3, f01, f02, f03, c1_, c2_, c3_,
+    def advance(terms, q1, q2, q3, qd1, qd2, qd3, f01, f02, f03, c1_, c2_, c3_,
                 fx, fy, mz, kxx, kxy, kyx, kyy, payload_kg, dt):
-        j00, j01, j02, j10, j11, j12 = geom.j00, geom.j01, geom.j02, geom.j10, geom.j11, geom.j12
-        r1, r2, r3 = geom.arm1_m, geom.arm2_m, geom.arm3_m
-        c1, s1, c12, s12, c123, s123 = geom.c1, geom.s1, geom.c12, geom.s12, geom.c123, geom.s123
+        j00, j01, j02, j10, j11, j12 = terms.j00, terms.j01, terms.j02, terms.j10, terms.j11, terms.j12
+        r1, r2, r3 = terms.arm1_m, terms.arm2_m, terms.arm3_m
+        c1, s1, c12, s12, c123, s123 = terms.c1, terms.s1, terms.c12, terms.s12, terms.c123, terms.s123
         # M and C q̇ (`kinematics.dynamics`), from cos/sin of the relative angles q2, q3, q2 + q3
         m11, m12, m13, m22, m23, m33, h1, h2, h3 = inertia_terms(
             inertia, c1 * c12 + s1 * s12, c1 * s12 - s1 * c12, c12 * c123 + s12 * s123, c12 * s123 - s12 * c123,
             c1 * c123 + s1 * s123, c1 * s123 - s1 * c123, qd1, qd2, qd3, payload_kg)
         # rhs = M q̇ + Δt (r∘f0 − g + Jᵀ F0 − C q̇)
         b1 = m11 * qd1 + m12 * qd2 + m13 * qd3 + dt * (
-            r1 * f01 - geom.grav1_nm - payload_kg * geom.payload1_nm_per_kg + j00 * fx + j10 * fy + mz - h1)
+            r1 * f01 - terms.grav1_nm - payload_kg * terms.payload1_nm_per_kg + j00 * fx + j10 * fy + mz - h1)
         b2 = m12 * qd1 + m22 * qd2 + m23 * qd3 + dt * (
-            r2 * f02 - geom.grav2_nm - payload_kg * geom.payload2_nm_per_kg + j01 * fx + j11 * fy + mz - h2)
+            r2 * f02 - terms.grav2_nm - payload_kg * terms.payload2_nm_per_kg + j01 * fx + j11 * fy + mz - h2)
         b3 = m13 * qd1 + m23 * qd2 + m33 * qd3 + dt * (
-            r3 * f03 - geom.grav3_nm - payload_kg * geom.payload3_nm_per_kg + j02 * fx + j12 * fy + mz - h3)
+            r3 * f03 - terms.grav3_nm - payload_kg * terms.payload3_nm_per_kg + j02 * fx + j12 * fy + mz - h3)
         # A = M + Δt (diag(c r²) + J_xyᵀ K J_xy)
         a11 = m11 + dt * c1_ * r1 * r1
         a22 = m22 + dt * c2_ * r2 * r2

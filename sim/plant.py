@@ -239,7 +239,7 @@ class SimMachine:
         self.dt_s = dt
         self.arm = ArmModel(machine)
         self.hydraulics = Hydraulics(machine, hydraulics or HydraulicParams(), dt)
-        self._geometry = self.arm.geometry
+        self._pose_terms = self.arm.pose_terms
         self._advance = self.arm.advance
         self._hyd_begin = self.hydraulics.begin_step
         self._hyd_recheck = self.hydraulics.recheck
@@ -284,7 +284,7 @@ class SimMachine:
         kinematics.check_joint_range(machine, q)
         self._q = q
         self._qd = (0.0, 0.0, 0.0)
-        self._geom = self._geometry(*q)
+        self._terms = self._pose_terms(*q)
         self.hydraulics.reset(kinematics.ram_forces_for_wrench(machine, q, (0.0, 0.0, 0.0)))
         self._payload = 0.0
         self._n = 0
@@ -299,7 +299,7 @@ class SimMachine:
         # transducer lag is integrated exactly across the gap between computed samples (for a
         # pressure varying linearly in between), so a reader at 100 Hz costs 100 samples/s, not
         # 1000, and sees what a 1 kHz acquisition would deliver at that instant.
-        g = self._geom
+        g = self._terms
         self._due: tuple | None = (0, 0.0, self.hydraulics.force_n, (g.length1_m, g.length2_m, g.length3_m))
         self._meas = self._take_sample()
 
@@ -338,12 +338,12 @@ class SimMachine:
     def step(self) -> None:
         """One plant step (see the module docstring for the order of operations)."""
         dt = self.dt_s
-        geom = self._geom
+        terms = self._terms
         q1, q2, q3 = self._q
         qd1, qd2, qd3 = self._qd
-        x, y, phi = geom.x_m, geom.y_m, geom.phi_rad
-        j00, j01, j02, j10, j11, j12 = geom.j00, geom.j01, geom.j02, geom.j10, geom.j11, geom.j12
-        r1, r2, r3 = geom.arm1_m, geom.arm2_m, geom.arm3_m
+        x, y, phi = terms.x_m, terms.y_m, terms.phi_rad
+        j00, j01, j02, j10, j11, j12 = terms.j00, terms.j01, terms.j02, terms.j10, terms.j11, terms.j12
+        r1, r2, r3 = terms.arm1_m, terms.arm2_m, terms.arm3_m
         ld1, ld2, ld3 = self._ldot
         f01, f02, f03, c1, c2, c3 = self._hyd_begin(ld1, ld2, ld3)
 
@@ -388,7 +388,7 @@ class SimMachine:
         payload = self._payload
         advance = self._advance
         nq1, nq2, nq3, nqd1, nqd2, nqd3 = advance(
-            geom, q1, q2, q3, qd1, qd2, qd3, f01, f02, f03, c1, c2, c3,
+            terms, q1, q2, q3, qd1, qd2, qd3, f01, f02, f03, c1, c2, c3,
             fx, fy, mz, kxx, kxy, kyx, kyy, payload, dt)
         ld1, ld2, ld3 = r1 * nqd1, r2 * nqd2, r3 * nqd3
         # a ram at its relief kink (relief passing part of the flow) may alternate between the
@@ -396,7 +396,7 @@ class SimMachine:
         again = self._hyd_recheck(ld1, ld2, ld3)
         if again is not None:
             nq1, nq2, nq3, nqd1, nqd2, nqd3 = advance(
-                geom, q1, q2, q3, qd1, qd2, qd3, again[0], again[1], again[2], again[3], again[4], again[5],
+                terms, q1, q2, q3, qd1, qd2, qd3, again[0], again[1], again[2], again[3], again[4], again[5],
                 fx, fy, mz, kxx, kxy, kyx, kyy, payload, dt)
             ld1, ld2, ld3 = r1 * nqd1, r2 * nqd2, r3 * nqd3
         self._hyd_end(ld1, ld2, ld3)
@@ -411,16 +411,16 @@ class SimMachine:
         self._q = (nq1, nq2, nq3)
         self._qd = (nqd1, nqd2, nqd3)
         self._ldot = (ld1, ld2, ld3)
-        geom = self._geometry(nq1, nq2, nq3)
-        self._geom = geom
+        terms = self._pose_terms(nq1, nq2, nq3)
+        self._terms = terms
         n = self._n + 1
         self._n = n
 
         if soil is not None:
-            self._cut(x, y, geom.x_m, geom.y_m, geom.phi_rad)
+            self._cut(x, y, terms.x_m, terms.y_m, terms.phi_rad)
         if n % self._sample_every == 0:
             self._due = (n // self._sample_every, n * dt, self.hydraulics.force_n,
-                         (geom.length1_m, geom.length2_m, geom.length3_m))
+                         (terms.length1_m, terms.length2_m, terms.length3_m))
 
     # ------------------------------------------------------------------ internals
 
@@ -454,7 +454,7 @@ class SimMachine:
 
     def ground_truth(self) -> GroundTruth:
         """The true state after the last step (a frozen record; see `GroundTruth`)."""
-        g = self._geom
+        g = self._terms
         qd = self._qd
         pc, pr = self.hydraulics.pressures()
         f = self.hydraulics.force_n

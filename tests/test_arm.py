@@ -52,7 +52,7 @@ def test_fused_geometry_matches_kinematics(name, frac, payload):
     m = K.shipped_machine(name)
     arm = ArmModel(m)
     q = pose_at(m, frac)
-    g = dict(zip(GEOM_FIELDS, arm.geometry(*q)))
+    g = dict(zip(GEOM_FIELDS, arm.pose_terms(*q)))
     t = K.fk_jac(m.linkage, *q)
     assert_close([g[f] for f in GEOM_FIELDS[:9]], t[:9], rtol=1e-12, atol=1e-12, what="fk_jac")
     assert_close([g["length1_m"], g["length2_m"], g["length3_m"]], K.ram_lengths(m, q), rtol=1e-12, what="ram lengths")
@@ -155,7 +155,7 @@ def test_advance_is_the_stated_implicit_step(arm):
         w0 = tuple(rng.uniform(-2e4, 2e4, 3))
         a, b = rng.uniform(0.0, 2e6), rng.uniform(-1e6, 1e6)
         Kt = ((a, -b), (b, a))
-        out = arm.advance(arm.geometry(*q), *q, *qd, *f0, *c, *w0, Kt[0][0], Kt[0][1], Kt[1][0], Kt[1][1], payload, DT_S)
+        out = arm.advance(arm.pose_terms(*q), *q, *qd, *f0, *c, *w0, Kt[0][0], Kt[0][1], Kt[1][0], Kt[1][1], payload, DT_S)
         q_ref, v_ref = _reference_step(arm, q, qd, f0, c, w0, Kt, payload, DT_S)
         assert_close(out[3:], v_ref, rtol=1e-9, atol=1e-12, what="q̇⁺")
         assert_close(out[:3], q_ref, rtol=1e-12, atol=1e-14, what="q⁺")
@@ -181,7 +181,7 @@ def test_one_joint_on_its_stop_matches_the_general_path(arm):
             qd[i] = 0.0
             qd = tuple(qd)
             f0 = tuple(hold + push)
-            out = arm.advance(arm.geometry(*q), *q, *qd, *f0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, DT_S)
+            out = arm.advance(arm.pose_terms(*q), *q, *qd, *f0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, DT_S)
             stop = m.q_max[i] if end else m.q_min[i]
             assert out[i] == stop and out[3 + i] == 0.0
             # the general path, from the same linear system

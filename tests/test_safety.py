@@ -402,8 +402,8 @@ def test_supervisor_agrees_with_the_reference_on_random_inputs(m):
             wall_x_max_m=x + d[2] if wall > 0.6 else math.inf,
         )
         want = _reference(cfg, m, u, q, qd, tuple(lengths), (x, y))
-        for geom in (None, terms(*q)):
-            (got, reasons), st = supervise(cfg, SafetyState(), u, q, qd, tuple(lengths), (x, y), 1.0, 1.0, (), geom)
+        for record in (None, terms(*q)):
+            (got, reasons), st = supervise(cfg, SafetyState(), u, q, qd, tuple(lengths), (x, y), 1.0, 1.0, (), record)
             assert not st.stopped
             assert_close(got, want, rtol=1e-9, atol=1e-12, what=f"q={q} u={u} qd={qd} L={lengths}")
         wall_key = "wall_min" if cfg.wall_x_min_m > -math.inf else "wall_max"
@@ -518,11 +518,11 @@ def test_degenerate_moment_arm_predicts_no_joint_speed(m):
     speed from that valve instead of dividing by it."""
     from kinematics.fused import pose_terms
 
-    geom = pose_terms(m)(*m.q_ref)
+    terms = pose_terms(m)(*m.q_ref)
     cfg = SafetyConfig.for_machine(m, joint_speed_max_radps=(0.01, 10.0, 10.0))
-    x, y = geom.x_m, geom.y_m
+    x, y = terms.x_m, terms.y_m
     for bad in (0.0, math.nan):
-        g = geom._replace(arm1_m=bad)
+        g = terms._replace(arm1_m=bad)
         for qd in ((0.0, 0.0, 0.0), (1.0, 0.0, 0.0)):  # measured fast, too: no prediction to compare with
             (v, r), st = supervise(cfg, SafetyState(), (0.5, 0.0, 0.0), m.q_ref, qd, K.ram_lengths(m, m.q_ref), (x, y), 1.0, 1.0, (), g)
             assert v == (0.5, 0.0, 0.0) and r == () and not st.stopped
