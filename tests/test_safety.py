@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import kinematics as K
-from controller.safety import JOINT_SPEED_FRAC, STROKE_MARGIN_FRAC, SafetyConfig, SafetyState, reset
+from controller.safety import JOINT_SPEED_FRAC, NAMES, STROKE_MARGIN_FRAC, SafetyConfig, SafetyState, reset
 from controller.safety import step as supervise
 from controller.servo import nominal_flows
 from kinematics.geometry import fk_jac, moment_arm_linkage
@@ -617,3 +617,40 @@ def test_a_vanishing_moment_arm_asks_for_the_limits(m, monkeypatch):
     monkeypatch.setattr(S, "moment_arm_linkage", lambda lk, i, q: 0.0 if i == 1 else 1.0)
     with pytest.raises(ValueError, match="^joint_speed_max_radps: the stick moment arm vanishes"):
         SafetyConfig.for_machine(m)
+
+
+def test_every_intervention_is_a_typed_reason(m):
+    """Each rule says what it did as a `Reason` whose fields a program can read (where, kind,
+    detail), beside the text for people: the latch, the watchdog, invalid inputs, clipping,
+    the stroke margins, the joint-speed limit and each fence."""
+    cfg = SafetyConfig.for_machine(m, lookahead_s=0.0)
+    fields = lambda rs: [(r.where, r.kind, r.detail) for r in rs]  # noqa: E731
+    _, _, r = _call(cfg, m, (0.1, 0.1, 0.1), faults=("pressure_sensor", "length_sensor"))
+    assert fields(r) == [("safe stop (latched)", "fault", "pressure_sensor, length_sensor")]
+    _, st, _ = _call(cfg, m, (0.1, 0.1, 0.1), stamp=1.0, now=1.0)
+    _, _, r = _call(cfg, m, (0.1, 0.1, 0.1), state=st, stamp=1.0, now=1.5)
+    assert fields(r) == [("safe stop", "watchdog", "no fresh measurement for 500.0 ms > 50.0 ms")]
+    _, _, r = _call(cfg, m, (math.nan, 0.1, 0.1))
+    assert fields(r) == [("safe stop", "invalid_input", "")]
+    _, _, r = _call(cfg, m, (1.5, 0.0, 0.0))
+    assert fields(r)[0] == ("supervisor", "clipped", "")
+    lengths = list(K.ram_lengths(m, m.q_ref))
+    lengths[0] = m.cylinders[0].length_max_m - 0.0155
+    _, _, r = _call(cfg, m, (0.1, 0.0, 0.0), lengths=tuple(lengths))
+    assert fields(r) == [("boom", "stroke end margin", "15.5 mm to length_max")]
+    lengths[0] = m.cylinders[0].length_min_m + 0.0155
+    _, _, r = _call(cfg, m, (-0.1, 0.0, 0.0), lengths=tuple(lengths))
+    assert fields(r) == [("boom", "stroke end margin", "15.5 mm to length_min")]
+    slow = SafetyConfig.for_machine(m, lookahead_s=0.0, joint_speed_max_radps=(0.01, 10.0, 10.0))
+    _, _, r = _call(slow, m, (0.5, 0.0, 0.0))
+    assert fields(r) == [("boom", "joint speed limit", "0.010 rad/s")]
+    x, y = fk_jac(m.linkage, *m.q_ref)[:2]
+    for kw, u, kind, detail in (
+        ({"floor_y_m": y + 0.5}, (-0.3, 0.0, 0.0), "e-fence floor", f"y = {y:.3f} m, floor {y + 0.5:.3f} m"),
+        ({"wall_x_min_m": x + 0.5}, None, "e-fence wall", f"x = {x:.3f} m, wall {x + 0.5:.3f} m"),
+        ({"wall_x_max_m": x - 0.5}, None, "e-fence wall", f"x = {x:.3f} m, wall {x - 0.5:.3f} m"),
+    ):
+        fenced = SafetyConfig.for_machine(m, lookahead_s=0.0, **kw)
+        said = [fields(_call(fenced, m, uu)[2]) for uu in ((u,) if u else ((0.3, 0.0, 0.0), (-0.3, 0.0, 0.0)))]
+        hits = [f for f in said if f]
+        assert hits and all(len(f) == 1 and f[0][1:] == (kind, detail) and f[0][0] in NAMES for f in hits), (kw, said)

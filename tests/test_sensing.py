@@ -423,3 +423,23 @@ def test_one_signals_fault_does_not_hide_the_next_ones():
             o = run([base[0], base[1], replace(base[2], **{field: tuple(flags)})])[-1]
             assert o.force_ok[i] is False and all(o.force_ok[k] for k in range(3) if k != i)
             assert math.isnan(o.ram_force_n[i])
+
+
+def test_a_pressure_jump_across_zero_is_still_a_jump():
+    """The bound is on |p − p_last|: a reading that jumps from below zero (a transducer's
+    offset at an empty chamber) to as far above it is a jump, not a small change."""
+    ms = quiet(3, p_cap=(10e6, -1.5e6, 12e6))
+    ms[2] = set_cap(ms[2], 1, CAL.to_v(1.5e6))
+    out = run(ms)
+    assert texts(out[2].reasons) == ("stick.cap: jump (|Δp| = 3.00 MPa > 2.20 MPa)",)
+
+
+def test_a_stroke_below_its_range_does_not_hide_the_next_cylinders():
+    """An out-of-range stroke on the boom invalidates the boom only: the stick and bucket
+    strokes of the same sample are still checked, converted and valid."""
+    ms = quiet(2)
+    low = (M.cylinders[0].length_min_m - 0.05, L0[1], L0[2])
+    ms[1] = _with(ms[1], length_m=low)
+    out = run(ms)
+    assert [r.kind for r in out[1].reasons] == ["out_of_range"] and out[1].reasons[0].where == "boom.length"
+    assert out[1].length_ok == (False, True, True) and out[1].length_m[1:] == L0[1:]
