@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 from kinematics.geometry import fk_jac, ik_linkage, joint_angle_linkage, lengths_and_arms_linkage, ram_length_linkage
+from kinematics.linalg import solve3
 from kinematics.machine import Linkage, Machine
 
 # builds a NamedTuple from a tuple without its generated __new__ (half the cost on the tick path)
@@ -419,18 +420,6 @@ def _phase_at(p: DigPlan, s: float) -> tuple[int, float]:
     return 4, 1.0  # pragma: no cover
 
 
-def _solve3(j: tuple[float, ...], b0: float, b1: float, b2: float) -> tuple[float, float, float]:
-    """q̇ = J⁻¹ (ẋ, ẏ, φ̇) by Cramer's rule; J rows (j00 j01 j02), (j10 j11 j12), (1 1 1)."""
-    a, b, c, d, e, f = j[3], j[4], j[5], j[6], j[7], j[8]
-    det = a * (e - f) - b * (d - f) + c * (d - e)
-    if det == 0.0 or det != det:
-        return (math.nan, math.nan, math.nan)
-    x0 = b0 * (e - f) - b * (b1 - f * b2) + c * (b1 - e * b2)
-    x1 = a * (b1 - f * b2) - b0 * (d - f) + c * (d * b2 - b1)
-    x2 = a * (e * b2 - b1) - b * (d * b2 - b1) + b0 * (d - e)
-    return (x0 / det, x1 / det, x2 / det)
-
-
 def _raw_sample(p: DigPlan, s: float, depth_offset_m: float, speed_scale: float) -> Setpoint:
     lk = p.linkage
     a3 = lk.a3
@@ -454,7 +443,9 @@ def _raw_sample(p: DigPlan, s: float, depth_offset_m: float, speed_scale: float)
     lo, hi = p.q_min, p.q_max
     ok = (lo[0] - _Q_TOL_RAD <= q0 <= hi[0] + _Q_TOL_RAD and lo[1] - _Q_TOL_RAD <= q1 <= hi[1] + _Q_TOL_RAD
           and lo[2] - _Q_TOL_RAD <= q2 <= hi[2] + _Q_TOL_RAD)
-    qd = _solve3(fk_jac(lk, q0, q1, q2), xd, yd, phid)
+    # q̇ = J⁻¹ (ẋ, ẏ, φ̇); J rows (j00 j01 j02), (j10 j11 j12), (1 1 1) (Hemami eq. 8)
+    _, _, _, j00, j01, j02, j10, j11, j12 = fk_jac(lk, q0, q1, q2)
+    qd = solve3(j00, j01, j02, j10, j11, j12, 1.0, 1.0, 1.0, xd, yd, phid)
     l1, l2, l3, r1, r2, r3 = lengths_and_arms_linkage(lk, q0, q1, q2)
     # dL/dt = dL/dq · q̇ (∂L/∂q is diagonal)
     v1, v2, v3 = r1 * qd[0], r2 * qd[1], r3 * qd[2]
