@@ -405,11 +405,11 @@ def step(config: SensingConfig, state: SensingState, measurement: Measurement) -
     rod_ok = (p_rod[0] == p_rod[0], p_rod[1] == p_rod[1], p_rod[2] == p_rod[2])
     sample = _new(SensedSample, (
         stamp,
-        (p_cap[0], p_cap[1], p_cap[2]),
-        (p_rod[0], p_rod[1], p_rod[2]),
-        (lengths[0], lengths[1], lengths[2]),
+        tuple(p_cap),
+        tuple(p_rod),
+        tuple(lengths),
         f,
-        (q[0], q[1], q[2]),
+        tuple(q),
         cap_ok,
         rod_ok,
         (q[0] == q[0], q[1] == q[1], q[2] == q[2]),
@@ -420,9 +420,9 @@ def step(config: SensingConfig, state: SensingState, measurement: Measurement) -
     new_state = _new(SensingState, (
         new_stamp,
         repeats,
-        (cap_ch[0], cap_ch[1], cap_ch[2]),
-        (rod_ch[0], rod_ch[1], rod_ch[2]),
-        (length_ch[0], length_ch[1], length_ch[2]),
+        tuple(cap_ch),
+        tuple(rod_ch),
+        tuple(length_ch),
     ))
     return sample, new_state
 
