@@ -35,6 +35,7 @@ continuous and zero at rest); ``speed_scale`` multiplies the speed.
 from __future__ import annotations
 
 import math
+from bisect import bisect_left
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -408,16 +409,16 @@ def _ramp_shape(p: DigPlan, ell_m: float) -> float:
 
 def _phase_at(p: DigPlan, s: float) -> tuple[int, float]:
     """Phase index and the local fraction u ∈ [0, 1] within it."""
-    s0 = 0.0
-    i = 0
-    for s1 in p.s_ends:
-        if s <= s1 or i == 4:
-            u = (s - s0) / (s1 - s0) if s1 > s0 else 0.0
-            # u clipped to [0, 1] (NaN stays NaN, as with min/max)
-            return i, (0.0 if u < 0.0 else (1.0 if u > 1.0 else u))
-        s0 = s1
-        i += 1
-    return 4, 1.0  # pragma: no cover
+    # the first phase whose end is at or beyond s (the last one for s past the end, or NaN)
+    ends = p.s_ends
+    i = bisect_left(ends, s) if s == s else 4
+    if i > 4:
+        i = 4
+    s0 = ends[i - 1] if i else 0.0
+    s1 = ends[i]
+    u = (s - s0) / (s1 - s0) if s1 > s0 else 0.0
+    # u clipped to [0, 1] (NaN stays NaN, as with min/max)
+    return i, (0.0 if u < 0.0 else (1.0 if u > 1.0 else u))
 
 
 def _raw_sample(p: DigPlan, s: float, depth_offset_m: float, speed_scale: float) -> Setpoint:
