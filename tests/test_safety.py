@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -644,6 +645,7 @@ def test_every_intervention_is_a_typed_reason(m):
     slow = SafetyConfig.for_machine(m, lookahead_s=0.0, joint_speed_max_radps=(0.01, 10.0, 10.0))
     _, _, r = _call(slow, m, (0.5, 0.0, 0.0))
     assert fields(r) == [("boom", "joint speed limit", "0.010 rad/s")]
+    assert re.fullmatch(r"boom: joint speed limit \(0\.010 rad/s\), commands scaled by 0\.\d{3}", str(r[0])), str(r[0])
     x, y = fk_jac(m.linkage, *m.q_ref)[:2]
     for kw, u, kind, detail in (
         ({"floor_y_m": y + 0.5}, (-0.3, 0.0, 0.0), "e-fence floor", f"y = {y:.3f} m, floor {y + 0.5:.3f} m"),
