@@ -36,12 +36,9 @@ import numpy as np  # noqa: E402
 from filterpy.kalman import KalmanFilter  # noqa: E402
 
 import kinematics as K  # noqa: E402
-from controller.estimator import EstimatorConfig
-from controller.estimator import init as estimator_init
-from controller.estimator import step as estimator_step  # noqa: E402
-from controller.sensing import SensingConfig
-from controller.sensing import init as sensing_init
-from controller.sensing import step as convert  # noqa: E402
+from controller import estimator, sensing  # noqa: E402
+from controller.estimator import EstimatorConfig  # noqa: E402
+from controller.sensing import SensingConfig  # noqa: E402
 from controller.types import Measurement, PressureCalibration  # noqa: E402
 
 N_TICKS = 20_000
@@ -73,25 +70,25 @@ def stream(m: K.Machine, n: int, seed: int = 0) -> list[Measurement]:
 def time_ticks(m, ms, backend):
     sc = SensingConfig(m, control_period_s=DT_S)
     ec = EstimatorConfig(m, sample_period_s=DT_S, backend=backend)
-    ss, es = sensing_init(sc), estimator_init(ec)
+    ss, es = sensing.init(sc), estimator.init(ec)
     ns = np.empty(len(ms))
     clock = time.perf_counter_ns
     for k, meas in enumerate(ms):
         t0 = clock()
-        s, ss = convert(sc, ss, meas)
-        e, es = estimator_step(ec, es, s, s.q_rad, 0.0, False)
+        s, ss = sensing.step(sc, ss, meas)
+        e, es = estimator.step(ec, es, s, s.q_rad, 0.0, False)
         ns[k] = clock() - t0
     return float(np.median(ns)) / 1e3, float(np.percentile(ns, 99)) / 1e3, e
 
 
-def time_convert(m, ms):
+def time_sensing(m, ms):
     sc = SensingConfig(m, control_period_s=DT_S)
-    ss = sensing_init(sc)
+    ss = sensing.init(sc)
     ns = np.empty(len(ms))
     clock = time.perf_counter_ns
     for k, meas in enumerate(ms):
         t0 = clock()
-        s, ss = convert(sc, ss, meas)
+        s, ss = sensing.step(sc, ss, meas)
         ns[k] = clock() - t0
     return float(np.median(ns)) / 1e3
 
@@ -281,11 +278,11 @@ def main() -> None:
     time_ticks(m, ms[:500], "scalar")
     fp_med, fp_p99, e_fp = time_ticks(m, ms, "filterpy")
     sc_med, sc_p99, e_sc = time_ticks(m, ms, "scalar")
-    conv_med = time_convert(m, ms)
+    conv_med = time_sensing(m, ms)
     kf_us = time_kf()
     print(f"ticks: {N_TICKS}, machine {m.name}")
     print(f"full controller tick (loam dig replay): median {full_med:7.1f} µs, p99 {full_p99:7.1f} µs  (target 50 / 150)")
-    print(f"convert alone:                         median {conv_med:7.1f} µs")
+    print(f"sensing step alone:                    median {conv_med:7.1f} µs")
     print(f"sensing + estimator (filterpy backend): median {fp_med:7.1f} µs, p99 {fp_p99:7.1f} µs")
     print(f"sensing + estimator (scalar backend):   median {sc_med:7.1f} µs, p99 {sc_p99:7.1f} µs")
     print(f"filterpy KalmanFilter predict+update (dim_x=6, dim_z=3): median {kf_us:.1f} µs")

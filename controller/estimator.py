@@ -100,7 +100,7 @@ class EstimatorConfig:
     ----------
     machine : kinematics.Machine
     sample_period_s : float
-        Δt between `estimator_step` calls, s.
+        Δt between `step` calls, s.
     force_rate_noise_n_per_sqrt_s : float
         q_F, random-walk intensity of Fx and Fy, N/√s.
     moment_rate_noise_nm_per_sqrt_s : float
@@ -221,7 +221,7 @@ class EstimatorState(NamedTuple):
 
 
 class ForceEstimate(NamedTuple):
-    """Output of one `estimator_step`.
+    """Output of one `step`.
 
     Attributes
     ----------

@@ -57,7 +57,7 @@ class MotionConfig:
     ----------
     machine : kinematics.Machine
     sample_period_s : float
-        Δt between `motion_step` calls, s.
+        Δt between `step` calls, s.
     length_sigma_m : float
         σ_L of one stroke reading, m (noise and quantisation together; default 0.2 mm noise
         with 0.1 mm steps: √(0.2² + 0.1²/12) mm).

@@ -161,7 +161,7 @@ _LENGTH_NAMES = tuple(f"{n}.length" for n in CYLINDER_NAMES)
 
 
 class SensingState(NamedTuple):
-    """Memory of the checks between ticks (immutable; `sensing_init` builds the first).
+    """Memory of the checks between ticks (immutable; `init` builds the first).
 
     ``cap``, ``rod``, ``length`` hold one `_Channel` per cylinder; ``stamp_s`` is the last
     stamp seen and ``repeats`` how many consecutive ticks it has not advanced.
