@@ -95,6 +95,7 @@ def test_a_cycle_is_detected(monkeypatch):
 
 @pytest.mark.parametrize(("layer", "forbidden"), [
     ("kinematics", ("controller", "sim", "digloop", "envelope", "viz")),
+    ("envelope", ("kinematics", "controller", "sim", "digloop", "viz")),
     ("controller", ("sim", "digloop", "viz")),
     ("sim", ("digloop", "viz")),
 ])

@@ -1,0 +1,238 @@
+"""Envelope files: versioned, human-readable JSON, written atomically, checked on load.
+
+The file is one JSON object::
+
+    {
+      "format": "digloop-envelope",      # what this file is
+      "version": 1,                       # envelope.band.FORMAT_VERSION
+      "meta": {"machine": "...", "plan": "...", "soil": "...", "runs": [1, 2, ...]},
+      "n_bins": 50, "index": "progress", "n_ref": 1.0,
+      "quantiles": [0.05, 0.5, 0.95],
+      "channels": ["P", "Pt", "Pn", "Fx", "Fy"],
+      "count": [...],                     # samples per bin
+      "stats": {"P": {"min": [...], "max": [...], "mean": [...], "std": [...],
+                      "q": [[...], [...], [...]]}, ...},     # N; null where a bin is empty
+      "sha256": "..."                     # of the canonical JSON of everything above
+    }
+
+Bins of s are [k/n, (k+1)/n), k = 0 … n − 1 (s = 1 in the last one). Numbers are written with
+`repr` precision, so a load gives back the saved envelope exactly. The checksum is the SHA-256
+of the object without ``sha256``, serialised with sorted keys and no spaces: an edit that
+leaves valid JSON still fails it.
+
+`save` writes a temporary file in the target's directory, flushes and fsyncs it, and renames it
+over the target (`os.replace`, atomic on POSIX and Windows), then fsyncs the directory; an
+interruption at any point leaves the previous file as it was. `load` never executes anything
+(JSON only), bounds the file's size, and raises `EnvelopeError` naming the file and the field
+(or JSON line and column) at fault.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .band import CHANNELS, FORMAT_VERSION, Envelope, EnvelopeError, EnvelopeMeta
+
+FORMAT_NAME = "digloop-envelope"
+#: Largest envelope file `load` reads, bytes (a 100 000-bin, 5-channel envelope is ≈ 40 MB).
+MAX_FILE_BYTES = 64 * 1024 * 1024
+_STATS = ("min", "max", "mean", "std")
+
+
+def _floats(a: np.ndarray) -> list:
+    return [None if not math.isfinite(x) else float(x) for x in np.asarray(a, dtype=float).tolist()]
+
+
+def to_dict(env: Envelope) -> dict:
+    """The file's content for ``env`` (without the checksum)."""
+    m = env.meta
+    return {
+        "format": FORMAT_NAME,
+        "version": FORMAT_VERSION,
+        "meta": {"machine": m.machine, "plan": m.plan, "soil": m.soil, "runs": list(m.runs)},
+        "n_bins": env.n_bins,
+        "index": env.index,
+        "n_ref": env.n_ref,
+        "quantiles": list(env.quantiles),
+        "channels": list(CHANNELS),
+        "count": [int(c) for c in env.count.tolist()],
+        "stats": {
+            c: {**{s: _floats(env.stats[c][s]) for s in _STATS}, "q": [_floats(row) for row in env.stats[c]["q"]]}
+            for c in CHANNELS
+        },
+    }
+
+
+def _digest(content: dict) -> str:
+    canonical = json.dumps(content, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(canonical.encode("utf-8")).hexdigest()
+
+
+def dumps(env: Envelope) -> str:
+    """The file's text for ``env``, checksum included."""
+    content = to_dict(env)
+    content["sha256"] = _digest(content)
+    return json.dumps(content, indent=1, allow_nan=False) + "\n"
+
+
+def save(env: Envelope, path: str | Path) -> None:
+    """Write ``env`` to ``path`` atomically (see the module docstring).
+
+    Parameters
+    ----------
+    env : Envelope
+    path : str or pathlib.Path
+        The file to write (its directory must exist).
+    """
+    path = Path(path)
+    text = dumps(env)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or Path("."))
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        # after a failure the previous file stays and the partial temporary goes
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    try:
+        dir_fd = os.open(path.parent or Path("."), os.O_RDONLY)
+    except OSError:
+        return  # a platform without directory descriptors: the rename is done
+    try:
+        os.fsync(dir_fd)
+    except OSError:
+        pass
+    finally:
+        os.close(dir_fd)
+
+
+def _no_constant(name: str) -> float:
+    raise ValueError(f"{name} is not a number JSON allows")
+
+
+def loads(text: str, src: str = "<envelope>") -> Envelope:
+    """The envelope in ``text`` (raises `EnvelopeError` naming ``src`` and what is wrong).
+
+    Parameters
+    ----------
+    text : str
+        The file's content.
+    src : str
+        Its name, for the messages.
+    """
+    def err(field: str, problem: str) -> EnvelopeError:
+        return EnvelopeError(f"{src}: {field}: {problem}")
+
+    try:
+        data = json.loads(text, parse_constant=_no_constant)
+    except json.JSONDecodeError as e:
+        raise EnvelopeError(f"{src}: line {e.lineno}, column {e.colno}: not valid JSON ({e.msg})") from None
+    except ValueError as e:
+        raise EnvelopeError(f"{src}: not valid JSON ({e})") from None
+    if not isinstance(data, dict):
+        raise err("(top level)", "expected a JSON object")
+    if data.get("format") != FORMAT_NAME:
+        raise err("format", f"expected {FORMAT_NAME!r}, got {data.get('format')!r}: not an envelope file")
+    version = data.get("version")
+    if version != FORMAT_VERSION or isinstance(version, bool):
+        raise err("version", f"this digloop reads version {FORMAT_VERSION}, the file is version {version!r}")
+    allowed = {"format", "version", "meta", "n_bins", "index", "n_ref", "quantiles", "channels", "count", "stats", "sha256"}
+    for key in data:
+        if key not in allowed:
+            raise err(key, "unknown key")
+    for key in allowed:
+        if key not in data:
+            raise err(key, "missing")
+    claimed = data.pop("sha256")
+    if not isinstance(claimed, str) or claimed != _digest(data):
+        raise err("sha256", "checksum does not match the content: the file was edited or damaged")
+    if data["channels"] != list(CHANNELS):
+        raise err("channels", f"expected {list(CHANNELS)}, got {data['channels']!r}")
+    n = data["n_bins"]
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise err("n_bins", f"must be an integer ≥ 1, got {n!r}")
+    meta = data["meta"]
+    if not isinstance(meta, dict) or set(meta) != {"machine", "plan", "soil", "runs"}:
+        raise err("meta", "expected the keys machine, plan, soil, runs")
+    for key in ("machine", "plan", "soil"):
+        if not isinstance(meta[key], str):
+            raise err(f"meta.{key}", f"expected a string, got {meta[key]!r}")
+    if not isinstance(meta["runs"], list) or not all(isinstance(r, int) and not isinstance(r, bool) for r in meta["runs"]):
+        raise err("meta.runs", "expected a list of integers")
+
+    def array(field: str, v: object, shape: tuple[int, ...], integer: bool = False) -> np.ndarray:
+        if integer:
+            if not isinstance(v, list) or not all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in v):
+                raise err(field, "expected a list of integers ≥ 0")
+            a = np.asarray(v, dtype=np.int64)
+        else:
+            rows = v if len(shape) == 2 else [v]
+            if not isinstance(v, list) or not all(isinstance(r, list) for r in rows) or not all(
+                x is None or (isinstance(x, (int, float)) and not isinstance(x, bool)) for r in rows for x in r
+            ):
+                raise err(field, "expected a list of numbers (null for an empty bin)")
+            a = np.asarray([[math.nan if x is None else float(x) for x in r] for r in rows], dtype=float)
+            if len(shape) == 1:
+                a = a[0]
+        if a.shape != shape:
+            raise err(field, f"expected shape {shape}, got {a.shape}")
+        return a
+
+    count = array("count", data["count"], (n,), integer=True)
+    quantiles = data["quantiles"]
+    if not isinstance(quantiles, list):
+        raise err("quantiles", "expected a list")
+    stats_in = data["stats"]
+    if not isinstance(stats_in, dict) or set(stats_in) != set(CHANNELS):
+        raise err("stats", f"expected one entry per channel {list(CHANNELS)}")
+    stats = {}
+    for c in CHANNELS:
+        sc = stats_in[c]
+        if not isinstance(sc, dict) or set(sc) != {*_STATS, "q"}:
+            raise err(f"stats.{c}", "expected min, max, mean, std and q")
+        stats[c] = {s: array(f"stats.{c}.{s}", sc[s], (n,)) for s in _STATS}
+        stats[c]["q"] = array(f"stats.{c}.q", sc["q"], (len(quantiles), n))
+        empty = count == 0
+        for s in _STATS:
+            if np.any(np.isnan(stats[c][s]) != empty):
+                raise err(f"stats.{c}.{s}", "null exactly where a bin has no samples")
+    try:
+        return Envelope(
+            n, data["index"], data["n_ref"], tuple(quantiles), count, stats,
+            EnvelopeMeta(meta["machine"], meta["plan"], meta["soil"], tuple(meta["runs"])),
+        )
+    except EnvelopeError as e:
+        raise EnvelopeError(f"{src}: {e}") from None
+
+
+def load(path: str | Path) -> Envelope:
+    """The envelope saved in ``path`` (raises `EnvelopeError` naming the file and the field).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+    """
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise EnvelopeError(f"{path}: {size} bytes, more than an envelope file can be ({MAX_FILE_BYTES})")
+        text = path.read_text(encoding="utf-8")
+    except OSError as e:
+        raise EnvelopeError(f"{path}: cannot read ({e.strerror or e})") from None
+    except UnicodeDecodeError:
+        raise EnvelopeError(f"{path}: not a text (UTF-8) file") from None
+    return loads(text, str(path))
+
+
+__all__ = ["FORMAT_NAME", "MAX_FILE_BYTES", "dumps", "load", "loads", "save", "to_dict"]
