@@ -3,6 +3,10 @@
     digloop rate [--machine FILE] [--json]     ratings and working range of a machine
     digloop dig [--scenario NAME|FILE] [--machine FILE] [--seed N] [--json]
                                                one closed-loop dig in the simulator
+    digloop envelope learn [--scenario NAME|FILE] [--machine FILE] --runs N [--seed S]
+                           [--bins B] [--index progress|sample] -o FILE
+                                               learn a force envelope from N digs
+    digloop envelope show FILE [--json]        what an envelope file holds
 
 A usage error (an unknown option, a bad value, a scenario or machine file that does not load)
 prints one line naming the option, file or field to stderr and exits with 2; anything else
@@ -103,6 +107,78 @@ def cmd_dig(args: argparse.Namespace) -> int:
     return 0
 
 
+def _positive(text: str) -> int:
+    """An integer ≥ 1 (``--runs``, ``--bins``)."""
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer ≥ 1, got {text!r}")
+    return n
+
+
+def cmd_envelope_learn(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from tqdm import tqdm
+
+    import envelope
+    from digloop.envelopes import learn_from_digs
+    from sim.scenario import ScenarioError
+
+    out = Path(args.output)
+    if not out.parent.is_dir():
+        return _fail(ValueError(f"-o: the directory {str(out.parent)!r} does not exist"))
+    from sim.scenario import load_scenario
+
+    machine = None if args.machine is None else _load_machine(args.machine)
+    try:
+        scenario = load_scenario(args.scenario)  # before the progress bar: a bad file is one line
+        with tqdm(total=args.runs, desc="digs", unit="dig", disable=args.quiet) as bar:
+            env = learn_from_digs(scenario, machine, args.runs, args.seed, args.bins, args.index, bar.update)
+        envelope.save(env, out)
+    except (ScenarioError, envelope.EnvelopeError) as e:
+        return _fail(e)
+    except OSError as e:
+        return _fail(ValueError(f"-o: cannot write {str(out)!r} ({e.strerror or e})"))
+    print(f"envelope of {args.runs} digs ({env.meta.soil}, seeds {env.meta.runs[0]}–{env.meta.runs[-1]}) written to {out}")
+    return 0
+
+
+def cmd_envelope_show(args: argparse.Namespace) -> int:
+    import envelope
+
+    try:
+        env = envelope.load(args.file)
+    except envelope.EnvelopeError as e:
+        return _fail(e)
+    p_lo, p_hi = env.statistic("P", "min"), env.statistic("P", "max")
+    filled = env.count > 0
+    summary = {
+        "file": args.file, "machine": env.meta.machine, "plan": env.meta.plan, "soil": env.meta.soil,
+        "runs": list(env.meta.runs), "index": env.index, "n_bins": env.n_bins, "quantiles": list(env.quantiles),
+        "samples": int(env.count.sum()), "empty_bins": int((~filled).sum()),
+        "p_max_n": float(p_hi[filled].max()) if filled.any() else None,
+        "p_mean_width_n": float((p_hi - p_lo)[filled].mean()) if filled.any() else None,
+    }
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    print(f"envelope {args.file}: {env.meta.soil}, machine {env.meta.machine}")
+    print(f"  plan      {env.meta.plan}")
+    print(f"  learned   from {len(env.meta.runs)} runs (seeds {', '.join(map(str, env.meta.runs))}), {summary['samples']} samples")
+    print(f"  bins      {env.n_bins} of {env.index} ({summary['empty_bins']} empty), quantiles {', '.join(f'{q:g}' for q in env.quantiles)}")
+    if filled.any():
+        print(f"  P         max {summary['p_max_n'] / 1e3:.1f} kN, mean band width {summary['p_mean_width_n'] / 1e3:.1f} kN")
+        print("  P band along the path (s: min … max, kN)")
+        step = max(1, env.n_bins // 10)
+        for k in range(0, env.n_bins, step):
+            if env.count[k]:
+                print(f"    s = {(k + 0.5) / env.n_bins:4.2f}: {p_lo[k] / 1e3:6.1f} … {p_hi[k] / 1e3:6.1f}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="digloop", description="Excavation-automation controller prototype.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -116,6 +192,23 @@ def build_parser() -> argparse.ArgumentParser:
     dig.add_argument("--seed", type=_seed, help="override the scenario's seed (an integer ≥ 0)")
     dig.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     dig.set_defaults(func=cmd_dig)
+    env = sub.add_parser("envelope", help="learn or show a force envelope")
+    env_sub = env.add_subparsers(dest="envelope_command", required=True)
+    learn = env_sub.add_parser("learn", help="learn a force envelope from closed-loop digs in the simulator")
+    learn.add_argument("--scenario", default="loam", help="shipped scenario name or scenario TOML file (default: loam)")
+    learn.add_argument("--machine", help="machine TOML file or shipped machine name (default: the scenario's)")
+    learn.add_argument("--runs", type=_positive, required=True, help="number of digs (seeds S, S+1, …)")
+    learn.add_argument("--seed", type=_seed, help="the first seed S (default: the scenario's)")
+    learn.add_argument("--bins", type=_positive, default=50, help="bins of path progress (default: 50)")
+    learn.add_argument("--index", choices=("progress", "sample"), default="progress",
+                       help="index the band by path progress (default) or by sample number (Hemami's)")
+    learn.add_argument("-o", "--output", required=True, help="the envelope file to write (JSON)")
+    learn.add_argument("--quiet", action="store_true", help="no progress bar")
+    learn.set_defaults(func=cmd_envelope_learn)
+    show = env_sub.add_parser("show", help="what an envelope file holds")
+    show.add_argument("file", help="an envelope file")
+    show.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    show.set_defaults(func=cmd_envelope_show)
     return p
 
 

@@ -212,3 +212,72 @@ def test_python_m_digloop(tmp_path, capsys):
     assert json.loads(out_ok) == json.loads(capsys.readouterr().out)
     assert bad.returncode == 2 and out_bad == ""
     assert len(err_bad.splitlines()) == 1 and "--seed" in err_bad and "Traceback" not in err_bad
+
+
+# ------------------------------------------------------------------------------------ envelope
+
+
+@pytest.fixture(scope="module")
+def learned(tmp_path_factory):
+    """``digloop envelope learn`` of two loam digs (seeds 40, 41) into a file."""
+    path = tmp_path_factory.mktemp("env") / "loam.json"
+    code, out = _run(["envelope", "learn", "--runs", "2", "--seed", "40", "--bins", "20", "--quiet", "-o", str(path)])
+    return code, out, path
+
+
+def test_envelope_learn_writes_an_envelope_of_the_digs(learned):
+    import envelope
+
+    code, out, path = learned
+    assert code == 0 and f"written to {path}" in out
+    env = envelope.load(path)
+    assert env.meta.runs == (40, 41) and env.meta.soil == "loam" and env.n_bins == 20 and env.index == "progress"
+    assert env.count.sum() > 1000 and (env.count > 0).all()  # every bin of the path is dug through
+    p_hi = env.statistic("P", "max")
+    assert 20e3 < p_hi.max() < 400e3  # the estimated digging force of a loam dig, within the machine's rating
+
+
+def test_envelope_learn_is_the_api_and_deterministic(learned):
+    """The file holds exactly what `learn_from_digs` learns from the same seeds."""
+    from digloop.envelopes import learn_from_digs
+    from envelope import store
+
+    _, _, path = learned
+    assert store.dumps(learn_from_digs("loam", runs=2, seed=40, n_bins=20)) == path.read_text()
+
+
+def test_envelope_show_states_the_file(learned):
+    _, _, path = learned
+    code, out = _run(["envelope", "show", str(path), "--json"])
+    summary = json.loads(out)
+    assert code == 0 and summary["runs"] == [40, 41] and summary["n_bins"] == 20 and summary["empty_bins"] == 0
+    code, text = _run(["envelope", "show", str(path)])
+    assert code == 0 and "learned   from 2 runs (seeds 40, 41)" in text
+    assert f"max {summary['p_max_n'] / 1e3:.1f} kN" in text
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["envelope", "learn", "--runs", "0", "-o", "x.json"], r"argument --runs: must be an integer ≥ 1"),
+    (["envelope", "learn", "--runs", "1"], r"the following arguments are required: -o/--output"),
+    (["envelope", "learn", "--runs", "1", "-o", "/no/such/dir/x.json"], r"-o: the directory '/no/such/dir' does not exist"),
+    (["envelope", "learn", "--runs", "1", "--scenario", "nope", "-o", "x.json"], r"nope"),
+    (["envelope", "learn", "--runs", "1", "--index", "time", "-o", "x.json"], r"argument --index: invalid choice"),
+    (["envelope", "show", "/no/such/file.json"], r"cannot read"),
+])
+def test_envelope_usage_errors_exit_2_with_one_line(argv, message, capsys):
+    try:
+        code = main(argv)
+    except SystemExit as e:  # argparse's own usage errors exit from the parser
+        code = e.code
+    assert code == 2
+    err = capsys.readouterr().err
+    assert re.search(message, err), err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_envelope_show_refuses_a_file_that_is_not_an_envelope(tmp_path, capsys):
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"format": "something"}')
+    assert main(["envelope", "show", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "bad.json: format: expected 'digloop-envelope'" in err and len(err.strip().splitlines()) == 1

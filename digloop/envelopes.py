@@ -1,0 +1,121 @@
+"""Envelopes from closed-loop digs in the simulator: record the force channels of each dig,
+learn the band from N digs with seeds S, S + 1, … (`envelope.learn`).
+
+What is recorded is what the controller itself sees — the estimated wrench — at every tick of
+the dig mode (positioning and the end hold are left out), indexed by the plan's path progress s
+and by the sample number k from the start of the dig:
+
+* ``P``  — the estimated digging force, `ForceEstimate.digging_force_n`;
+* ``Pt``, ``Pn`` — its components along and normal to the path, P cos γ and P sin γ with the
+  estimate's γ (seed 000 eq. 19–25);
+* ``Fx``, ``Fy`` — the estimated wrench's force components (what the soil applies to the
+  bucket), N.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+import kinematics as K
+from controller.loop import ControllerConfig, TickInfo
+from envelope import Envelope, EnvelopeLearner, Run, run_from_samples
+from sim.scenario import Scenario, load_scenario
+
+from .experiment import DigSummary, run_dig
+
+
+class RunRecorder:
+    """Collects the envelope channels of one dig, tick by tick (an ``on_tick`` for `run_dig`)."""
+
+    def __init__(self) -> None:
+        self._s: list[float] = []
+        self._rows: list[tuple[float, float, float, float, float]] = []
+
+    def __call__(self, info: TickInfo, plant: object = None) -> None:
+        if info.mode != "dig":
+            return
+        est = info.estimate
+        p, g = est.digging_force_n, est.digging_angle_rad
+        self._s.append(min(max(info.s, 0.0), 1.0))
+        self._rows.append((p, p * math.cos(g), p * math.sin(g), est.wrench[0], est.wrench[1]))
+
+    def run(self) -> Run:
+        """The recorded dig as an `envelope.Run` (sample number k from the first dig tick)."""
+        rows = np.asarray(self._rows, dtype=float).reshape(-1, 5)
+        return run_from_samples(self._s, {c: rows[:, j] for j, c in enumerate(("P", "Pt", "Pn", "Fx", "Fy"))})
+
+
+def record_dig(
+    scenario: str | Path | Scenario, machine: K.Machine | None, seed: int | None, config: ControllerConfig | None = None
+) -> tuple[Run, DigSummary]:
+    """One dig (`run_dig`) and its recorded envelope channels.
+
+    Parameters
+    ----------
+    scenario : str, pathlib.Path or Scenario
+        A shipped scenario name, a scenario file or a `Scenario`.
+    machine : kinematics.Machine or None
+        The machine (None: the scenario's).
+    seed : int or None
+        Overrides the scenario's seed.
+    config : ControllerConfig, optional
+        A controller built once for the machine and period (saves its servo design per dig).
+    """
+    rec = RunRecorder()
+    summary = run_dig(scenario, machine, seed, on_tick=rec, config=config)
+    return rec.run(), summary
+
+
+def learn_from_digs(
+    scenario: str | Path | Scenario = "loam",
+    machine: K.Machine | None = None,
+    runs: int = 10,
+    seed: int | None = None,
+    n_bins: int = 50,
+    index: str = "progress",
+    progress: Callable[[int], object] | None = None,
+) -> Envelope:
+    """The envelope of ``runs`` closed-loop digs with seeds ``seed``, ``seed`` + 1, ….
+
+    Parameters
+    ----------
+    scenario : str, pathlib.Path or Scenario
+        A shipped scenario name, a scenario file or a `Scenario`.
+    machine : kinematics.Machine or None
+        The machine (None: the scenario's).
+    runs : int
+        Number of digs, ≥ 1.
+    seed : int or None
+        The first seed (None: the scenario's).
+    n_bins : int
+        Bins of path progress.
+    index : str
+        ``"progress"`` or ``"sample"``.
+    progress : callable, optional
+        Called with 1 after each dig (e.g. a progress bar's ``update``).
+    """
+    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
+        raise ValueError(f"runs: must be an integer ≥ 1, got {runs!r}")
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    first = sc.seed if seed is None else seed
+    m = machine
+    if m is None:
+        m = K.shipped_machine(sc.machine) if isinstance(sc.machine, str) else K.load_machine(sc.machine)
+    config = ControllerConfig.build(m, sc.control_period_s)  # the servo design once, not per dig
+    learner = EnvelopeLearner(n_bins, index)
+    for k in range(runs):
+        run, _ = record_dig(dataclasses.replace(sc, seed=first + k), m, None, config)
+        learner.add(run, first + k)
+        if progress is not None:
+            progress(1)
+    plan = config.plan
+    label = f"depth {plan.depth_m:.2f} m, drag {plan.drag_length_m:.2f} m, {plan.speed_mps:.2f} m/s"
+    return learner.envelope(m.name, label, sc.name)
+
+
+__all__ = ["RunRecorder", "learn_from_digs", "record_dig"]
