@@ -52,11 +52,15 @@ from typing import NamedTuple
 
 from kinematics.machine import CYLINDER_NAMES, Machine
 
+from envelope import Envelope
+
+from . import envelope_logic as _envelope_logic
 from . import estimator as _estimator
 from . import residuals as _residuals
 from . import safety as _safety
 from . import sensing as _sensing
 from . import servo as _servo
+from .envelope_logic import EnvelopeLogicConfig, EnvelopeLogicState
 from .estimator import EstimatorConfig, EstimatorState, ForceEstimate
 from .residuals import ResidualConfig, ResidualState
 from .safety import SafetyConfig, SafetyState
@@ -93,6 +97,7 @@ class ControllerConfig:
     lag_slow_m: float = 0.02  # ram-length tracking error at which path progress starts to slow
     lag_stop_m: float = 0.06  # … and at which it waits
     residual: ResidualConfig | None = None  # None: `ResidualConfig.for_machine` at the control period
+    envelope: EnvelopeLogicConfig | None = None  # None: no envelope, the nominal plan
     start_lengths_m: Triple = field(init=False)
 
     def __post_init__(self) -> None:
@@ -111,6 +116,7 @@ class ControllerConfig:
         floor_y_m: float | None = None,
         estimator_backend: str = "scalar",
         estimator_dynamics: bool = True,
+        envelope: Envelope | None = None,
         max_pressure_rate_pa_per_s: float = MAX_PRESSURE_RATE_PA_PER_S,
         **plan_fields: float,
     ) -> ControllerConfig:
@@ -122,7 +128,10 @@ class ControllerConfig:
         ``max_pressure_rate_pa_per_s`` bounds a plausible chamber-pressure change
         (`controller.sensing.MAX_PRESSURE_RATE_PA_PER_S`).
 
-        ``estimator_dynamics=False`` gives the quasi-static force estimate (no inertia term)."""
+        ``estimator_dynamics=False`` gives the quasi-static force estimate (no inertia term).
+        ``envelope``: a learned force envelope for the envelope logic (`controller.envelope_logic`,
+        the depth offset bounded by the plan's ``depth_offset_max_m``); None digs the nominal
+        plan."""
         from .servo import cylinder_models, design_servo
 
         if plan is None:
@@ -145,6 +154,9 @@ class ControllerConfig:
             estimator=EstimatorConfig(m, sample_period_s=control_period_s, backend=estimator_backend, dynamics=estimator_dynamics),
             servo=design_servo(cylinder_models(m), control_period_s),
             safety=safety,
+            envelope=None if envelope is None else EnvelopeLogicConfig.for_envelope(
+                envelope, control_period_s, plan.depth_offset_max_m
+            ),
         )
 
 
@@ -166,6 +178,7 @@ class ControllerState(NamedTuple):
     valve_prev: Triple  # the valve command that went to the machine last tick
     depth_offset_m: float = 0.0
     speed_scale: float = 1.0
+    envelope: EnvelopeLogicState = EnvelopeLogicState()  # the envelope logic's adjustment
 
 
 class TickInfo(NamedTuple):
@@ -187,6 +200,8 @@ class TickInfo(NamedTuple):
     safety_reasons: tuple[Reason, ...]
     faults: tuple[str, ...]  # fault kinds: PRESSURE_SENSOR, LENGTH_SENSOR, ESTIMATOR_DIVERGED
     residual_mps: Triple = (0.0, 0.0, 0.0)  # the low-passed valve-velocity residual (`controller.residuals`)
+    band_n: tuple[float, float] = (math.nan, math.nan)  # the envelope's (lo, hi) at s, N (NaN: none)
+    envelope_events: tuple[Reason, ...] = ()  # the envelope logic's adjustments and releases
 
 
 _NAN3: Triple = (math.nan, math.nan, math.nan)
@@ -348,11 +363,19 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
         config.safety, state.safety, u_servo, q, q_rates, lengths, tool, sensed.stamp_s, now, faults, terms
     )
     valves = supervised.valves
+    # -- the envelope logic moves next tick's setpoint when the force leaves the band
+    env_state, depth, speed, band, events = state.envelope, state.depth_offset_m, state.speed_scale, _NAN2, ()
+    if config.envelope is not None:
+        decision, env_state = _envelope_logic.step(
+            config.envelope, state.envelope, s, estimate.digging_force_n, mode == "dig"
+        )
+        depth, speed, band, events = decision.depth_offset_m, decision.speed_scale, (decision.lo_n, decision.hi_n), decision.events
     if safety_state.stopped:
         # a safe stop commits nothing of the plan (module docstring)
         mode, s, pos_t, pos_from, sp = state.mode, state.s, state.position_t_s, state.position_from_m, state.setpoint
         servo_state = state.servo
         phase = _phase(mode, sp)
+        env_state, depth, speed = state.envelope, state.depth_offset_m, state.speed_scale
     cmd = Command(state.tick, valves)
     new_state = _new(ControllerState, (
         state.tick + 1,
@@ -368,8 +391,9 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
         nis_high,
         res_state,
         valves,
-        state.depth_offset_m,
-        state.speed_scale,
+        depth,
+        speed,
+        env_state,
     ))
     info = _new(TickInfo, (
         state.tick,
@@ -388,6 +412,8 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
         supervised.reasons,
         faults,
         res_state.residual_mps,
+        band,
+        events,
     ))
     return cmd, new_state, info
 
