@@ -1,7 +1,7 @@
 """The ``digloop`` command line.
 
     digloop rate [--machine FILE] [--json]     ratings and working range of a machine
-    digloop dig [--scenario NAME|FILE] [--machine FILE] [--seed N] [--json]
+    digloop dig [--scenario NAME|FILE] [--machine FILE] [--seed N] [--envelope FILE] [--json]
                                                one closed-loop dig in the simulator
     digloop envelope learn [--scenario NAME|FILE] [--machine FILE] --runs N [--seed S]
                            [--bins B] [--index progress|sample] -o FILE
@@ -16,6 +16,7 @@ that raises is a bug and keeps its traceback.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from typing import NoReturn, Sequence
@@ -86,11 +87,16 @@ def cmd_dig(args: argparse.Namespace) -> int:
     from digloop.experiment import run_dig
     from sim.scenario import ScenarioError
 
+    import envelope
+
     machine = None if args.machine is None else _load_machine(args.machine)
     try:
-        s = run_dig(args.scenario, machine, args.seed)
-    except ScenarioError as e:
+        env = None if args.envelope is None else envelope.load(args.envelope)
+        s = run_dig(args.scenario, machine, args.seed, envelope=env)
+    except (ScenarioError, envelope.EnvelopeError) as e:
         return _fail(e)
+    if env is not None:
+        s = dataclasses.replace(s, envelope=args.envelope)
     if args.json:
         print(json.dumps(s.as_dict()))
         return 0
@@ -103,6 +109,10 @@ def cmd_dig(args: argparse.Namespace) -> int:
     print(f"  direction error (|F| > 20 % rating) {s.direction_error_deg:7.1f} °")
     print(f"  tool-point tracking error RMS / max {s.tracking_rms_m * 1e3:7.0f} / {s.tracking_max_m * 1e3:.0f} mm")
     print(f"  safety interventions                {s.safety_interventions:7d} ticks  {', '.join(s.intervention_reasons)}")
+    print(f"  time at relief (dig phases)         {s.relief_time_s:7.2f} s")
+    if s.envelope is not None:
+        print(f"  envelope                            {s.envelope}")
+        print(f"  time above / below the band         {s.time_above_band_s:7.2f} / {s.time_below_band_s:.2f} s, {s.adjustments} adjustments")
     print(f"  controller tick median / p99        {s.tick_median_us:7.1f} / {s.tick_p99_us:.1f} µs")
     return 0
 
@@ -190,6 +200,7 @@ def build_parser() -> argparse.ArgumentParser:
     dig.add_argument("--scenario", default="loam", help="shipped scenario name or scenario TOML file (default: loam)")
     dig.add_argument("--machine", help="machine TOML file or shipped machine name (default: the scenario's)")
     dig.add_argument("--seed", type=_seed, help="override the scenario's seed (an integer ≥ 0)")
+    dig.add_argument("--envelope", help="a force envelope file (digloop envelope learn): dig with the envelope logic")
     dig.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     dig.set_defaults(func=cmd_dig)
     env = sub.add_parser("envelope", help="learn or show a force envelope")

@@ -13,7 +13,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import kinematics as K
+from controller.envelope_logic import EnvelopeLogicConfig
 from controller.loop import Controller, ControllerConfig, TickInfo
+from envelope import Envelope
+from envelope import load as load_envelope
 from controller.runner import RunStats, run_simulated
 from sim.plant import SimMachine
 from sim.scenario import Scenario, load_scenario
@@ -46,6 +49,11 @@ class DigSummary:
     intervention_reasons: tuple[str, ...]  # distinct reasons, first seen first
     tick_median_us: float
     tick_p99_us: float
+    relief_time_s: float = 0.0  # dig phases with any cylinder at its relief pressure (ground truth)
+    time_above_band_s: float = 0.0  # dig mode with the estimated P above the envelope's band
+    time_below_band_s: float = 0.0  # … and below it
+    adjustments: int = 0  # envelope adjustments started (above or below)
+    envelope: str | None = None  # the envelope file (or label) the controller dug with, None: the nominal plan
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -62,18 +70,31 @@ def run_dig(
     seed: int | None = None,
     on_tick=None,
     config: ControllerConfig | None = None,
+    envelope: Envelope | str | Path | None = None,
 ) -> DigSummary:
     """Run one closed-loop dig and score it against the simulator's ground truth.
 
     ``on_tick(info, plant)`` is called after every control tick (e.g. to record a run).
     ``config``: the controller (default `ControllerConfig.build` for the machine at the
     scenario's control period); its machine and period must be the scenario's.
+    ``envelope``: a force envelope (or its file) for the envelope logic; it replaces the
+    config's (which is rebuilt with it), None keeps the config as it is.
     """
     sc = _resolve(scenario, seed)
     m = machine
     if m is None:
         m = K.shipped_machine(sc.machine) if isinstance(sc.machine, str) else K.load_machine(sc.machine)
-    cfg = config if config is not None else ControllerConfig.build(m, sc.control_period_s)
+    env_label = None
+    if isinstance(envelope, (str, Path)):
+        env_label, envelope = str(envelope), load_envelope(envelope)
+    elif envelope is not None:
+        env_label = f"{envelope.meta.soil} ({len(envelope.meta.runs)} runs)"
+    if envelope is not None:
+        base = config if config is not None else ControllerConfig.build(m, sc.control_period_s)
+        cfg = dataclasses.replace(base, envelope=EnvelopeLogicConfig.for_envelope(
+            envelope, base.control_period_s, base.plan.depth_offset_max_m))
+    else:
+        cfg = config if config is not None else ControllerConfig.build(m, sc.control_period_s)
     if cfg.machine != m or cfg.control_period_s != sc.control_period_s:
         raise ValueError(f"config: built for machine {cfg.machine.name!r} at {cfg.control_period_s} s, "
                          f"the scenario runs {m.name!r} at {sc.control_period_s} s")
@@ -112,6 +133,11 @@ def run_dig(
         intervention_reasons=tuple(acc.reasons),
         tick_median_us=stats.latency_median_us,
         tick_p99_us=stats.latency_p99_us,
+        relief_time_s=acc.relief_ticks * cfg.control_period_s,
+        time_above_band_s=acc.above_ticks * cfg.control_period_s,
+        time_below_band_s=acc.below_ticks * cfg.control_period_s,
+        adjustments=acc.adjustments,
+        envelope=env_label,
     )
 
 
@@ -150,6 +176,10 @@ class _Accumulator:
         self.peak_est = 0.0
         self.interventions = 0
         self.reasons: list[str] = []
+        self.relief_ticks = 0
+        self.above_ticks = 0
+        self.below_ticks = 0
+        self.adjustments = 0
 
     def add(self, info: TickInfo, gt) -> None:
         if info.safety_reasons:
@@ -158,8 +188,16 @@ class _Accumulator:
                 key = f"{r.where}: {r.kind}"
                 if key not in self.reasons:
                     self.reasons.append(key)
+        for e in info.envelope_events:
+            self.adjustments += e.kind in ("above", "below")
+        if info.mode == "dig":
+            lo, hi = info.band_n
+            p = info.estimate.digging_force_n
+            self.above_ticks += p > hi
+            self.below_ticks += p < lo
         if info.mode != "dig" or info.phase not in _DIG_PHASES:
             return
+        self.relief_ticks += any(gt.at_relief)
         self.dig_ticks += 1
         fx, fy = _load_on_bucket(self.m, gt)
         ex, ey = info.estimate.wrench[0], info.estimate.wrench[1]

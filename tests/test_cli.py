@@ -281,3 +281,25 @@ def test_envelope_show_refuses_a_file_that_is_not_an_envelope(tmp_path, capsys):
     assert main(["envelope", "show", str(bad)]) == 2
     err = capsys.readouterr().err
     assert "bad.json: format: expected 'digloop-envelope'" in err and len(err.strip().splitlines()) == 1
+
+
+def test_dig_with_an_envelope_reports_the_band(learned):
+    """``digloop dig --envelope FILE``: the dig runs with the envelope logic and its summary says
+    so (the file, time above and below the band, adjustments, time at relief)."""
+    _, _, path = learned
+    code, out = _run(["dig", "--seed", "3", "--envelope", str(path), "--json"])
+    s = json.loads(out)
+    assert code == 0 and s["finished"] and s["envelope"] == str(path)
+    assert isinstance(s["adjustments"], int) and s["adjustments"] >= 0
+    assert 0.0 <= s["time_above_band_s"] <= s["dig_time_s"] + 5.0 and s["time_below_band_s"] >= 0.0
+    assert s["relief_time_s"] >= 0.0
+    code, out = _run(["dig", "--seed", "3"])
+    assert "envelope" not in out and "time at relief" in out
+
+
+def test_dig_with_a_bad_envelope_file_exits_2(tmp_path, capsys):
+    bad = tmp_path / "e.json"
+    bad.write_text("{")
+    assert main(["dig", "--envelope", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "e.json: line 1, column 2: not valid JSON" in err and len(err.strip().splitlines()) == 1
