@@ -11,6 +11,8 @@
   run;
 * the median of each block of the full tick (``block_*_us``: sensing, trajectory sample and
   advance, estimator, servo, residual, supervisor, and the rest of `step`);
+* the full tick with the envelope logic (an envelope of 3 loam digs) and what it adds
+  (``tick_envelope_median_us``, ``envelope_logic_added_us``);
 * the tick in a real-time loop at 1 kHz (`controller.runner.run_realtime`, warm-up and garbage
   collector out of the loop) for ``--realtime-s`` seconds (default 60) on a replayed 1 kHz
   dig: ``tick_p999_us``, ``tick_max_us`` (and its p99 and overruns).
@@ -126,6 +128,17 @@ def recorded_dig(m: K.Machine):
         plant.write(ctl.step(mm))
         plant.advance(10)
     return cfg, meas
+
+
+def with_envelope(cfg):
+    """``cfg`` with the envelope logic on an envelope of 3 loam digs (seeds 500–502)."""
+    import dataclasses
+
+    from controller.envelope_logic import EnvelopeLogicConfig
+    from digloop.envelopes import learn_from_digs
+
+    env = learn_from_digs("loam", cfg.machine, runs=3, seed=500)
+    return dataclasses.replace(cfg, envelope=EnvelopeLogicConfig.for_envelope(env, cfg.control_period_s, cfg.plan.depth_offset_max_m))
 
 
 def time_full_tick(cfg, meas, n_min: int = N_TICKS) -> tuple[float, float]:
@@ -270,6 +283,14 @@ def main() -> None:
     time_full_tick(cfg, recorded, 2000)  # warm-up
     with quiet_gc():  # as the runners run the tick
         full_med, full_p99 = time_full_tick(cfg, recorded)
+    env_cfg = with_envelope(cfg)
+    time_full_tick(env_cfg, recorded, 2000)  # warm-up
+    with quiet_gc():  # the envelope logic's cost: interleaved, the lower of three medians each
+        plain, with_env = [], []
+        for _ in range(3):
+            plain.append(time_full_tick(cfg, recorded, 9000)[0])
+            with_env.append(time_full_tick(env_cfg, recorded, 9000)[0])
+    env_med, env_added = min(with_env), min(with_env) - min(plain)
     blocks = time_blocks(cfg, recorded)
     rt_p99, rt_p999, rt_max, rt_over = realtime_jitter(m, args.realtime_s)
     ms = stream(m, N_TICKS)
@@ -286,6 +307,7 @@ def main() -> None:
     print(f"sensing + estimator (filterpy backend): median {fp_med:7.1f} µs, p99 {fp_p99:7.1f} µs")
     print(f"sensing + estimator (scalar backend):   median {sc_med:7.1f} µs, p99 {sc_p99:7.1f} µs")
     print(f"filterpy KalmanFilter predict+update (dim_x=6, dim_z=3): median {kf_us:.1f} µs")
+    print(f"full tick with the envelope logic:     median {env_med:7.1f} µs ({env_added:+.1f} µs)")
     print(f"real-time loop at 1 kHz for {args.realtime_s:.0f} s: p99 {rt_p99:.1f} µs, p99.9 {rt_p999:.1f} µs, "
           f"max {rt_max:.1f} µs, {rt_over} overruns")
     print("blocks of the full tick (median µs): " + ", ".join(f"{k[6:-3]} {v:.1f}" for k, v in blocks.items()))
@@ -294,6 +316,8 @@ def main() -> None:
         "tick_median_us": round(full_med, 2),
         "tick_p99_us": round(full_p99, 2),
         "tick_p999_us": round(rt_p999, 2),
+        "tick_envelope_median_us": round(env_med, 2),
+        "envelope_logic_added_us": round(env_added, 2),
         "tick_max_us": round(rt_max, 2),
         "realtime_p99_us": round(rt_p99, 2),
         "realtime_overruns": rt_over,
