@@ -42,6 +42,10 @@ Initial state: the machine's reference pose ``q_ref`` (or ``q0``) at rest, the o
 holding it (``kinematics.ram_forces_for_wrench`` with zero wrench), valves closed, empty
 bucket; the first sample is taken at t = 0 so `read` is valid at once.
 
+Soil: the class, overrides and constants come from `scenario_soil`; the ``[[soil.zones]]``
+(`scenario_zones`) and the scripted ``[[soil.rocks]]`` (`scenario_rocks`, added to the
+Poisson rocks) are placed by depth below the initial terrain.
+
 Seeds: the scenario seed is split (``numpy.random.SeedSequence([seed, k])``) into independent
 seeds for the soil realisation (k = 1) and the sensors (k = 2).
 """
@@ -64,7 +68,7 @@ from .arm import ArmModel
 from .hydraulics import HydraulicParams, Hydraulics
 from .scenario import Scenario, load_scenario
 from .sensors import SensorModel
-from .soil import Rock, RockEvent, SoilClass, SoilModel, SoilParams, soil_class
+from .soil import Rock, RockEvent, SoilClass, SoilModel, SoilParams, SoilZone, soil_class
 from .terrain import BucketFill, Terrain
 
 Triple = tuple[float, float, float]
@@ -175,6 +179,44 @@ def _sub_seed(seed: int, k: int) -> int:
     return int(np.random.SeedSequence([seed, k]).generate_state(1)[0])
 
 
+def _with_overrides(cls: SoilClass, overrides) -> SoilClass:
+    """``cls`` with a `sim.scenario.SoilOverrides` applied (degrees → radians)."""
+    changes = {}
+    for name, value in overrides.items():
+        if name.endswith("_deg"):
+            changes[name[:-4] + "_rad"] = value * _DEG
+        else:
+            changes[name] = value
+    if changes:
+        cls = replace(cls, **changes)
+    return cls
+
+
+def scenario_zones(scenario: Scenario) -> tuple[SoilZone, ...]:
+    """The ``[[soil.zones]]`` of a scenario as `sim.soil.SoilZone` records, in file order.
+
+    A zone with a ``class`` has that class's values; one without has the ``[soil]`` soil
+    (class and overrides); the zone's own overrides are applied on top.
+    """
+    spec = scenario.soil
+    out = []
+    for z in spec.zones:
+        if z.class_name is None:
+            base = _with_overrides(soil_class(spec.class_name), spec.overrides)
+        else:
+            base = soil_class(z.class_name)
+        out.append(SoilZone(z.x_m[0], z.x_m[1], z.depth_m[0], z.depth_m[1],
+                            _with_overrides(base, z.overrides)))
+    return tuple(out)
+
+
+def scenario_rocks(scenario: Scenario, ground_y_m) -> tuple[Rock, ...]:
+    """The ``[[soil.rocks]]`` of a scenario as `sim.soil.Rock` records: centre at
+    y = ``ground_y_m(x_m)`` − depth_m, ``ground_y_m`` the original surface (x → height, m)."""
+    return tuple(Rock(r.x_m, float(ground_y_m(r.x_m)) - r.depth_m, r.radius_m, r.break_force_n)
+                 for r in scenario.soil.rocks)
+
+
 def scenario_soil(scenario: Scenario) -> tuple[SoilClass, SoilParams]:
     """The soil class (with the scenario's overrides) and model constants of a scenario.
 
@@ -183,15 +225,7 @@ def scenario_soil(scenario: Scenario) -> tuple[SoilClass, SoilParams]:
     (``rocks_per_m`` is ``rock_density_per_m``).
     """
     spec = scenario.soil
-    cls = soil_class(spec.class_name)
-    changes = {}
-    for name, value in spec.overrides.items():
-        if name.endswith("_deg"):
-            changes[name[:-4] + "_rad"] = value * _DEG
-        else:
-            changes[name] = value
-    if changes:
-        cls = replace(cls, **changes)
+    cls = _with_overrides(soil_class(spec.class_name), spec.overrides)
     settings = {("rock_density_per_m" if k == "rocks_per_m" else k): v for k, v in spec.variability.items()}
     return cls, replace(SoilParams(), **settings)
 
@@ -215,7 +249,8 @@ class SimMachine:
     soil_params : sim.soil.SoilParams, optional
         Replaces the soil model constants derived from the scenario (`scenario_soil`).
     rocks : sequence of sim.soil.Rock, optional
-        Exactly these rocks instead of the seeded Poisson draw (scripted obstacles).
+        Exactly these rocks instead of the seeded Poisson draw and the scenario's
+        ``[[soil.rocks]]`` (scripted obstacles). Absent: the Poisson rocks plus the scenario's.
     """
 
     def __init__(
@@ -259,6 +294,8 @@ class SimMachine:
                 soil_cls, params, _sub_seed(scenario.seed, 1), self.terrain.x_min_m, self.terrain.x_max_m,
                 machine.bucket_width_m, machine.bucket_capacity_m3, ground_y_m=self.terrain.surface_y,
                 rocks=None if rocks is None else tuple(rocks),
+                extra_rocks=scenario_rocks(scenario, self.terrain.surface_y) if rocks is None else (),
+                zones=scenario_zones(scenario),
             )
             soil_cls = self.soil.realization.soil
         # x-intervals where a rock can touch the tip (|x − x_rock| < r): outside them the rock
@@ -493,4 +530,5 @@ class SimMachine:
         )
 
 
-__all__ = ["CLEAR_OF_GROUND_M", "DUMP_ANGLE_RAD", "GroundTruth", "SimMachine", "scenario_soil"]
+__all__ = ["CLEAR_OF_GROUND_M", "DUMP_ANGLE_RAD", "GroundTruth", "SimMachine", "scenario_rocks", "scenario_soil",
+           "scenario_zones"]

@@ -38,6 +38,21 @@ Schema 1 (all values SI; ``#`` marks the default of an optional key)::
     noise_tau_s = 0.2            # its correlation time, > 0
     rocks_per_m = 0.1            # Poisson rate of rocks along x, ≥ 0
 
+    [[soil.zones]]               # optional, any number: ground that varies within a dig
+    x_m = [4.8, 5.6]             # required: horizontal extent, m (machine frame), x_m[0] < x_m[1]
+    depth_m = [0.1, 1.2]         # required: below the ORIGINAL surface, m,
+                                 # 0 ≤ depth_m[0] < depth_m[1]
+    class = "stiff_clay"         # absent: the [soil] soil (class and overrides); given: that
+                                 # class's values, [soil]'s overrides not applied
+    cohesion_pa = 80e3           # the per-key overrides of [soil] (density_kg_m3 … swell),
+                                 # applied on top; a zone needs a class or an override
+
+    [[soil.rocks]]               # optional, any number: scripted rocks beside the Poisson ones
+    x_m = 5.4                    # required: centre, m
+    depth_m = 0.3                # required: of the centre below the original surface, m, ≥ 0
+    radius_m = 0.2               # required, > 0
+    break_force_n = 4.0e5        # required: contact force that dislodges it, N, > 0
+
     [terrain]                    # required: exactly one of points / flat
     points = [[-2.0, 0.0], [12.0, 0.0]]   # [x, y] m, piecewise linear, ≥ 2, x strictly increasing
     # flat = 0.0                 # ground height y, m, over x_range
@@ -63,6 +78,12 @@ Schema 1 (all values SI; ``#`` marks the default of an optional key)::
     duration_s = 5.0             # inf; > 0
     # ramp_s = 1.0               # ramp only, required there: rise time from 0,
                                  # 0 < ramp_s ≤ duration_s
+
+A zone replaces the soil's values (γ, c, φ, δ, c_a, swell — with the run's per-run draws
+applied as to the main soil) in the cutting resistance while the tool point lies inside its box:
+x_m[0] ≤ x ≤ x_m[1] and depth_m[0] ≤ depth ≤ depth_m[1], the depth measured below the original
+(uncut) surface at the tip's x. Where zones overlap the later one wins; outside every zone the
+[soil] soil acts. A scripted rock's centre is at y = original surface height at x_m − depth_m.
 
 Numbers may be written as integers; booleans are never numbers; NaN is rejected everywhere and
 infinity everywhere except the two ``duration_s`` of faults and probes. The sensors' sample
@@ -249,6 +270,86 @@ class SoilVariability:
                      if getattr(self, f.name) is not None)
 
 
+def _check_interval(key: str, value: object, *, ge: float | None = None) -> tuple[float, float]:
+    if isinstance(value, (str, bytes)) or not isinstance(value, (tuple, list)) or len(value) != 2:
+        raise ValueError(f"{key}: expected [low, high], got {value!r}")
+    lo = _check_number(f"{key}[0]", value[0])
+    hi = _check_number(f"{key}[1]", value[1])
+    if ge is not None and not lo >= ge:
+        raise ValueError(f"{key}: {key}[0] must be ≥ {ge:g}, got {[lo, hi]!r}")
+    if not lo < hi:
+        raise ValueError(f"{key}: must be increasing ({key}[0] < {key}[1]), got {[lo, hi]!r}")
+    return (lo, hi)
+
+
+@dataclass(frozen=True, slots=True)
+class SoilZoneSpec:
+    """A box of different ground within the soil (TOML ``[[soil.zones]]``).
+
+    A zone must name a class or set at least one override.
+
+    Parameters
+    ----------
+    x_m : (float, float)
+        Horizontal extent, m (machine frame), ``x_m[0] < x_m[1]``.
+    depth_m : (float, float)
+        Extent below the original (uncut) surface, m, ``0 ≤ depth_m[0] < depth_m[1]``.
+    class_name : str or None
+        One of `SOIL_CLASS_NAMES` (TOML key ``class``); None: the scenario's ``[soil]`` soil,
+        its overrides included.
+    overrides : SoilOverrides
+        Values replacing those of the zone's soil (applied after the class).
+    """
+
+    x_m: tuple[float, float]
+    depth_m: tuple[float, float]
+    class_name: str | None = None
+    overrides: SoilOverrides = SoilOverrides()
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "x_m", _check_interval("x_m", self.x_m))
+        object.__setattr__(self, "depth_m", _check_interval("depth_m", self.depth_m, ge=0.0))
+        if self.class_name is not None and self.class_name not in SOIL_CLASS_NAMES:
+            raise ValueError(f"class: must be one of {', '.join(SOIL_CLASS_NAMES)}, "
+                             f"got {self.class_name!r}")
+        if not isinstance(self.overrides, SoilOverrides):
+            raise ValueError(f"overrides: must be a SoilOverrides, got {self.overrides!r}")
+        if self.class_name is None and not self.overrides.items():
+            raise ValueError("class: a zone needs a class or at least one soil override")
+
+
+@dataclass(frozen=True, slots=True)
+class SoilRockSpec:
+    """A scripted rock (TOML ``[[soil.rocks]]``), added to the seeded Poisson rocks.
+
+    Parameters
+    ----------
+    x_m : float
+        Centre, m (machine frame).
+    depth_m : float
+        Depth of the centre below the original surface, m, ≥ 0.
+    radius_m : float
+        Radius, m, > 0.
+    break_force_n : float
+        Contact force that dislodges it, N, > 0.
+    """
+
+    x_m: float
+    depth_m: float
+    radius_m: float
+    break_force_n: float
+
+    def __post_init__(self) -> None:
+        bounds: dict[str, dict[str, float]] = {
+            "x_m": {}, "depth_m": {"ge": 0.0}, "radius_m": {"gt": 0.0},
+            "break_force_n": {"gt": 0.0},
+        }
+        for name, bound in bounds.items():
+            x = _check_number(name, getattr(self, name))
+            _check_bound(name, x, **bound)
+            object.__setattr__(self, name, x)
+
+
 @dataclass(frozen=True, slots=True)
 class SoilSpec:
     """The soil of a scenario: a class of `SOIL_CLASS_NAMES`, overrides and variability.
@@ -263,12 +364,18 @@ class SoilSpec:
         Values replacing the class values.
     variability : SoilVariability
         Stochastic settings.
+    zones : tuple of SoilZoneSpec
+        Boxes of different ground, in file order (later ones win where they overlap).
+    rocks : tuple of SoilRockSpec
+        Scripted rocks, added to the Poisson ones.
     """
 
     class_name: str
     enabled: bool = True
     overrides: SoilOverrides = SoilOverrides()
     variability: SoilVariability = SoilVariability()
+    zones: tuple[SoilZoneSpec, ...] = ()
+    rocks: tuple[SoilRockSpec, ...] = ()
 
     def __post_init__(self) -> None:
         if self.class_name not in SOIL_CLASS_NAMES:
@@ -276,6 +383,13 @@ class SoilSpec:
                              f"got {self.class_name!r}")
         if not isinstance(self.enabled, bool):
             raise ValueError(f"enabled: must be true or false, got {self.enabled!r}")
+        object.__setattr__(self, "zones", tuple(self.zones))
+        object.__setattr__(self, "rocks", tuple(self.rocks))
+        for group, items, kind in (("zones", self.zones, SoilZoneSpec),
+                                   ("rocks", self.rocks, SoilRockSpec)):
+            for i, item in enumerate(items):
+                if not isinstance(item, kind):
+                    raise ValueError(f"{group}[{i}]: must be a {kind.__name__}, got {item!r}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -600,16 +714,35 @@ def _build(prefix: str, make: Callable[[], Any]) -> Any:
         raise ValueError(f"{prefix}{exc}") from exc
 
 
+def _read_zone(t: _Table) -> SoilZoneSpec:
+    x_m = t.numbers("x_m", 2)
+    depth_m = t.numbers("depth_m", 2)
+    class_name = t.string("class", None)
+    over = {f.name: t.number(f.name, None) for f in fields(SoilOverrides)}
+    t.finish()
+    overrides = _build(t.prefix, lambda: SoilOverrides(**over))
+    return _build(t.prefix, lambda: SoilZoneSpec(x_m, depth_m, class_name, overrides))
+
+
+def _read_rock(t: _Table) -> SoilRockSpec:
+    values = [t.number(name) for name in ("x_m", "depth_m", "radius_m", "break_force_n")]
+    t.finish()
+    return _build(t.prefix, lambda: SoilRockSpec(*values))
+
+
 def _read_soil(t: _Table) -> SoilSpec:
     class_name = t.string("class")
     enabled = t.boolean("enabled", True)
     over = {f.name: t.number(f.name, None) for f in fields(SoilOverrides)}
     var = {f.name: t.number(f.name) for f in fields(SoilVariability) if t.has(f.name)}
     t.allow(*(f.name for f in fields(SoilVariability)))
+    zones = tuple(_read_zone(z) for z in t.tables("zones"))
+    rocks = tuple(_read_rock(r) for r in t.tables("rocks"))
     t.finish()
     overrides = _build("soil.", lambda: SoilOverrides(**over))
     variability = _build("soil.", lambda: SoilVariability(**var))
-    return _build("soil.", lambda: SoilSpec(class_name, enabled, overrides, variability))
+    return _build("soil.", lambda: SoilSpec(class_name, enabled, overrides, variability,
+                                            zones, rocks))
 
 
 def _read_terrain(t: _Table) -> TerrainSpec:

@@ -9,7 +9,8 @@ Three layers:
   factors (Reece 1964; McKyes 1985, *Soil Cutting and Tillage*), exactly as the reference
   states it. This is the boundary/offline path (numpy over a β grid, then scipy refinement).
 * :class:`SoilModel` — one seeded run: per-run parameter draws, a spatially correlated
-  strength multiplier, time-correlated shear-failure noise and Poisson-placed rocks, and the
+  strength multiplier, time-correlated shear-failure noise, Poisson-placed (and scripted)
+  rocks, optional :class:`SoilZone` boxes of different ground, and the
   per-step :meth:`SoilModel.wrench` the simulator calls every 1 ms. The hot path is plain
   floats and :mod:`math`; everything that needs numpy (the FEE minimisation over β, the
   random fields) is precomputed in :meth:`SoilRealization.draw`.
@@ -43,6 +44,7 @@ __all__ = [
     "SoilParams",
     "Rock",
     "RockEvent",
+    "SoilZone",
     "SoilRealization",
     "WrenchBreakdown",
     "SoilModel",
@@ -540,6 +542,49 @@ class RockEvent:
     t_s: float
 
 
+@dataclass(frozen=True, slots=True)
+class SoilZone:
+    """A box of different ground: its soil replaces the main soil while the tool point is inside.
+
+    Inside means ``x_min_m ≤ x ≤ x_max_m`` and ``depth_min_m ≤ depth ≤ depth_max_m`` for the
+    tool point, the depth measured below the **original** (uncut) surface at its x. The zone's
+    soil then supplies γ, c, φ, δ and c_a of the cutting resistance (FEE, side plates, blunt
+    edge); the bucket contents and the heap ahead of the lip stay the main soil's (their loose
+    density sets the contents friction and the surcharge). Where zones overlap, the later one
+    in :attr:`SoilRealization.zones` wins.
+
+    Attributes
+    ----------
+    x_min_m, x_max_m : float
+        Horizontal extent, m, ``x_min_m < x_max_m``.
+    depth_min_m, depth_max_m : float
+        Extent below the original surface, m, ``0 ≤ depth_min_m < depth_max_m``.
+    soil : SoilClass
+        Nominal soil of the zone (the run's per-run draws scale it as they scale the main
+        soil).
+    """
+
+    x_min_m: float
+    x_max_m: float
+    depth_min_m: float
+    depth_max_m: float
+    soil: SoilClass
+
+    def __post_init__(self) -> None:
+        _require(math.isfinite(self.x_min_m) and math.isfinite(self.x_max_m)
+                 and self.x_min_m < self.x_max_m, "x_max_m", "must be finite and > x_min_m",
+                 self.x_max_m)
+        _require(math.isfinite(self.depth_min_m) and self.depth_min_m >= 0.0, "depth_min_m",
+                 "must be finite and >= 0", self.depth_min_m)
+        _require(math.isfinite(self.depth_max_m) and self.depth_max_m > self.depth_min_m,
+                 "depth_max_m", "must be finite and > depth_min_m", self.depth_max_m)
+        _require(isinstance(self.soil, SoilClass), "soil", "must be a SoilClass", self.soil)
+
+
+#: Node spacing of the original-surface profile a zone keeps to measure depth, m.
+ZONE_GROUND_DX_M = 0.01
+
+
 def _lognormal_sigma(cov: float) -> float:
     # A lognormal with mean 1 and coefficient of variation COV has log-σ² = ln(1 + COV²).
     return math.sqrt(math.log1p(cov * cov))
@@ -580,6 +625,18 @@ class SoilRealization:
     fee_table : tuple of float
         min over β of t N_γ + (1 − t) (c N_c + c_a N_a) / (c + c_a) for the per-run soil,
         row-major (t, ρ). Then F = w d (P + c + c_a) · table — an exact rewriting of FEE.
+    zones : tuple of SoilZone
+        Boxes of different ground, in order (later ones win where they overlap).
+    zone_soils : tuple of SoilClass
+        The per-run soil of each zone (the same draws as ``soil``: cohesion and adhesion times
+        the one lognormal factor, tan φ times the one normal factor).
+    zone_fee_tables : tuple of tuple of float
+        ``fee_table`` of each zone's per-run soil (same grids).
+    zone_ground : tuple of tuple of float
+        Original surface height of each zone at ``x_min_m + k · ZONE_GROUND_DX_M`` (the
+        last node at ``x_max_m``; spacing ``zone_ground_dx_m``), m.
+    zone_ground_dx_m : tuple of float
+        That spacing per zone, m (≤ `ZONE_GROUND_DX_M`).
 
     The time-noise stream is not stored: :class:`SoilModel` re-derives it from ``seed``.
     """
@@ -598,12 +655,19 @@ class SoilRealization:
     rake_grid_rad: tuple[float, ...]
     mix_grid: tuple[float, ...]
     fee_table: tuple[float, ...]
+    zones: tuple[SoilZone, ...] = ()
+    zone_soils: tuple[SoilClass, ...] = ()
+    zone_fee_tables: tuple[tuple[float, ...], ...] = ()
+    zone_ground: tuple[tuple[float, ...], ...] = ()
+    zone_ground_dx_m: tuple[float, ...] = ()
 
     @classmethod
     def draw(cls, soil: SoilClass | str, params: SoilParams, seed: int, x_min_m: float,
              x_max_m: float, width_m: float, capacity_m3: float,
              ground_y_m: float | Callable[[float], float] = 0.0,
-             rocks: tuple[Rock, ...] | list[Rock] | None = None) -> SoilRealization:
+             rocks: tuple[Rock, ...] | list[Rock] | None = None,
+             extra_rocks: tuple[Rock, ...] | list[Rock] = (),
+             zones: tuple[SoilZone, ...] | list[SoilZone] = ()) -> SoilRealization:
         """Draw one run from ``numpy.random.default_rng(seed)``.
 
         The generator is split (``Generator.spawn``) into independent streams for the
@@ -629,6 +693,12 @@ class SoilRealization:
             ``Terrain.surface_y``); rock depths are measured below it.
         rocks : sequence of Rock, optional
             Use exactly these rocks instead of the Poisson draw (scripted scenarios/tests).
+        extra_rocks : sequence of Rock, optional
+            Scripted rocks added to the Poisson draw (or to ``rocks``); the drawn rocks are the
+            same as without them.
+        zones : sequence of SoilZone, optional
+            Boxes of different ground; depths are measured below ``ground_y_m``. No zones: the
+            realization and every force are exactly those of a run without this argument.
 
         Returns
         -------
@@ -658,10 +728,15 @@ class SoilRealization:
         s_c = _lognormal_sigma(params.cohesion_cov)
         z_c, z_phi = np.clip(rng_params.standard_normal(2), -3.0, 3.0)
         c_factor = math.exp(s_c * float(z_c) - 0.5 * s_c * s_c)
-        tan_phi = math.tan(soil.friction_rad) * (1.0 + params.tan_friction_cov * float(z_phi))
-        run_soil = dataclasses.replace(
-            soil, cohesion_pa=soil.cohesion_pa * c_factor,
-            adhesion_pa=soil.adhesion_pa * c_factor, friction_rad=math.atan(tan_phi))
+        phi_factor = 1.0 + params.tan_friction_cov * float(z_phi)
+
+        def per_run(nominal: SoilClass) -> SoilClass:
+            tan_phi = math.tan(nominal.friction_rad) * phi_factor
+            return dataclasses.replace(
+                nominal, cohesion_pa=nominal.cohesion_pa * c_factor,
+                adhesion_pa=nominal.adhesion_pa * c_factor, friction_rad=math.atan(tan_phi))
+
+        run_soil = per_run(soil)
 
         # Spatial multiplier: exponential covariance exp(−|Δx|/ℓ) sampled exactly by an AR(1)
         # on the grid, z_{k+1} = a z_k + √(1−a²) ε_k with a = exp(−Δx/ℓ); m = exp(s z − s²/2).
@@ -679,14 +754,45 @@ class SoilRealization:
 
         if rocks is None:
             rocks = _draw_rocks(rng_rocks, params, x_min_m, x_max_m, ground)
-        rocks = tuple(sorted(rocks, key=lambda r: r.x_m))
+        extra_rocks = tuple(extra_rocks)
+        for i, rk in enumerate(extra_rocks):
+            _require(isinstance(rk, Rock), f"extra_rocks[{i}]", "must be a Rock", rk)
+        rocks = tuple(sorted(tuple(rocks) + extra_rocks, key=lambda r: r.x_m))
 
         rake_grid, mix_grid, table = _fee_table(run_soil, params)
+
+        zones = tuple(zones)
+        zone_soils, zone_tables, zone_ground, zone_dx = [], [], [], []
+        for i, zone in enumerate(zones):
+            _require(isinstance(zone, SoilZone), f"zones[{i}]", "must be a SoilZone", zone)
+            z_soil = per_run(zone.soil)
+            zone_soils.append(z_soil)
+            zone_tables.append(_fee_table(z_soil, params)[2])
+            n = max(1, math.ceil((zone.x_max_m - zone.x_min_m) / ZONE_GROUND_DX_M))
+            zdx = (zone.x_max_m - zone.x_min_m) / n
+            zone_ground.append(tuple(float(ground(zone.x_min_m + k * zdx))
+                                     for k in range(n + 1)))
+            zone_dx.append(zdx)
         return cls(nominal=soil, soil=run_soil, params=params, seed=int(seed),
                    width_m=float(width_m), capacity_m3=float(capacity_m3),
                    x_min_m=float(x_min_m), x_max_m=float(x_max_m),
                    spatial_multiplier=field, spatial_dx_m=dx, rocks=rocks,
-                   rake_grid_rad=rake_grid, mix_grid=mix_grid, fee_table=table)
+                   rake_grid_rad=rake_grid, mix_grid=mix_grid, fee_table=table,
+                   zones=zones, zone_soils=tuple(zone_soils),
+                   zone_fee_tables=tuple(zone_tables), zone_ground=tuple(zone_ground),
+                   zone_ground_dx_m=tuple(zone_dx))
+
+    def zone_at(self, x_m: float, y_m: float) -> int | None:
+        """Index of the zone whose box holds the point (x, y), m — the last such zone — or
+        None (the main soil). The depth is the original surface height at x minus y."""
+        for i in range(len(self.zones) - 1, -1, -1):
+            zone = self.zones[i]
+            if zone.x_min_m <= x_m <= zone.x_max_m:
+                depth = _zone_ground_at(self.zone_ground[i], zone.x_min_m,
+                                        self.zone_ground_dx_m[i], x_m) - y_m
+                if zone.depth_min_m <= depth <= zone.depth_max_m:
+                    return i
+        return None
 
     def spatial_multiplier_at(self, x_m: float) -> float:
         """m(x), linearly interpolated, clamped outside [x_min_m, x_max_m] (dimensionless)."""
@@ -699,6 +805,19 @@ class SoilRealization:
         i = int(f)
         m0 = self.spatial_multiplier[i]
         return m0 + (f - i) * (self.spatial_multiplier[i + 1] - m0)
+
+
+def _zone_ground_at(heights: tuple[float, ...] | list[float], x0_m: float, dx_m: float,
+                    x_m: float) -> float:
+    """Original surface height at x_m from a zone's profile (linear, clamped), m."""
+    f = (x_m - x0_m) / dx_m
+    last = len(heights) - 1
+    if f <= 0.0:
+        return heights[0]
+    if f >= last:
+        return heights[last]
+    i = int(f)
+    return heights[i] + (f - i) * (heights[i + 1] - heights[i])
 
 
 def _streams(seed: int) -> list[np.random.Generator]:
@@ -792,6 +911,9 @@ class WrenchBreakdown:
         m(x) and the time-noise multiplier.
     rock_fx_n, rock_fy_n : float
         Rock contact force on the bucket, N.
+    zone : int or None
+        Index of the :class:`SoilZone` whose soil acted (into
+        :attr:`SoilRealization.zones`), None for the main soil (or no soil force).
     """
 
     depth_m: float
@@ -808,6 +930,7 @@ class WrenchBreakdown:
     noise_multiplier: float
     rock_fx_n: float
     rock_fy_n: float
+    zone: int | None = None
 
 
 class SoilModel:
@@ -831,7 +954,7 @@ class SoilModel:
         "_rake_min", "_rake_max", "_gamma_g", "_c", "_ca", "_delta", "_tan_delta", "_k0",
         "_side_len2", "_edge_k", "_edge_t", "_content_k", "_content_inv_ramp", "_q_per_m3",
         "_width", "_cal", "_inv_v0", "_noise_s", "_noise_half_s2", "_noise_tau",
-        "_stiffness", "_last", "_last_mix_cell",
+        "_stiffness", "_last", "_last_mix_cell", "_zones", "_zone_x_lo", "_zone_x_hi",
     )
 
     _NORMAL_BLOCK = 4096
@@ -881,17 +1004,33 @@ class SoilModel:
         self._rock_r = [rk.radius_m for rk in r.rocks]
         self._rock_fb = [rk.break_force_n for rk in r.rocks]
         self._rock_r_max = max(self._rock_r, default=0.0)
+        # zones, last first (the later zone wins): box, original-surface profile and the
+        # soil constants that replace the main soil's inside the box
+        zones = []
+        for i, (zone, zs, ztab, zground, zdx) in enumerate(zip(
+                r.zones, r.zone_soils, r.zone_fee_tables, r.zone_ground, r.zone_ground_dx_m)):
+            consts = (zs.density_kg_m3 * g, zs.cohesion_pa, zs.adhesion_pa, list(ztab),
+                      zs.metal_friction_rad, math.tan(zs.metal_friction_rad),
+                      1.0 - math.sin(zs.friction_rad))
+            zones.append((zone.x_min_m, zone.x_max_m, zone.depth_min_m, zone.depth_max_m,
+                          list(zground), 1.0 / zdx, len(zground) - 1, i, consts))
+        zones.reverse()
+        self._zones = zones
+        self._zone_x_lo = min((z[0] for z in zones), default=0.0)
+        self._zone_x_hi = max((z[1] for z in zones), default=0.0)
         self.reset()
 
     @classmethod
     def realize(cls, soil: SoilClass | str, params: SoilParams, seed: int, x_min_m: float,
                 x_max_m: float, width_m: float, capacity_m3: float,
                 ground_y_m: float | Callable[[float], float] = 0.0,
-                rocks: tuple[Rock, ...] | list[Rock] | None = None) -> SoilModel:
+                rocks: tuple[Rock, ...] | list[Rock] | None = None,
+                extra_rocks: tuple[Rock, ...] | list[Rock] = (),
+                zones: tuple[SoilZone, ...] | list[SoilZone] = ()) -> SoilModel:
         """Draw a :class:`SoilRealization` (same arguments as :meth:`SoilRealization.draw`)
         and wrap it in a fresh model."""
         return cls(SoilRealization.draw(soil, params, seed, x_min_m, x_max_m, width_m,
-                                        capacity_m3, ground_y_m, rocks))
+                                        capacity_m3, ground_y_m, rocks, extra_rocks, zones))
 
     def reset(self) -> None:
         """Restore the initial state: noise stream from its seed, all rocks back, no events,
@@ -963,6 +1102,12 @@ class SoilModel:
         * Blunt edge / teeth: k (c + γ g d) · w · min(d, t_edge), along −û.
         * Contents: μ · fill · capacity · γ_loose · g · min(1, d / ramp), along −û. The
           contents' weight is NOT included (the arm dynamics carries the payload mass).
+
+        Zones: if the tool point lies in a :class:`SoilZone`'s box (x and depth below the
+        original surface; the last such zone wins), that zone's per-run γ, c, φ, δ, c_a
+        replace the main soil's in FEE, the side plates and the edge; the contents and the
+        heap's surcharge keep the main soil's loose density. With no zones this path is not
+        entered.
 
         All soil terms are scaled by calibration · m(x) · noise · tanh(|v| / v0): at zero
         speed the soil force is exactly 0 and it never pushes the bucket along its motion.
@@ -1048,8 +1193,33 @@ class SoilModel:
         if d <= 0.0 or speed <= 0.0:
             # Above ground nothing but rocks; at standstill the regularised soil force is 0.
             self._last = (max(d, 0.0), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0,
-                          self._noise_m, rock_fx, rock_fy)
+                          self._noise_m, rock_fx, rock_fy, None)
             return (fx, fy, 0.0)
+
+        # --- soil constants at the tip: the main soil's, or the winning zone's
+        gamma_g = self._gamma_g
+        coh = self._c
+        adh = self._ca
+        tab = self._table
+        delta = self._delta
+        tan_delta = self._tan_delta
+        k0 = self._k0
+        zone_i = None
+        if self._zones and self._zone_x_lo <= tip_x_m <= self._zone_x_hi:
+            for x_lo, x_hi, d_lo, d_hi, ground, inv_gdx, g_last, zi, consts in self._zones:
+                if x_lo <= tip_x_m <= x_hi:
+                    f = (tip_x_m - x_lo) * inv_gdx
+                    if f <= 0.0:
+                        y0 = ground[0]
+                    elif f >= g_last:
+                        y0 = ground[g_last]
+                    else:
+                        i = int(f)
+                        y0 = ground[i] + (f - i) * (ground[i + 1] - ground[i])
+                    if d_lo <= y0 - tip_y_m <= d_hi:
+                        gamma_g, coh, adh, tab, delta, tan_delta, k0 = consts
+                        zone_i = zi
+                        break
 
         ux = tip_vx_m_s / speed
         uy = tip_vy_m_s / speed
@@ -1077,9 +1247,9 @@ class SoilModel:
             q = self._q_per_m3 * heap_m3
         else:
             q = 0.0
-        gd = self._gamma_g * d
+        gd = gamma_g * d
         p_term = gd + 2.0 * q
-        s_term = p_term + self._c + self._ca
+        s_term = p_term + coh + adh
         ft = p_term / s_term * self._inv_dmix
         fr = (rho - self._rake0) * self._inv_drake
         it = int(ft)
@@ -1090,7 +1260,6 @@ class SoilModel:
             ir = self._n_rake - 2
         wt = ft - it
         wr = fr - ir
-        tab = self._table
         k = it * self._n_rake + ir
         g00 = tab[k]
         g01 = tab[k + 1]
@@ -1100,13 +1269,13 @@ class SoilModel:
         g_hi = g10 + wr * (g11 - g10)
         fee_f = self._width * d * s_term * (g_lo + wt * (g_hi - g_lo))
         # Reece 1964; McKyes 1985: H = F sin(ρ+δ), V = F cos(ρ+δ)
-        h_fee = fee_f * math.sin(rho + self._delta)
-        v_fee = fee_f * math.cos(rho + self._delta)
+        h_fee = fee_f * math.sin(rho + delta)
+        v_fee = fee_f * math.cos(rho + delta)
         # Balovnev: two side plates, area d·L each, shear K0 σ_v tan δ + c_a with the mean
         # vertical stress σ_v = γ g d / 2 + q
-        side = self._side_len2 * d * (self._k0 * (0.5 * gd + q) * self._tan_delta + self._ca)
+        side = self._side_len2 * d * (k0 * (0.5 * gd + q) * tan_delta + adh)
         # blunt edge: bearing pressure k (c + γ g d) on area w · min(d, t_edge)
-        edge = self._edge_k * (self._c + gd) * (d if d < self._edge_t else self._edge_t)
+        edge = self._edge_k * (coh + gd) * (d if d < self._edge_t else self._edge_t)
         # contents shoved by the incoming soil: μ m g, ramped in over content_ramp_depth_m
         ramp = d * self._content_inv_ramp
         if ramp > 1.0:
@@ -1133,5 +1302,5 @@ class SoilModel:
         fx -= tang * ux + norm * nx
         fy -= tang * uy + norm * ny
         self._last = (d, rho, q, fee_f, h_fee, v_fee, side, edge, content, scale, m_x,
-                      self._noise_m, rock_fx, rock_fy)
+                      self._noise_m, rock_fx, rock_fy, zone_i)
         return (fx, fy, 0.0)

@@ -20,7 +20,7 @@ from sim.scenario import (
 )
 from sim.sensors import FAULT_KINDS, Fault, SensorSettings
 
-SHIPPED = ("faults", "loam", "probe", "rocky", "stiff_clay")
+SHIPPED = ("boulder", "clay_lens", "faults", "loam", "low_ground", "probe", "rocky", "stiff_clay")
 
 BASE = """\
 schema = 1
@@ -63,6 +63,20 @@ duration_s = 5.0
 #PROBE
 """
 
+
+ZONE = """
+[[soil.zones]]
+x_m = [4.8, 5.6]
+depth_m = [0.1, 1.2]
+class = "stiff_clay"
+"""
+ROCK = """
+[[soil.rocks]]
+x_m = 5.4
+depth_m = 0.3
+radius_m = 0.2
+break_force_n = 4.0e5
+"""
 
 FAULT_BLOCK = BASE[BASE.index("[[faults]]"):BASE.index("[[probes]]")]
 PROBE_BLOCK = BASE[BASE.index("[[probes]]"):]
@@ -112,6 +126,39 @@ def test_shipped_contents():
     windows = sorted((f.start_s, f.end_s) for f in faults.faults)
     assert all(a[1] <= b[0] for a, b in zip(windows, windows[1:]))  # staggered, no overlap
     assert load_scenario("stiff_clay").soil.class_name == "stiff_clay"
+
+
+def test_new_scenarios_are_what_they_say():
+    lens = load_scenario("clay_lens")
+    assert lens.soil.class_name == "loam" and lens.soil.rocks == ()
+    (zone,) = lens.soil.zones
+    assert zone.class_name == "stiff_clay" and zone.depth_m[0] < 0.3 < zone.depth_m[1]
+    boulder = load_scenario("boulder")
+    (rock,) = boulder.soil.rocks
+    assert rock.break_force_n > 500e3 and rock.radius_m >= 0.2 and boulder.soil.zones == ()
+    low = load_scenario("low_ground")
+    assert low.terrain.height_at(6.0) < -0.1 and low.terrain.height_at(0.0) == 0.0
+    assert load_scenario("rocky").soil.variability.rocks_per_m >= 2.0
+
+
+def test_zones_and_rocks_parse_in_order(tmp_path):
+    text = _variant(("#SOIL", ZONE + "cohesion_pa = 80e3\nfriction_deg = 10\n" + ROCK + """
+[[soil.zones]]
+x_m = [5.0, 7]
+depth_m = [0, 0.5]
+adhesion_pa = 5e3
+"""))
+    soil = load_scenario(_write(tmp_path, text)).soil
+    first, second = soil.zones
+    assert (first.x_m, first.depth_m, first.class_name) == ((4.8, 5.6), (0.1, 1.2), "stiff_clay")
+    assert first.overrides.items() == (("cohesion_pa", 80e3), ("friction_deg", 10.0))
+    assert (second.x_m, second.depth_m, second.class_name) == ((5.0, 7.0), (0.0, 0.5), None)
+    assert second.overrides.items() == (("adhesion_pa", 5e3),)
+    (rock,) = soil.rocks
+    assert (rock.x_m, rock.depth_m, rock.radius_m, rock.break_force_n) == (5.4, 0.3, 0.2, 4.0e5)
+    assert all(type(v) is float for v in second.x_m + second.depth_m)
+    # absent: none
+    assert load_scenario(_write(tmp_path, BASE, "plain.toml")).soil.zones == ()
 
 
 def test_base_parses_to_expected_values(tmp_path):
@@ -349,6 +396,46 @@ BROKEN = [
     ("probe negative start", [("start_s = 1.0", "start_s = -1.0")], "probes[0].start_s"),
     ("probe duration nan", [("start_s = 1.0\nduration_s = 5.0", "start_s = 1.0\nduration_s = nan")],
      "probes[0].duration_s"),
+    # [[soil.zones]] and [[soil.rocks]]
+    ("zone x reversed", [("#SOIL", ZONE.replace("x_m = [4.8, 5.6]", "x_m = [5.6, 4.8]"))],
+     "soil.zones[0].x_m"),
+    ("zone x equal", [("#SOIL", ZONE.replace("x_m = [4.8, 5.6]", "x_m = [4.8, 4.8]"))],
+     "soil.zones[0].x_m"),
+    ("zone x one value", [("#SOIL", ZONE.replace("x_m = [4.8, 5.6]", "x_m = [4.8]"))],
+     "soil.zones[0].x_m"),
+    ("zone x not array", [("#SOIL", ZONE.replace("x_m = [4.8, 5.6]", "x_m = 4.8"))],
+     "soil.zones[0].x_m"),
+    ("zone x nan", [("#SOIL", ZONE.replace("x_m = [4.8, 5.6]", "x_m = [nan, 5.6]"))],
+     "soil.zones[0].x_m[0]"),
+    ("zone missing x", [("#SOIL", ZONE.replace("x_m = [4.8, 5.6]\n", ""))], "soil.zones[0].x_m"),
+    ("zone depth negative", [("#SOIL", ZONE.replace("depth_m = [0.1, 1.2]", "depth_m = [-0.1, 1.2]"))],
+     "soil.zones[0].depth_m"),
+    ("zone depth reversed", [("#SOIL", ZONE.replace("depth_m = [0.1, 1.2]", "depth_m = [1.2, 0.1]"))],
+     "soil.zones[0].depth_m"),
+    ("zone depth bool", [("#SOIL", ZONE.replace("depth_m = [0.1, 1.2]", "depth_m = [0.1, true]"))],
+     "soil.zones[0].depth_m[1]"),
+    ("zone missing depth", [("#SOIL", ZONE.replace("depth_m = [0.1, 1.2]\n", ""))],
+     "soil.zones[0].depth_m"),
+    ("zone unknown class", [("#SOIL", ZONE.replace('"stiff_clay"', '"mud"'))], "soil.zones[0].class"),
+    ("zone class not string", [("#SOIL", ZONE.replace('"stiff_clay"', "3"))], "soil.zones[0].class"),
+    ("zone without class or override", [("#SOIL", ZONE.replace('class = "stiff_clay"\n', ""))],
+     "soil.zones[0].class"),
+    ("zone bad override", [("#SOIL", ZONE + "friction_deg = 95.0\n")], "soil.zones[0].friction_deg"),
+    ("zone unknown key", [("#SOIL", ZONE + "rocks_per_m = 1.0\n")], "soil.zones[0].rocks_per_m"),
+    ("second zone bad", [("#SOIL", ZONE + ZONE.replace("x_m = [4.8, 5.6]", "x_m = [5.6, 4.8]"))],
+     "soil.zones[1].x_m"),
+    ("zones not tables", [("#SOIL", "zones = [1, 2]")], "soil.zones"),
+    ("rock radius zero", [("#SOIL", ROCK.replace("radius_m = 0.2", "radius_m = 0.0"))],
+     "soil.rocks[0].radius_m"),
+    ("rock depth negative", [("#SOIL", ROCK.replace("depth_m = 0.3", "depth_m = -0.3"))],
+     "soil.rocks[0].depth_m"),
+    ("rock break zero", [("#SOIL", ROCK.replace("break_force_n = 4.0e5", "break_force_n = 0.0"))],
+     "soil.rocks[0].break_force_n"),
+    ("rock x string", [("#SOIL", ROCK.replace("x_m = 5.4", 'x_m = "5.4"'))], "soil.rocks[0].x_m"),
+    ("rock x inf", [("#SOIL", ROCK.replace("x_m = 5.4", "x_m = inf"))], "soil.rocks[0].x_m"),
+    ("rock missing break", [("#SOIL", ROCK.replace("break_force_n = 4.0e5\n", ""))],
+     "soil.rocks[0].break_force_n"),
+    ("rock unknown key", [("#SOIL", ROCK + "class = \"gravel\"\n")], "soil.rocks[0].class"),
 ]
 
 
