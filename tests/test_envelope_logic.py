@@ -133,3 +133,18 @@ def test_the_tick_with_an_envelope_keeps_the_nominal_plan_inside_the_band():
         plant.write(ca)
         plant.advance(10)
     assert b.mode == "dig" and not math.isnan(ib.band_n[0])
+
+
+def test_a_boulder_dig_with_an_envelope_finishes():
+    """The fixed plan stalls at the boulder (a rock it cannot dislodge, in the drag path) until
+    it times out; with an envelope of four loam digs the logic raises the cut over it, and the
+    dig finishes with a fraction of the time at relief."""
+    from digloop.envelopes import learn_from_digs
+    from digloop.experiment import run_dig
+
+    env = learn_from_digs("loam", runs=4, seed=2000)
+    fixed = run_dig("boulder", seed=1)
+    adjusted = run_dig("boulder", seed=1, envelope=env)
+    assert not fixed.finished and fixed.relief_time_s > 3.0, fixed
+    assert adjusted.finished and adjusted.adjustments >= 1, adjusted
+    assert adjusted.relief_time_s < 0.5 * fixed.relief_time_s, (adjusted.relief_time_s, fixed.relief_time_s)
