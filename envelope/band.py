@@ -276,7 +276,11 @@ def _filled(values: np.ndarray, count: np.ndarray) -> tuple[float, ...]:
     have = np.flatnonzero(count > 0)
     if have.size == 0:
         return tuple(math.nan for _ in range(values.size))
-    nearest = have[np.abs(np.arange(values.size)[:, None] - have[None, :]).argmin(axis=1)]
+    # for each bin the bins with samples on either side; the nearer wins (the lower on a tie)
+    idx = np.arange(values.size)
+    right = np.minimum(np.searchsorted(have, idx), have.size - 1)
+    left = np.maximum(right - 1, 0)
+    nearest = np.where(np.abs(have[left] - idx) <= np.abs(have[right] - idx), have[left], have[right])
     return tuple(float(v) for v in values[nearest])
 
 
