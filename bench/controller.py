@@ -138,7 +138,7 @@ def with_envelope(cfg):
     from digloop.envelopes import learn_from_digs
 
     env = learn_from_digs("loam", cfg.machine, runs=3, seed=500)
-    return dataclasses.replace(cfg, envelope=EnvelopeLogicConfig.for_envelope(env, cfg.control_period_s, cfg.plan.depth_offset_max_m))
+    return dataclasses.replace(cfg, envelope=EnvelopeLogicConfig.for_envelope(env, cfg.control_period_s, cfg.plan.raise_max_m, cfg.plan.deepen_max_m))
 
 
 def time_full_tick(cfg, meas, n_min: int = N_TICKS) -> tuple[float, float]:

@@ -17,8 +17,8 @@ the sample number for a sample-indexed envelope):
 
 margin = ``margin_frac`` × the band's width at that point + ``margin_n``; the band edges
 themselves are the release thresholds, so an adjustment does not chatter on the edge
-(hysteresis). The offset stays within ±``max_offset_m`` (the plan's validated
-``depth_offset_max_m``): raising the cut is bounded by what the plan can reach. Each entry into
+(hysteresis). The offset stays within [−``raise_max_m``, ``deepen_max_m``], the range the plan
+validated as reachable (`controller.trajectory.DigPlan`). Each entry into
 an adjustment is an event, a `Reason` (``where`` = ``"envelope"``, ``kind`` = ``"above"`` /
 ``"below"``), and so is each release (``"inside"``). The supervisor still has the last word:
 the logic only moves the setpoint.
@@ -54,8 +54,9 @@ class EnvelopeLogicConfig:
         Samples that map to position 1 for a sample-indexed band.
     control_period_s : float
         Δt between `step` calls, s.
-    max_offset_m : float
-        Bound of the depth offset either way, m (the plan's ``depth_offset_max_m``).
+    raise_max_m, deepen_max_m : float
+        How far the cut may be raised (a negative depth offset) and deepened, m (the plan's
+        ``raise_max_m`` and ``deepen_max_m``).
     margin_frac : float
         Margin beyond a band edge that starts an adjustment, as a fraction of the band's width.
     margin_n : float
@@ -74,7 +75,8 @@ class EnvelopeLogicConfig:
     index: str
     n_ref: float
     control_period_s: float
-    max_offset_m: float
+    raise_max_m: float
+    deepen_max_m: float
     margin_frac: float = 0.1
     margin_n: float = 5e3
     persist_ticks: int = 5
@@ -92,7 +94,7 @@ class EnvelopeLogicConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: must be a finite number > 0, got {v!r}")
-        for name in ("max_offset_m", "margin_frac", "margin_n"):
+        for name in ("raise_max_m", "deepen_max_m", "margin_frac", "margin_n"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name}: must be a finite number ≥ 0, got {v!r}")
@@ -104,20 +106,26 @@ class EnvelopeLogicConfig:
         object.__setattr__(self, "_speed_step", self.speed_rate_per_s * self.control_period_s)
 
     @classmethod
-    def for_envelope(cls, env: Envelope, control_period_s: float, max_offset_m: float, **kw: float) -> EnvelopeLogicConfig:
-        """The logic for envelope ``env``: its P band between min and max.
+    def for_envelope(
+        cls, env: Envelope, control_period_s: float, raise_max_m: float, deepen_max_m: float,
+        lo: str = "min", hi: str = "max", **kw: float,
+    ) -> EnvelopeLogicConfig:
+        """The logic for envelope ``env``: its P band between statistics ``lo`` and ``hi``.
 
         Parameters
         ----------
         env : envelope.Envelope
         control_period_s : float
             The tick's period, s.
-        max_offset_m : float
-            Bound of the depth offset, m (the plan's ``depth_offset_max_m``).
+        raise_max_m, deepen_max_m : float
+            The plan's adjustment range, m (`controller.trajectory.DigPlan`).
+        lo, hi : str
+            The band's edges: Hemami's min and max by default, or quantiles (``"q0.05"`` …,
+            `envelope.Envelope.lookup`).
         **kw
             Any other field.
         """
-        return cls(env.lookup("P", "min", "max"), env.index, env.n_ref, control_period_s, max_offset_m, **kw)
+        return cls(env.lookup("P", lo, hi), env.index, env.n_ref, control_period_s, raise_max_m, deepen_max_m, **kw)
 
 
 class EnvelopeLogicState(NamedTuple):
@@ -206,16 +214,15 @@ def step(
         else:
             pending, beyond = 0, 0
     depth, speed = state.depth_offset_m, state.speed_scale
-    lim = config.max_offset_m
     if side > 0:
         depth = depth - config._depth_step
-        depth = -lim if depth < -lim else depth
+        depth = -config.raise_max_m if depth < -config.raise_max_m else depth
         speed = speed - config._speed_step
         speed = config.speed_scale_min if speed < config.speed_scale_min else speed
     else:
         if side < 0:
             depth = depth + config._depth_step
-            depth = lim if depth > lim else depth
+            depth = config.deepen_max_m if depth > config.deepen_max_m else depth
         if speed < 1.0:
             speed = speed + config._speed_step
             speed = 1.0 if speed > 1.0 else speed

@@ -123,7 +123,7 @@ class ControllerConfig:
         """Defaults for machine ``m``: the default dig plan (`DigPlan.for_machine`), sensing
         and estimator at the control period, servo loops designed for the machine's cylinders,
         and a supervisor with a virtual floor ``floor_y_m`` (default: 0.3 m below the plan's
-        deepest cut, i.e. its depth plus the largest depth offset).
+        deepest cut, i.e. its depth plus the deepest adjustment `deepen_max_m`).
 
         ``max_pressure_rate_pa_per_s`` bounds a plausible chamber-pressure change
         (`controller.sensing.MAX_PRESSURE_RATE_PA_PER_S`).
@@ -137,7 +137,7 @@ class ControllerConfig:
         if plan is None:
             plan = DigPlan.for_machine(m, **plan_fields)
         if floor_y_m is None:
-            floor_y_m = m.ground_y_m - plan.depth_m - plan.depth_offset_max_m - 0.3
+            floor_y_m = m.ground_y_m - plan.depth_m - plan.deepen_max_m - 0.3
         safety = SafetyConfig.for_machine(m, floor_y_m=floor_y_m)
         # sensing holds a repeated sample as long as the watchdog allows it and no longer, so a
         # frozen stream is stopped by the watchdog (with its reason), not by the NaNs of
@@ -155,7 +155,7 @@ class ControllerConfig:
             servo=design_servo(cylinder_models(m), control_period_s),
             safety=safety,
             envelope=None if envelope is None else EnvelopeLogicConfig.for_envelope(
-                envelope, control_period_s, plan.depth_offset_max_m
+                envelope, control_period_s, plan.raise_max_m, plan.deepen_max_m
             ),
         )
 

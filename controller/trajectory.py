@@ -141,7 +141,11 @@ class DigPlan:
     accel_time_s : float
         Duration of the raised-cosine speed ramps at the start and the end, s (> 0).
     depth_offset_max_m : float
-        The path must stay reachable for depth offsets in ±this, m (≥ 0).
+        The path must stay reachable for depth offsets in ±this, m (≥ 0, < ``depth_m``).
+    raise_max_m, deepen_max_m : float or None
+        How far an adjustment may raise the cut (a negative depth offset) and deepen it, m; the
+        path must stay reachable at both. None: ``depth_offset_max_m``. ``raise_max_m`` <
+        ``depth_m``, so the drag stays below the ground.
 
     Raises
     ------
@@ -171,6 +175,8 @@ class DigPlan:
     speed_mps: float = 0.8
     accel_time_s: float = 0.4
     depth_offset_max_m: float = 0.1
+    raise_max_m: float | None = None
+    deepen_max_m: float | None = None
     # derived (nominal plan): cumulative s at the phase ends and the phase lengths, m
     s_ends: tuple[float, ...] = field(init=False)
     lengths_m: tuple[float, ...] = field(init=False)
@@ -198,6 +204,17 @@ class DigPlan:
                 raise PlanError(name, f"must be >= 0, got {getattr(self, name)!r}")
         if not 0.0 < self.penetrate_angle_rad <= math.pi / 2:
             raise PlanError("penetrate_angle_rad", f"must be in (0, π/2], got {self.penetrate_angle_rad!r}")
+        for name in ("raise_max_m", "deepen_max_m"):
+            v = getattr(self, name)
+            if v is None:
+                object.__setattr__(self, name, self.depth_offset_max_m)
+            elif isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0.0):
+                raise PlanError(name, f"must be a finite number >= 0, got {v!r}")
+        if self.raise_max_m >= self.depth_m:
+            raise PlanError(
+                "raise_max_m",
+                f"must be < depth_m ({self.depth_m!r}) so the drag stays below the ground, got {self.raise_max_m!r}",
+            )
         if self.depth_offset_max_m >= self.depth_m:
             raise PlanError(
                 "depth_offset_max_m",
@@ -230,7 +247,7 @@ class DigPlan:
         object.__setattr__(self, "length_m", total)
         object.__setattr__(self, "s_ends", tuple(ends))
         # the dig phases at every depth offset first: their failure is the one to report
-        offsets = sorted({0.0, self.depth_offset_max_m, -self.depth_offset_max_m})
+        offsets = sorted({0.0, self.depth_offset_max_m, -self.depth_offset_max_m, self.deepen_max_m, -self.raise_max_m})
         for phases in ((1, 2, 3), (4, 0)):
             for off in offsets:
                 _check_reachable(self, off, phases)
@@ -249,6 +266,8 @@ class DigPlan:
         lift_height_m: float | None = None,
         start: tuple[float, float, float] | None = None,
         working_range: dict[str, float] | None = None,
+        raise_max_m: float | None = None,
+        deepen_max_m: float | None = None,
         **others: float,
     ) -> DigPlan:
         """A dig for machine ``m`` with defaults scaled to its working range.
@@ -263,9 +282,13 @@ class DigPlan:
         (`_curl_end_rad`), or failing that the largest that stays in the stroke. The
         start pose defaults to 0.05·R straight above the pre-entry point, bucket at the drag
         angle (a runner brings the machine there first). ``others`` passes further
-        `DigPlan` fields (e.g. ``penetrate_angle_rad``, ``accel_time_s``).
+        `DigPlan` fields (e.g. ``penetrate_angle_rad``, ``accel_time_s``). The range an
+        envelope adjustment may move the cut (``raise_max_m``, ``deepen_max_m``), unless
+        given, is `ADJUST_RAISE_FRAC` and `ADJUST_DEEPEN_FRAC` of the depth, or less where the
+        path cannot reach that far (the drag angle and the curl are chosen at the plan's
+        ±``depth_offset_max_m``, so the nominal path does not depend on it).
 
-        ``working_range`` may pass a precomputed ``kinematics.working_range(m)`` (it costs ≈ 0.6 s).
+        ``working_range`` may pass a precomputed ``kinematics.working_range(m)``.
         """
         if working_range is None:
             from kinematics import working_range as _wr
@@ -312,7 +335,7 @@ class DigPlan:
             entry_x_m=ex, depth_m=d, drag_length_m=dl, drag_phi_rad=drag_phi_rad, **kw,
         )
         if curl_rad is not None:
-            return cls(curl_rad=curl_rad, **common)
+            return _with_adjustment_range(cls(curl_rad=curl_rad, **common), raise_max_m, deepen_max_m)
         # the largest curl (100° down in 5° steps) whose curl and lift stay in range and keep
         # the bucket ram 2 × STROKE_MARGIN_FRAC of its stroke short of its end: the supervisor's
         # stroke margin stays free, with as much again for the ram's following error (the lift
@@ -335,11 +358,37 @@ class DigPlan:
                 error = e
                 continue
             if _lowest_bucket_angle(plan) >= q3_end:
-                return plan
+                return _with_adjustment_range(plan, raise_max_m, deepen_max_m)
             fallback = fallback or plan
         if fallback is not None:  # no curl keeps the clearance: the largest that fits the stroke
-            return fallback
+            return _with_adjustment_range(fallback, raise_max_m, deepen_max_m)
         raise error if error is not None else PlanError("curl_rad", "no curl angle fits the bucket stroke")
+
+
+# `DigPlan.for_machine`: the range an envelope adjustment may move the cut, as fractions of the
+# cut depth — enough to lift the drag over a rock as large as the cut (raise) and to follow
+# ground well over half the cut depth lower than assumed (deepen) — tried in steps down to the
+# plan's ±depth_offset_max_m where the path cannot reach that far.
+ADJUST_RAISE_FRAC = 0.85
+ADJUST_DEEPEN_FRAC = 0.7
+
+
+def _with_adjustment_range(plan: DigPlan, raise_max_m: float | None, deepen_max_m: float | None) -> DigPlan:
+    """``plan`` with the largest adjustment range (given, or the `ADJUST_*_FRAC` defaults scaled
+    down in tenths) its path can reach; the plan's own ±depth_offset_max_m at least."""
+    import dataclasses
+
+    if raise_max_m is not None or deepen_max_m is not None:
+        return dataclasses.replace(plan, raise_max_m=raise_max_m, deepen_max_m=deepen_max_m)
+    base = plan.depth_offset_max_m
+    for k in range(10, 0, -1):
+        up = max(base, ADJUST_RAISE_FRAC * plan.depth_m * k / 10)
+        down = max(base, ADJUST_DEEPEN_FRAC * plan.depth_m * k / 10)
+        try:
+            return dataclasses.replace(plan, raise_max_m=up, deepen_max_m=down)
+        except PlanError:
+            continue
+    return plan
 
 
 def _curl_end_rad(m: Machine) -> float:

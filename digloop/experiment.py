@@ -92,7 +92,7 @@ def run_dig(
     if envelope is not None:
         base = config if config is not None else ControllerConfig.build(m, sc.control_period_s)
         cfg = dataclasses.replace(base, envelope=EnvelopeLogicConfig.for_envelope(
-            envelope, base.control_period_s, base.plan.depth_offset_max_m))
+            envelope, base.control_period_s, base.plan.raise_max_m, base.plan.deepen_max_m))
     else:
         cfg = config if config is not None else ControllerConfig.build(m, sc.control_period_s)
     if cfg.machine != m or cfg.control_period_s != sc.control_period_s:

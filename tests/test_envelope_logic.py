@@ -23,7 +23,7 @@ def _band(lo: float = 20e3, hi: float = 60e3, n: int = 10) -> E.Envelope:
 
 
 def _cfg(**kw) -> L.EnvelopeLogicConfig:
-    return L.EnvelopeLogicConfig.for_envelope(_band(), DT, 0.25, **kw)
+    return L.EnvelopeLogicConfig.for_envelope(_band(), DT, 0.25, 0.25, **kw)
 
 
 def _drive(cfg, forces, s=0.5, digging=True, state=None):
@@ -99,7 +99,7 @@ def test_a_sample_indexed_band_is_read_at_the_dig_tick():
     rng_s = np.repeat((np.arange(4) + 0.5) / 4, 2)
     ramp = np.repeat([10e3, 20e3, 30e3, 40e3], 2) + np.tile([0.0, 1e3], 4)
     env = E.learn([E.run_from_samples(rng_s, {c: ramp for c in E.CHANNELS}, k=np.arange(8))], 4, "sample")
-    cfg = L.EnvelopeLogicConfig.for_envelope(env, DT, 0.1)
+    cfg = L.EnvelopeLogicConfig.for_envelope(env, DT, 0.1, 0.1)
     out, _ = _drive(cfg, [0.0] * 8, s=0.0)  # the band follows the tick count, not s
     assert out[0].lo_n == 10e3 and out[-1].hi_n == 41e3
 

@@ -207,3 +207,27 @@ def test_a_plan_error_names_its_field_and_phase():
     with pytest.raises(PlanError) as e:
         dataclasses.replace(plan, lift_height_m=50.0)
     assert e.value.phase == "lift" and e.value.field == "lift_height_m" and isinstance(e.value, ValueError)
+
+
+def test_the_adjustment_range_is_reachable_and_leaves_the_nominal_path_alone():
+    """`DigPlan.for_machine` lets an envelope adjustment raise the 20-t machine's cut by 0.25 m
+    (over a rock as large as the cut) and deepen it by 0.2 m, both validated as reachable; the
+    nominal path is the one chosen at ±depth_offset_max_m (the same nodes with or without)."""
+    import dataclasses
+
+    from controller.trajectory import PlanError
+
+    m = K.default_machine()
+    plan = DigPlan.for_machine(m)
+    assert plan.raise_max_m >= 0.25 and plan.deepen_max_m >= 0.2 and plan.raise_max_m < plan.depth_m
+    narrow = dataclasses.replace(plan, raise_max_m=None, deepen_max_m=None)
+    assert narrow.raise_max_m == narrow.deepen_max_m == plan.depth_offset_max_m
+    assert narrow._nodes0 == plan._nodes0 and narrow.curl_rad == plan.curl_rad
+    for off in (-plan.raise_max_m, plan.deepen_max_m):
+        assert sample(plan, 0.4, off).ik_ok
+    with pytest.raises(PlanError, match="^raise_max_m: must be < depth_m"):
+        dataclasses.replace(plan, raise_max_m=plan.depth_m)
+    with pytest.raises(PlanError, match="^deepen_max_m: must be a finite number >= 0"):
+        dataclasses.replace(plan, deepen_max_m=-0.1)
+    mini = DigPlan.for_machine(K.shipped_machine("mini"))
+    assert mini.depth_offset_max_m <= mini.raise_max_m < mini.depth_m
