@@ -135,13 +135,11 @@ def cmd_envelope_learn(args: argparse.Namespace) -> int:
 
     import envelope
     from digloop.envelopes import learn_from_digs
-    from sim.scenario import ScenarioError
+    from sim.scenario import ScenarioError, load_scenario
 
     out = Path(args.output)
     if not out.parent.is_dir():
         return _fail(ValueError(f"-o: the directory {str(out.parent)!r} does not exist"))
-    from sim.scenario import load_scenario
-
     machine = None if args.machine is None else _load_machine(args.machine)
     try:
         scenario = load_scenario(args.scenario)  # before the progress bar: a bad file is one line

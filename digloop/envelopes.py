@@ -23,10 +23,10 @@ import numpy as np
 
 import kinematics as K
 from controller.loop import ControllerConfig, TickInfo
-from envelope import Envelope, EnvelopeLearner, Run, run_from_samples
+from envelope import CHANNELS, Envelope, EnvelopeLearner, Run, run_from_samples
 from sim.scenario import Scenario, load_scenario
 
-from .experiment import DigSummary, run_dig
+from .experiment import DigSummary, run_dig, scenario_machine
 
 
 class RunRecorder:
@@ -42,12 +42,13 @@ class RunRecorder:
         est = info.estimate
         p, g = est.digging_force_n, est.digging_angle_rad
         self._s.append(min(max(info.s, 0.0), 1.0))
+        # in the order of envelope.CHANNELS: P, Pt, Pn, Fx, Fy
         self._rows.append((p, p * math.cos(g), p * math.sin(g), est.wrench[0], est.wrench[1]))
 
     def run(self) -> Run:
         """The recorded dig as an `envelope.Run` (sample number k from the first dig tick)."""
         rows = np.asarray(self._rows, dtype=float).reshape(-1, 5)
-        return run_from_samples(self._s, {c: rows[:, j] for j, c in enumerate(("P", "Pt", "Pn", "Fx", "Fy"))})
+        return run_from_samples(self._s, dict(zip(CHANNELS, rows.T)))
 
 
 def record_dig(
@@ -103,9 +104,7 @@ def learn_from_digs(
         raise ValueError(f"runs: must be an integer ≥ 1, got {runs!r}")
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     first = sc.seed if seed is None else seed
-    m = machine
-    if m is None:
-        m = K.shipped_machine(sc.machine) if isinstance(sc.machine, str) else K.load_machine(sc.machine)
+    m = machine if machine is not None else scenario_machine(sc)
     config = ControllerConfig.build(m, sc.control_period_s)  # the servo design once, not per dig
     learner = EnvelopeLearner(n_bins, index)
     for k in range(runs):

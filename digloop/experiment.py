@@ -64,6 +64,11 @@ def _resolve(scenario: str | Path | Scenario, seed: int | None) -> Scenario:
     return sc if seed is None else dataclasses.replace(sc, seed=seed)
 
 
+def scenario_machine(sc: Scenario) -> K.Machine:
+    """The machine a scenario names: a shipped one, or a machine file."""
+    return K.shipped_machine(sc.machine) if isinstance(sc.machine, str) else K.load_machine(sc.machine)
+
+
 def run_dig(
     scenario: str | Path | Scenario = "loam",
     machine: K.Machine | None = None,
@@ -81,9 +86,7 @@ def run_dig(
     config's (which is rebuilt with it), None keeps the config as it is.
     """
     sc = _resolve(scenario, seed)
-    m = machine
-    if m is None:
-        m = K.shipped_machine(sc.machine) if isinstance(sc.machine, str) else K.load_machine(sc.machine)
+    m = machine if machine is not None else scenario_machine(sc)
     env_label = None
     if isinstance(envelope, (str, Path)):
         env_label, envelope = str(envelope), load_envelope(envelope)
