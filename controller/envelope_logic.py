@@ -24,7 +24,10 @@ an adjustment is an event, a `Reason` (``where`` = ``"envelope"``, ``kind`` = ``
 the logic only moves the setpoint.
 
 One block of the tick, in the shape of the others: ``init(config) -> state``,
-``step(config, state, s, p_n, digging) -> (EnvelopeDecision, state)``; plain floats, O(1).
+``step(config, state, s, p_n, digging, depth_offset_m, speed_scale) -> (EnvelopeDecision,
+state)``; plain floats, O(1). The setpoint modifiers themselves are the tick's state
+(`ControllerState.depth_offset_m`, ``speed_scale``): the logic takes them in and hands back the
+next ones.
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ from typing import NamedTuple
 
 from envelope import BandLookup, Envelope
 
+from ._checks import positive
 from .types import Reason
 
 _new = tuple.__new__
@@ -91,13 +95,9 @@ class EnvelopeLogicConfig:
         if self.index not in ("progress", "sample"):
             raise ValueError(f"index: must be 'progress' or 'sample', got {self.index!r}")
         for name in ("n_ref", "control_period_s", "depth_rate_mps", "speed_rate_per_s"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{name}: must be a finite number > 0, got {v!r}")
+            positive(name, getattr(self, name))
         for name in ("raise_max_m", "deepen_max_m", "margin_frac", "margin_n"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name}: must be a finite number ≥ 0, got {v!r}")
+            positive(name, getattr(self, name), strict=False)
         if not 0.0 < self.speed_scale_min <= 1.0:
             raise ValueError(f"speed_scale_min: must be in (0, 1], got {self.speed_scale_min!r}")
         if isinstance(self.persist_ticks, bool) or not isinstance(self.persist_ticks, int) or self.persist_ticks < 1:
@@ -130,14 +130,12 @@ class EnvelopeLogicConfig:
 
 class EnvelopeLogicState(NamedTuple):
     """The adjustment in progress (``side``: +1 above, −1 below, 0 none), the ticks the force
-    has been beyond the margin on ``pending`` side, the setpoint modifiers, and the dig ticks
-    seen (the sample number of a sample-indexed band)."""
+    has been beyond the margin on ``pending`` side, and the dig ticks seen (the sample number
+    of a sample-indexed band)."""
 
     side: int = 0
     pending: int = 0
     beyond: int = 0
-    depth_offset_m: float = 0.0
-    speed_scale: float = 1.0
     ticks: int = 0
 
 
@@ -161,7 +159,8 @@ def init(config: EnvelopeLogicConfig) -> EnvelopeLogicState:
 
 
 def step(
-    config: EnvelopeLogicConfig, state: EnvelopeLogicState, s: float, p_n: float, digging: bool
+    config: EnvelopeLogicConfig, state: EnvelopeLogicState, s: float, p_n: float, digging: bool,
+    depth_offset_m: float = 0.0, speed_scale: float = 1.0,
 ) -> tuple[EnvelopeDecision, EnvelopeLogicState]:
     """One tick of the envelope logic (see the module docstring).
 
@@ -176,6 +175,8 @@ def step(
         The estimated digging force P, N (NaN: unknown, no decision).
     digging : bool
         True in the dig mode; otherwise the state is kept and nothing is decided.
+    depth_offset_m, speed_scale : float
+        The plan's depth offset (m) and speed scale this tick.
 
     Returns
     -------
@@ -183,7 +184,7 @@ def step(
     state : EnvelopeLogicState
     """
     if not digging:
-        return _new(EnvelopeDecision, (state.depth_offset_m, state.speed_scale, math.nan, math.nan, ())), state
+        return _new(EnvelopeDecision, (depth_offset_m, speed_scale, math.nan, math.nan, ())), state
     ticks = state.ticks + 1
     if config.index == "progress":
         x = s
@@ -213,7 +214,7 @@ def step(
                 ),)
         else:
             pending, beyond = 0, 0
-    depth, speed = state.depth_offset_m, state.speed_scale
+    depth, speed = depth_offset_m, speed_scale
     if side > 0:
         depth = depth - config._depth_step
         depth = -config.raise_max_m if depth < -config.raise_max_m else depth
@@ -226,7 +227,7 @@ def step(
         if speed < 1.0:
             speed = speed + config._speed_step
             speed = 1.0 if speed > 1.0 else speed
-    new = _new(EnvelopeLogicState, (side, pending, beyond, depth, speed, ticks))
+    new = _new(EnvelopeLogicState, (side, pending, beyond, ticks))
     return _new(EnvelopeDecision, (depth, speed, lo, hi, events)), new
 
 

@@ -367,7 +367,7 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
     env_state, depth, speed, band, events = state.envelope, state.depth_offset_m, state.speed_scale, _NAN2, ()
     if config.envelope is not None:
         decision, env_state = _envelope_logic.step(
-            config.envelope, state.envelope, s, estimate.digging_force_n, mode == "dig"
+            config.envelope, state.envelope, s, estimate.digging_force_n, mode == "dig", depth, speed
         )
         depth, speed, band, events = decision.depth_offset_m, decision.speed_scale, (decision.lo_n, decision.hi_n), decision.events
     if safety_state.stopped:

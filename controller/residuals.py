@@ -68,6 +68,8 @@ from kinematics.geometry import moment_arm_linkage
 from kinematics.machine import Machine
 
 from .servo import CylinderModel, cylinder_models, nominal_flows
+from ._checks import finite_triple as _finite_triple
+from ._checks import positive as _positive
 from .types import CYLINDER_NAMES, Reason
 
 # builds a NamedTuple from a tuple without its generated __new__ (half the cost on the tick path)
@@ -75,21 +77,6 @@ _new = tuple.__new__
 
 Triple = tuple[float, float, float]
 IntTriple = tuple[int, int, int]
-
-
-def _finite_triple(name: str, v: object, lo: float = -math.inf, strict: bool = False) -> None:
-    ok = isinstance(v, tuple) and len(v) == 3 and all(
-        isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and (x > lo if strict else x >= lo)
-        for x in v
-    )
-    if not ok:
-        bound = f" {'>' if strict else '>='} {lo:g}" if lo > -math.inf else ""
-        raise ValueError(f"{name}: expected a tuple of 3 finite numbers{bound}, got {v!r}")
-
-
-def _positive(name: str, v: object, strict: bool = True) -> None:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or (v <= 0.0 if strict else v < 0.0):
-        raise ValueError(f"{name}: must be a finite number {'>' if strict else '>='} 0, got {v!r}")
 
 
 @dataclass(frozen=True, slots=True)

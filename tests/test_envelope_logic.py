@@ -26,11 +26,15 @@ def _cfg(**kw) -> L.EnvelopeLogicConfig:
     return L.EnvelopeLogicConfig.for_envelope(_band(), DT, 0.25, 0.25, **kw)
 
 
-def _drive(cfg, forces, s=0.5, digging=True, state=None):
+def _drive(cfg, forces, s=0.5, digging=True, state=None, start=(0.0, 1.0)):
+    """The decisions of ``forces`` tick by tick, each tick's modifiers fed to the next (as the
+    tick's state carries them); ``start`` the modifiers before the first."""
     state = L.init(cfg) if state is None else state
+    depth, speed = start
     out = []
     for p in forces:
-        d, state = L.step(cfg, state, s, p, digging)
+        d, state = L.step(cfg, state, s, p, digging, depth, speed)
+        depth, speed = d.depth_offset_m, d.speed_scale
         out.append(d)
     return out, state
 
@@ -82,7 +86,7 @@ def test_the_offset_is_bounded_either_way():
     cfg = _cfg(persist_ticks=1, depth_rate_mps=10.0)
     out, st = _drive(cfg, [200e3] * 5)
     assert out[-1].depth_offset_m == -0.25
-    out, _ = _drive(cfg, [40e3, -5e3, -5e3, -5e3, -5e3, -5e3, -5e3], state=st)
+    out, _ = _drive(cfg, [40e3, -5e3, -5e3, -5e3, -5e3, -5e3, -5e3], state=st, start=(out[-1].depth_offset_m, out[-1].speed_scale))
     assert out[-1].depth_offset_m == 0.25
     assert min(d.speed_scale for d in _drive(_cfg(persist_ticks=1, speed_rate_per_s=100.0), [200e3] * 5)[0]) == 0.5
 
