@@ -51,7 +51,6 @@ def stream(m: K.Machine, n: int, seed: int = 0) -> list[Measurement]:
     """A slow dig: all three joints sweep part of their range, wrench ≈ 40 kN, noise 0.5 % FS."""
     rng = np.random.default_rng(seed)
     cal = PressureCalibration(40e6)
-    cals = (cal, cal, cal)
     t3 = (True, True, True)
     out = []
     for k in range(n):

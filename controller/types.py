@@ -234,3 +234,6 @@ class Machine(Protocol):
     def write(self, command: Command) -> None:
         """Apply valve commands until the next write."""
         ...
+
+
+__all__ = ["CYLINDER_NAMES", "BoolTriple", "Command", "Machine", "Measurement", "PressureCalibration", "Reason", "Triple"]

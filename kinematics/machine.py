@@ -43,7 +43,7 @@ from pathlib import Path
 from typing import Any
 
 from . import geometry
-from .linkage import Linkage, wrap_near
+from .linkage import Linkage
 
 # Pin-to-pin length in the reference pose may differ from the stroke ends by this much.
 REF_LENGTH_TOL_M = 1e-3

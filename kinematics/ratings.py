@@ -29,7 +29,8 @@ from typing import Sequence
 import numpy as np
 
 from .geometry import fk_jac
-from .machine import Machine, wrap_near
+from .linkage import wrap_near
+from .machine import Machine
 from .statics import ram_forces_for_wrench
 
 
