@@ -520,7 +520,8 @@ def sample(
     depth_offset_m : float
         Moves the penetrate end, the drag and what follows deeper (> 0) or shallower (< 0), m.
     speed_scale : float
-        Multiplies the path speed (≥ 0; negative or NaN count as 0).
+        Multiplies the path speed (negative: backwards along the path; NaN or infinite count
+        as 0).
     last : Setpoint, optional
         The previous valid setpoint, returned (flagged ``ik_ok=False``) if IK fails here.
 
@@ -533,7 +534,7 @@ def sample(
     """
     bad = not (s == s and depth_offset_m == depth_offset_m and math.isfinite(depth_offset_m))
     s = min(max(s, 0.0), 1.0) if s == s else (last.s if last is not None else 0.0)
-    if not speed_scale >= 0.0 or not math.isfinite(speed_scale):
+    if not math.isfinite(speed_scale):
         speed_scale = 0.0
     if not bad:
         sp = _raw_sample(plan, s, depth_offset_m, speed_scale)
@@ -584,18 +585,29 @@ def advance(plan: DigPlan, s: float, dt_s: float, depth_offset_m: float = 0.0, s
 
     ṡ = (dℓ/dt) / (phase length at this depth offset) × (phase's s-interval), integrated by the
     midpoint rule. Inside the start and end ramps the step is taken in ramp time instead, so the
-    plan leaves s = 0 and reaches s = 1 (where the speed is zero) in finite time.
+    plan leaves s = 0 and reaches s = 1 (where the speed is zero) in finite time. A negative
+    ``speed_scale`` runs the path backwards, between the two ramps only (s stays where it is
+    inside them and stops at the start ramp's end).
     """
     if not (s == s and dt_s == dt_s and speed_scale == speed_scale and depth_offset_m == depth_offset_m):
         return s if s == s else 0.0
     s = 0.0 if s < 0.0 else (1.0 if s > 1.0 else s)
-    if dt_s <= 0.0 or speed_scale <= 0.0 or s >= 1.0:
+    if dt_s <= 0.0 or speed_scale == 0.0 or s >= 1.0:
         return s
     v, ta, total = plan.speed_mps, plan.accel_time_s, plan.length_m
     ell_ramp = 0.5 * v * ta
     ell = s * total
     i0, _ = _phase_at(plan, s)
     k0 = _stretch(plan, i0, depth_offset_m)
+    if speed_scale < 0.0:
+        # backwards (the envelope logic's back-off): at the full speed profile only, never
+        # into the start ramp or out of the end one
+        if ell < ell_ramp or total - ell < ell_ramp:
+            return s
+        s_mid = s + 0.5 * dt_s * _rate(plan, s, k0, speed_scale)
+        i1, _ = _phase_at(plan, s_mid)
+        s = s + dt_s * _rate(plan, s_mid, k0 if i1 == i0 else _stretch(plan, i1, depth_offset_m), speed_scale)
+        return s if s * total >= ell_ramp else ell_ramp / total
     if ell < ell_ramp:
         t = _ramp_time(v, ta, ell) + dt_s * speed_scale * k0
         if t <= ta:

@@ -231,3 +231,26 @@ def test_the_adjustment_range_is_reachable_and_leaves_the_nominal_path_alone():
         dataclasses.replace(plan, deepen_max_m=-0.1)
     mini = DigPlan.for_machine(K.shipped_machine("mini"))
     assert mini.depth_offset_max_m <= mini.raise_max_m < mini.depth_m
+
+
+def test_a_negative_speed_scale_runs_the_path_backwards_between_the_ramps(plan):
+    """The envelope logic's back-off: ṡ reverses with the speed scale, the setpoint's velocity
+    with it; s never enters the start ramp backwards and stays put inside the end ramp."""
+    dt = 0.01
+    s0 = 0.5 * (plan.s_ends[1] + plan.s_ends[2])  # mid-drag, at the full speed
+    back = advance(plan, s0, dt, 0.05, -0.5)
+    fwd = advance(plan, s0, dt, 0.05, 0.5)
+    assert back < s0 < fwd
+    assert_close(s0 - back, fwd - s0, rtol=1e-9, what="backwards at the rate forwards")
+    assert_close(advance(plan, back, dt, 0.05, 0.5), s0, atol=1e-12, what="there and back")
+    a, b = sample(plan, s0, 0.05, 0.5), sample(plan, s0, 0.05, -0.5)
+    assert b.path_speed_mps == -a.path_speed_mps < 0.0
+    assert_close(b.xd_mps, -a.xd_mps, atol=1e-12) and b.x_m == a.x_m
+    assert_close(np.array(b.ram_rate_mps), -np.array(a.ram_rate_mps), atol=1e-12, what="ram rates reversed")
+    ramp_s = 0.5 * plan.speed_mps * plan.accel_time_s / plan.length_m
+    assert advance(plan, 0.5 * ramp_s, dt, 0.0, -1.0) == 0.5 * ramp_s  # inside the start ramp: held
+    assert advance(plan, 1.0 - 0.5 * ramp_s, dt, 0.0, -1.0) == 1.0 - 0.5 * ramp_s  # inside the end ramp: held
+    s = ramp_s + 1e-4
+    for _ in range(100):
+        s = advance(plan, s, dt, 0.0, -1.0)
+    assert s == ramp_s  # stops at the start ramp's end
