@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
+from scipy.ndimage import maximum_filter1d, minimum_filter1d
 
 #: Force channels of an envelope, N: the digging force P (seed 000 eq. 19–25: what the bucket
 #: exerts on the soil), its components along the path tangent (``Pt``) and normal to it
@@ -224,7 +225,7 @@ class Envelope:
         x = k / self.n_ref
         return 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
 
-    def lookup(self, channel: str = "P", lo: str = "min", hi: str = "max") -> BandLookup:
+    def lookup(self, channel: str = "P", lo: str = "min", hi: str = "max", widen_bins: int = 0) -> BandLookup:
         """The band of ``channel`` between statistics ``lo`` and ``hi`` for the tick.
 
         Parameters
@@ -234,9 +235,20 @@ class Envelope:
         lo, hi : str
             ``"min"``, ``"max"``, ``"mean"`` or ``"q<level>"`` (e.g. ``"q0.05"``, one of the
             envelope's quantiles).
+        widen_bins : int
+            Each bin's band spans those of the ``widen_bins`` bins either side (the lower edge
+            their minimum, the upper their maximum): a tolerance on where along the path a
+            force peak falls, which the extremes of a few runs place only roughly.
         """
-        a, b = self.statistic(channel, lo), self.statistic(channel, hi)
-        return BandLookup(self.n_bins, _filled(a, self.count), _filled(b, self.count))
+        if isinstance(widen_bins, bool) or not isinstance(widen_bins, int) or widen_bins < 0:
+            raise EnvelopeError(f"widen_bins: must be an integer ≥ 0, got {widen_bins!r}")
+        a = np.asarray(_filled(self.statistic(channel, lo), self.count))
+        b = np.asarray(_filled(self.statistic(channel, hi), self.count))
+        if widen_bins:
+            size = 2 * widen_bins + 1
+            a = minimum_filter1d(a, size, mode="nearest")
+            b = maximum_filter1d(b, size, mode="nearest")
+        return BandLookup(self.n_bins, tuple(a.tolist()), tuple(b.tolist()))
 
     def statistic(self, channel: str, name: str) -> np.ndarray:
         """One statistic of one channel per bin (see `lookup` for the names)."""
