@@ -11,8 +11,10 @@
   run;
 * the median of each block of the full tick (``block_*_us``: sensing, trajectory sample and
   advance, estimator, servo, residual, supervisor, and the rest of `step`);
-* the full tick with the envelope logic (an envelope of 3 loam digs) and what it adds
-  (``tick_envelope_median_us``, ``envelope_logic_added_us``);
+* the full tick with the envelope logic (an envelope of 3 loam digs, deciding every tick but
+  never acting, `with_envelope`) and what it adds (``tick_envelope_median_us``,
+  ``envelope_logic_added_us``); the logic's step alone inside the band and while backing off
+  (``envelope_step_inside_us``, ``envelope_step_backing_us``);
 * the tick in a real-time loop at 1 kHz (`controller.runner.run_realtime`, warm-up and garbage
   collector out of the loop) for ``--realtime-s`` seconds (default 60) on a replayed 1 kHz
   dig: ``tick_p999_us``, ``tick_max_us`` (and its p99 and overruns).
@@ -130,14 +132,37 @@ def recorded_dig(m: K.Machine):
 
 
 def with_envelope(cfg):
-    """``cfg`` with the envelope logic on an envelope of 3 loam digs (seeds 500–502)."""
+    """``cfg`` with the envelope logic on an envelope of 3 loam digs (seeds 500–502), its
+    margin so wide that it never acts: the replayed measurements are those of a dig without
+    it, and a logic that backed off or deepened would move the tick away from them (then the
+    difference would be a different dig, not the block). Every tick still looks the band up
+    and decides."""
     import dataclasses
 
     from controller.envelope_logic import EnvelopeLogicConfig
     from digloop.envelopes import learn_from_digs
 
     env = learn_from_digs("loam", cfg.machine, runs=3, seed=500)
-    return dataclasses.replace(cfg, envelope=EnvelopeLogicConfig.for_envelope(env, cfg.control_period_s, cfg.plan.raise_max_m, cfg.plan.deepen_max_m))
+    return dataclasses.replace(cfg, envelope=EnvelopeLogicConfig.for_envelope(env, cfg.plan, cfg.control_period_s, margin_n=1e12))
+
+
+def time_envelope_step(cfg) -> tuple[float, float]:
+    """Median of the envelope logic's `step` alone, inside the band and while backing off."""
+    from controller import envelope_logic as L
+
+    logic = cfg.envelope
+    inside = L.init(logic)
+    backing = inside._replace(side=1, back_to_s=0.0)
+    out = []
+    for st, speed in ((inside, 1.0), (backing, -1.0)):
+        ns = np.empty(20000)
+        clock = time.perf_counter_ns
+        for k in range(ns.size):
+            t0 = clock()
+            L.step(logic, st, 0.4, 40e3, True, True, 0.0, speed)
+            ns[k] = clock() - t0
+        out.append(float(np.median(ns)) / 1e3)
+    return out[0], out[1]
 
 
 def time_full_tick(cfg, meas, n_min: int = N_TICKS) -> tuple[float, float]:
@@ -290,6 +315,7 @@ def main() -> None:
             plain.append(time_full_tick(cfg, recorded, 9000)[0])
             with_env.append(time_full_tick(env_cfg, recorded, 9000)[0])
     env_med, env_added = min(with_env), min(with_env) - min(plain)
+    step_inside, step_backing = time_envelope_step(env_cfg)
     blocks = time_blocks(cfg, recorded)
     rt_p99, rt_p999, rt_max, rt_over = realtime_jitter(m, args.realtime_s)
     ms = stream(m, N_TICKS)
@@ -306,7 +332,8 @@ def main() -> None:
     print(f"sensing + estimator (filterpy backend): median {fp_med:7.1f} µs, p99 {fp_p99:7.1f} µs")
     print(f"sensing + estimator (scalar backend):   median {sc_med:7.1f} µs, p99 {sc_p99:7.1f} µs")
     print(f"filterpy KalmanFilter predict+update (dim_x=6, dim_z=3): median {kf_us:.1f} µs")
-    print(f"full tick with the envelope logic:     median {env_med:7.1f} µs ({env_added:+.1f} µs)")
+    print(f"full tick with the envelope logic:     median {env_med:7.1f} µs ({env_added:+.1f} µs); "
+          f"its step alone {step_inside:.1f} µs inside the band, {step_backing:.1f} µs backing off")
     print(f"real-time loop at 1 kHz for {args.realtime_s:.0f} s: p99 {rt_p99:.1f} µs, p99.9 {rt_p999:.1f} µs, "
           f"max {rt_max:.1f} µs, {rt_over} overruns")
     print("blocks of the full tick (median µs): " + ", ".join(f"{k[6:-3]} {v:.1f}" for k, v in blocks.items()))
@@ -317,6 +344,8 @@ def main() -> None:
         "tick_p999_us": round(rt_p999, 2),
         "tick_envelope_median_us": round(env_med, 2),
         "envelope_logic_added_us": round(env_added, 2),
+        "envelope_step_inside_us": round(step_inside, 2),
+        "envelope_step_backing_us": round(step_backing, 2),
         "tick_max_us": round(rt_max, 2),
         "realtime_p99_us": round(rt_p99, 2),
         "realtime_overruns": rt_over,

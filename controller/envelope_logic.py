@@ -1,33 +1,47 @@
 """Envelope logic: adjust the dig when the estimated digging force leaves the learned band.
 
-Hemami, Seward & Quayle (1999, §6): for a given bucket, trajectory and soil each point of the
-path has a maximum and a minimum normal excavation force; above the band the bucket is about
-to stick (more effort only loads the machine), below it the bucket moves without loading.
-Measure the force and readjust the motion whenever it leaves the band. Here, per tick of the
-dig mode, with the band of `envelope.Envelope` at the current position (path progress s, or
-the sample number for a sample-indexed envelope):
+Hemami, Seward & Quayle (1999, introduction): for a given bucket, trajectory and soil each
+point of the path has a maximum and a minimum excavation force; above the band the bucket is
+about to stick (more effort only loads the machine), below it the bucket moves without
+loading; "the bucket motion can be readjusted anytime the experienced force is outside of its
+expected limits". How to readjust the paper leaves open; here, per tick of the cutting phases
+(penetrate and drag), with the band of `envelope.Envelope` at the current position (path
+progress s, or the sample number for a sample-indexed envelope):
 
-* **above**: P > hi + margin for ``persist_ticks`` ticks in a row — raise the cut (the plan's
-  depth offset falls at ``depth_rate_mps``) and slow down (the path speed scale falls at
-  ``speed_rate_per_s`` to ``speed_scale_min``), until P is back under hi;
-* **below**: P < lo − margin for ``persist_ticks`` ticks — deepen (the offset rises at
-  ``depth_rate_mps``) until P is back over lo;
-* **inside**: the offset is held where the last adjustment left it (the ground it found is
-  still there), and the speed scale recovers towards 1 at ``speed_rate_per_s``.
+* **above**: P > hi + margin for ``persist_ticks`` ticks in a row — back off and take a
+  shallower bite. The path runs backwards (speed scale −``back_speed_scale``) by
+  ``back_off_ds`` of progress while the cut is raised by ``raise_step_m`` (the depth offset
+  falls at ``depth_rate_mps``), then forwards again (the speed scale recovers to 1 at
+  ``speed_rate_per_s``). While it backs off the tick holds the bucket's stroke
+  (`controller.loop`). Raising the cut where the bucket stands would pull the blade up through
+  the face it is stuck in, and slowing down alone changes nothing (the soil's resistance does
+  not fall with speed); backed off, the bucket rises in its own trench, which is free. A
+  back-off that cannot reach its end ends after ``back_timeout_s``. A repeated stall raises
+  the cut a step further, down to −``raise_max_m``;
+* **below**: P < lo − margin for ``below_persist_ticks`` ticks — deepen (the offset rises at
+  ``depth_rate_mps``) until P has been back over lo for ``below_persist_ticks`` ticks. After a
+  back-off the bucket is in its own trench until the path is ``hold_ds`` past the point where
+  it stuck, and the low force there says nothing: the below side is off until then;
+* **inside**: a deepened cut is held (a low ground lasts); a raised cut, once the path is
+  ``hold_ds`` past the stall, relaxes back to the plan's depth at ``relax_rate_mps`` (an
+  obstacle ends).
 
 margin = ``margin_frac`` × the band's width at that point + ``margin_n``; the band edges
-themselves are the release thresholds, so an adjustment does not chatter on the edge
-(hysteresis). The offset stays within [−``raise_max_m``, ``deepen_max_m``], the range the plan
-validated as reachable (`controller.trajectory.DigPlan`). Each entry into
-an adjustment is an event, a `Reason` (``where`` = ``"envelope"``, ``kind`` = ``"above"`` /
-``"below"``), and so is each release (``"inside"``). The supervisor still has the last word:
-the logic only moves the setpoint.
+themselves are the release thresholds (hysteresis). The offset stays within
+[−``raise_max_m``, ``deepen_max_m``], the range the plan validated as reachable
+(`controller.trajectory.DigPlan`). Each decision is an event, a `Reason` (``where`` =
+``"envelope"``, ``kind`` = ``"above"`` (back off and raise), ``"resume"`` (forwards again),
+``"below"`` (deepen), ``"inside"`` (deepening released)). The supervisor still has the last
+word: the logic only moves the setpoint.
+
+`EnvelopeLogicConfig.threshold_rule` is the same reaction on another trigger, for comparison:
+the highest sensed cap pressure above a fraction of relief, with no lower edge.
 
 One block of the tick, in the shape of the others: ``init(config) -> state``,
-``step(config, state, s, p_n, digging, depth_offset_m, speed_scale) -> (EnvelopeDecision,
-state)``; plain floats, O(1). The setpoint modifiers themselves are the tick's state
-(`ControllerState.depth_offset_m`, ``speed_scale``): the logic takes them in and hands back the
-next ones.
+``step(config, state, s, p_n, digging, cutting, depth_offset_m, speed_scale) ->
+(EnvelopeDecision, state)``; plain floats, O(1). The setpoint modifiers themselves are the
+tick's state (`ControllerState.depth_offset_m`, ``speed_scale``): the logic takes them in and
+hands back the next ones.
 """
 
 from __future__ import annotations
@@ -39,9 +53,20 @@ from typing import NamedTuple
 from envelope import BandLookup, Envelope
 
 from ._checks import positive
+from .trajectory import DigPlan
 from .types import Reason
 
 _new = tuple.__new__
+
+# kinds of the logic's events (`Reason.kind`)
+ABOVE, RESUME, BELOW, INSIDE = "above", "resume", "below", "inside"
+
+#: The band's default edges (`EnvelopeLogicConfig.for_envelope`): Hemami's max above; below,
+#: the median rather than Hemami's min. The tick-to-tick force of a cut scatters widely (the
+#: soil's shear failures), so the min of a set of runs lies below the force of a cut much
+#: shallower than the plan's: such a cut stays inside a min band (bench/envelope_experiment.py,
+#: low_ground with ``--band-lo min``).
+BAND_LO, BAND_HI = "q0.5", "max"
 
 
 @dataclass(frozen=True, slots=True)
@@ -61,18 +86,41 @@ class EnvelopeLogicConfig:
     raise_max_m, deepen_max_m : float
         How far the cut may be raised (a negative depth offset) and deepened, m (the plan's
         ``raise_max_m`` and ``deepen_max_m``).
+    back_off_ds : float
+        The back-off as path progress (``back_off_m`` over the plan's drag, `for_envelope`).
+    back_min_s : float
+        Progress a back-off never goes below (the plan's penetrate start).
+    hold_ds : float
+        After a back-off, the below side stays off until the path is this far (progress) past
+        the point where the bucket stuck (``hold_m`` over the plan's drag, `for_envelope`).
     margin_frac : float
         Margin beyond a band edge that starts an adjustment, as a fraction of the band's width.
     margin_n : float
         Absolute part of the margin, N (the estimate's noise).
     persist_ticks : int
-        Consecutive ticks beyond the margin before an adjustment starts.
+        Consecutive ticks beyond the upper margin before a back-off starts.
+    below_persist_ticks : int
+        Consecutive ticks below the lower margin before deepening starts, and back over the
+        lower edge before it is released (longer: a shallow cut is a lasting state, a dip of
+        the force below the band's lower edge a brief one).
+    raise_step_m : float
+        How much each back-off raises the cut, m.
+    back_speed_scale : float
+        Path speed while backing off, as a fraction of the plan's, in (0, 1].
     depth_rate_mps : float
         Rate at which the depth offset moves during an adjustment, m/s.
+    relax_rate_mps : float
+        Rate at which a raised cut returns to the plan's depth once the path is ``hold_ds``
+        past the point where the bucket stuck, m/s (0: it stays raised).
     speed_rate_per_s : float
-        Rate at which the speed scale falls (above) or recovers (otherwise), 1/s.
-    speed_scale_min : float
-        Lowest speed scale, in (0, 1].
+        Rate at which the speed scale recovers to 1 after a back-off, 1/s.
+    back_timeout_s : float
+        A back-off that has not reached its end in this time ends anyway (the arm could not
+        follow the reversed path), s.
+    on_cap_pressure : bool
+        False: the band is that of the estimated digging force P, N. True: the signal is the
+        highest sensed cap-side pressure, Pa, and the band a fixed threshold
+        (`threshold_rule`).
     """
 
     band: BandLookup
@@ -81,62 +129,146 @@ class EnvelopeLogicConfig:
     control_period_s: float
     raise_max_m: float
     deepen_max_m: float
+    back_off_ds: float
+    back_min_s: float
+    hold_ds: float = 0.0
     margin_frac: float = 0.1
-    margin_n: float = 5e3
-    persist_ticks: int = 5
-    depth_rate_mps: float = 0.1
-    speed_rate_per_s: float = 0.5
-    speed_scale_min: float = 0.5
+    margin_n: float = 3e3
+    persist_ticks: int = 10
+    below_persist_ticks: int = 25
+    raise_step_m: float = 0.1
+    back_speed_scale: float = 1.0
+    depth_rate_mps: float = 0.3
+    relax_rate_mps: float = 0.1
+    speed_rate_per_s: float = 2.0
+    back_timeout_s: float = 3.0
+    on_cap_pressure: bool = False
     # derived once: the per-tick steps
     _depth_step: float = field(init=False, repr=False, compare=False, default=0.0)
+    _relax_step: float = field(init=False, repr=False, compare=False, default=0.0)
+    _back_timeout_ticks: int = field(init=False, repr=False, compare=False, default=0)
     _speed_step: float = field(init=False, repr=False, compare=False, default=0.0)
 
     def __post_init__(self) -> None:
         if self.index not in ("progress", "sample"):
             raise ValueError(f"index: must be 'progress' or 'sample', got {self.index!r}")
-        for name in ("n_ref", "control_period_s", "depth_rate_mps", "speed_rate_per_s"):
+        for name in ("n_ref", "control_period_s", "back_off_ds", "raise_step_m", "depth_rate_mps", "speed_rate_per_s", "back_timeout_s"):
             positive(name, getattr(self, name))
-        for name in ("raise_max_m", "deepen_max_m", "margin_frac", "margin_n"):
+        for name in ("raise_max_m", "deepen_max_m", "back_min_s", "hold_ds", "margin_frac", "margin_n", "relax_rate_mps"):
             positive(name, getattr(self, name), strict=False)
-        if not 0.0 < self.speed_scale_min <= 1.0:
-            raise ValueError(f"speed_scale_min: must be in (0, 1], got {self.speed_scale_min!r}")
-        if isinstance(self.persist_ticks, bool) or not isinstance(self.persist_ticks, int) or self.persist_ticks < 1:
-            raise ValueError(f"persist_ticks: must be an integer ≥ 1, got {self.persist_ticks!r}")
+        if not 0.0 < self.back_speed_scale <= 1.0:
+            raise ValueError(f"back_speed_scale: must be in (0, 1], got {self.back_speed_scale!r}")
+        for name in ("persist_ticks", "below_persist_ticks"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"{name}: must be an integer ≥ 1, got {v!r}")
         object.__setattr__(self, "_depth_step", self.depth_rate_mps * self.control_period_s)
+        object.__setattr__(self, "_relax_step", self.relax_rate_mps * self.control_period_s)
+        object.__setattr__(self, "_back_timeout_ticks", max(1, math.ceil(self.back_timeout_s / self.control_period_s - 1e-9)))
         object.__setattr__(self, "_speed_step", self.speed_rate_per_s * self.control_period_s)
 
     @classmethod
     def for_envelope(
-        cls, env: Envelope, control_period_s: float, raise_max_m: float, deepen_max_m: float,
-        lo: str = "min", hi: str = "max", **kw: float,
+        cls, env: Envelope, plan: DigPlan, control_period_s: float, lo: str = BAND_LO, hi: str = BAND_HI,
+        back_off_m: float = 0.15, hold_m: float = 0.4, widen_bins: int = 0, **kw: float,
     ) -> EnvelopeLogicConfig:
-        """The logic for envelope ``env``: its P band between statistics ``lo`` and ``hi``.
+        """The logic for envelope ``env`` and dig ``plan``: its P band between statistics ``lo``
+        and ``hi``.
 
         Parameters
         ----------
         env : envelope.Envelope
+        plan : controller.trajectory.DigPlan
+            The dig the envelope was learned on: its adjustment range (``raise_max_m``,
+            ``deepen_max_m``) bounds the offset, its drag scales ``back_off_m`` to progress.
         control_period_s : float
             The tick's period, s.
-        raise_max_m, deepen_max_m : float
-            The plan's adjustment range, m (`controller.trajectory.DigPlan`).
         lo, hi : str
-            The band's edges: Hemami's min and max by default, or quantiles (``"q0.05"`` …,
-            `envelope.Envelope.lookup`).
+            The band's edges (`BAND_LO`, `BAND_HI` by default): ``"min"``, ``"max"``,
+            ``"mean"`` or a quantile (``"q0.05"`` …, `envelope.Envelope.lookup`).
+        back_off_m : float
+            How far a back-off runs back along the drag, m (> 0).
+        hold_m : float
+            How far past the point where the bucket stuck the below side stays off, m (≥ 0).
+        widen_bins : int
+            The upper edge's tolerance along the path, bins (`envelope.Envelope.lookup`): a
+            force peak the few learning runs placed a bin away is not a stuck bucket. The
+            lower edge is not widened (deepening is slow and the shallow cut it answers lasts).
         **kw
             Any other field.
         """
-        return cls(env.lookup("P", lo, hi), env.index, env.n_ref, control_period_s, raise_max_m, deepen_max_m, **kw)
+        positive("hold_m", hold_m, strict=False)
+        return cls(
+            BandLookup(env.n_bins, env.lookup("P", lo, lo).lo, env.lookup("P", hi, hi, widen_bins).hi), env.index, env.n_ref, control_period_s, plan.raise_max_m, plan.deepen_max_m,
+            _back_off_ds(plan, back_off_m), plan.s_ends[0], _drag_ds(plan, hold_m), **kw,
+        )
+
+
+    @classmethod
+    def threshold_rule(
+        cls, plan: DigPlan, relief_pa: float, control_period_s: float, frac: float = 0.9,
+        back_off_m: float = 0.15, **kw: float,
+    ) -> EnvelopeLogicConfig:
+        """The rule a user would try first, for comparison: back off and raise the cut, as the
+        envelope logic does, whenever any sensed cap pressure exceeds ``frac`` of the relief
+        pressure for ``persist_ticks`` ticks; no lower edge (never deepens).
+
+        Parameters
+        ----------
+        plan : controller.trajectory.DigPlan
+        relief_pa : float
+            The main relief pressure, Pa (the machine's ``working_pressure_pa``).
+        control_period_s : float
+            The tick's period, s.
+        frac : float
+            The threshold as a fraction of ``relief_pa``, in (0, 1].
+        back_off_m : float
+            How far a back-off runs back along the drag, m (> 0).
+        **kw
+            Any other field.
+        """
+        positive("relief_pa", relief_pa)
+        if not 0.0 < frac <= 1.0:
+            raise ValueError(f"frac: must be in (0, 1], got {frac!r}")
+        # a band from "no lower edge" (a finite sentinel, so the margin arithmetic stays finite) to the threshold
+        band = BandLookup(1, (-_NO_EDGE,), (frac * relief_pa,))
+        kw = {"margin_frac": 0.0, "margin_n": 0.0, **kw}
+        return cls(band, "progress", 1.0, control_period_s, plan.raise_max_m, plan.deepen_max_m,
+                   _back_off_ds(plan, back_off_m), plan.s_ends[0], on_cap_pressure=True, **kw)
+
+
+# "no lower edge": the threshold rule's band starts here (finite, so 0 × width stays 0)
+_NO_EDGE = 1e30
+
+
+def _back_off_ds(plan: DigPlan, back_off_m: float) -> float:
+    """``back_off_m`` (> 0) along the plan's drag as path progress."""
+    positive("back_off_m", back_off_m)
+    return _drag_ds(plan, back_off_m)
+
+
+def _drag_ds(plan: DigPlan, length_m: float) -> float:
+    """``length_m`` along the plan's drag as path progress."""
+    i = 2  # the drag, in the order of controller.trajectory.PHASES
+    return length_m * (plan.s_ends[i] - plan.s_ends[i - 1]) / plan.lengths_m[i]
 
 
 class EnvelopeLogicState(NamedTuple):
-    """The adjustment in progress (``side``: +1 above, −1 below, 0 none), the ticks the force
-    has been beyond the margin on ``pending`` side, and the dig ticks seen (the sample number
-    of a sample-indexed band)."""
+    """The adjustment in progress (``side``: +1 backing off, −1 deepening, 0 none), the side
+    the force has been heading to for ``beyond`` ticks (``pending``), the dig ticks seen (the
+    sample number of a sample-indexed band), the progress a back-off runs back to
+    (``back_to_s``) and the depth offset it raises the cut to (``raise_to_m``), the progress
+    below which the below side is off (``resume_s``: where the last back-off began, plus the
+    hold), and the ticks the back-off in progress has taken (``back_ticks``)."""
 
     side: int = 0
     pending: int = 0
     beyond: int = 0
     ticks: int = 0
+    back_to_s: float = 0.0
+    raise_to_m: float = 0.0
+    resume_s: float = 0.0
+    back_ticks: int = 0
 
 
 class EnvelopeDecision(NamedTuple):
@@ -160,7 +292,7 @@ def init(config: EnvelopeLogicConfig) -> EnvelopeLogicState:
 
 def step(
     config: EnvelopeLogicConfig, state: EnvelopeLogicState, s: float, p_n: float, digging: bool,
-    depth_offset_m: float = 0.0, speed_scale: float = 1.0,
+    cutting: bool = True, depth_offset_m: float = 0.0, speed_scale: float = 1.0,
 ) -> tuple[EnvelopeDecision, EnvelopeLogicState]:
     """One tick of the envelope logic (see the module docstring).
 
@@ -175,6 +307,9 @@ def step(
         The estimated digging force P, N (NaN: unknown, no decision).
     digging : bool
         True in the dig mode; otherwise the state is kept and nothing is decided.
+    cutting : bool
+        True in the phases that cut (penetrate, drag): only there does the force start an
+        adjustment.
     depth_offset_m, speed_scale : float
         The plan's depth offset (m) and speed scale this tick.
 
@@ -193,42 +328,65 @@ def step(
         x = 1.0 if x > 1.0 else x
     lo, hi = config.band.at(x)
     side, pending, beyond = state.side, state.pending, state.beyond
+    back_to, raise_to, resume = state.back_to_s, state.raise_to_m, state.resume_s
+    depth, speed = depth_offset_m, speed_scale
     events: tuple[Reason, ...] = ()
-    if p_n == p_n and lo == lo:
+    if side > 0:
+        # backing off: back along the path, the cut rising to raise_to, until back_to
+        depth = depth - config._depth_step
+        depth = raise_to if depth < raise_to else depth
+        back_ticks = state.back_ticks + 1
+        if s <= back_to or back_ticks >= config._back_timeout_ticks:
+            side, speed = 0, 0.0
+            why = "" if s <= back_to else f" (timed out short of s = {back_to:.3f})"
+            events = (Reason("envelope", RESUME, f"backed off to s = {s:.3f}{why}, depth offset {depth:+.3f} m"),)
+        return _new(EnvelopeDecision, (depth, speed, lo, hi, events)), _new(
+            EnvelopeLogicState, (side, 0, 0, ticks, back_to, raise_to, resume, back_ticks))
+    if speed < 1.0:
+        speed = speed + config._speed_step
+        speed = 1.0 if speed > 1.0 else speed
+    if cutting and p_n == p_n and lo == lo:
         margin = config.margin_frac * (hi - lo) + config.margin_n
-        # which side of the band, beyond the margin, this tick is on
-        out = 1 if p_n > hi + margin else (-1 if p_n < lo - margin else 0)
-        if side != 0 and ((side > 0 and p_n <= hi) or (side < 0 and p_n >= lo)):
-            events = (Reason("envelope", "inside", f"P = {p_n / 1e3:.1f} kN back in [{lo / 1e3:.1f}, {hi / 1e3:.1f}] kN at s = {s:.3f}"),)
-            side = 0
-        if out != 0 and out != side:
-            beyond = beyond + 1 if out == pending else 1
-            pending = out
-            if beyond >= config.persist_ticks:
-                side, beyond = out, 0
-                edge = hi if out > 0 else lo
-                rel = ">" if out > 0 else "<"
-                events = events + (Reason(
-                    "envelope", "above" if out > 0 else "below",
-                    f"P = {p_n / 1e3:.1f} kN {rel} {edge / 1e3:.1f} kN at s = {s:.3f}",
-                ),)
+        if p_n > hi + margin:
+            want = 1
+        elif side < 0:
+            want = 0 if p_n >= lo else -1
+        else:
+            want = -1 if (p_n < lo - margin and s >= resume) else 0
+        if want != side:
+            beyond = beyond + 1 if want == pending else 1
+            pending = want
+            if beyond >= (config.persist_ticks if want > 0 else config.below_persist_ticks):
+                pending, beyond = 0, 0
+                if want > 0:
+                    side = 1
+                    back_to = s - config.back_off_ds
+                    back_to = config.back_min_s if back_to < config.back_min_s else back_to
+                    raise_to = depth - config.raise_step_m
+                    raise_to = -config.raise_max_m if raise_to < -config.raise_max_m else raise_to
+                    resume = s + config.hold_ds
+                    # reversed at once: a path that kept going while the bucket is stuck would
+                    # run ahead of it, and the lag limit would then hold the back-off too
+                    speed = -config.back_speed_scale
+                    events = (Reason("envelope", ABOVE, f"P = {p_n / 1e3:.1f} kN > {hi / 1e3:.1f} kN at s = {s:.3f}: "
+                                                        f"backing off, depth offset to {raise_to:+.3f} m"),)
+                elif want < 0:
+                    side = -1
+                    events = (Reason("envelope", BELOW, f"P = {p_n / 1e3:.1f} kN < {lo / 1e3:.1f} kN at s = {s:.3f}"),)
+                else:
+                    side = 0
+                    events = (Reason("envelope", INSIDE, f"P = {p_n / 1e3:.1f} kN back over {lo / 1e3:.1f} kN at s = {s:.3f}"),)
         else:
             pending, beyond = 0, 0
-    depth, speed = depth_offset_m, speed_scale
-    if side > 0:
-        depth = depth - config._depth_step
-        depth = -config.raise_max_m if depth < -config.raise_max_m else depth
-        speed = speed - config._speed_step
-        speed = config.speed_scale_min if speed < config.speed_scale_min else speed
-    else:
+    if cutting:
         if side < 0:
             depth = depth + config._depth_step
             depth = config.deepen_max_m if depth > config.deepen_max_m else depth
-        if speed < 1.0:
-            speed = speed + config._speed_step
-            speed = 1.0 if speed > 1.0 else speed
-    new = _new(EnvelopeLogicState, (side, pending, beyond, ticks))
+        elif depth < 0.0 and s >= resume:  # past the obstacle: the raised cut relaxes to the plan's
+            depth = depth + config._relax_step
+            depth = 0.0 if depth > 0.0 else depth
+    new = _new(EnvelopeLogicState, (side, pending, beyond, ticks, back_to, raise_to, resume, 0))
     return _new(EnvelopeDecision, (depth, speed, lo, hi, events)), new
 
 
-__all__ = ["EnvelopeDecision", "EnvelopeLogicConfig", "EnvelopeLogicState", "init", "step"]
+__all__ = ["ABOVE", "BAND_HI", "BAND_LO", "BELOW", "INSIDE", "RESUME", "EnvelopeDecision", "EnvelopeLogicConfig", "EnvelopeLogicState", "init", "step"]

@@ -77,6 +77,8 @@ Triple = tuple[float, float, float]
 # 99.9 % quantiles of χ² with 1, 2, 3 (and more: use 3's) degrees of freedom
 _CHI2_999 = (math.inf, 10.83, 13.82, 16.27)
 _CARRY_PHASES = ("lift",)
+# phases in which the bucket cuts: the envelope logic acts only there
+_CUT_PHASES = ("penetrate", "drag")
 
 
 @dataclass(frozen=True, slots=True)
@@ -154,9 +156,7 @@ class ControllerConfig:
             estimator=EstimatorConfig(m, sample_period_s=control_period_s, backend=estimator_backend, dynamics=estimator_dynamics),
             servo=design_servo(cylinder_models(m), control_period_s),
             safety=safety,
-            envelope=None if envelope is None else EnvelopeLogicConfig.for_envelope(
-                envelope, control_period_s, plan.raise_max_m, plan.deepen_max_m
-            ),
+            envelope=None if envelope is None else EnvelopeLogicConfig.for_envelope(envelope, plan, control_period_s),
         )
 
 
@@ -179,6 +179,7 @@ class ControllerState(NamedTuple):
     depth_offset_m: float = 0.0
     speed_scale: float = 1.0
     envelope: EnvelopeLogicState = EnvelopeLogicState()  # the envelope logic's adjustment
+    bucket_hold_m: float = math.nan  # the bucket stroke held while backing off (NaN: not backing off)
 
 
 class TickInfo(NamedTuple):
@@ -200,7 +201,7 @@ class TickInfo(NamedTuple):
     safety_reasons: tuple[Reason, ...]
     faults: tuple[str, ...]  # fault kinds: PRESSURE_SENSOR, LENGTH_SENSOR, ESTIMATOR_DIVERGED
     residual_mps: Triple = (0.0, 0.0, 0.0)  # the low-passed valve-velocity residual (`controller.residuals`)
-    band_n: tuple[float, float] = (math.nan, math.nan)  # the envelope's (lo, hi) at s, N (NaN: none)
+    band_n: tuple[float, float] = (math.nan, math.nan)  # the envelope's (lo, hi) at s, N (NaN: none, or the threshold rule)
     envelope_events: tuple[Reason, ...] = ()  # the envelope logic's adjustments and releases
 
 
@@ -299,6 +300,7 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
 
     # -- where the tool should be
     mode, s, pos_t, pos_from = state.mode, state.s, state.position_t_s, state.position_from_m
+    hold = state.bucket_hold_m
     sp = state.setpoint
     if mode == "position":
         if pos_from[0] != pos_from[0]:
@@ -316,6 +318,15 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
         tangent = 0.0
     else:
         rate = 0.0  # path speed scale of the progress made this tick
+        # backing off (the envelope logic reversed the path): the bucket holds the stroke it had
+        # when the back-off began; turning it back to the plan's angle against the face would
+        # drive the cutting edge into the face
+        backing = mode == "dig" and state.speed_scale < 0.0
+        if backing:
+            if hold != hold:
+                hold = lengths[2]
+        else:
+            hold = math.nan
         if mode == "dig":
             # the path waits for a machine that lags behind it (stalled in hard soil, flow
             # limited): progress slows linearly between the two ram-error limits (a tick with a
@@ -325,6 +336,8 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
             if sp is not None and l0 - l0 == 0.0 and l1 - l1 == 0.0 and l2 - l2 == 0.0:
                 r0, r1, r2 = sp.ram_length_m
                 e0, e1, e2 = abs(r0 - l0), abs(r1 - l1), abs(r2 - l2)
+                if backing:  # the bucket is held off the path on purpose
+                    e2 = 0.0
                 lag = e0 if e0 >= e1 and e0 >= e2 else (e1 if e1 >= e2 else e2)
             e0, e1 = config.lag_slow_m, config.lag_stop_m
             pace = 1.0 if lag <= e0 else (0.0 if lag >= e1 else (e1 - lag) / (e1 - e0))
@@ -337,6 +350,9 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
         sp = sample(config.plan, s, state.depth_offset_m, rate, last=sp)
         l_ref = sp.ram_length_m
         ld_ref = sp.ram_rate_mps if mode == "dig" else (0.0, 0.0, 0.0)
+        if backing and hold == hold:
+            l_ref = (l_ref[0], l_ref[1], hold)
+            ld_ref = (ld_ref[0], ld_ref[1], 0.0)
         phase = _phase(mode, sp)
         tangent = sp.tangent_rad
 
@@ -366,16 +382,23 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
     # -- the envelope logic moves next tick's setpoint when the force leaves the band
     env_state, depth, speed, band, events = state.envelope, state.depth_offset_m, state.speed_scale, _NAN2, ()
     if config.envelope is not None:
+        logic = config.envelope
+        if logic.on_cap_pressure:  # the threshold rule: the highest sensed cap pressure
+            a, b, c = sensed.p_cap_pa
+            signal = a if a >= b and a >= c else (b if b >= c else c)
+        else:
+            signal = estimate.digging_force_n
         decision, env_state = _envelope_logic.step(
-            config.envelope, state.envelope, s, estimate.digging_force_n, mode == "dig", depth, speed
+            logic, state.envelope, s, signal, mode == "dig", phase in _CUT_PHASES, depth, speed
         )
-        depth, speed, band, events = decision.depth_offset_m, decision.speed_scale, (decision.lo_n, decision.hi_n), decision.events
+        depth, speed, events = decision.depth_offset_m, decision.speed_scale, decision.events
+        band = _NAN2 if logic.on_cap_pressure else (decision.lo_n, decision.hi_n)
     if safety_state.stopped:
         # a safe stop commits nothing of the plan (module docstring)
         mode, s, pos_t, pos_from, sp = state.mode, state.s, state.position_t_s, state.position_from_m, state.setpoint
         servo_state = state.servo
         phase = _phase(mode, sp)
-        env_state, depth, speed = state.envelope, state.depth_offset_m, state.speed_scale
+        env_state, depth, speed, hold = state.envelope, state.depth_offset_m, state.speed_scale, state.bucket_hold_m
     cmd = Command(state.tick, valves)
     new_state = _new(ControllerState, (
         state.tick + 1,
@@ -394,6 +417,7 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
         depth,
         speed,
         env_state,
+        hold,
     ))
     info = _new(TickInfo, (
         state.tick,

@@ -14,29 +14,47 @@ from controller import envelope_logic as L
 from conftest import texts
 
 DT = 0.01
+RAISE_MAX, DEEPEN_MAX = 0.25, 0.2
 
 
 def _band(lo: float = 20e3, hi: float = 60e3, n: int = 10) -> E.Envelope:
+    """An envelope whose P band is [lo, hi] everywhere: min = q0.05 = q0.5 = lo…, max = hi
+    (two samples per bin, so every statistic but the max and q0.95 is at or near lo)."""
     s = np.repeat((np.arange(n) + 0.5) / n, 2)
     lows = np.tile([lo, hi], n)
     return E.learn([E.run_from_samples(s, {c: lows for c in E.CHANNELS})], n)
 
 
-def _cfg(**kw) -> L.EnvelopeLogicConfig:
-    return L.EnvelopeLogicConfig.for_envelope(_band(), DT, 0.25, 0.25, **kw)
+def _cfg(lo: str = "min", **kw) -> L.EnvelopeLogicConfig:
+    """The logic on `_band`, with a back-off of 0.1 of progress down to s = 0.1 and the below
+    side held 0.05 of progress past a stall (fields given directly, not through a plan)."""
+    look = _band().lookup("P", lo, "max")
+    kw = {"back_off_ds": 0.1, "back_min_s": 0.1, "hold_ds": 0.05, **kw}
+    return L.EnvelopeLogicConfig(look, "progress", 1.0, DT, RAISE_MAX, DEEPEN_MAX, **kw)
 
 
-def _drive(cfg, forces, s=0.5, digging=True, state=None, start=(0.0, 1.0)):
+def _drive(cfg, forces, s=0.5, digging=True, cutting=True, state=None, start=(0.0, 1.0), ds=None):
     """The decisions of ``forces`` tick by tick, each tick's modifiers fed to the next (as the
-    tick's state carries them); ``start`` the modifiers before the first."""
+    tick's state carries them); ``start`` the modifiers before the first. ``ds``: progress per
+    tick at speed scale 1 (the path moves by ds × speed scale; None: s stays)."""
     state = L.init(cfg) if state is None else state
     depth, speed = start
     out = []
     for p in forces:
-        d, state = L.step(cfg, state, s, p, digging, depth, speed)
+        d, state = L.step(cfg, state, s, p, digging, cutting, depth, speed)
         depth, speed = d.depth_offset_m, d.speed_scale
+        if ds is not None:
+            s += ds * speed
         out.append(d)
     return out, state
+
+
+ABOVE = 60e3 + 0.1 * 40e3 + 3e3 + 1.0  # just beyond the upper margin (defaults: 10 % of the width + 3 kN)
+BELOW = 20e3 - 0.1 * 40e3 - 3e3 - 1.0  # just beyond the lower one
+
+
+def _kinds(out) -> list[str]:
+    return [r.kind for d in out for r in d.events]
 
 
 def test_inside_the_band_nothing_changes():
@@ -46,55 +64,97 @@ def test_inside_the_band_nothing_changes():
     assert out[0][2:4] == (20e3, 60e3) and st.side == 0 and st.ticks == 50
 
 
-def test_above_the_band_raises_the_cut_and_slows_down_at_their_rates():
-    cfg = _cfg(margin_frac=0.1, margin_n=5e3, persist_ticks=5, depth_rate_mps=0.1, speed_rate_per_s=0.5)
-    above = 60e3 + 0.1 * 40e3 + 5e3 + 1.0  # just beyond the margin
-    out, st = _drive(cfg, [above] * 20)
-    # four ticks beyond the margin do nothing; the fifth starts the adjustment
-    assert all(d.depth_offset_m == 0.0 for d in out[:4]) and out[3].events == ()
-    assert [r.kind for r in out[4].events] == ["above"] and out[4].events[0].where == "envelope"
-    assert texts(out[4].events) == ("envelope: above (P = 69.0 kN > 60.0 kN at s = 0.500)",)
-    assert out[4].depth_offset_m == pytest.approx(-0.1 * DT) and out[4].speed_scale == pytest.approx(1.0 - 0.5 * DT)
-    assert out[-1].depth_offset_m == pytest.approx(-0.1 * DT * 16) and st.side == 1
-    assert sum(len(d.events) for d in out) == 1  # one event per adjustment
+def test_above_the_band_backs_off_raises_the_cut_and_resumes():
+    """Beyond the upper margin for persist_ticks: the path reverses at once, the cut rises by
+    raise_step_m at depth_rate_mps while the path runs back by back_off_ds, then the path goes
+    forwards again with its speed recovering at speed_rate_per_s."""
+    cfg = _cfg(persist_ticks=5, raise_step_m=0.1, depth_rate_mps=0.3, back_speed_scale=1.0, speed_rate_per_s=2.0)
+    out, st = _drive(cfg, [ABOVE] * 5, s=0.5)
+    assert all(d.events == () and d.speed_scale == 1.0 for d in out[:4])
+    assert _kinds(out) == ["above"] and out[4].events[0].where == "envelope"
+    assert texts(out[4].events) == ("envelope: above (P = 67.0 kN > 60.0 kN at s = 0.500: backing off, depth offset to -0.100 m)",)
+    assert out[4].speed_scale == -1.0 and out[4].depth_offset_m == 0.0
+    assert st.side == 1 and st.back_to_s == pytest.approx(0.4) and st.raise_to_m == pytest.approx(-0.1)
+    # backing off (the force while backing says nothing: it is ignored), 0.01 of progress a tick
+    d0 = (out[4].depth_offset_m, out[4].speed_scale)
+    back, st = _drive(cfg, [200e3] * 12, s=0.49, state=st, start=d0, ds=0.01)
+    depths = [d.depth_offset_m for d in back]
+    assert depths[:3] == pytest.approx([-0.003, -0.006, -0.009])  # 0.3 m/s × 10 ms a tick
+    assert _kinds(back) == ["resume"] and back[9].events[0].kind == "resume"  # at s = 0.40
+    assert all(d.speed_scale == -1.0 for d in back[:9]) and back[9].speed_scale == 0.0
+    assert back[10].speed_scale == pytest.approx(0.02) and st.side == 0
 
 
-def test_an_adjustment_holds_until_the_force_is_back_inside_the_band():
-    """Hysteresis: started beyond the margin, released only at the band's edge itself."""
-    cfg = _cfg(persist_ticks=1)
-    out, st = _drive(cfg, [80e3, 62e3, 61e3, 59e3, 40e3])
-    assert [d.events[0].kind if d.events else "" for d in out] == ["above", "", "", "inside", ""]
-    assert out[2].depth_offset_m < out[1].depth_offset_m < 0.0  # still raising at 61 kN (inside the margin)
-    assert out[3].depth_offset_m == out[2].depth_offset_m == out[4].depth_offset_m  # held after release
-    assert out[4].speed_scale > out[3].speed_scale  # the speed recovers inside the band
+def test_a_back_off_the_arm_cannot_follow_ends_after_its_timeout():
+    cfg = _cfg(persist_ticks=1, back_timeout_s=0.5)
+    out, st = _drive(cfg, [ABOVE], s=0.5)
+    back, st = _drive(cfg, [0.0] * 60, s=0.49, state=st, start=(out[0].depth_offset_m, out[0].speed_scale))
+    assert _kinds(back) == ["resume"] and back[49].events and st.side == 0
+    assert texts(back[49].events)[0].startswith("envelope: resume (backed off to s = 0.490 (timed out short of s = 0.400)")
 
 
-def test_below_the_band_deepens():
-    cfg = _cfg(persist_ticks=3)
-    out, _ = _drive(cfg, [1e3] * 10)
-    assert [r.kind for r in out[2].events] == ["below"]
-    assert out[-1].depth_offset_m == pytest.approx(0.1 * DT * 8) and out[-1].speed_scale == 1.0
+def test_a_back_off_raises_at_most_to_the_bound_and_runs_back_no_further_than_back_min_s():
+    cfg = _cfg(persist_ticks=1, raise_step_m=0.2, depth_rate_mps=100.0)
+    out, st = _drive(cfg, [ABOVE], s=0.15, start=(-0.1, 1.0))
+    assert st.raise_to_m == -RAISE_MAX and st.back_to_s == 0.1
+    back, st = _drive(cfg, [0.0] * 3, s=0.14, state=st, start=(out[0].depth_offset_m, out[0].speed_scale))
+    assert back[0].depth_offset_m == -RAISE_MAX
+
+
+def test_after_a_back_off_the_below_side_waits_until_the_path_is_past_where_it_stuck():
+    cfg = _cfg(persist_ticks=1, below_persist_ticks=1)
+    _, st = _drive(cfg, [ABOVE], s=0.5)
+    assert st.resume_s == pytest.approx(0.55)  # the stall at 0.5 + hold_ds
+    st = st._replace(side=0)  # the back-off done
+    quiet, _ = _drive(cfg, [BELOW] * 3, s=0.54, state=st, start=(-0.1, 1.0))
+    assert _kinds(quiet) == [] and quiet[-1].depth_offset_m == -0.1  # in its own trench: no deepening, no relaxing
+    past, _ = _drive(cfg, [BELOW] * 3, s=0.56, state=st, start=(-0.1, 1.0))
+    assert _kinds(past) == ["below"] and past[-1].depth_offset_m > -0.1
+
+
+def test_past_the_obstacle_a_raised_cut_relaxes_to_the_plan():
+    cfg = _cfg(relax_rate_mps=0.1)
+    st = L.init(cfg)._replace(resume_s=0.55)
+    held, _ = _drive(cfg, [40e3] * 3, s=0.5, state=st, start=(-0.1, 1.0))
+    assert [d.depth_offset_m for d in held] == [-0.1] * 3
+    out, _ = _drive(cfg, [40e3] * 200, s=0.6, state=st, start=(-0.1, 1.0))
+    assert out[0].depth_offset_m == pytest.approx(-0.099) and out[-1].depth_offset_m == 0.0
+    deep, _ = _drive(cfg, [40e3] * 3, s=0.6, state=st, start=(0.1, 1.0))  # a deepened cut is kept
+    assert [d.depth_offset_m for d in deep] == [0.1] * 3
+
+
+def test_below_the_band_deepens_until_the_force_is_back_over_the_lower_edge():
+    """Hysteresis: started beyond the lower margin, released at the edge itself, each after
+    below_persist_ticks."""
+    cfg = _cfg(below_persist_ticks=3, depth_rate_mps=0.1)
+    out, st = _drive(cfg, [BELOW] * 10 + [21e3] * 2 + [19e3] + [21e3] * 4)
+    assert _kinds(out) == ["below", "inside"]
+    assert out[2].events[0].kind == "below" and out[2].depth_offset_m == pytest.approx(0.001)
+    assert out[9].depth_offset_m == pytest.approx(0.001 * 8)
+    assert out[15].events[0].kind == "inside"  # 3 ticks in a row over 20 kN (the 19 kN tick restarted the count)
+    assert out[14].depth_offset_m == pytest.approx(0.001 * 13)  # still deepening until the release
+    assert out[16].depth_offset_m == out[15].depth_offset_m and st.side == 0
+
+
+def test_the_deepening_is_bounded():
+    cfg = _cfg(below_persist_ticks=1, depth_rate_mps=10.0)
+    out, _ = _drive(cfg, [BELOW] * 5)
+    assert out[-1].depth_offset_m == DEEPEN_MAX
 
 
 def test_a_short_excursion_or_alternating_sides_do_not_start_an_adjustment():
-    cfg = _cfg(persist_ticks=4)
+    cfg = _cfg(persist_ticks=4, below_persist_ticks=4)
     out, st = _drive(cfg, [90e3, 90e3, 90e3, 40e3, 90e3, 90e3, 90e3, 1e3, 1e3, 1e3, 90e3])
     assert all(d.events == () and d.depth_offset_m == 0.0 for d in out) and st.side == 0
 
 
-def test_the_offset_is_bounded_either_way():
-    cfg = _cfg(persist_ticks=1, depth_rate_mps=10.0)
-    out, st = _drive(cfg, [200e3] * 5)
-    assert out[-1].depth_offset_m == -0.25
-    out, _ = _drive(cfg, [40e3, -5e3, -5e3, -5e3, -5e3, -5e3, -5e3], state=st, start=(out[-1].depth_offset_m, out[-1].speed_scale))
-    assert out[-1].depth_offset_m == 0.25
-    assert min(d.speed_scale for d in _drive(_cfg(persist_ticks=1, speed_rate_per_s=100.0), [200e3] * 5)[0]) == 0.5
-
-
-def test_outside_the_dig_and_without_an_estimate_nothing_is_decided():
-    cfg = _cfg(persist_ticks=1)
+def test_outside_the_dig_outside_the_cut_and_without_an_estimate_nothing_is_decided():
+    cfg = _cfg(persist_ticks=1, below_persist_ticks=1)
     out, st = _drive(cfg, [200e3] * 3, digging=False)
     assert all(d.events == () and math.isnan(d.lo_n) for d in out) and st == L.init(cfg)
+    out, st = _drive(cfg, [200e3, 0.0, 200e3], cutting=False)  # curl, lift: the band is reported, no reaction
+    assert all(d.events == () and d.depth_offset_m == 0.0 and d.speed_scale == 1.0 for d in out) and st.ticks == 3
+    assert out[0].hi_n == 60e3
     out, st = _drive(cfg, [math.nan] * 3)
     assert all(d.events == () and d.depth_offset_m == 0.0 for d in out) and st.ticks == 3
 
@@ -103,18 +163,71 @@ def test_a_sample_indexed_band_is_read_at_the_dig_tick():
     rng_s = np.repeat((np.arange(4) + 0.5) / 4, 2)
     ramp = np.repeat([10e3, 20e3, 30e3, 40e3], 2) + np.tile([0.0, 1e3], 4)
     env = E.learn([E.run_from_samples(rng_s, {c: ramp for c in E.CHANNELS}, k=np.arange(8))], 4, "sample")
-    cfg = L.EnvelopeLogicConfig.for_envelope(env, DT, 0.1, 0.1)
-    out, _ = _drive(cfg, [0.0] * 8, s=0.0)  # the band follows the tick count, not s
+    cfg = L.EnvelopeLogicConfig.for_envelope(env, _plan(), DT, lo="min")
+    out, _ = _drive(cfg, [0.0] * 8, s=0.0, cutting=False)  # the band follows the tick count, not s
     assert out[0].lo_n == 10e3 and out[-1].hi_n == 41e3
+
+
+def _plan():
+    import kinematics as K
+    from controller.trajectory import DigPlan
+
+    return DigPlan.for_machine(K.default_machine())
+
+
+def test_for_envelope_takes_the_plan_s_range_and_scales_distances_by_its_drag():
+    plan = _plan()
+    cfg = L.EnvelopeLogicConfig.for_envelope(_band(), plan, DT, back_off_m=0.2, hold_m=0.5)
+    per_m = (plan.s_ends[2] - plan.s_ends[1]) / plan.lengths_m[2]
+    assert cfg.back_off_ds == pytest.approx(0.2 * per_m) and cfg.hold_ds == pytest.approx(0.5 * per_m)
+    assert (cfg.raise_max_m, cfg.deepen_max_m, cfg.back_min_s) == (plan.raise_max_m, plan.deepen_max_m, plan.s_ends[0])
+    # the default edges: the median (q0.5) and the max
+    assert (L.BAND_LO, L.BAND_HI) == ("q0.5", "max") and cfg.band.at(0.5) == (40e3, 60e3)
+
+
+def test_the_upper_edge_can_be_widened_along_the_path_and_the_lower_is_not():
+    s = np.repeat((np.arange(5) + 0.5) / 5, 2)
+    peaks = np.array([10e3, 20e3] * 2 + [10e3, 90e3] + [10e3, 20e3] * 2)
+    env = E.learn([E.run_from_samples(s, {c: peaks for c in E.CHANNELS})], 5)
+    cfg = L.EnvelopeLogicConfig.for_envelope(env, _plan(), DT, lo="min", widen_bins=1)
+    assert cfg.band.hi == (20e3, 90e3, 90e3, 90e3, 20e3) and cfg.band.lo == (10e3,) * 5
+    assert env.lookup("P", "min", "max", 1).hi == cfg.band.hi
+    with pytest.raises(E.EnvelopeError, match="^widen_bins:"):
+        env.lookup("P", "min", "max", -1)
+
+
+def test_the_threshold_rule_backs_off_on_cap_pressure_and_never_deepens():
+    plan = _plan()
+    cfg = L.EnvelopeLogicConfig.threshold_rule(plan, 35e6, DT, persist_ticks=1)
+    assert cfg.on_cap_pressure and cfg.band.at(0.5).hi == pytest.approx(31.5e6)
+    out, st = _drive(cfg, [31.4e6, 31.6e6], s=0.5)
+    assert _kinds(out) == ["above"] and out[1].speed_scale == -cfg.back_speed_scale
+    out, _ = _drive(cfg, [0.0] * 100, s=0.5)
+    assert _kinds(out) == [] and out[-1].depth_offset_m == 0.0
 
 
 @pytest.mark.parametrize(("kw", "field"), [
     ({"margin_frac": -0.1}, "margin_frac"), ({"persist_ticks": 0}, "persist_ticks"),
-    ({"speed_scale_min": 0.0}, "speed_scale_min"), ({"depth_rate_mps": math.inf}, "depth_rate_mps"),
+    ({"below_persist_ticks": 1.5}, "below_persist_ticks"), ({"back_speed_scale": 0.0}, "back_speed_scale"),
+    ({"depth_rate_mps": math.inf}, "depth_rate_mps"), ({"relax_rate_mps": -1.0}, "relax_rate_mps"),
+    ({"back_off_ds": 0.0}, "back_off_ds"), ({"hold_ds": -0.1}, "hold_ds"), ({"back_timeout_s": 0.0}, "back_timeout_s"),
 ])
 def test_config_errors_name_the_field(kw, field):
     with pytest.raises(ValueError, match=f"^{field}:"):
         _cfg(**kw)
+
+
+@pytest.mark.parametrize(("kw", "field"), [({"back_off_m": 0.0}, "back_off_m"), ({"hold_m": -0.1}, "hold_m")])
+def test_for_envelope_errors_name_the_argument(kw, field):
+    with pytest.raises(ValueError, match=f"^{field}:"):
+        L.EnvelopeLogicConfig.for_envelope(_band(), _plan(), DT, **kw)
+
+
+@pytest.mark.parametrize(("kw", "field"), [({"frac": 1.5}, "frac"), ({"relief_pa": 0.0}, "relief_pa")])
+def test_threshold_rule_errors_name_the_argument(kw, field):
+    args = {"relief_pa": 35e6, **kw}
+    with pytest.raises(ValueError, match=f"^{field}:"):
+        L.EnvelopeLogicConfig.threshold_rule(_plan(), args.pop("relief_pa"), DT, **args)
 
 
 def test_the_tick_with_an_envelope_keeps_the_nominal_plan_inside_the_band():
@@ -141,14 +254,47 @@ def test_the_tick_with_an_envelope_keeps_the_nominal_plan_inside_the_band():
 
 def test_a_boulder_dig_with_an_envelope_finishes():
     """The fixed plan stalls at the boulder (a rock it cannot dislodge, in the drag path) until
-    it times out; with an envelope of four loam digs the logic raises the cut over it, and the
-    dig finishes with a fraction of the time at relief."""
+    it times out; with an envelope of eight loam digs the logic backs off and raises the cut
+    over it, and the dig finishes with a fraction of the time at relief."""
+    import kinematics as K
     from digloop.envelopes import learn_from_digs
     from digloop.experiment import run_dig
 
-    env = learn_from_digs("loam", runs=4, seed=2000)
+    env = learn_from_digs("loam", runs=8, seed=2000)
     fixed = run_dig("boulder", seed=1)
     adjusted = run_dig("boulder", seed=1, envelope=env)
     assert not fixed.finished and fixed.relief_time_s > 3.0, fixed
+    assert fixed.peak_cap_pressure_pa >= K.default_machine().working_pressure_pa  # stalled at relief
     assert adjusted.finished and adjusted.adjustments >= 1, adjusted
     assert adjusted.relief_time_s < 0.5 * fixed.relief_time_s, (adjusted.relief_time_s, fixed.relief_time_s)
+
+
+def test_backing_off_the_tick_runs_the_path_back_with_the_bucket_held():
+    """In the tick: a band far below the loam force makes the logic back off at the first
+    chance; while it backs off, s falls, the boom and stick follow the path backwards and the
+    bucket's reference is its own measured stroke (no turning back into the face)."""
+    import kinematics as K
+    from controller.loop import ControllerConfig, controller_init, step
+    from controller.trajectory import sample
+    from sim.plant import SimMachine
+
+    m = K.default_machine()
+    cfg = ControllerConfig.build(m, 0.01, envelope=_band(0.0, 1e3))
+    plant = SimMachine("loam", m, q0=sample(cfg.plan, 0.0).q_rad)
+    st = controller_init(cfg)
+    backing, kinds = [], []
+    for _ in range(600):
+        cmd, st, info = step(cfg, st, plant.read())
+        kinds += [e.kind for e in info.envelope_events]
+        if st.speed_scale < 0.0 and not info.envelope_events:  # backing off (not the tick that decided it)
+            backing.append(info)
+        if "resume" in kinds:
+            break
+        plant.write(cmd)
+        plant.advance(10)
+    assert kinds[:2] == ["above", "resume"] and len(backing) > 10
+    # backwards (held while the arm lags the reversed path by more than the lag limit)
+    assert all(b.s <= a.s for a, b in zip(backing, backing[1:])) and backing[-1].s < backing[0].s - 0.01
+    held = backing[0].ram_length_ref_m[2]
+    assert all(i.ram_length_ref_m[2] == held for i in backing) and st.bucket_hold_m == held
+    assert all(i.phase in ("penetrate", "drag") for i in backing)
