@@ -109,7 +109,7 @@ def cmd_dig(args: argparse.Namespace) -> int:
     print(f"  direction error (|F| > 20 % rating) {s.direction_error_deg:7.1f} °")
     print(f"  tool-point tracking error RMS / max {s.tracking_rms_m * 1e3:7.0f} / {s.tracking_max_m * 1e3:.0f} mm")
     print(f"  safety interventions                {s.safety_interventions:7d} ticks  {', '.join(s.intervention_reasons)}")
-    print(f"  time at relief (dig phases)         {s.relief_time_s:7.2f} s")
+    print(f"  time at relief (dig phases)         {s.relief_time_s:7.2f} s, peak cap pressure {s.peak_cap_pressure_pa / 1e6:.1f} MPa")
     if s.envelope is not None:
         print(f"  envelope                            {s.envelope}")
         print(f"  time above / below the band         {s.time_above_band_s:7.2f} / {s.time_below_band_s:.2f} s, {s.adjustments} adjustments")

@@ -53,6 +53,7 @@ class DigSummary:
     time_above_band_s: float = 0.0  # dig mode with the estimated P above the envelope's band
     time_below_band_s: float = 0.0  # … and below it
     adjustments: int = 0  # envelope adjustments started (above or below)
+    peak_cap_pressure_pa: float = 0.0  # the highest cap-side pressure of any cylinder in the dig phases (ground truth)
     envelope: str | None = None  # the envelope file (or label) the controller dug with, None: the nominal plan
 
     def as_dict(self) -> dict:
@@ -94,8 +95,7 @@ def run_dig(
         env_label = f"{envelope.meta.soil} ({len(envelope.meta.runs)} runs)"
     if envelope is not None:
         base = config if config is not None else ControllerConfig.build(m, sc.control_period_s)
-        cfg = dataclasses.replace(base, envelope=EnvelopeLogicConfig.for_envelope(
-            envelope, base.control_period_s, base.plan.raise_max_m, base.plan.deepen_max_m))
+        cfg = dataclasses.replace(base, envelope=EnvelopeLogicConfig.for_envelope(envelope, base.plan, base.control_period_s))
     else:
         cfg = config if config is not None else ControllerConfig.build(m, sc.control_period_s)
     if cfg.machine != m or cfg.control_period_s != sc.control_period_s:
@@ -140,6 +140,7 @@ def run_dig(
         time_above_band_s=acc.above_ticks * cfg.control_period_s,
         time_below_band_s=acc.below_ticks * cfg.control_period_s,
         adjustments=acc.adjustments,
+        peak_cap_pressure_pa=acc.peak_cap,
         envelope=env_label,
     )
 
@@ -183,6 +184,7 @@ class _Accumulator:
         self.above_ticks = 0
         self.below_ticks = 0
         self.adjustments = 0
+        self.peak_cap = 0.0
 
     def add(self, info: TickInfo, gt) -> None:
         if info.safety_reasons:
@@ -201,6 +203,7 @@ class _Accumulator:
         if info.mode != "dig" or info.phase not in _DIG_PHASES:
             return
         self.relief_ticks += any(gt.at_relief)
+        self.peak_cap = max(self.peak_cap, *gt.p_cap_pa)
         self.dig_ticks += 1
         fx, fy = _load_on_bucket(self.m, gt)
         ex, ey = info.estimate.wrench[0], info.estimate.wrench[1]

@@ -292,7 +292,7 @@ def test_dig_with_an_envelope_reports_the_band(learned):
     assert code == 0 and s["finished"] and s["envelope"] == str(path)
     assert isinstance(s["adjustments"], int) and s["adjustments"] >= 0
     assert 0.0 <= s["time_above_band_s"] <= s["dig_time_s"] + 5.0 and s["time_below_band_s"] >= 0.0
-    assert s["relief_time_s"] >= 0.0
+    assert s["relief_time_s"] >= 0.0 and 0.0 < s["peak_cap_pressure_pa"] < 50e6
     code, out = _run(["dig", "--seed", "3"])
     assert "envelope" not in out and "time at relief" in out
 
