@@ -1,22 +1,25 @@
 """Experiment: what the force envelope buys on ground the fixed plan cannot dig.
 
-    python bench/envelope_experiment.py [--learn N] [--seeds N]
+    python bench/envelope_experiment.py [--learn N] [--seeds N] [--band-lo STAT] [--band-hi STAT]
 
 1. Learn an envelope from ``--learn`` (default 20) nominal loam digs, seeds 1000, 1001, …
    (disjoint from the test seeds 1, 2, …).
 2. For ``--seeds`` (default 10) paired seeds 1, 2, … per condition — nominal loam, `clay_lens`,
-   `boulder`, `low_ground` — dig with the fixed plan and with the envelope logic; report per
-   condition and controller fill (m³ and fraction of heaped capacity), time at relief, dig
-   time, finished runs, adjustments.
+   `boulder`, `low_ground`, and loam with the plan's speed scaled by 0.7 (and the scenario's
+   duration by 1 / 0.7) and 1.3 — dig with
+   three controllers: the fixed plan; the threshold rule a user would try first (back off and
+   raise the cut when any sensed cap pressure exceeds 90 % of relief, no lower edge:
+   `EnvelopeLogicConfig.threshold_rule`); the envelope logic. Report per condition and
+   controller fill (fraction of heaped capacity and m³), time at relief, dig time, finished
+   runs, adjustments, peak cap pressure.
 3. Progress against sample indexing: the same learning runs give a progress-indexed and a
-   sample-indexed (Hemami's) envelope; held-out loam digs with the plan's speed scaled by 0.7
-   and 1.3 measure each band's coverage, and the width of the progress band against the width
-   of the sample band widened (by a common factor about its mid-line) to the same coverage.
+   sample-indexed (Hemami's) envelope; the fixed plan's digs at 0.7× and 1.3× speed (step 2)
+   are the held-out runs for each band's coverage, and for the width of the progress band
+   against the width of the sample band, each widened (by a common factor about its
+   mid-line) to the same coverage.
 
-Not yet here: the threshold-rule controller (back off when a cap pressure exceeds 90 % of
-relief) the issue compares against.
-
-The last line is one JSON object (fractions, not %).
+The last line is one JSON object (fractions, not %; "envelope" = the envelope logic's runs,
+"rule" = the threshold rule's).
 """
 
 from __future__ import annotations
@@ -35,14 +38,19 @@ import numpy as np  # noqa: E402
 
 import envelope as E  # noqa: E402
 import kinematics as K  # noqa: E402
-from controller.envelope_logic import EnvelopeLogicConfig  # noqa: E402
+from controller.envelope_logic import BAND_HI, BAND_LO, EnvelopeLogicConfig  # noqa: E402
 from controller.loop import ControllerConfig  # noqa: E402
 from digloop.envelopes import record_dig  # noqa: E402
-from digloop.experiment import run_dig  # noqa: E402
 from sim.scenario import load_scenario  # noqa: E402
 
-CONDITIONS = ("loam", "clay_lens", "boulder", "low_ground")
+# condition: (scenario, the plan's speed scale)
+CONDITIONS = {
+    "loam": ("loam", 1.0), "clay_lens": ("clay_lens", 1.0), "boulder": ("boulder", 1.0),
+    "low_ground": ("low_ground", 1.0), "loam_x0.7": ("loam", 0.7), "loam_x1.3": ("loam", 1.3),
+}
+CONTROLLERS = ("fixed", "rule", "envelope")
 LEARN_SEED = 1000
+WIDEN_BINS = 0
 
 
 def _row(summaries, capacity_m3: float) -> dict:
@@ -53,6 +61,8 @@ def _row(summaries, capacity_m3: float) -> dict:
         "dig_s": float(np.mean([s.dig_time_s for s in summaries])),
         "finished": int(sum(s.finished for s in summaries)),
         "adjustments": float(np.mean([s.adjustments for s in summaries])),
+        "peak_cap_mpa": float(np.max([s.peak_cap_pressure_pa for s in summaries]) / 1e6),
+        "stops": int(sum(s.stopped for s in summaries)),
     }
 
 
@@ -90,9 +100,27 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--learn", type=int, default=20, help="nominal loam digs to learn from (default 20)")
     ap.add_argument("--seeds", type=int, default=10, help="paired seeds per condition (default 10)")
-    ap.add_argument("--band-lo", default="min", help="the band's lower edge: min (default) or a quantile, e.g. q0.5")
-    ap.add_argument("--speed-scale-min", type=float, default=None, help="the logic's lowest speed scale (default: its own)")
+    ap.add_argument("--band-lo", default=BAND_LO, help=f"the band's lower edge: min or a quantile (default {BAND_LO})")
+    ap.add_argument("--band-hi", default=BAND_HI, help=f"the band's upper edge: max or a quantile (default {BAND_HI})")
+    ap.add_argument("--widen-bins", type=int, default=WIDEN_BINS, help=f"the band's tolerance along the path, bins (default {WIDEN_BINS})")
+    ap.add_argument("--conditions", default=",".join(CONDITIONS), help="comma-separated subset of the conditions")
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="a field of the logic's reaction (EnvelopeLogicConfig, e.g. depth_rate_mps=0.2), for both the rule and the envelope; repeatable")
     args = ap.parse_args()
+    fields = {f.name: f.type for f in dataclasses.fields(EnvelopeLogicConfig)}
+    reaction: dict[str, float] = {}
+    for item in args.set:
+        name, _, value = item.partition("=")
+        if name not in fields or name in ("band", "index", "n_ref", "control_period_s", "on_cap_pressure") or name.startswith("_"):
+            ap.error(f"--set: {name!r} is not a reaction field of EnvelopeLogicConfig")
+        try:
+            reaction[name] = int(value) if fields[name] == "int" else float(value)
+        except ValueError:
+            ap.error(f"--set: {item!r}: {value!r} is not a number")
+    conditions = args.conditions.split(",")
+    unknown = [c for c in conditions if c not in CONDITIONS]
+    if unknown:
+        ap.error(f"--conditions: unknown {', '.join(unknown)} (known: {', '.join(CONDITIONS)})")
     t0 = time.perf_counter()
     m = K.default_machine()
     capacity = m.bucket_capacity_m3
@@ -105,57 +133,78 @@ def main() -> None:
         ids.append(LEARN_SEED + k)
     env = E.learn(learned, run_ids=ids, machine=m.name, soil="loam")
     env_sample = E.learn(learned, index="sample", run_ids=ids, machine=m.name, soil="loam")
-    extra = {} if args.speed_scale_min is None else {"speed_scale_min": args.speed_scale_min}
-    cfg_env = dataclasses.replace(cfg, envelope=EnvelopeLogicConfig.for_envelope(
-        env, cfg.control_period_s, cfg.plan.raise_max_m, cfg.plan.deepen_max_m, lo=args.band_lo, **extra))
+
+    def controllers(scale: float) -> dict[str, ControllerConfig]:
+        base = cfg if scale == 1.0 else dataclasses.replace(cfg, plan=dataclasses.replace(cfg.plan, speed_mps=cfg.plan.speed_mps * scale))
+        return {
+            "fixed": base,
+            "rule": dataclasses.replace(base, envelope=EnvelopeLogicConfig.threshold_rule(
+                base.plan, m.working_pressure_pa, base.control_period_s, **reaction)),
+            "envelope": dataclasses.replace(base, envelope=EnvelopeLogicConfig.for_envelope(
+                env, base.plan, base.control_period_s, lo=args.band_lo, hi=args.band_hi, widen_bins=args.widen_bins, **reaction)),
+        }
+
     table: dict[str, dict[str, dict]] = {}
-    for cond in CONDITIONS:
-        fixed, adjusted = [], []
-        for seed in range(1, args.seeds + 1):
-            fixed.append(run_dig(cond, m, seed, config=cfg))
-            adjusted.append(run_dig(cond, m, seed, config=cfg_env))
-        table[cond] = {"fixed": _row(fixed, capacity), "envelope": _row(adjusted, capacity)}
-    # progress vs sample indexing on digs at other speeds
     held = []
-    for scale in (0.7, 1.3):
-        plan = dataclasses.replace(cfg.plan, speed_mps=cfg.plan.speed_mps * scale)
-        cfg_s = dataclasses.replace(cfg, plan=plan)
-        for seed in range(1, min(args.seeds, 5) + 1):
-            run, _ = record_dig(dataclasses.replace(sc_loam, seed=seed), m, None, cfg_s)
-            held.append(run)
-    cmp = E.compare(env, env_sample, held)
-    width_ratio = _width_at_coverage(env, held, cmp.coverage_a) / _width_at_coverage(env_sample, held, cmp.coverage_a)
+    for cond in conditions:
+        scenario, scale = CONDITIONS[cond]
+        sc = load_scenario(scenario)
+        if scale < 1.0:  # a slower plan gets the time it needs, as the nominal one has
+            sc = dataclasses.replace(sc, duration_s=sc.duration_s / scale)
+        runs: dict[str, list] = {c: [] for c in CONTROLLERS}
+        for ctl, c in controllers(scale).items():
+            for seed in range(1, args.seeds + 1):
+                run, summary = record_dig(dataclasses.replace(sc, seed=seed), m, None, c)
+                runs[ctl].append(summary)
+                if ctl == "fixed" and scale != 1.0:
+                    held.append(run)
+        table[cond] = {ctl: _row(s, capacity) for ctl, s in runs.items()}
+    if held:
+        cmp = E.compare(env, env_sample, held)
+        width_ratio = _width_at_coverage(env, held, cmp.coverage_a) / _width_at_coverage(env_sample, held, cmp.coverage_a)
+    else:
+        cmp, width_ratio = None, float("nan")
 
     print(f"envelope from {args.learn} loam digs (seeds {LEARN_SEED}…), {args.seeds} paired seeds per condition; "
-          f"band {args.band_lo}…max, speed scale min {cfg_env.envelope.speed_scale_min}")
-    print(f"{'condition':<11} {'controller':<9} {'fill':>6} {'m³':>6} {'relief s':>9} {'dig s':>7} {'finished':>9} {'adjust':>7}")
+          f"band {args.band_lo}…{args.band_hi}")
+    print(f"{'condition':<11} {'controller':<9} {'fill':>5} {'m³':>5} {'relief s':>8} {'dig s':>6} {'finished':>8} {'adjust':>6} "
+          f"{'peak MPa':>8} {'stops':>5}")
     for cond, rows in table.items():
         for ctl, r in rows.items():
-            print(f"{cond:<11} {ctl:<9} {r['fill_frac']:6.2f} {r['fill_m3']:6.2f} {r['relief_s']:9.2f} {r['dig_s']:7.2f} "
-                  f"{r['finished']:>6}/{args.seeds:<2} {r['adjustments']:7.1f}")
-    print(f"held-out loam at speed ×0.7 and ×1.3: coverage progress {cmp.coverage_a:.3f}, sample {cmp.coverage_b:.3f}; "
-          f"width at equal coverage, progress / sample {width_ratio:.2f}")
+            print(f"{cond:<11} {ctl:<9} {r['fill_frac']:5.2f} {r['fill_m3']:5.2f} {r['relief_s']:8.2f} {r['dig_s']:6.2f} "
+                  f"{r['finished']:>5}/{args.seeds:<2} {r['adjustments']:6.1f} {r['peak_cap_mpa']:8.1f} {r['stops']:>5}")
+    if cmp is not None:
+        print(f"held-out loam at speed ×0.7 and ×1.3 ({len(held)} digs): coverage progress {cmp.coverage_a:.3f}, "
+              f"sample {cmp.coverage_b:.3f}; width at equal coverage, progress / sample {width_ratio:.2f}")
 
-    def reduction(cond: str) -> float:
-        f = table[cond]["fixed"]["relief_s"]
-        return 1.0 - table[cond]["envelope"]["relief_s"] / f if f > 0 else float("nan")
+    def get(cond: str, ctl: str, key: str) -> float:
+        return table[cond][ctl][key] if cond in table else float("nan")
 
-    hard = [table[c]["envelope"] for c in ("clay_lens", "boulder")]
-    print(json.dumps({
-        "lens_relief_reduction": round(reduction("clay_lens"), 4),
-        "boulder_relief_reduction": round(reduction("boulder"), 4),
-        "hard_finished_frac": round(sum(r["finished"] for r in hard) / (2 * args.seeds), 4),
-        "hard_fill_min": round(min(r["fill_frac"] for r in hard), 4),
-        "low_ground_fill": round(table["low_ground"]["envelope"]["fill_frac"], 4),
-        "low_ground_fill_fixed": round(table["low_ground"]["fixed"]["fill_frac"], 4),
-        "nominal_fill": round(table["loam"]["envelope"]["fill_frac"], 4),
-        "nominal_time_ratio": round(table["loam"]["envelope"]["dig_s"] / table["loam"]["fixed"]["dig_s"], 4),
-        "nominal_adjustments_per_run": round(table["loam"]["envelope"]["adjustments"], 4),
-        "progress_coverage_speed": round(cmp.coverage_a, 4),
-        "sample_coverage_speed": round(cmp.coverage_b, 4),
-        "progress_vs_sample_width_ratio": round(width_ratio, 4),
-        "experiment_s": round(time.perf_counter() - t0, 1),
-    }))
+    def reduction(cond: str, ctl: str = "envelope") -> float:
+        f = get(cond, "fixed", "relief_s")
+        return 1.0 - get(cond, ctl, "relief_s") / f if f > 0 else float("nan")
+
+    hard = [table[c]["envelope"] for c in ("clay_lens", "boulder") if c in table]
+    figures = {
+        "lens_relief_reduction": reduction("clay_lens"),
+        "boulder_relief_reduction": reduction("boulder"),
+        "hard_finished_frac": sum(r["finished"] for r in hard) / (len(hard) * args.seeds) if hard else float("nan"),
+        "hard_fill_min": min((r["fill_frac"] for r in hard), default=float("nan")),
+        "low_ground_fill": get("low_ground", "envelope", "fill_frac"),
+        "low_ground_fill_fixed": get("low_ground", "fixed", "fill_frac"),
+        "low_ground_fill_rule": get("low_ground", "rule", "fill_frac"),
+        "lens_relief_reduction_rule": reduction("clay_lens", "rule"),
+        "boulder_relief_reduction_rule": reduction("boulder", "rule"),
+        "nominal_fill": get("loam", "envelope", "fill_frac"),
+        "nominal_time_ratio": get("loam", "envelope", "dig_s") / get("loam", "fixed", "dig_s"),
+        "nominal_adjustments_per_run": get("loam", "envelope", "adjustments"),
+        "progress_coverage_speed": cmp.coverage_a if cmp else float("nan"),
+        "sample_coverage_speed": cmp.coverage_b if cmp else float("nan"),
+        "progress_vs_sample_width_ratio": width_ratio,
+        "experiment_s": time.perf_counter() - t0,
+    }
+    # NaN (a condition left out with --conditions) as null: the line stays strict JSON
+    print(json.dumps({k: None if v != v else round(v, 1 if k == "experiment_s" else 4) for k, v in figures.items()}))
 
 
 if __name__ == "__main__":
