@@ -5,7 +5,8 @@ One pure function composes the blocks in the order of the data flow (ARCHITECTUR
     measurement → sensing (volts → Pa → ram forces, checks) → one pose record (tool pose,
     Jacobian, moment arms, gravity: `kinematics.fused`) → dig progress and setpoint
     (trajectory) → force estimate (Kalman, with the arm's inertia) → servo (ram-length loops)
-    → valve-velocity residual → safety (last word)
+    → valve-velocity residual → safety (last word) → envelope logic (next tick's setpoint
+    modifiers, when an envelope is loaded)
 
 No clock, no global RNG, no I/O, no exceptions in normal operation (STYLE.md items 1, 2, 8):
 time is the tick count × the control period, and everything the next tick needs is in the
@@ -27,7 +28,13 @@ of chasing a setpoint that ran on without it.
 
 Modes: ``position`` brings the machine from wherever it stands to the start of the dig plan
 with a smooth ramp in ram-length space (limited ram speed); ``dig`` advances the path
-progress s at the plan's speed; ``done`` holds the end pose. The supervisor's safe stop
+progress s at the plan's speed; ``done`` holds the end pose.
+
+With an envelope (`controller.envelope_logic`) the dig's depth offset and speed scale are the
+logic's, decided in the cutting phases (penetrate, drag). A negative speed scale is a back-off:
+the path runs backwards, the bucket holds the stroke it had when the back-off began (turning
+it back to the plan's angle against the face would drive the cutting edge into the face), and
+the lag limit leaves the bucket out (it is off the path on purpose). The supervisor's safe stop
 overrides every mode; a fault's stop is latched, the watchdog's and invalid inputs' are not.
 
 Sensor faults: any pressure or stroke signal that `sensing` reports (missing, wire break,
@@ -131,9 +138,9 @@ class ControllerConfig:
         (`controller.sensing.MAX_PRESSURE_RATE_PA_PER_S`).
 
         ``estimator_dynamics=False`` gives the quasi-static force estimate (no inertia term).
-        ``envelope``: a learned force envelope for the envelope logic (`controller.envelope_logic`,
-        the depth offset bounded by the plan's ``depth_offset_max_m``); None digs the nominal
-        plan."""
+        ``envelope``: a learned force envelope for the envelope logic
+        (`controller.envelope_logic`, its defaults, the depth offset bounded by the plan's
+        ``raise_max_m`` and ``deepen_max_m``); None digs the nominal plan."""
         from .servo import cylinder_models, design_servo
 
         if plan is None:
