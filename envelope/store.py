@@ -34,7 +34,9 @@ import json
 import math
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
@@ -91,12 +93,31 @@ def save(env: Envelope, path: str | Path) -> None:
     path : str or pathlib.Path
         The file to write (its directory must exist).
     """
+    text = dumps(env).encode("utf-8")
+    atomic_write(path, lambda f: f.write(text))
+
+
+def atomic_write(path: str | Path, write: Callable[[BinaryIO], object]) -> None:
+    """Write a file atomically: ``write(f)`` into a temporary file beside ``path``, fsync, rename
+    over ``path``, fsync the directory. After a failure (an exception in ``write``, a full disk,
+    an interrupt) the previous file is intact and the partial temporary is gone. The file gets
+    the permissions a plain ``open`` would give (the umask's), not the temporary's 0600.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The file to write (its directory must exist).
+    write : callable
+        Called with the open binary file.
+    """
     path = Path(path)
-    text = dumps(env)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or Path("."))
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.fchmod(fd, 0o666 & ~umask)
+        with os.fdopen(fd, "wb") as f:
+            write(f)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -235,4 +256,4 @@ def load(path: str | Path) -> Envelope:
     return loads(text, str(path))
 
 
-__all__ = ["FORMAT_NAME", "MAX_FILE_BYTES", "dumps", "load", "loads", "save", "to_dict"]
+__all__ = ["FORMAT_NAME", "MAX_FILE_BYTES", "atomic_write", "dumps", "load", "loads", "save", "to_dict"]
