@@ -210,6 +210,10 @@ class TickInfo(NamedTuple):
     residual_mps: Triple = (0.0, 0.0, 0.0)  # the low-passed valve-velocity residual (`controller.residuals`)
     band_n: tuple[float, float] = (math.nan, math.nan)  # the envelope's (lo, hi) at s, N (NaN: none, or the threshold rule)
     envelope_events: tuple[Reason, ...] = ()  # the envelope logic's adjustments and releases
+    p_cap_pa: Triple = (math.nan, math.nan, math.nan)  # the sensed chamber pressures, Pa (NaN: invalid)
+    p_rod_pa: Triple = (math.nan, math.nan, math.nan)
+    depth_offset_m: float = 0.0  # the setpoint modifiers for the next tick (the envelope logic's)
+    speed_scale: float = 1.0
 
 
 _NAN3: Triple = (math.nan, math.nan, math.nan)
@@ -445,6 +449,10 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
         res_state.residual_mps,
         band,
         events,
+        sensed.p_cap_pa,
+        sensed.p_rod_pa,
+        depth,
+        speed,
     ))
     return cmd, new_state, info
 

@@ -342,6 +342,11 @@ class SimMachine:
 
     # ------------------------------------------------------------------ Machine protocol
 
+    @property
+    def measurement(self) -> Measurement:
+        """The last sensor sample `read` returned (no new sample is taken)."""
+        return self._meas
+
     def read(self) -> Measurement:
         """The latest sensor sample (its ``tick`` is the sample index)."""
         if self._due is not None:
