@@ -1,8 +1,15 @@
 """The ``digloop`` command line.
 
     digloop rate [--machine FILE] [--json]     ratings and working range of a machine
-    digloop dig [--scenario NAME|FILE] [--machine FILE] [--seed N] [--envelope FILE] [--json]
-                                               one closed-loop dig in the simulator
+    digloop dig [--scenario NAME|FILE] [--machine FILE] [--seed S] [--runs N]
+                [--envelope FILE | --learn K [--learn-scenario NAME|FILE]] [--jobs J]
+                [--out DIR] [--rrd FILE] [--spawn] [--quiet] [--json]
+                                               closed-loop digs in the simulator (seeds S, S+1, …),
+                                               their run logs, summary.json and a recording
+    digloop replay LOG… --rrd FILE [--machine FILE]
+                                               run logs into a Rerun recording
+    digloop estimate LOG [--machine FILE] -o OUT [--json]
+                                               the force from a recording of pressures and strokes
     digloop envelope learn [--scenario NAME|FILE] [--machine FILE] --runs N [--seed S]
                            [--bins B] [--index progress|sample] -o FILE
                                                learn a force envelope from N digs
@@ -83,23 +90,7 @@ def cmd_rate(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_dig(args: argparse.Namespace) -> int:
-    from digloop.experiment import run_dig
-    from sim.scenario import ScenarioError
-
-    import envelope
-
-    machine = None if args.machine is None else _load_machine(args.machine)
-    try:
-        env = None if args.envelope is None else envelope.load(args.envelope)
-        s = run_dig(args.scenario, machine, args.seed, envelope=env)
-    except (ScenarioError, envelope.EnvelopeError) as e:
-        return _fail(e)
-    if env is not None:
-        s = dataclasses.replace(s, envelope=args.envelope)
-    if args.json:
-        print(json.dumps(s.as_dict()))
-        return 0
+def _print_summary(s) -> None:
     end = "finished" if s.finished else ("stopped by the supervisor: " + ", ".join(s.stop_reasons) if s.stopped else "time out")
     print(f"dig: scenario {s.scenario}, machine {s.machine}, seed {s.seed} — {end} at t = {s.sim_time_s:.2f} s")
     print(f"  dig time (penetrate + drag + curl)  {s.dig_time_s:7.2f} s")
@@ -114,7 +105,117 @@ def cmd_dig(args: argparse.Namespace) -> int:
         print(f"  envelope                            {s.envelope}")
         print(f"  time above / below the band         {s.time_above_band_s:7.2f} / {s.time_below_band_s:.2f} s, {s.adjustments} adjustments")
     print(f"  controller tick median / p99        {s.tick_median_us:7.1f} / {s.tick_p99_us:.1f} µs")
+
+
+def _print_campaign(summaries, machine: K.Machine) -> None:
+    cap = machine.bucket_capacity_m3
+    print(f"{'seed':>6} {'end':<9} {'fill':>6} {'m³':>5} {'relief s':>8} {'dig s':>6} {'adjust':>6} {'peak kN':>7}")
+    for s in summaries:
+        end = "finished" if s.finished else ("stopped" if s.stopped else "time out")
+        print(f"{s.seed:>6} {end:<9} {s.fill_frac * 100:5.1f}% {s.fill_frac * cap:5.2f} {s.relief_time_s:8.2f} {s.dig_time_s:6.2f} "
+              f"{s.adjustments:>6} {s.peak_digging_force_n / 1e3:7.1f}")
+    n = len(summaries)
+    print(f"{n} digs: {sum(s.finished for s in summaries)} finished, mean fill {sum(s.fill_frac for s in summaries) / n * 100:.1f} %, "
+          f"mean time at relief {sum(s.relief_time_s for s in summaries) / n:.2f} s")
+
+
+def cmd_dig(args: argparse.Namespace) -> int:
+    import os
+    import tempfile
+    from pathlib import Path
+
+    from tqdm import tqdm
+
+    import envelope
+    from digloop.campaign import log_name, run_campaign
+    from digloop.envelopes import learn_from_digs
+    from digloop.experiment import scenario_machine
+    from sim.scenario import ScenarioError, load_scenario
+
+    if args.spawn and args.jobs not in (None, 1):
+        return _fail(ValueError("--spawn: the live viewer follows one process; use it with --jobs 1"))
+    if args.envelope is not None and args.learn is not None:
+        return _fail(ValueError("--learn: an envelope is learned or given (--envelope), not both"))
+    jobs = args.jobs if args.jobs is not None else (1 if args.spawn else (os.cpu_count() or 1))
+    out = None if args.out is None else Path(args.out)
+    if out is not None and out.exists() and not out.is_dir():
+        return _fail(ValueError(f"--out: {str(out)!r} is not a directory"))
+    rrd = None if args.rrd is None else Path(args.rrd)
+    if rrd is not None and not rrd.parent.is_dir():
+        return _fail(ValueError(f"--rrd: the directory {str(rrd.parent)!r} does not exist"))
+    try:
+        sc = load_scenario(args.scenario)
+        if args.seed is not None:
+            sc = dataclasses.replace(sc, seed=args.seed)
+        machine = _load_machine(args.machine) if args.machine is not None else scenario_machine(sc)
+        source = args.machine if args.machine is not None else (sc.machine if isinstance(sc.machine, str) else str(sc.machine))
+        env, label = None, None
+        if args.envelope is not None:
+            env, label = envelope.load(args.envelope), args.envelope
+        quiet = args.quiet or args.json
+        if args.learn is not None:
+            nominal = load_scenario(args.learn_scenario)
+            with tqdm(total=args.learn, desc="learning", unit="dig", disable=quiet) as bar:
+                env = learn_from_digs(nominal, machine, args.learn, LEARN_SEED, progress=bar.update)
+            label = f"learned from {args.learn} {nominal.name} digs (seeds {LEARN_SEED}…)"
+            if out is not None:
+                out.mkdir(parents=True, exist_ok=True)
+                envelope.save(env, out / "envelope.json")
+                label = str(out / "envelope.json")
+        seeds = [sc.seed + k for k in range(args.runs)]
+        logs = out
+        with tempfile.TemporaryDirectory() as tmp:
+            if logs is None and rrd is not None:
+                logs = Path(tmp)  # the recording is made from the run logs
+            if args.spawn:
+                summaries = _dig_live(sc, machine, seeds, env, label, source)
+            else:
+                with tqdm(total=len(seeds), desc="digs", unit="dig", disable=quiet or len(seeds) < 3) as bar:
+                    summaries = run_campaign(sc, machine, seeds, env, logs, jobs, bar.update, label, source)
+            if rrd is not None:
+                from viz import replay
+
+                replay([logs / log_name(s) for s in seeds], rrd, machine)  # type: ignore[operator]
+    except (ScenarioError, envelope.EnvelopeError) as e:
+        return _fail(e)
+    except OSError as e:
+        return _fail(ValueError(f"cannot write {e.filename!r} ({e.strerror or e})"))
+    if args.json:
+        if len(summaries) == 1 and out is None:
+            print(json.dumps(summaries[0].as_dict()))
+        else:
+            from digloop.campaign import summary_dict
+
+            print(json.dumps(summary_dict(summaries, machine, sc.name, label, logs=out is not None)))
+        return 0
+    if len(summaries) == 1:
+        _print_summary(summaries[0])
+    else:
+        _print_campaign(summaries, machine)
+    if out is not None:
+        print(f"run logs and summary.json in {out}/ (Parquet: pandas.read_parquet('{out / log_name(seeds[0])}'))")
+    if rrd is not None:
+        print(f"recording: {rrd} — open it with: rerun {rrd}")
     return 0
+
+
+# seeds of the digs an envelope is learned from with --learn (disjoint from the scenarios' own)
+LEARN_SEED = 1000
+
+
+def _dig_live(sc, machine, seeds, env, label, source):
+    """The digs one after another in this process, each logged live to a spawned viewer."""
+    from controller.loop import ControllerConfig
+    from digloop.experiment import run_dig
+    from viz import LiveLogger
+
+    config = ControllerConfig.build(machine, sc.control_period_s, envelope=env)
+    out = []
+    for seed in seeds:
+        live = LiveLogger(machine, f"runs/seed_{seed:04d}", spawn=True)
+        s = run_dig(dataclasses.replace(sc, seed=seed), machine, None, on_tick=live, config=config)
+        out.append(dataclasses.replace(s, envelope=label))
+    return out
 
 
 def _positive(text: str) -> int:
@@ -187,6 +288,23 @@ def cmd_envelope_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_replay(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from viz import replay
+
+    rrd = Path(args.rrd)
+    if not rrd.parent.is_dir():
+        return _fail(ValueError(f"--rrd: the directory {str(rrd.parent)!r} does not exist"))
+    machine = None if args.machine is None else _load_machine(args.machine)
+    try:
+        replay([Path(p) for p in args.logs], rrd, machine)
+    except ValueError as e:
+        return _fail(e)
+    print(f"recording of {len(args.logs)} run(s): {rrd} — open it with: rerun {rrd}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="digloop", description="Excavation-automation controller prototype.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -194,13 +312,27 @@ def build_parser() -> argparse.ArgumentParser:
     rate.add_argument("--machine", help="machine TOML file or shipped machine name (default: the embedded default)")
     rate.add_argument("--json", action="store_true", help="print the ratings as one JSON object")
     rate.set_defaults(func=cmd_rate)
-    dig = sub.add_parser("dig", help="one closed-loop dig in the simulator")
+    dig = sub.add_parser("dig", help="closed-loop digs in the simulator: one, or a campaign of seeds S, S+1, …")
     dig.add_argument("--scenario", default="loam", help="shipped scenario name or scenario TOML file (default: loam)")
     dig.add_argument("--machine", help="machine TOML file or shipped machine name (default: the scenario's)")
-    dig.add_argument("--seed", type=_seed, help="override the scenario's seed (an integer ≥ 0)")
+    dig.add_argument("--seed", type=_seed, help="the first seed S (an integer ≥ 0; default: the scenario's)")
+    dig.add_argument("--runs", type=_positive, default=1, help="number of digs, seeds S, S+1, … (default: 1)")
     dig.add_argument("--envelope", help="a force envelope file (digloop envelope learn): dig with the envelope logic")
-    dig.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    dig.add_argument("--learn", type=_positive, metavar="K",
+                     help=f"learn an envelope from K nominal digs first (seeds {LEARN_SEED}, …), then dig with it")
+    dig.add_argument("--learn-scenario", default="loam", help="the nominal scenario --learn digs (default: loam)")
+    dig.add_argument("--jobs", type=_positive, help="processes for the digs (default: the machine's cores)")
+    dig.add_argument("--out", help="a folder for the run logs (Parquet), summary.json and a learned envelope")
+    dig.add_argument("--rrd", help="write a Rerun recording of the digs to this file")
+    dig.add_argument("--spawn", action="store_true", help="show the digs live in Rerun's native viewer")
+    dig.add_argument("--quiet", action="store_true", help="no progress bar")
+    dig.add_argument("--json", action="store_true", help="print the summary (a campaign's summary.json) as JSON")
     dig.set_defaults(func=cmd_dig)
+    replay = sub.add_parser("replay", help="run logs into a Rerun recording")
+    replay.add_argument("logs", nargs="+", help="run logs (Parquet, digloop dig --out)")
+    replay.add_argument("--rrd", required=True, help="the recording to write")
+    replay.add_argument("--machine", help="machine TOML file or shipped machine name (default: the logs')")
+    replay.set_defaults(func=cmd_replay)
     env = sub.add_parser("envelope", help="learn or show a force envelope")
     env_sub = env.add_subparsers(dest="envelope_command", required=True)
     learn = env_sub.add_parser("learn", help="learn a force envelope from closed-loop digs in the simulator")

@@ -77,9 +77,9 @@ def test_rate_text_states_the_json_figures(capsys, machine):
 def dig_runs():
     """One seeded dig printed both ways: ``--json``, then as text (the second command gets the
     first one's summary instead of digging again, so both describe the same run)."""
-    import digloop.experiment
+    import digloop.campaign
 
-    real, runs = digloop.experiment.run_dig, []
+    real, runs = digloop.campaign.run_dig, []
 
     def once(*args, **kw):
         if not runs:
@@ -87,7 +87,7 @@ def dig_runs():
         return runs[0]
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(digloop.experiment, "run_dig", once)
+        mp.setattr(digloop.campaign, "run_dig", once)  # where the command's digs run
         code_j, out_j = _run(["dig", "--json", "--seed", "4"])
         code_t, out_t = _run(["dig", "--seed", "4"])
     assert code_j == code_t == 0 and len(runs) == 1
@@ -187,12 +187,12 @@ def test_bad_machine_file_is_a_clear_error(tmp_path, capsys):
 def test_a_bug_is_not_a_usage_error(monkeypatch):
     """Only the typed input errors become exit code 2; a plain ValueError from inside keeps its
     traceback."""
-    import digloop.experiment
+    import digloop.campaign
 
     def broken(*args, **kw):
         raise ValueError("config: not a usage error")
 
-    monkeypatch.setattr(digloop.experiment, "run_dig", broken)
+    monkeypatch.setattr(digloop.campaign, "run_dig", broken)
     with pytest.raises(ValueError, match="not a usage error"):
         main(["dig"])
 

@@ -1,0 +1,176 @@
+"""Campaigns: many closed-loop digs of one scenario, seeds S, S + 1, …, in a process pool.
+
+`run_campaign` runs the digs (optionally with a force envelope), writes a run log per dig
+(`digloop.runlog`, ``run_{seed:04d}.parquet``) and ``summary.json`` into the output folder,
+and returns the summaries in seed order. The controller configuration (its servo design is
+most of a dig's set-up time) is built once per process, not per dig. The runs are independent
+and seeded, so the results do not depend on the number of processes (the per-run timing
+figures do, and ``summary.json`` leaves them out).
+
+``summary.json``: ``format`` (``"digloop-campaign"``), ``version``, ``scenario``, ``machine``,
+``envelope`` (the file, or null), ``runs`` (per dig: ``seed``, ``finished``, ``stopped``,
+``fill_frac``, ``fill_m3``, ``payload_kg``, ``peak_digging_force_n``,
+``peak_digging_force_est_n``, ``relief_time_s``, ``time_above_band_s``, ``time_below_band_s``,
+``adjustments``, ``dig_time_s``, ``estimator_rms_error_n``, ``log`` (its file name, or
+null)), and ``mean`` (the same numbers averaged over the runs, ``finished`` as a fraction).
+
+Processes are forked (Linux): each inherits the configuration built in the parent.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import multiprocessing
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import kinematics as K
+from controller.loop import ControllerConfig
+from envelope import Envelope
+from envelope.store import atomic_write
+from sim.scenario import Scenario
+
+from .experiment import DigSummary, run_dig
+from .runlog import RunLogRecorder, write_run_log
+
+FORMAT = "digloop-campaign"
+VERSION = 1
+
+# the per-run figures of summary.json (DigSummary fields), in this order
+_RUN_FIELDS = (
+    "seed", "finished", "stopped", "fill_frac", "payload_kg", "peak_digging_force_n", "peak_digging_force_est_n",
+    "relief_time_s", "time_above_band_s", "time_below_band_s", "adjustments", "dig_time_s", "estimator_rms_error_n",
+)
+
+# what a forked worker inherits from the parent (set by `run_campaign` before the pool starts)
+_JOB: dict = {}
+
+
+@dataclasses.dataclass(frozen=True)
+class _Job:
+    scenario: Scenario
+    machine: K.Machine
+    config: ControllerConfig
+    out_dir: Path | None
+    meta: dict
+
+
+def _one(seed: int) -> DigSummary:
+    job: _Job = _JOB["job"]
+    sc = dataclasses.replace(job.scenario, seed=seed)
+    rec = RunLogRecorder() if job.out_dir is not None else None
+    s = run_dig(sc, job.machine, None, on_tick=rec, config=job.config)
+    if rec is not None:
+        meta = {**job.meta, "seed": seed, "summary": s.as_dict()}
+        write_run_log(rec.table(meta), job.out_dir / log_name(seed))  # type: ignore[operator]
+    return s
+
+
+def log_name(seed: int) -> str:
+    """The run log's file name for ``seed``."""
+    return f"run_{seed:04d}.parquet"
+
+
+def run_campaign(
+    scenario: Scenario,
+    machine: K.Machine,
+    seeds: Sequence[int],
+    envelope: Envelope | None = None,
+    out_dir: str | Path | None = None,
+    jobs: int = 1,
+    progress: Callable[[int], object] | None = None,
+    envelope_label: str | None = None,
+    machine_source: str | None = None,
+) -> list[DigSummary]:
+    """Dig ``scenario`` once per seed; write the run logs and ``summary.json`` to ``out_dir``.
+
+    Parameters
+    ----------
+    scenario : sim.scenario.Scenario
+    machine : kinematics.Machine
+    seeds : sequence of int
+        One dig per seed, in this order.
+    envelope : envelope.Envelope, optional
+        Dig with the envelope logic on this envelope.
+    out_dir : str or pathlib.Path, optional
+        Where the run logs and ``summary.json`` go (created if missing); None writes nothing.
+    jobs : int
+        Processes (1: in this one).
+    progress : callable, optional
+        Called with 1 after each dig (e.g. a progress bar's ``update``).
+    envelope_label : str, optional
+        What the summaries and logs call the envelope (its file).
+    machine_source : str, optional
+        The machine's shipped name or file, recorded in the logs for tools that redraw it.
+    """
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ValueError(f"jobs: must be an integer ≥ 1, got {jobs!r}")
+    out = None if out_dir is None else Path(out_dir)
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    config = ControllerConfig.build(machine, scenario.control_period_s, envelope=envelope)
+    label = envelope_label if envelope_label is not None else (
+        None if envelope is None else f"{envelope.meta.soil} ({len(envelope.meta.runs)} runs)")
+    meta = {"scenario": scenario.name, "machine": machine.name, "machine_source": machine_source,
+            "control_period_s": scenario.control_period_s, "envelope": label}
+    _JOB["job"] = _Job(scenario, machine, config, out, meta)
+    try:
+        summaries: list[DigSummary] = []
+        if jobs == 1 or len(seeds) == 1:
+            for seed in seeds:
+                summaries.append(_one(seed))
+                if progress is not None:
+                    progress(1)
+        else:
+            ctx = multiprocessing.get_context("fork")
+            with ProcessPoolExecutor(max_workers=min(jobs, len(seeds)), mp_context=ctx) as pool:
+                for s in pool.map(_one, seeds):
+                    summaries.append(s)
+                    if progress is not None:
+                        progress(1)
+    finally:
+        _JOB.clear()
+    summaries = [dataclasses.replace(s, envelope=label) for s in summaries]
+    if out is not None:
+        write_summary(out / "summary.json", summaries, machine, scenario.name, label, logs=True)
+    return summaries
+
+
+def summary_dict(summaries: Sequence[DigSummary], machine: K.Machine, scenario: str, envelope: str | None,
+                 logs: bool = False) -> dict:
+    """The content of ``summary.json`` (module docstring); ``logs``: the runs have log files."""
+    cap = machine.bucket_capacity_m3
+    runs = []
+    for s in summaries:
+        d = {f: getattr(s, f) for f in _RUN_FIELDS}
+        d["fill_m3"] = s.fill_frac * cap
+        d["log"] = log_name(s.seed) if logs else None
+        runs.append(d)
+    numeric = [f for f in (*_RUN_FIELDS, "fill_m3") if f not in ("seed",)]
+    mean = {f: (sum(float(r[f]) for r in runs) / len(runs) if runs else None) for f in numeric}
+    return {"format": FORMAT, "version": VERSION, "scenario": scenario, "machine": machine.name, "envelope": envelope,
+            "runs": runs, "mean": mean}
+
+
+def _no_nan(v: object) -> object:
+    """NaN (a figure a run did not produce) as null, so the file is strict JSON."""
+    if isinstance(v, float) and v != v:
+        return None
+    if isinstance(v, dict):
+        return {k: _no_nan(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_no_nan(x) for x in v]
+    return v
+
+
+def write_summary(path: str | Path, summaries: Sequence[DigSummary], machine: K.Machine, scenario: str,
+                  envelope: str | None, logs: bool = False) -> None:
+    """Write ``summary.json`` atomically (temporary file, fsync, rename)."""
+    path = Path(path)
+    text = json.dumps(_no_nan(summary_dict(summaries, machine, scenario, envelope, logs)), indent=1, allow_nan=False) + "\n"
+    atomic_write(path, lambda f: f.write(text.encode("utf-8")))
+
+
+__all__ = ["FORMAT", "VERSION", "log_name", "run_campaign", "summary_dict", "write_summary"]

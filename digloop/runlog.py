@@ -1,0 +1,275 @@
+"""Run logs: every control tick of a closed-loop dig in one Parquet file (pyarrow).
+
+A run log is a table with one row per control tick (positioning, dig and end hold) and the
+columns of `COLUMNS` (name → unit, what it is); typed, columnar, it opens in pandas or polars
+(``pandas.read_parquet(path)``). The units are in each field's metadata (``unit``) too. Names:
+``{cyl}`` is one of ``boom``, ``stick``, ``bucket``; ``meas_`` columns are what the sensors
+delivered (raw volts and strokes, the acquisition's valid flags), the unprefixed ones what the
+controller made of them, ``est_`` the force estimate, ``true_`` the simulator's ground truth.
+The tool-point wrench is what the soil applies to the bucket (ARCHITECTURE.md conventions:
+x forward, y up, SI units).
+
+The file's metadata (key ``digloop``, JSON) says what the run was: ``format``
+(``"digloop-runlog"``), ``version``, ``scenario``, ``machine`` (its name), ``machine_source``
+(a shipped machine's key or a machine file's path, for tools that redraw the arm), ``seed``,
+``control_period_s``, ``envelope`` (the envelope file or label, or null), ``terrain_x0_m``,
+``terrain_cell_m`` and ``terrain_every`` (the terrain profile ``true_terrain_heights_m`` is
+kept every that many ticks, null in between), and the run's summary (`DigSummary` fields).
+
+Written atomically (a temporary file beside it, fsync, rename); `read_run_log` checks the
+format and version and names the file in every error. No pickle anywhere.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from controller.loop import TickInfo
+from envelope.store import atomic_write
+from kinematics import CYLINDER_NAMES
+
+FORMAT = "digloop-runlog"
+VERSION = 1
+_META_KEY = b"digloop"
+
+
+def _cyl(template: str, unit: str, what: str) -> dict[str, tuple[str, str]]:
+    return {template.format(cyl=c): (unit, what.format(cyl=c)) for c in CYLINDER_NAMES}
+
+
+#: Every column of a run log: name → (unit, what it is). "1" is dimensionless; "" has no unit.
+COLUMNS: dict[str, tuple[str, str]] = {
+    "tick": ("", "control tick index from the start of the run"),
+    "time_s": ("s", "time of the tick (tick × control period)"),
+    "mode": ("", "position, dig or done"),
+    "phase": ("", "the mode, or the plan's phase while digging (approach, penetrate, drag, curl, lift)"),
+    "s": ("1", "path progress of the dig plan"),
+    **_cyl("meas_{cyl}_cap_v", "V", "{cyl} cap-side transducer output as delivered"),
+    **_cyl("meas_{cyl}_rod_v", "V", "{cyl} rod-side transducer output as delivered"),
+    **_cyl("meas_{cyl}_length_m", "m", "{cyl} stroke sensor (pin-to-pin length) as delivered"),
+    **_cyl("meas_{cyl}_cap_valid", "", "{cyl} cap-side sample arrived"),
+    **_cyl("meas_{cyl}_rod_valid", "", "{cyl} rod-side sample arrived"),
+    **_cyl("meas_{cyl}_length_valid", "", "{cyl} stroke sample arrived"),
+    **_cyl("{cyl}_cap_pa", "Pa", "{cyl} cap-side pressure after conversion and checks (NaN: invalid)"),
+    **_cyl("{cyl}_rod_pa", "Pa", "{cyl} rod-side pressure after conversion and checks (NaN: invalid)"),
+    **_cyl("{cyl}_length_m", "m", "{cyl} stroke after the checks (NaN: invalid)"),
+    **_cyl("{cyl}_q_rad", "rad", "{cyl} joint angle from the stroke"),
+    **_cyl("ref_{cyl}_length_m", "m", "{cyl} ram-length reference of the servo"),
+    "sp_x_m": ("m", "setpoint: tool point x (NaN while positioning)"),
+    "sp_y_m": ("m", "setpoint: tool point y"),
+    "sp_phi_rad": ("rad", "setpoint: bucket angle"),
+    "est_fx_n": ("N", "estimated wrench on the bucket at the tool point, x"),
+    "est_fy_n": ("N", "estimated wrench, y"),
+    "est_mz_nm": ("N·m", "estimated wrench, moment about the tool point"),
+    **{f"est_cov_{a}{b}": (u, f"covariance of the estimated wrench, {a}{b}")
+       for a, b, u in (("x", "x", "N²"), ("x", "y", "N²"), ("x", "m", "N²·m"), ("y", "y", "N²"), ("y", "m", "N²·m"),
+                       ("m", "m", "N²·m²"))},
+    "est_p_n": ("N", "estimated digging force P (seed 000 eq. 19–25)"),
+    "est_gamma_rad": ("rad", "angle of P to the path tangent"),
+    "est_nis": ("1", "normalised innovation squared of the update (NaN: none)"),
+    "est_payload_kg": ("kg", "estimated bucket contents"),
+    **_cyl("{cyl}_valve_servo", "1", "{cyl} valve command of the servo, −1…1"),
+    **_cyl("{cyl}_valve", "1", "{cyl} valve command sent, after the supervisor, −1…1"),
+    "band_lo_n": ("N", "the envelope's lower edge at s (NaN: no envelope)"),
+    "band_hi_n": ("N", "the envelope's upper edge at s"),
+    "depth_offset_m": ("m", "depth offset of the plan for the next tick (the envelope logic's)"),
+    "speed_scale": ("1", "path speed scale for the next tick (negative: backing off)"),
+    "envelope_events": ("", "the envelope logic's decisions this tick (texts)"),
+    "sensing_reasons": ("", "the sensor checks' and the residual's findings this tick"),
+    "safety_reasons": ("", "what the supervisor did this tick"),
+    "faults": ("", "fault kinds this tick"),
+    **_cyl("true_{cyl}_q_rad", "rad", "{cyl} joint angle (simulator truth)"),
+    **_cyl("true_{cyl}_cap_pa", "Pa", "{cyl} cap-side pressure (truth)"),
+    **_cyl("true_{cyl}_rod_pa", "Pa", "{cyl} rod-side pressure (truth)"),
+    **_cyl("true_{cyl}_force_n", "N", "{cyl} ram force (truth)"),
+    **_cyl("true_{cyl}_at_relief", "", "{cyl} at its relief pressure (truth)"),
+    "true_x_m": ("m", "tool point x (truth)"),
+    "true_y_m": ("m", "tool point y (truth)"),
+    "true_phi_rad": ("rad", "bucket angle (truth)"),
+    "true_fx_n": ("N", "soil and probe wrench on the bucket, x (truth)"),
+    "true_fy_n": ("N", "… y"),
+    "true_mz_nm": ("N·m", "… moment about the tool point"),
+    "true_fill_frac": ("1", "bucket fill, loose volume over heaped capacity (truth)"),
+    "true_payload_kg": ("kg", "bucket contents (truth)"),
+    "true_terrain_heights_m": ("m", "terrain profile from terrain_x0_m every terrain_cell_m (every terrain_every ticks; null between)"),
+}
+
+_TEXT = {"mode", "phase"}
+_LISTS = {"envelope_events", "sensing_reasons", "safety_reasons", "faults"}
+_INTS = {"tick"}
+
+
+def _is_bool(name: str) -> bool:
+    return name.endswith("_valid") or name.endswith("_at_relief")
+
+
+def _type(name: str) -> pa.DataType:
+    if name in _TEXT:
+        return pa.string()
+    if name in _LISTS:
+        return pa.list_(pa.string())
+    if name in _INTS:
+        return pa.int64()
+    if _is_bool(name):
+        return pa.bool_()
+    if name == "true_terrain_heights_m":
+        return pa.list_(pa.float32())
+    return pa.float64()
+
+
+#: The Arrow schema of a run log, units in the field metadata.
+SCHEMA = pa.schema([pa.field(n, _type(n), metadata={"unit": u, "description": d}) for n, (u, d) in COLUMNS.items()])
+
+
+class RunLogError(ValueError):
+    """A run log that cannot be read: the message starts with the file."""
+
+
+class RunLogRecorder:
+    """Collects a run log tick by tick: an ``on_tick(info, plant)`` for `digloop.experiment.run_dig`.
+
+    Parameters
+    ----------
+    terrain_every : int
+        Keep the terrain profile every this many ticks (≥ 1).
+    """
+
+    def __init__(self, terrain_every: int = 10) -> None:
+        if isinstance(terrain_every, bool) or not isinstance(terrain_every, int) or terrain_every < 1:
+            raise ValueError(f"terrain_every: must be an integer ≥ 1, got {terrain_every!r}")
+        self.terrain_every = terrain_every
+        self._cols: dict[str, list] = {n: [] for n in COLUMNS}
+        self.terrain_x0_m = math.nan
+        self.terrain_cell_m = math.nan
+
+    def __len__(self) -> int:
+        return len(self._cols["tick"])
+
+    def __call__(self, info: TickInfo, plant: object) -> None:
+        c = self._cols
+        meas = plant.measurement  # type: ignore[attr-defined]
+        gt = plant.ground_truth()  # type: ignore[attr-defined]
+        est = info.estimate
+        sp = info.setpoint
+        c["tick"].append(info.tick)
+        c["time_s"].append(info.time_s)
+        c["mode"].append(info.mode)
+        c["phase"].append(info.phase)
+        c["s"].append(info.s)
+        for i, cyl in enumerate(CYLINDER_NAMES):
+            c[f"meas_{cyl}_cap_v"].append(meas.cap_v[i])
+            c[f"meas_{cyl}_rod_v"].append(meas.rod_v[i])
+            c[f"meas_{cyl}_length_m"].append(meas.length_m[i])
+            c[f"meas_{cyl}_cap_valid"].append(meas.cap_valid[i] is True)
+            c[f"meas_{cyl}_rod_valid"].append(meas.rod_valid[i] is True)
+            c[f"meas_{cyl}_length_valid"].append(meas.length_valid[i] is True)
+            c[f"{cyl}_cap_pa"].append(info.p_cap_pa[i])
+            c[f"{cyl}_rod_pa"].append(info.p_rod_pa[i])
+            c[f"{cyl}_length_m"].append(info.ram_length_m[i])
+            c[f"{cyl}_q_rad"].append(info.q_rad[i])
+            c[f"ref_{cyl}_length_m"].append(info.ram_length_ref_m[i])
+            c[f"{cyl}_valve_servo"].append(info.valve_servo[i])
+            c[f"{cyl}_valve"].append(info.valve[i])
+            c[f"true_{cyl}_q_rad"].append(gt.q[i])
+            c[f"true_{cyl}_cap_pa"].append(gt.p_cap_pa[i])
+            c[f"true_{cyl}_rod_pa"].append(gt.p_rod_pa[i])
+            c[f"true_{cyl}_force_n"].append(gt.ram_force_n[i])
+            c[f"true_{cyl}_at_relief"].append(bool(gt.at_relief[i]))
+        if sp is not None and info.mode != "position":
+            c["sp_x_m"].append(sp.x_m)
+            c["sp_y_m"].append(sp.y_m)
+            c["sp_phi_rad"].append(sp.phi_rad)
+        else:
+            c["sp_x_m"].append(math.nan)
+            c["sp_y_m"].append(math.nan)
+            c["sp_phi_rad"].append(math.nan)
+        w, cov = est.wrench, est.covariance
+        c["est_fx_n"].append(w[0])
+        c["est_fy_n"].append(w[1])
+        c["est_mz_nm"].append(w[2])
+        for (a, b), (i, j) in zip(("xx", "xy", "xm", "yy", "ym", "mm"), ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))):
+            c[f"est_cov_{a}{b}"].append(cov[i][j])
+        c["est_p_n"].append(est.digging_force_n)
+        c["est_gamma_rad"].append(est.digging_angle_rad)
+        c["est_nis"].append(est.nis)
+        c["est_payload_kg"].append(est.payload_kg)
+        c["band_lo_n"].append(info.band_n[0])
+        c["band_hi_n"].append(info.band_n[1])
+        c["depth_offset_m"].append(info.depth_offset_m)
+        c["speed_scale"].append(info.speed_scale)
+        c["envelope_events"].append([str(r) for r in info.envelope_events])
+        c["sensing_reasons"].append([str(r) for r in info.sensing_reasons])
+        c["safety_reasons"].append([str(r) for r in info.safety_reasons])
+        c["faults"].append(list(info.faults))
+        tx, ty, tphi = gt.tool_pose
+        c["true_x_m"].append(tx)
+        c["true_y_m"].append(ty)
+        c["true_phi_rad"].append(tphi)
+        c["true_fx_n"].append(gt.wrench[0])
+        c["true_fy_n"].append(gt.wrench[1])
+        c["true_mz_nm"].append(gt.wrench[2])
+        c["true_fill_frac"].append(gt.fill_frac)
+        c["true_payload_kg"].append(gt.payload_kg)
+        k = len(c["tick"]) - 1
+        c["true_terrain_heights_m"].append(list(gt.terrain_heights_m) if k % self.terrain_every == 0 else None)
+        self.terrain_x0_m, self.terrain_cell_m = gt.terrain_x0_m, gt.terrain_cell_m
+
+    def table(self, meta: dict) -> pa.Table:
+        """The run log so far, with ``meta`` (the run's description, JSON-able) and the format's
+        own keys (``format``, ``version``, the terrain grid) in the file metadata."""
+        full = {"format": FORMAT, "version": VERSION, **meta, "terrain_x0_m": self.terrain_x0_m,
+                "terrain_cell_m": self.terrain_cell_m, "terrain_every": self.terrain_every}
+        arrays = [pa.array(self._cols[f.name], type=f.type) for f in SCHEMA]
+        schema = SCHEMA.with_metadata({_META_KEY: json.dumps(full, allow_nan=False, default=_jsonable).encode()})
+        return pa.Table.from_arrays(arrays, schema=schema)
+
+
+def _jsonable(v: object) -> object:
+    if isinstance(v, (tuple, list)):
+        return list(v)
+    if isinstance(v, Path):
+        return str(v)
+    if isinstance(v, np.generic):
+        return v.item()
+    raise TypeError(f"not JSON-able: {type(v).__name__}")
+
+
+def write_run_log(table: pa.Table, path: str | Path) -> None:
+    """Write ``table`` to ``path`` atomically (`envelope.store.atomic_write`): an interrupted
+    write leaves what was there before."""
+    atomic_write(path, lambda f: pq.write_table(table, f, compression="zstd"))
+
+
+def read_run_log(path: str | Path) -> tuple[pa.Table, dict]:
+    """A run log and its description (the file metadata's ``digloop`` entry).
+
+    Raises `RunLogError` naming the file for a file that is not a Parquet file, not a run log,
+    of another version, or lacks a column of `COLUMNS`.
+    """
+    path = Path(path)
+    try:
+        table = pq.read_table(path)
+    except (OSError, pa.ArrowException) as e:
+        raise RunLogError(f"{path}: not a readable Parquet file ({' '.join(str(e).split())})") from None
+    raw = (table.schema.metadata or {}).get(_META_KEY)
+    try:
+        meta = json.loads(raw) if raw is not None else None
+    except ValueError:
+        meta = None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise RunLogError(f"{path}: format: not a {FORMAT} file")
+    if meta.get("version") != VERSION:
+        raise RunLogError(f"{path}: version: expected {VERSION}, got {meta.get('version')!r}")
+    missing = [n for n in COLUMNS if n not in table.column_names]
+    if missing:
+        raise RunLogError(f"{path}: missing column {missing[0]!r}" + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""))
+    return table, meta
+
+
+__all__ = ["COLUMNS", "FORMAT", "SCHEMA", "VERSION", "RunLogError", "RunLogRecorder", "read_run_log", "write_run_log"]

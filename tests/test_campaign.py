@@ -1,0 +1,195 @@
+"""Campaigns and run logs: ``digloop dig --runs/--learn/--jobs/--out`` end to end, the Parquet
+run log's columns, units and values, summary.json, and the errors of bad logs and options."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import math
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+import kinematics as K
+from digloop import runlog
+from digloop.cli import main
+
+
+def _run(argv: list[str]) -> tuple[int, str]:
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        code = main(argv)
+    return code, out.getvalue()
+
+
+@pytest.fixture(scope="module")
+def campaign(tmp_path_factory):
+    """Two loam digs (seeds 7, 8) with run logs, in two processes; and the same in one."""
+    out2 = tmp_path_factory.mktemp("jobs2")
+    out1 = tmp_path_factory.mktemp("jobs1")
+    code2, text2 = _run(["dig", "--runs", "2", "--seed", "7", "--jobs", "2", "--out", str(out2), "--json"])
+    code1, text1 = _run(["dig", "--runs", "2", "--seed", "7", "--jobs", "1", "--out", str(out1), "--json"])
+    assert code1 == code2 == 0
+    return out1, out2, json.loads(text1), json.loads(text2)
+
+
+def test_a_campaign_writes_a_log_per_run_and_the_summary(campaign):
+    out1, _, summary, _ = campaign
+    assert sorted(p.name for p in out1.iterdir()) == ["run_0007.parquet", "run_0008.parquet", "summary.json"]
+    on_disk = json.loads((out1 / "summary.json").read_text())
+    assert on_disk == summary and on_disk["format"] == "digloop-campaign" and on_disk["scenario"] == "loam"
+    assert [r["seed"] for r in on_disk["runs"]] == [7, 8] and [r["log"] for r in on_disk["runs"]] == ["run_0007.parquet", "run_0008.parquet"]
+    cap = K.default_machine().bucket_capacity_m3
+    for r in on_disk["runs"]:
+        assert r["finished"] and 0.5 < r["fill_frac"] <= 1.2 and r["fill_m3"] == pytest.approx(r["fill_frac"] * cap)
+        assert r["relief_time_s"] >= 0.0 and r["dig_time_s"] > 3.0 and r["peak_digging_force_n"] > 10e3
+        assert r["estimator_rms_error_n"] > 0.0 and r["time_above_band_s"] == 0.0
+    assert on_disk["mean"]["fill_frac"] == pytest.approx(np.mean([r["fill_frac"] for r in on_disk["runs"]]))
+    assert on_disk["envelope"] is None
+
+
+def test_two_processes_give_the_same_campaign_as_one(campaign):
+    out1, out2, s1, s2 = campaign
+    assert s1 == s2
+    assert (out1 / "summary.json").read_bytes() == (out2 / "summary.json").read_bytes()
+    a, _ = runlog.read_run_log(out1 / "run_0008.parquet")
+    b, _ = runlog.read_run_log(out2 / "run_0008.parquet")
+    for name in a.column_names:  # NaN-aware: NaN marks values a tick does not have
+        x, y = a.column(name), b.column(name)
+        if pa.types.is_floating(x.type):
+            assert np.array_equal(x.to_numpy(), y.to_numpy(), equal_nan=True), name
+        else:
+            assert x.to_pylist() == y.to_pylist(), name
+
+
+def test_the_run_log_has_every_column_with_its_unit_and_the_run_s_values(campaign):
+    out1, _, summary, _ = campaign
+    table, meta = runlog.read_run_log(out1 / "run_0007.parquet")
+    assert table.schema.names == list(runlog.COLUMNS)
+    for name, (unit, _) in runlog.COLUMNS.items():
+        assert table.schema.field(name).metadata[b"unit"].decode() == unit
+    assert meta["format"] == "digloop-runlog" and meta["seed"] == 7 and meta["machine_source"] == "default"
+    assert meta["summary"]["fill_frac"] == summary["runs"][0]["fill_frac"]
+    t = {n: table.column(n).to_numpy(zero_copy_only=False) for n in ("tick", "time_s", "est_p_n", "true_fill_frac", "boom_cap_pa",
+                                                                     "meas_boom_cap_v", "mode")}
+    assert (np.diff(t["tick"]) == 1).all() and np.allclose(np.diff(t["time_s"]), meta["control_period_s"])
+    dig = t["mode"] == "dig"
+    assert dig.sum() > 300 and np.isfinite(t["est_p_n"][dig]).all()
+    assert t["true_fill_frac"][-1] == pytest.approx(summary["runs"][0]["fill_frac"])
+    # the sensed pressure is the transducer's volts through the machine's calibration
+    cal = K.default_machine().cap_cal[0]
+    assert np.allclose(t["boom_cap_pa"], [cal.to_pa(v) for v in t["meas_boom_cap_v"]], rtol=1e-12)
+    terrain = table.column("true_terrain_heights_m").to_pylist()
+    kept = [k for k, h in enumerate(terrain) if h is not None]
+    assert kept[:3] == [0, meta["terrain_every"], 2 * meta["terrain_every"]]
+    assert min(terrain[kept[-1]]) < -0.2  # the cut is in the last profile
+
+
+def test_learn_first_then_dig_with_the_envelope(tmp_path):
+    code, text = _run(["dig", "--runs", "1", "--seed", "3", "--learn", "2", "--out", str(tmp_path), "--json", "--jobs", "1"])
+    assert code == 0
+    s = json.loads(text)
+    assert (tmp_path / "envelope.json").is_file() and s["envelope"] == str(tmp_path / "envelope.json")
+    import envelope
+
+    env = envelope.load(tmp_path / "envelope.json")
+    assert env.meta.runs == (1000, 1001)
+    table, _ = runlog.read_run_log(tmp_path / "run_0003.parquet")
+    band = table.column("band_hi_n").to_numpy()
+    assert np.isfinite(band[table.column("mode").to_numpy(zero_copy_only=False) == "dig"]).all()
+
+
+@pytest.mark.parametrize(("argv", "names"), [
+    (["dig", "--spawn", "--jobs", "2"], "--spawn"),
+    (["dig", "--learn", "2", "--envelope", "x.json"], "--learn"),
+    (["dig", "--runs", "0"], "--runs"),
+    (["dig", "--jobs", "0"], "--jobs"),
+    (["dig", "--rrd", "/no/such/dir/x.rrd"], "--rrd"),
+])
+def test_bad_campaign_options_are_one_line_and_exit_2(capsys, argv, names):
+    try:
+        code = main(argv)
+    except SystemExit as e:  # argparse's own checks exit from inside
+        code = e.code
+    assert code == 2
+    err = capsys.readouterr().err
+    assert names in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_out_that_is_a_file_is_an_error(tmp_path, capsys):
+    f = tmp_path / "f"
+    f.write_text("")
+    assert main(["dig", "--out", str(f)]) == 2
+    assert "--out" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------------------ bad logs
+
+
+@pytest.fixture(scope="module")
+def good_log(campaign):
+    return campaign[0] / "run_0007.parquet"
+
+
+def test_a_file_that_is_not_parquet_is_named(tmp_path):
+    bad = tmp_path / "x.parquet"
+    bad.write_text("tick,time_s\n1,0.0\n")
+    with pytest.raises(runlog.RunLogError, match=r"x\.parquet: not a readable Parquet file"):
+        runlog.read_run_log(bad)
+
+
+def test_a_truncated_log_is_named(tmp_path, good_log):
+    cut = tmp_path / "cut.parquet"
+    data = good_log.read_bytes()
+    cut.write_bytes(data[: len(data) // 2])
+    with pytest.raises(runlog.RunLogError, match=r"cut\.parquet: not a readable Parquet file"):
+        runlog.read_run_log(cut)
+
+
+def test_a_parquet_file_that_is_not_a_run_log_or_of_another_version(tmp_path, good_log):
+    other = tmp_path / "other.parquet"
+    pq.write_table(pa.table({"a": [1.0]}), other)
+    with pytest.raises(runlog.RunLogError, match="other.parquet: format: not a digloop-runlog file"):
+        runlog.read_run_log(other)
+    table, meta = runlog.read_run_log(good_log)
+    v2 = tmp_path / "v2.parquet"
+    pq.write_table(table.replace_schema_metadata({b"digloop": json.dumps({**meta, "version": 2}).encode()}), v2)
+    with pytest.raises(runlog.RunLogError, match="v2.parquet: version: expected 1, got 2"):
+        runlog.read_run_log(v2)
+    short = tmp_path / "short.parquet"
+    pq.write_table(table.drop_columns(["est_p_n", "band_lo_n"]), short)
+    with pytest.raises(runlog.RunLogError, match="short.parquet: missing column 'est_p_n' \\(and 1 more\\)"):
+        runlog.read_run_log(short)
+
+
+def test_an_interrupted_write_leaves_the_previous_log(tmp_path, good_log, monkeypatch):
+    table, _ = runlog.read_run_log(good_log)
+    path = tmp_path / "run.parquet"
+    runlog.write_run_log(table, path)
+    before = path.read_bytes()
+
+    def broken(t, f, **kw):
+        f.write(b"PAR1 half a file")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(pq, "write_table", broken)
+    with pytest.raises(OSError):
+        runlog.write_run_log(table, path)
+    assert path.read_bytes() == before and [p.name for p in tmp_path.iterdir()] == ["run.parquet"]
+
+
+def test_the_recorder_rejects_a_bad_terrain_interval():
+    for bad in (0, 1.5, True):
+        with pytest.raises(ValueError, match="^terrain_every:"):
+            runlog.RunLogRecorder(bad)
+
+
+def test_every_column_is_documented_with_a_unit_or_none():
+    for name, (unit, what) in runlog.COLUMNS.items():
+        assert what and isinstance(unit, str), name
+        assert not (name.endswith("_m") and unit != "m") or "terrain" in name
+        assert not (name.endswith("_pa") and unit != "Pa"), name
+    assert not math.isnan(runlog.VERSION)
