@@ -13,6 +13,8 @@
     digloop envelope learn [--scenario NAME|FILE] [--machine FILE] --runs N [--seed S]
                            [--bins B] [--index progress|sample] -o FILE
                                                learn a force envelope from N digs
+    digloop envelope learn RUN_LOG… [--bins B] [--index progress|sample] -o FILE
+                                               … or from recorded runs
     digloop envelope show FILE [--json]        what an envelope file holds
 
 A usage error (an unknown option, a bad value, a scenario or machine file that does not load)
@@ -128,7 +130,7 @@ def cmd_dig(args: argparse.Namespace) -> int:
 
     import envelope
     from digloop.campaign import log_name, run_campaign
-    from digloop.envelopes import learn_from_digs
+    from digloop.envelopes import learn_from_logs
     from digloop.experiment import scenario_machine
     from sim.scenario import ScenarioError, load_scenario
 
@@ -153,18 +155,21 @@ def cmd_dig(args: argparse.Namespace) -> int:
         if args.envelope is not None:
             env, label = envelope.load(args.envelope), args.envelope
         quiet = args.quiet or args.json
-        if args.learn is not None:
-            nominal = load_scenario(args.learn_scenario)
-            with tqdm(total=args.learn, desc="learning", unit="dig", disable=quiet) as bar:
-                env = learn_from_digs(nominal, machine, args.learn, LEARN_SEED, progress=bar.update)
-            label = f"learned from {args.learn} {nominal.name} digs (seeds {LEARN_SEED}…)"
-            if out is not None:
-                out.mkdir(parents=True, exist_ok=True)
-                envelope.save(env, out / "envelope.json")
-                label = str(out / "envelope.json")
         seeds = [sc.seed + k for k in range(args.runs)]
         logs = out
         with tempfile.TemporaryDirectory() as tmp:
+            if args.learn is not None:
+                # the learning digs are a campaign of their own (out/learn/ keeps their logs)
+                nominal = load_scenario(args.learn_scenario)
+                learn_dir = out / "learn" if out is not None else Path(tmp) / "learn"
+                learn_seeds = [LEARN_SEED + k for k in range(args.learn)]
+                with tqdm(total=args.learn, desc="learning", unit="dig", disable=quiet) as bar:
+                    run_campaign(nominal, machine, learn_seeds, None, learn_dir, jobs, bar.update, None, source)
+                env = learn_from_logs([learn_dir / log_name(k) for k in learn_seeds])
+                label = f"learned from {args.learn} {nominal.name} digs (seeds {LEARN_SEED}…)"
+                if out is not None:
+                    envelope.save(env, out / "envelope.json")
+                    label = str(out / "envelope.json")
             if logs is None and rrd is not None:
                 logs = Path(tmp)  # the recording is made from the run logs
             if args.spawn:
@@ -241,6 +246,22 @@ def cmd_envelope_learn(args: argparse.Namespace) -> int:
     out = Path(args.output)
     if not out.parent.is_dir():
         return _fail(ValueError(f"-o: the directory {str(out.parent)!r} does not exist"))
+    if args.logs:
+        if args.runs is not None:
+            return _fail(ValueError("--runs: learn from run logs or from --runs N new digs, not both"))
+        from digloop.envelopes import learn_from_logs
+
+        try:
+            env = learn_from_logs([Path(p) for p in args.logs], args.bins, args.index)
+            envelope.save(env, out)
+        except ValueError as e:  # RunLogError, EnvelopeError and a log of another run
+            return _fail(e)
+        except OSError as e:
+            return _fail(ValueError(f"-o: cannot write {str(out)!r} ({e.strerror or e})"))
+        print(f"envelope of {len(args.logs)} run logs ({env.meta.soil}) written to {out}")
+        return 0
+    if args.runs is None:
+        return _fail(ValueError("--runs: required unless run logs are given"))
     machine = None if args.machine is None else _load_machine(args.machine)
     try:
         scenario = load_scenario(args.scenario)  # before the progress bar: a bad file is one line
@@ -335,10 +356,11 @@ def build_parser() -> argparse.ArgumentParser:
     replay.set_defaults(func=cmd_replay)
     env = sub.add_parser("envelope", help="learn or show a force envelope")
     env_sub = env.add_subparsers(dest="envelope_command", required=True)
-    learn = env_sub.add_parser("learn", help="learn a force envelope from closed-loop digs in the simulator")
+    learn = env_sub.add_parser("learn", help="learn a force envelope from run logs, or from new closed-loop digs in the simulator")
+    learn.add_argument("logs", nargs="*", help="run logs (Parquet, digloop dig --out) to learn from, instead of new digs")
     learn.add_argument("--scenario", default="loam", help="shipped scenario name or scenario TOML file (default: loam)")
     learn.add_argument("--machine", help="machine TOML file or shipped machine name (default: the scenario's)")
-    learn.add_argument("--runs", type=_positive, required=True, help="number of digs (seeds S, S+1, …)")
+    learn.add_argument("--runs", type=_positive, help="number of new digs (seeds S, S+1, …), without run logs")
     learn.add_argument("--seed", type=_seed, help="the first seed S (default: the scenario's)")
     learn.add_argument("--bins", type=_positive, default=50, help="bins of path progress (default: 50)")
     learn.add_argument("--index", choices=("progress", "sample"), default="progress",

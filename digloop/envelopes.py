@@ -117,4 +117,57 @@ def learn_from_digs(
     return learner.envelope(m.name, label, sc.name)
 
 
-__all__ = ["RunRecorder", "learn_from_digs", "record_dig"]
+def run_from_log(table) -> Run:
+    """The envelope channels of a recorded run (a `digloop.runlog` table): its dig-mode ticks,
+    the same values `RunRecorder` takes while the run goes (tested equal).
+
+    Parameters
+    ----------
+    table : pyarrow.Table
+        A run log (`digloop.runlog.read_run_log`).
+    """
+    mode = np.asarray(table.column("mode").to_pylist(), dtype=object)
+    dig = mode == "dig"
+
+    def col(name: str) -> np.ndarray:
+        return table.column(name).to_numpy()[dig]
+
+    p, g = col("est_p_n"), col("est_gamma_rad")
+    # in the order of envelope.CHANNELS: P, Pt, Pn, Fx, Fy
+    values = (p, p * np.cos(g), p * np.sin(g), col("est_fx_n"), col("est_fy_n"))
+    return run_from_samples(np.clip(col("s"), 0.0, 1.0), dict(zip(CHANNELS, values)))
+
+
+def learn_from_logs(paths: list[str | Path], n_bins: int = 50, index: str = "progress") -> Envelope:
+    """The envelope of recorded runs (`digloop.runlog` files), one run per file.
+
+    Parameters
+    ----------
+    paths : list of str or pathlib.Path
+        Run logs of digs of one machine and plan (the first one's description labels the
+        envelope; a log of another machine or scenario is an error naming it).
+    n_bins : int
+        Bins of path progress.
+    index : str
+        ``"progress"`` or ``"sample"``.
+    """
+    from .runlog import read_run_log
+
+    if not paths:
+        raise ValueError("logs: no run logs given")
+    learner = EnvelopeLearner(n_bins, index)
+    first: dict | None = None
+    for path in paths:
+        table, meta = read_run_log(path)
+        if first is None:
+            first = meta
+        elif (meta.get("machine"), meta.get("scenario")) != (first.get("machine"), first.get("scenario")):
+            raise ValueError(f"{path}: a run of {meta.get('scenario')!r} on {meta.get('machine')!r}, "
+                             f"the first log is of {first.get('scenario')!r} on {first.get('machine')!r}")
+        seed = meta.get("seed")
+        learner.add(run_from_log(table), seed if isinstance(seed, int) else None)
+    assert first is not None
+    return learner.envelope(str(first.get("machine", "")), f"from {len(paths)} run logs", str(first.get("scenario", "")))
+
+
+__all__ = ["RunRecorder", "learn_from_digs", "learn_from_logs", "record_dig", "run_from_log"]

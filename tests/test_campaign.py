@@ -96,7 +96,7 @@ def test_learn_first_then_dig_with_the_envelope(tmp_path):
     import envelope
 
     env = envelope.load(tmp_path / "envelope.json")
-    assert env.meta.runs == (1000, 1001)
+    assert env.meta.runs == (1000, 1001) and sorted(p.name for p in (tmp_path / "learn").iterdir())[:2] == ["run_1000.parquet", "run_1001.parquet"]
     table, _ = runlog.read_run_log(tmp_path / "run_0003.parquet")
     band = table.column("band_hi_n").to_numpy()
     assert np.isfinite(band[table.column("mode").to_numpy(zero_copy_only=False) == "dig"]).all()
@@ -193,3 +193,34 @@ def test_every_column_is_documented_with_a_unit_or_none():
         assert not (name.endswith("_m") and unit != "m") or "terrain" in name
         assert not (name.endswith("_pa") and unit != "Pa"), name
     assert not math.isnan(runlog.VERSION)
+
+
+def test_an_envelope_from_run_logs_is_the_envelope_of_those_digs(campaign, tmp_path):
+    """``digloop envelope learn LOG… -o FILE`` learns from the recorded digs what learning from
+    the digs themselves gives (the run log holds the channels the recorder takes)."""
+    import envelope
+    from digloop.envelopes import learn_from_digs
+
+    out1 = campaign[0]
+    path = tmp_path / "env.json"
+    code, text = _run(["envelope", "learn", str(out1 / "run_0007.parquet"), str(out1 / "run_0008.parquet"), "--bins", "20", "-o", str(path)])
+    assert code == 0 and "2 run logs" in text
+    from_logs = envelope.load(path)
+    direct = learn_from_digs("loam", runs=2, seed=7, n_bins=20)
+    assert from_logs.meta.runs == direct.meta.runs == (7, 8)
+    for c in envelope.CHANNELS:
+        for stat in ("min", "max", "mean"):
+            assert np.array_equal(from_logs.statistic(c, stat), direct.statistic(c, stat), equal_nan=True), (c, stat)
+
+
+def test_learning_from_logs_and_runs_at_once_or_a_bad_log_is_an_error(campaign, tmp_path, capsys):
+    log = str(campaign[0] / "run_0007.parquet")
+    assert main(["envelope", "learn", log, "--runs", "2", "-o", str(tmp_path / "e.json")]) == 2
+    assert "--runs" in capsys.readouterr().err
+    assert main(["envelope", "learn", "-o", str(tmp_path / "e.json")]) == 2
+    assert "--runs: required" in capsys.readouterr().err
+    bad = tmp_path / "bad.parquet"
+    bad.write_text("nope")
+    assert main(["envelope", "learn", str(bad), "-o", str(tmp_path / "e.json")]) == 2
+    assert "bad.parquet: not a readable Parquet file" in capsys.readouterr().err
+    assert not (tmp_path / "e.json").exists()
