@@ -31,6 +31,7 @@ from .machine import (
     default_machine,
     load_machine,
     machine_from_dict,
+    find_machine,
     shipped_machine,
     shipped_machine_names,
 )
@@ -86,6 +87,7 @@ __all__ = [
     "ram_forces",
     "ram_forces_for_wrench",
     "ram_lengths",
+    "find_machine",
     "shipped_machine",
     "shipped_machine_names",
     "tool_force_along",

@@ -4,11 +4,17 @@ stroke sensors → joint angles → moment arms, Jacobian, gravity → wrench on
 equations as `geometry` and `statics` (tested equal to them), written on numpy arrays of shape
 (N,) per quantity. Inputs of shape (N, 3) are ordered boom, stick, bucket. Lengths that the
 linkage cannot assemble give NaN rows, never an exception.
+
+For offline logs (`digloop.offline`) there are also `forward` (tool-point pose),
+`digging_force` (P and γ, seed 000 eq. 19–25) and `joint_reactions` (pin forces, seed 000
+eq. 26), each the twin of the scalar function of the same name, and `chain_from_sensors`, which
+gives angles, pose, wrench and pin forces from the sensors in one pass.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -228,3 +234,327 @@ def wrench_from_sensors(
         _core(m, c1, s1, cq2, sq2, ux * cn + uy * sn, uy * cn - ux * sn, arm1, arm2,
               kx, ky, nx, ny, f[sl], gravity, _take(payload_kg, sl), out[sl])
     return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Pose, digging force and joint reactions: the twins `digloop.offline` needs
+
+
+def forward(m: Machine, q: np.ndarray) -> np.ndarray:
+    """Tool-point pose for N joint-angle rows (the batch twin of `geometry.forward`).
+
+    Parameters
+    ----------
+    m : Machine
+        The machine; only ``m.linkage`` is read.
+    q : array_like, shape (N, 3)
+        Joint angles, rad (boom, stick, bucket).
+
+    Returns
+    -------
+    numpy.ndarray, shape (N, 3)
+        x, y, m, and the bucket orientation φ = q1 + q2 + q3, rad (NaN rows stay NaN).
+    """
+    lk = m.linkage
+    q = np.asarray(q, dtype=float)
+    t1 = q[:, 0]
+    t12 = t1 + q[:, 1]
+    t123 = t12 + q[:, 2]
+    out = np.empty_like(q)
+    # Hemami eq. (5)–(7), summed from the tool point back as in `geometry.fk_jac`
+    out[:, 0] = lk.x0 + (lk.a1 * np.cos(t1) + (lk.a2 * np.cos(t12) + lk.a3 * np.cos(t123)))
+    out[:, 1] = lk.y0 + (lk.a1 * np.sin(t1) + (lk.a2 * np.sin(t12) + lk.a3 * np.sin(t123)))
+    out[:, 2] = t123
+    return out
+
+
+def digging_force(wrench: np.ndarray, tangent_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Digging force magnitude P and its angle γ to the path tangent, per row (the batch twin of
+    `statics.digging_force`, seed 000 eq. 19–25).
+
+    Parameters
+    ----------
+    wrench : array_like, shape (N, 3)
+        (Fx, Fy, Mz) the soil applies to the bucket, N and N·m; only Fx, Fy are read.
+    tangent_rad : array_like, shape (N,)
+        Direction of travel of the tool point, rad from +x (NaN: no direction, γ is NaN).
+
+    Returns
+    -------
+    P : numpy.ndarray, shape (N,)
+        |(Fx, Fy)|, N (the bucket pushes the soil with −(Fx, Fy)).
+    gamma : numpy.ndarray, shape (N,)
+        Angle of −(Fx, Fy) counter-clockwise from the tangent, rad, in (−π, π].
+    """
+    w = np.asarray(wrench, dtype=float)
+    px, py = -w[:, 0], -w[:, 1]
+    tangent_rad = np.asarray(tangent_rad, dtype=float)
+    tx, ty = np.cos(tangent_rad), np.sin(tangent_rad)
+    # seed 000 eq. (23)–(24) inverted: components along and across the path
+    pt = px * tx + py * ty
+    pn = -px * ty + py * tx
+    return np.hypot(px, py), np.arctan2(pn, pt)
+
+
+class JointReactionArrays(NamedTuple):
+    """The pin forces of N poses: the fields of `statics.JointReactions` as arrays.
+
+    ``wrench`` has shape (N, 3) (Fx, Fy in N, Mz in N·m); every pin field has shape (N, 2)
+    (Fx, Fy, N), with the same meaning and sign as in `statics.JointReactions`. Each column is
+    contiguous in memory (Fortran order).
+    """
+
+    wrench: np.ndarray
+    boom_joint: np.ndarray
+    stick_joint: np.ndarray
+    bucket_joint: np.ndarray
+    rocker_pivot: np.ndarray
+    linkage_pin: np.ndarray
+    link_pin: np.ndarray
+    boom_cyl_rod: np.ndarray
+    stick_cyl_base: np.ndarray
+    stick_cyl_rod: np.ndarray
+    bucket_cyl_base: np.ndarray
+    bucket_cyl_rod: np.ndarray
+
+
+def joint_reactions(
+    m: Machine, q: np.ndarray, ram_forces: np.ndarray, gravity: bool = True, payload_kg: float | np.ndarray = 0.0
+) -> JointReactionArrays:
+    """Pin forces and the tool-point wrench of N poses (the batch twin of
+    `statics.joint_reactions`: the equilibrium of every body, seed 000 eq. 26).
+
+    The same fifteen equations in the same fifteen unknowns, solved by eliminating body by body
+    instead of one 15×15 factorisation per row (see `_reactions`).
+
+    Parameters
+    ----------
+    m : Machine
+        The machine (linkage, masses).
+    q : array_like, shape (N, 3)
+        Joint angles, rad.
+    ram_forces : array_like, shape (N, 3)
+        Ram forces, N (> 0 pushes the cylinder out).
+    gravity : bool
+        Include the weights of the bodies, the cylinders and the payload.
+    payload_kg : float or array_like of shape (N,)
+        Payload in the bucket, kg, at the bucket's centre of gravity.
+
+    Returns
+    -------
+    JointReactionArrays
+        NaN rows where the four-bar cannot be assembled or an input is NaN.
+    """
+    lk = m.linkage
+    q = np.asarray(q, dtype=float)
+    f = np.asarray(ram_forces, dtype=float)
+    out = _new_reactions(q.shape[0])
+    for sl in _chunks(q.shape[0]):
+        q1, q2, q3 = q[sl, 0], q[sl, 1], q[sl, 2]
+        t12 = q1 + q2
+        t123 = t12 + q3
+        # the four-bar in the stick frame, as geometry.fourbar_points
+        ang = q3 + lk.n_ang
+        nx, ny = lk.a2 + lk.n_r * np.cos(ang), lk.n_r * np.sin(ang)
+        kx, ky = _circle_meet(lk.gx, lk.gy, lk.rocker_m, nx, ny, lk.link_m, lk.br_k)
+        _reactions(m, np.cos(q1), np.sin(q1), np.cos(t12), np.sin(t12), np.cos(t123), np.sin(t123),
+                   kx, ky, nx, ny, f[sl], gravity, _take(payload_kg, sl), [a[sl] for a in out])
+    return out
+
+
+def _columns(n: int, k: int) -> np.ndarray:
+    # (n, k) with each column contiguous: a columnar file (Arrow, Parquet) takes a column as is
+    return np.empty((k, n)).T
+
+
+def _new_reactions(n: int) -> JointReactionArrays:
+    return JointReactionArrays(_columns(n, 3), *(_columns(n, 2) for _ in JointReactionArrays._fields[1:]))
+
+
+def _cross(ax, ay, bx, by):
+    # z of a × b: the moment of force b at lever a
+    return ax * by - ay * bx
+
+
+def _norm(x, y):
+    return np.sqrt(x * x + y * y)  # np.hypot is ten times slower, and these never overflow
+
+
+def _reactions(m: Machine, c1, s1, c2, s2, c3, s3, kxs, kys, nxs, nys, f, gravity: bool, payload_kg, out) -> None:
+    """`statics.joint_reactions` for one block of rows, from the global directions of boom,
+    stick and bucket (cᵢ, sᵢ of q1, q1 + q2, q1 + q2 + q3) and the four-bar pins K, N in the
+    stick frame; writes the fields of `JointReactionArrays` into ``out`` in order.
+
+    Unknowns R_O, R_D, R_H, R_G, R_N, R_K (pin forces) and F = (Fx, Fy, Mz), with the signs of
+    `statics.joint_reactions`. The link's moment about N and the rocker's about G give R_K;
+    their force balances R_N and R_G. The bucket's and the stick's force balances give
+    R_H = H_k − F and R_D = D_k − F; the stick's moment about D and the boom's about O are then
+    two equations in (Fx, Fy); the bucket's moment about H gives Mz, the boom's force balance R_O.
+    Moments need only levers (a pin relative to the joint), so no pin is placed globally.
+    """
+    lk, ms = m.linkage, m.mass
+    g = G_ACC if gravity else 0.0
+
+    def rot1(px, py):  # a boom-frame vector, globally
+        return c1 * px - s1 * py, s1 * px + c1 * py
+
+    def rot2(px, py):  # a stick-frame vector, globally
+        return c2 * px - s2 * py, s2 * px + c2 * py
+
+    # levers: X_Y is pin X relative to pin Y (O boom joint, D stick joint, H bucket joint)
+    d_o = lk.a1 * c1, lk.a1 * s1
+    b_o = rot1(lk.bx, lk.by)
+    c_o = rot1(lk.cx, lk.cy)
+    h_d = lk.a2 * c2, lk.a2 * s2
+    e_d = rot2(lk.ex, lk.ey)
+    f_d = rot2(lk.fx, lk.fy)
+    g_d = rot2(lk.gx, lk.gy)
+    t_h = lk.a3 * c3, lk.a3 * s3
+    n_h = rot2(nxs - lk.a2, nys)
+    rdx, rdy = kxs - lk.gx, kys - lk.gy  # K − G, stick frame
+    ldx, ldy = nxs - kxs, nys - kys  # N − K, stick frame
+    k_g = rot2(rdx, rdy)
+    k_n = rot2(-ldx, -ldy)
+    # x of the centres of gravity (statics._points) relative to the joint of their moment:
+    # every weight is vertical; the rocker frame is at G along G→K, the link's at K along K→N
+    rl = _norm(rdx, rdy)
+    rc, rs = rdx / rl, rdy / rl
+    ll = _norm(ldx, ldy)
+    lc, ls = ldx / ll, ldy / ll
+    xr_g = c2 * (rc * ms.rocker_x - rs * ms.rocker_y) - s2 * (rs * ms.rocker_x + rc * ms.rocker_y)
+    xl_n = c2 * (lc * ms.link_x - ls * ms.link_y - ldx) - s2 * (ls * ms.link_x + lc * ms.link_y - ldy)
+    xs_d = c2 * ms.stick_x - s2 * ms.stick_y
+    xb_o = c1 * ms.boom_x - s1 * ms.boom_y
+    xk_h = c3 * ms.bucket_x - s3 * ms.bucket_y
+    # weights (y components, N)
+    w_boom, w_stick, w_rocker, w_link = -g * ms.boom_kg, -g * ms.stick_kg, -g * ms.rocker_kg, -g * ms.link_kg
+    w_bucket = -g * (ms.bucket_kg + payload_kg)
+    # cylinder loads: f·u along the cylinder (A→B, C→E, F→K) plus half its weight at each pin
+    d1x, d1y = lk.x0 - lk.ax + b_o[0], lk.y0 - lk.ay + b_o[1]
+    d2x, d2y = d_o[0] + e_d[0] - c_o[0], d_o[1] + e_d[1] - c_o[1]
+    d3x, d3y = rot2(kxs - lk.fx, kys - lk.fy)
+    f1 = f[:, 0] / _norm(d1x, d1y)
+    f2 = f[:, 1] / _norm(d2x, d2y)
+    f3 = f[:, 2] / _norm(d3x, d3y)
+    h1, h2, h3 = -g * ms.boom_cyl_kg / 2.0, -g * ms.stick_cyl_kg / 2.0, -g * ms.bucket_cyl_kg / 2.0
+    brx, bry = f1 * d1x, f1 * d1y + h1  # boom_cyl_rod, on the boom at B
+    sbx, sby = -f2 * d2x, -f2 * d2y + h2  # stick_cyl_base, on the boom at C
+    srx, sry = f2 * d2x, f2 * d2y + h2  # stick_cyl_rod, on the stick at E
+    kbx, kby = -f3 * d3x, -f3 * d3y + h3  # bucket_cyl_base, on the stick at F
+    krx, kry = f3 * d3x, f3 * d3y + h3  # bucket_cyl_rod, on the rocker at K
+    # R_K: rocker about G, (K − G) × (R_K + f_rod) + x_r·W_r = 0; link about N, (K − N) × R_K = x_l·W_l
+    r1 = -(_cross(*k_g, krx, kry) + xr_g * w_rocker)
+    r2 = xl_n * w_link
+    inv = 1.0 / _cross(*k_g, *k_n)
+    rkx = (r1 * k_n[0] - k_g[0] * r2) * inv
+    rky = (k_n[1] * r1 - k_g[1] * r2) * inv
+    rnx, rny = -rkx, w_link - rky  # link: −R_N − R_K + W_l = 0
+    rgx, rgy = -rkx - krx, -rky - kry - w_rocker  # rocker: R_G + R_K + f_rod + W_r = 0
+    # bucket R_H + R_N + F + W_k = 0 → R_H = H_k − F; stick R_D − R_H − R_G + loads + W_s = 0 → R_D = D_k − F
+    hkx, hky = -rnx, -rny - w_bucket
+    dkx = hkx + rgx - srx - kbx
+    dky = hky + rgy - sry - kby - w_stick
+    # stick about D: −(H − D) × (H_k − F) − (G − D) × R_G + (E − D) × f + (F − D) × f + x_s·W_s = 0
+    q_s = _cross(*h_d, hkx, hky) - (-_cross(*g_d, rgx, rgy) + _cross(*e_d, srx, sry) + _cross(*f_d, kbx, kby)
+                                    + xs_d * w_stick)  # = (H − D) × F
+    # boom about O: −(D − O) × (D_k − F) + (B − O) × f + (C − O) × f + x_b·W_b = 0
+    q_b = _cross(*d_o, dkx, dky) - (_cross(*b_o, brx, bry) + _cross(*c_o, sbx, sby) + xb_o * w_boom)  # = (D − O) × F
+    (ux, uy), (vx, vy) = h_d, d_o
+    inv = 1.0 / _cross(ux, uy, vx, vy)
+    wfx = (q_s * vx - ux * q_b) * inv
+    wfy = (vy * q_s - uy * q_b) * inv
+    # bucket about H: (N − H) × R_N + (T − H) × F + Mz + x_k·W_k = 0
+    mz = -(_cross(*n_h, rnx, rny) + _cross(*t_h, wfx, wfy) + xk_h * w_bucket)
+    rdx_, rdy_ = dkx - wfx, dky - wfy
+    cols = ((wfx, wfy, mz), (rdx_ - brx - sbx, rdy_ - bry - sby - w_boom), (rdx_, rdy_), (hkx - wfx, hky - wfy),
+            (rgx, rgy), (rkx, rky), (rnx, rny), (brx, bry), (sbx, sby), (srx, sry), (kbx, kby), (krx, kry))
+    for dst, src in zip(out, cols):
+        for j, v in enumerate(src):
+            dst[:, j] = v
+
+
+# ---------------------------------------------------------------------------------------------
+# The whole chain from the sensors in one pass (offline logs)
+
+
+class SensorChain(NamedTuple):
+    """What `chain_from_sensors` gives for N samples (NaN rows where not assemblable).
+
+    ``q`` (N, 3) joint angles, rad; ``pose`` (N, 3) tool point x, y, m, and φ, rad; ``wrench``
+    (N, 3) on the bucket by virtual work, as `wrench_from_sensors`; ``reactions`` the pin
+    forces by the equilibrium of every body, as `joint_reactions`. Each column is contiguous in
+    memory (Fortran order), so a column goes into a columnar file without a copy.
+    """
+
+    q: np.ndarray
+    pose: np.ndarray
+    wrench: np.ndarray
+    reactions: JointReactionArrays
+
+
+def chain_from_sensors(
+    m: Machine,
+    lengths: np.ndarray,
+    p_cap: np.ndarray,
+    p_rod: np.ndarray | None = None,
+    gravity: bool = True,
+    payload_kg: float | np.ndarray = 0.0,
+) -> SensorChain:
+    """Joint angles, pose, wrench and pin forces from stroke sensors and pressures, in one pass.
+
+    The same results as `joint_angles`, `forward`, `wrench_from_sensors` and `joint_reactions`
+    in turn, but the direction cosines come from the law of cosines and the four-bar (as in
+    `wrench_from_sensors`), so the only transcendental calls are the three that form q.
+
+    Parameters
+    ----------
+    m : Machine
+        The machine.
+    lengths : array_like, shape (N, 3)
+        Ram pin-to-pin lengths, m.
+    p_cap : array_like, shape (N, 3)
+        Cap-side pressures, Pa (gauge).
+    p_rod : array_like of shape (N, 3), optional
+        Rod-side pressures, Pa; None: at tank pressure (0 gauge).
+    gravity : bool
+        Include the weights of the front linkage and the payload.
+    payload_kg : float or array_like of shape (N,)
+        Payload in the bucket, kg.
+
+    Returns
+    -------
+    SensorChain
+    """
+    lk = m.linkage
+    lengths = np.asarray(lengths, dtype=float)
+    n = lengths.shape[0]
+    f = ram_forces(m, p_cap, p_rod)
+    q, pose, wrench = _columns(n, 3), _columns(n, 3), _columns(n, 3)
+    reactions = _new_reactions(n)
+    cn, sn = math.cos(lk.n_ang), math.sin(lk.n_ang)
+    for sl in _chunks(n):
+        ln = lengths[sl]
+        c1, s1, arm1 = _cs_from_length(lk.b_rf, lk.b_rm, lk.b_off, lk.b_sgn, ln[:, 0])
+        cq2, sq2, arm2 = _cs_from_length(lk.s_rf, lk.s_rm, lk.s_off, lk.s_sgn, ln[:, 1])
+        kx, ky = _circle_meet(lk.fx, lk.fy, ln[:, 2], lk.gx, lk.gy, lk.rocker_m, lk.br_f)
+        nx, ny = _circle_meet(lk.a2, 0.0, lk.n_r, kx, ky, lk.link_m, lk.br_n)
+        # direction of H→N is q3 + n_ang: rotate back by n_ang
+        ux, uy = (nx - lk.a2) / lk.n_r, ny / lk.n_r
+        cq3, sq3 = ux * cn + uy * sn, uy * cn - ux * sn
+        # the angles themselves, as joint_angles
+        q[sl, 0] = _tri_angle(lk.b_rf, lk.b_rm, lk.b_off, lk.b_sgn, ln[:, 0], m.q_ref[0])
+        q[sl, 1] = _tri_angle(lk.s_rf, lk.s_rm, lk.s_off, lk.s_sgn, ln[:, 1], m.q_ref[1])
+        q[sl, 2] = _wrap_near(np.arctan2(ny, nx - lk.a2) - lk.n_ang, m.q_ref[2])
+        # global directions of stick and bucket
+        c2 = c1 * cq2 - s1 * sq2
+        s2 = s1 * cq2 + c1 * sq2
+        c3 = c2 * cq3 - s2 * sq3
+        s3 = s2 * cq3 + c2 * sq3
+        # Hemami eq. (5)–(7)
+        pose[sl, 0] = lk.x0 + (lk.a1 * c1 + (lk.a2 * c2 + lk.a3 * c3))
+        pose[sl, 1] = lk.y0 + (lk.a1 * s1 + (lk.a2 * s2 + lk.a3 * s3))
+        pose[sl, 2] = q[sl, 0] + q[sl, 1] + q[sl, 2]
+        pay = _take(payload_kg, sl)
+        _core(m, c1, s1, cq2, sq2, cq3, sq3, arm1, arm2, kx, ky, nx, ny, f[sl], gravity, pay, wrench[sl])
+        _reactions(m, c1, s1, c2, s2, c3, s3, kx, ky, nx, ny, f[sl], gravity, pay, [a[sl] for a in reactions])
+    return SensorChain(q, pose, wrench, reactions)

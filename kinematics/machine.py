@@ -698,6 +698,22 @@ def shipped_machine(name: str) -> Machine:
         return load_machine(p)
 
 
+def find_machine(name_or_path: str | Path | None) -> Machine:
+    """A machine by what a user or a log names: None the default, a shipped machine's name
+    (`shipped_machine_names`), or a machine file's path (`load_machine`).
+
+    Raises
+    ------
+    MachineError
+        If it is neither a shipped name nor a loadable file (the message names the file).
+    """
+    if name_or_path is None:
+        return default_machine()
+    if str(name_or_path) in shipped_machine_names():
+        return shipped_machine(str(name_or_path))
+    return load_machine(name_or_path)
+
+
 _DEFAULT: Machine | None = None
 
 
