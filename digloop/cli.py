@@ -57,11 +57,7 @@ def _seed(text: str) -> int:
 
 
 def _load_machine(arg: str | None) -> K.Machine:
-    if arg is None:
-        return K.default_machine()
-    if arg in K.shipped_machine_names():
-        return K.shipped_machine(arg)
-    return K.load_machine(arg)
+    return K.find_machine(arg)
 
 
 def cmd_rate(args: argparse.Namespace) -> int:
@@ -143,7 +139,7 @@ def cmd_dig(args: argparse.Namespace) -> int:
     if out is not None and out.exists() and not out.is_dir():
         return _fail(ValueError(f"--out: {str(out)!r} is not a directory"))
     rrd = None if args.rrd is None else Path(args.rrd)
-    if rrd is not None and not rrd.parent.is_dir():
+    if rrd is not None and not rrd.parent.is_dir() and (out is None or rrd.parent.resolve() != out.resolve()):
         return _fail(ValueError(f"--rrd: the directory {str(rrd.parent)!r} does not exist"))
     try:
         sc = load_scenario(args.scenario)
@@ -354,6 +350,9 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument("--rrd", required=True, help="the recording to write")
     replay.add_argument("--machine", help="machine TOML file or shipped machine name (default: the logs')")
     replay.set_defaults(func=cmd_replay)
+    from digloop import offline
+
+    offline.add_parser(sub)
     env = sub.add_parser("envelope", help="learn or show a force envelope")
     env_sub = env.add_subparsers(dest="envelope_command", required=True)
     learn = env_sub.add_parser("learn", help="learn a force envelope from run logs, or from new closed-loop digs in the simulator")

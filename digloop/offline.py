@@ -1,0 +1,559 @@
+"""``digloop estimate``: the digging force of a recorded log, offline (seed 000's use of the method).
+
+A log is a table with one row per sample, CSV (a header line, then data rows) or Parquet,
+chosen by the file's suffix (``.csv`` / ``.parquet``). Columns (extra columns are ignored):
+
+=========================================  ====  ==========================================
+column                                     unit
+=========================================  ====  ==========================================
+``time_s``                                 s     required; finite and strictly increasing
+``boom_length_m``, ``stick_length_m``,     m     required; ram pin-to-pin lengths (strokes)
+``bucket_length_m``
+``boom_cap_pa``, ``boom_rod_pa``,          Pa    chamber pressures (gauge), all six …
+``stick_cap_pa`` … ``bucket_rod_pa``
+``boom_cap_v``, ``boom_rod_v``,            V     … or the transducer outputs, all six,
+``stick_cap_v`` … ``bucket_rod_v``               converted with the machine's ``[sensors]``
+                                                 calibration (`Machine.cap_cal`/``rod_cal``)
+``payload_kg``                             kg    optional (default 0), at the bucket's CoG
+=========================================  ====  ==========================================
+
+Every name may also carry the prefix ``meas_`` (``meas_boom_cap_v``, ``meas_boom_length_m``, …),
+as a run log of the simulator records the raw `controller.types.Measurement`; the plain name
+wins when both are present, and the Pa columns win over the volt columns. An empty cell (or
+null, ``nan``) in a stroke, pressure or payload column is a missing sample (see below).
+
+For each sample the output (`OUTPUT_COLUMNS`, CSV or Parquet by the output's suffix) holds the
+joint angles, the tool-point pose, the wrench on the bucket (gravity and payload included; by
+virtual work, as `kinematics.batch.wrench_from_sensors`), the digging force P and its angle γ
+to the path tangent (seed 000 eq. 19–25) and the force at every pin (the equilibrium of every
+body, seed 000 eq. 26, as `kinematics.batch.joint_reactions`), all from one pass of
+`kinematics.batch.chain_from_sensors`. The path tangent is the direction of the tool point's
+motion, from a central difference of (x, y) over time (one-sided at the ends and beside a NaN
+row); γ is NaN where the tool point moves slower than `MIN_SPEED_MPS` (1 mm/s: no direction of
+travel), while P, the magnitude, is still given. A row whose strokes the linkage cannot
+assemble (or with a stroke missing) is NaN in every column but ``time_s``, never an exception;
+a missing pressure or payload makes NaN the forces that depend on it (the wrench, P, γ and
+most pin forces).
+
+Problems with a log raise `LogError` naming the file, the column and the row: the 1-based data
+row of a CSV (the line after the header is data row 1) or the 0-based row index of a Parquet
+file. The output is written atomically (a temporary file in the same directory, fsync,
+`os.replace`): after an error nothing is at the output path that was not there before, and no
+temporary file is left.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+import kinematics as K
+from envelope.store import atomic_write
+from kinematics import batch
+
+#: Below this tool-point speed, m/s, the path has no tangent and γ is NaN.
+MIN_SPEED_MPS = 1e-3
+
+_PIN_FIELDS = batch.JointReactionArrays._fields[1:]
+
+#: The output's columns and their units, in file order (also the Parquet fields' ``unit``).
+OUTPUT_COLUMNS: dict[str, str] = {
+    "time_s": "s",
+    "q1_rad": "rad",
+    "q2_rad": "rad",
+    "q3_rad": "rad",
+    "x_m": "m",
+    "y_m": "m",
+    "phi_rad": "rad",
+    "fx_n": "N",
+    "fy_n": "N",
+    "mz_nm": "N·m",
+    "p_n": "N",
+    "gamma_rad": "rad",
+    **{f"{pin}_{axis}_n": "N" for pin in _PIN_FIELDS for axis in ("x", "y")},
+}
+
+_JOINTS = ("boom", "stick", "bucket")
+_STROKES = tuple(f"{j}_length_m" for j in _JOINTS)
+_PRESSURES = {
+    "Pa": (tuple(f"{j}_cap_pa" for j in _JOINTS), tuple(f"{j}_rod_pa" for j in _JOINTS)),
+    "V": (tuple(f"{j}_cap_v" for j in _JOINTS), tuple(f"{j}_rod_v" for j in _JOINTS)),
+}
+_PREFIX = "meas_"
+_FORMATS = (".csv", ".parquet")
+
+
+class LogError(ValueError):
+    """A log cannot be read or estimated, or the output cannot be written; the message names
+    the file and, where one is at fault, the column and the row."""
+
+
+class Log(NamedTuple):
+    """The columns of a log that the estimate reads, checked (`read_log`).
+
+    ``time_s`` has shape (N,); ``lengths_m``, ``cap`` and ``rod`` (N, 3), ordered boom, stick,
+    bucket; ``cap``/``rod`` are in ``pressure_unit`` ("Pa" or "V", as recorded);
+    ``payload_kg`` has shape (N,) (zeros without the column).
+    """
+
+    time_s: np.ndarray
+    lengths_m: np.ndarray
+    cap: np.ndarray
+    rod: np.ndarray
+    pressure_unit: str
+    payload_kg: np.ndarray
+
+
+# ---------------------------------------------------------------------------------------------
+# Reading
+
+
+def _suffix(path: Path, what: str) -> str:
+    suffix = path.suffix.lower()
+    if suffix not in _FORMATS:
+        raise LogError(f"{path}: unknown {what} format {path.suffix or '(no suffix)'!r} (expected .csv or .parquet)")
+    return suffix
+
+
+def _where(suffix: str, i: int) -> str:
+    return f"data row {i + 1}" if suffix == ".csv" else f"row index {i}"
+
+
+def _resolve(path: Path, names: list[str]) -> tuple[dict[str, str], str]:
+    """Canonical column → the name in the file, and the pressure unit; LogError if one is missing."""
+    present = set(names)
+
+    def find(c: str) -> str | None:
+        return c if c in present else (_PREFIX + c if _PREFIX + c in present else None)
+
+    def missing(c: str) -> LogError:
+        return LogError(f"{path}: missing column {c!r} (or {_PREFIX + c!r})")
+
+    use = {}
+    for c in ("time_s",) + _STROKES:
+        if find(c) is None:
+            raise missing(c)
+        use[c] = find(c)
+    sets = {unit: cap + rod for unit, (cap, rod) in _PRESSURES.items()}
+    found = {unit: [c for c in cols if find(c) is not None] for unit, cols in sets.items()}
+    complete = [unit for unit in sets if len(found[unit]) == 6]
+    if not complete:
+        unit = max(sets, key=lambda u: len(found[u]))  # the set the file seems to use ("Pa" on a tie)
+        first = next(c for c in sets[unit] if find(c) is None)
+        raise LogError(f"{path}: missing column {first!r} (or {_PREFIX + first!r}): the pressures need all six "
+                       f"*_pa columns or all six *_v columns")
+    unit = complete[0]
+    use.update({c: find(c) for c in sets[unit]})
+    if find("payload_kg") is not None:
+        use["payload_kg"] = find("payload_kg")
+    return use, unit
+
+
+def _first_text(path: Path, suffix: str, column: str, values: list, null_values) -> LogError | None:
+    """The error for the first value of ``values`` (strings or None) that is not a number."""
+    for i, v in enumerate(values):
+        if v is None or v.strip() in null_values:
+            continue
+        try:
+            float(v)
+        except ValueError:
+            return LogError(f"{path}: column {column!r}, {_where(suffix, i)}: {v!r} is not a number")
+    return None
+
+
+def _read_csv(path: Path, use: dict[str, str]):
+    import pyarrow as pa
+    from pyarrow import csv as pacsv
+
+    names = sorted(set(use.values()))
+    try:
+        return pacsv.read_csv(path, convert_options=pacsv.ConvertOptions(
+            include_columns=names, column_types={n: pa.float64() for n in names}))
+    except pa.ArrowInvalid as e:
+        # pyarrow names neither the row nor (reliably) the column: find them (the slow path)
+        try:
+            text = pacsv.read_csv(path, convert_options=pacsv.ConvertOptions(
+                include_columns=names, column_types={n: pa.string() for n in names}, strings_can_be_null=True))
+        except pa.ArrowInvalid:
+            raise LogError(f"{path}: not a readable CSV file ({e})") from None
+        nulls = set(pacsv.ConvertOptions().null_values)
+        for n in names:
+            err = _first_text(path, ".csv", n, text.column(n).to_pylist(), nulls)
+            if err is not None:
+                raise err from None
+        raise LogError(f"{path}: not a readable CSV file ({e})") from None
+
+
+def _read_parquet(path: Path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    try:
+        pf = pq.ParquetFile(path)
+        use, unit = _resolve(path, pf.schema_arrow.names)
+        table = pf.read(columns=sorted(set(use.values())))
+    except (pa.ArrowException, OSError) as e:
+        raise LogError(f"{path}: not a readable Parquet file ({e})") from None
+    cols = {}
+    for n in table.column_names:
+        col = table.column(n)
+        if pa.types.is_string(col.type) or pa.types.is_large_string(col.type):
+            values = col.to_pylist()
+            err = _first_text(path, ".parquet", n, values, ("",))
+            if err is not None:
+                raise err
+            col = pa.chunked_array([pa.array([math.nan if v is None or not v.strip() else float(v) for v in values])])
+        elif not (pa.types.is_floating(col.type) or pa.types.is_integer(col.type)):
+            raise LogError(f"{path}: column {n!r}: expected numbers, the file holds {col.type}")
+        cols[n] = col.cast(pa.float64())
+    return use, unit, pa.table(cols)
+
+
+def read_log(path: str | os.PathLike) -> Log:
+    """Read and check a log (the columns of the module docstring).
+
+    Parameters
+    ----------
+    path : str or path-like
+        A ``.csv`` file with a header line, or a ``.parquet`` file.
+
+    Returns
+    -------
+    Log
+
+    Raises
+    ------
+    LogError
+        Naming the file, and the column and row at fault: an unknown suffix, an unreadable,
+        empty or corrupt file, a missing column, text in a number column, a missing or
+        non-finite time, time that does not increase (the first row that does not).
+    """
+    path = Path(path)
+    suffix = _suffix(path, "log")
+    if suffix == ".csv":
+        try:
+            with open(path, newline="", encoding="utf-8-sig") as fh:
+                header = next(csv.reader(fh), None)
+        except (OSError, UnicodeDecodeError) as e:
+            raise LogError(f"{path}: cannot read ({getattr(e, 'strerror', None) or e})") from None
+        if header is None:
+            raise LogError(f"{path}: empty file (no header line, no data rows)")
+        use, unit = _resolve(path, header)
+        table = _read_csv(path, use)
+    else:
+        use, unit, table = _read_parquet(path)
+    if table.num_rows == 0:
+        raise LogError(f"{path}: no data rows")
+
+    def cols(names) -> np.ndarray:
+        # (N, k) with each column contiguous (Fortran order), chunk by chunk: one copy
+        out = np.empty((len(names), table.num_rows))
+        for k, c in enumerate(names):
+            i = 0
+            for chunk in table.column(use[c]).chunks:
+                out[k, i:i + len(chunk)] = chunk.to_numpy(zero_copy_only=False)  # nulls as NaN
+                i += len(chunk)
+        return out.T
+
+    t = cols(["time_s"])[:, 0]
+    bad = np.flatnonzero(~np.isfinite(t))
+    if bad.size:
+        raise LogError(f"{path}: column {use['time_s']!r}, {_where(suffix, bad[0])}: time is missing or not finite")
+    back = np.flatnonzero(~(np.diff(t) > 0.0))
+    if back.size:
+        i = int(back[0]) + 1
+        raise LogError(f"{path}: column {use['time_s']!r}, {_where(suffix, i)}: time {float(t[i])!r} s does not "
+                       f"increase (the row before has {float(t[i - 1])!r} s)")
+    cap_names, rod_names = _PRESSURES[unit]
+    return Log(
+        time_s=t,
+        lengths_m=cols(_STROKES),
+        cap=cols(cap_names),
+        rod=cols(rod_names),
+        pressure_unit=unit,
+        payload_kg=cols(["payload_kg"])[:, 0] if "payload_kg" in use else np.zeros(t.shape[0]),
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Estimating
+
+
+def path_tangent(time_s: np.ndarray, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
+    """Direction of travel of the tool point, rad from +x, per sample.
+
+    A central difference over the neighbouring rows, one-sided at the ends and where a
+    neighbour is NaN (so a NaN row does not spread to its neighbours); NaN where the row's own
+    position is NaN, no neighbour is finite, or the speed is below `MIN_SPEED_MPS`.
+
+    Parameters
+    ----------
+    time_s : numpy.ndarray, shape (N,)
+        Sample times, s, strictly increasing.
+    x_m, y_m : numpy.ndarray, shape (N,)
+        Tool-point position, m.
+    """
+    n = time_s.shape[0]
+    ok = np.isfinite(x_m) & np.isfinite(y_m)
+    i = np.arange(n)
+    lo = np.maximum(i - 1, 0)
+    lo = np.where(ok[lo], lo, i)
+    hi = np.minimum(i + 1, n - 1)
+    hi = np.where(ok[hi], hi, i)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        dt = time_s[hi] - time_s[lo]
+        vx = (x_m[hi] - x_m[lo]) / dt
+        vy = (y_m[hi] - y_m[lo]) / dt
+        moving = ok & (np.sqrt(vx * vx + vy * vy) >= MIN_SPEED_MPS)  # False for NaN (hi == lo: 0/0)
+    return np.where(moving, np.arctan2(vy, vx), np.nan)
+
+
+def estimate_arrays(
+    m: K.Machine,
+    time_s: np.ndarray,
+    lengths_m: np.ndarray,
+    p_cap_pa: np.ndarray,
+    p_rod_pa: np.ndarray,
+    payload_kg: float | np.ndarray = 0.0,
+) -> dict[str, np.ndarray]:
+    """The estimate of every sample, in memory: `OUTPUT_COLUMNS` → array of shape (N,).
+
+    Parameters
+    ----------
+    m : kinematics.Machine
+        The machine that recorded the log.
+    time_s : numpy.ndarray, shape (N,)
+        Sample times, s, strictly increasing.
+    lengths_m : numpy.ndarray, shape (N, 3)
+        Ram pin-to-pin lengths, m (boom, stick, bucket).
+    p_cap_pa, p_rod_pa : numpy.ndarray, shape (N, 3)
+        Cap- and rod-side pressures, Pa (gauge).
+    payload_kg : float or numpy.ndarray of shape (N,)
+        Payload in the bucket, kg.
+    """
+    c = batch.chain_from_sensors(m, lengths_m, p_cap_pa, p_rod_pa, True, payload_kg)
+    p, gamma = batch.digging_force(c.wrench, path_tangent(time_s, c.pose[:, 0], c.pose[:, 1]))
+    arrays = [*c.q.T, *c.pose.T, *c.wrench.T, p, gamma]
+    for pin in _PIN_FIELDS:
+        arrays.extend(getattr(c.reactions, pin).T)
+    unassembled = np.isnan(c.q).any(axis=1)
+    if unassembled.any():
+        # batch leaves what does not depend on the missing joint (its angles, a cylinder's
+        # load): a row of the file is estimated whole or not at all
+        for a in arrays:
+            a[unassembled] = np.nan
+    return dict(zip(OUTPUT_COLUMNS, [time_s, *arrays]))
+
+
+# ---------------------------------------------------------------------------------------------
+# Writing
+
+#: Rows per row group of the output: estimated, then written while the next group is estimated.
+GROUP_ROWS = 65536
+
+
+def _groups(m: K.Machine, time_s, lengths_m, p_cap_pa, p_rod_pa, payload_kg):
+    """`estimate_arrays` of the whole log, ``GROUP_ROWS`` rows at a time.
+
+    Each group is estimated with one row more on either side, so that its path tangent has the
+    neighbours it would have in one piece (central differences), and the extra rows are dropped.
+    """
+    n = time_s.shape[0]
+    for a in range(0, n, GROUP_ROWS):
+        b = min(n, a + GROUP_ROWS)
+        lo, hi = max(0, a - 1), min(n, b + 1)
+        cols = estimate_arrays(m, time_s[lo:hi], lengths_m[lo:hi], p_cap_pa[lo:hi], p_rod_pa[lo:hi], payload_kg[lo:hi])
+        yield {k: v[a - lo:b - lo] for k, v in cols.items()}
+
+
+def _write(groups, out: Path, suffix: str, metadata: dict[str, str]) -> tuple[float, float]:
+    """Write the column groups to ``out`` atomically (`envelope.store.atomic_write`: on any
+    error nothing new is at ``out`` and no temporary is left). A group is written on a helper
+    thread while the next one is estimated (Arrow writes without holding the GIL). Returns
+    (seconds estimating, seconds writing)."""
+    import pyarrow as pa
+
+    schema = pa.schema([pa.field(n, pa.float64(), metadata={"unit": u}) for n, u in OUTPUT_COLUMNS.items()],
+                       metadata=metadata)
+    times = [0.0, 0.0]  # estimating, writing
+
+    def write_all(f) -> None:
+        if suffix == ".parquet":
+            import pyarrow.parquet as pq
+
+            # dictionary encoding of measured floats never pays, and it costs half the write
+            writer = pq.ParquetWriter(f, schema, use_dictionary=False)
+        else:
+            from pyarrow import csv as pacsv
+
+            writer = pacsv.CSVWriter(f, schema)
+
+        def write(table) -> float:
+            t = time.perf_counter()
+            writer.write_table(table)
+            return time.perf_counter() - t
+
+        try:
+            with ThreadPoolExecutor(1) as pool:
+                pending = None
+                t = time.perf_counter()
+                for cols in groups:
+                    table = pa.Table.from_arrays([pa.array(np.ascontiguousarray(v)) for v in cols.values()], schema=schema)
+                    times[0] += time.perf_counter() - t
+                    if pending is not None:
+                        times[1] += pending.result()
+                    pending = pool.submit(write, table)
+                    t = time.perf_counter()
+                if pending is not None:
+                    times[1] += pending.result()
+        finally:
+            writer.close()
+
+    t = time.perf_counter()
+    atomic_write(out, write_all)
+    total = time.perf_counter() - t
+    return times[0], total - times[0]
+
+
+def estimate_log(log_path: str | os.PathLike, machine: K.Machine, out_path: str | os.PathLike) -> dict:
+    """Read a log, estimate every sample, write the estimate (see the module docstring).
+
+    Parameters
+    ----------
+    log_path : str or path-like
+        The log, ``.csv`` or ``.parquet``.
+    machine : kinematics.Machine
+        The machine that recorded it (geometry, masses, pressure calibration).
+    out_path : str or path-like
+        The file to write, ``.csv`` or ``.parquet`` (its directory must exist).
+
+    Returns
+    -------
+    dict
+        ``rows``; ``rows_nan`` (rows without a wrench: strokes not assemblable or a pressure
+        missing); ``pressures`` ("Pa" or "V", the columns used); ``seconds`` end to end;
+        ``read_s`` (reading and checking the log), ``compute_s`` and ``write_s`` (estimating
+        and writing, which overlap: they add up to more than the rest of ``seconds``); ``log``,
+        ``output`` and ``machine``.
+
+    Raises
+    ------
+    LogError
+        If the log is not valid (naming file, column and row) or the output cannot be written.
+    """
+    t0 = time.perf_counter()
+    log_path, out = Path(log_path), Path(out_path)
+    suffix = _suffix(out, "output")
+    if not out.parent.is_dir():
+        raise LogError(f"{out}: the directory {str(out.parent)!r} does not exist")
+    log = read_log(log_path)
+    cap, rod = log.cap, log.rod
+    if log.pressure_unit == "V":
+        cap, rod = np.empty_like(cap), np.empty_like(rod)  # keeps the columns contiguous
+        for i in range(3):
+            cap[:, i] = machine.cap_cal[i].to_pa(log.cap[:, i])
+            rod[:, i] = machine.rod_cal[i].to_pa(log.rod[:, i])
+    t1 = time.perf_counter()
+    rows_nan = 0
+
+    def counted(groups):
+        nonlocal rows_nan
+        for cols in groups:
+            rows_nan += int(np.count_nonzero(np.isnan(cols["fx_n"])))
+            yield cols
+
+    groups = counted(_groups(machine, log.time_s, log.lengths_m, cap, rod, log.payload_kg))
+    try:
+        compute_s, write_s = _write(groups, out, suffix, {"machine": machine.name, "log": str(log_path)})
+    except OSError as e:
+        raise LogError(f"{out}: cannot write ({e.strerror or e})") from e
+    return {
+        "rows": int(log.time_s.shape[0]),
+        "rows_nan": rows_nan,
+        "pressures": log.pressure_unit,
+        "seconds": time.perf_counter() - t0,
+        "read_s": t1 - t0,
+        "compute_s": compute_s,
+        "write_s": write_s,
+        "log": str(log_path),
+        "output": str(out),
+        "machine": machine.name,
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# The command line: ``digloop estimate LOG [--machine FILE] -o OUT [--json]``
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    """Register ``estimate`` on a CLI's subparsers (``digloop.cli.build_parser``).
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        What ``ArgumentParser.add_subparsers`` returned.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The ``estimate`` parser (its ``func`` default is `cmd_estimate`).
+    """
+    p = subparsers.add_parser("estimate", help="digging force, wrench and pin forces of a recorded log",
+                              description="Estimate the wrench on the bucket, the digging force and the pin "
+                                          "forces of every sample of a recorded log (CSV or Parquet).")
+    p.add_argument("log", help="the log: .csv (with a header line) or .parquet")
+    p.add_argument("--machine", help="machine TOML file or shipped machine name (default: the embedded default)")
+    p.add_argument("-o", "--output", required=True, help="the estimate to write: .csv or .parquet")
+    p.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    p.set_defaults(func=cmd_estimate)
+    return p
+
+
+def cmd_estimate(args: argparse.Namespace) -> int:
+    """Run ``digloop estimate``: 0 on success; 2 with one line on stderr for a bad log,
+    machine or output (as `digloop.cli`).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        ``log``, ``machine``, ``output``, ``json`` (from `add_parser`).
+    """
+    try:
+        m = K.find_machine(args.machine)
+        r = estimate_log(args.log, m, args.output)
+    except (LogError, K.MachineError) as e:
+        print("digloop: " + " ".join(str(e).splitlines()), file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(r))
+        return 0
+    rate = r["rows"] / r["seconds"] if r["seconds"] > 0 else math.inf
+    print(f"estimate: {r['rows']} samples of {r['log']} (machine {r['machine']}, pressures in {r['pressures']}) "
+          f"written to {r['output']}")
+    print(f"  rows without an estimate  {r['rows_nan']}")
+    print(f"  time                      {r['seconds']:.3f} s ({rate / 1e6:.2f} M samples/s)")
+    return 0
+
+
+__all__ = [
+    "MIN_SPEED_MPS",
+    "OUTPUT_COLUMNS",
+    "Log",
+    "LogError",
+    "add_parser",
+    "cmd_estimate",
+    "estimate_arrays",
+    "estimate_log",
+    "path_tangent",
+    "read_log",
+]
