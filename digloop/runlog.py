@@ -131,6 +131,68 @@ class RunLogError(ValueError):
     """A run log that cannot be read: the message starts with the file."""
 
 
+def tick_row(info: TickInfo, meas, gt, terrain: bool = False) -> dict[str, object]:
+    """One row of a run log (every column of `COLUMNS`) from a tick's record, the measurement
+    it used and the simulator's truth after it (the live viewer draws from the same rows).
+
+    Parameters
+    ----------
+    info : controller.loop.TickInfo
+    meas : controller.types.Measurement
+        The sample the tick read (``SimMachine.measurement``).
+    gt : sim.plant.GroundTruth
+        The truth after the tick (``SimMachine.ground_truth()``).
+    terrain : bool
+        Include the terrain profile (else None).
+    """
+    est = info.estimate
+    sp = info.setpoint
+    on_path = sp is not None and info.mode != "position"
+    w, cov = est.wrench, est.covariance
+    tx, ty, tphi = gt.tool_pose
+    row: dict[str, object] = {
+        "tick": info.tick, "time_s": info.time_s, "mode": info.mode, "phase": info.phase, "s": info.s,
+        "sp_x_m": sp.x_m if on_path else math.nan,  # type: ignore[union-attr]
+        "sp_y_m": sp.y_m if on_path else math.nan,  # type: ignore[union-attr]
+        "sp_phi_rad": sp.phi_rad if on_path else math.nan,  # type: ignore[union-attr]
+        "est_fx_n": w[0], "est_fy_n": w[1], "est_mz_nm": w[2],
+        "est_cov_xx": cov[0][0], "est_cov_xy": cov[0][1], "est_cov_xm": cov[0][2],
+        "est_cov_yy": cov[1][1], "est_cov_ym": cov[1][2], "est_cov_mm": cov[2][2],
+        "est_p_n": est.digging_force_n, "est_gamma_rad": est.digging_angle_rad, "est_nis": est.nis,
+        "est_payload_kg": est.payload_kg,
+        "band_lo_n": info.band_n[0], "band_hi_n": info.band_n[1],
+        "depth_offset_m": info.depth_offset_m, "speed_scale": info.speed_scale,
+        "envelope_events": [str(r) for r in info.envelope_events],
+        "sensing_reasons": [str(r) for r in info.sensing_reasons],
+        "safety_reasons": [str(r) for r in info.safety_reasons],
+        "faults": list(info.faults),
+        "true_x_m": tx, "true_y_m": ty, "true_phi_rad": tphi,
+        "true_fx_n": gt.wrench[0], "true_fy_n": gt.wrench[1], "true_mz_nm": gt.wrench[2],
+        "true_fill_frac": gt.fill_frac, "true_payload_kg": gt.payload_kg,
+        "true_terrain_heights_m": list(gt.terrain_heights_m) if terrain else None,
+    }
+    for i, cyl in enumerate(CYLINDER_NAMES):
+        row[f"meas_{cyl}_cap_v"] = meas.cap_v[i]
+        row[f"meas_{cyl}_rod_v"] = meas.rod_v[i]
+        row[f"meas_{cyl}_length_m"] = meas.length_m[i]
+        row[f"meas_{cyl}_cap_valid"] = meas.cap_valid[i] is True
+        row[f"meas_{cyl}_rod_valid"] = meas.rod_valid[i] is True
+        row[f"meas_{cyl}_length_valid"] = meas.length_valid[i] is True
+        row[f"{cyl}_cap_pa"] = info.p_cap_pa[i]
+        row[f"{cyl}_rod_pa"] = info.p_rod_pa[i]
+        row[f"{cyl}_length_m"] = info.ram_length_m[i]
+        row[f"{cyl}_q_rad"] = info.q_rad[i]
+        row[f"ref_{cyl}_length_m"] = info.ram_length_ref_m[i]
+        row[f"{cyl}_valve_servo"] = info.valve_servo[i]
+        row[f"{cyl}_valve"] = info.valve[i]
+        row[f"true_{cyl}_q_rad"] = gt.q[i]
+        row[f"true_{cyl}_cap_pa"] = gt.p_cap_pa[i]
+        row[f"true_{cyl}_rod_pa"] = gt.p_rod_pa[i]
+        row[f"true_{cyl}_force_n"] = gt.ram_force_n[i]
+        row[f"true_{cyl}_at_relief"] = bool(gt.at_relief[i])
+    return row
+
+
 class RunLogRecorder:
     """Collects a run log tick by tick: an ``on_tick(info, plant)`` for `digloop.experiment.run_dig`.
 
@@ -152,72 +214,11 @@ class RunLogRecorder:
         return len(self._cols["tick"])
 
     def __call__(self, info: TickInfo, plant: object) -> None:
-        c = self._cols
-        meas = plant.measurement  # type: ignore[attr-defined]
         gt = plant.ground_truth()  # type: ignore[attr-defined]
-        est = info.estimate
-        sp = info.setpoint
-        c["tick"].append(info.tick)
-        c["time_s"].append(info.time_s)
-        c["mode"].append(info.mode)
-        c["phase"].append(info.phase)
-        c["s"].append(info.s)
-        for i, cyl in enumerate(CYLINDER_NAMES):
-            c[f"meas_{cyl}_cap_v"].append(meas.cap_v[i])
-            c[f"meas_{cyl}_rod_v"].append(meas.rod_v[i])
-            c[f"meas_{cyl}_length_m"].append(meas.length_m[i])
-            c[f"meas_{cyl}_cap_valid"].append(meas.cap_valid[i] is True)
-            c[f"meas_{cyl}_rod_valid"].append(meas.rod_valid[i] is True)
-            c[f"meas_{cyl}_length_valid"].append(meas.length_valid[i] is True)
-            c[f"{cyl}_cap_pa"].append(info.p_cap_pa[i])
-            c[f"{cyl}_rod_pa"].append(info.p_rod_pa[i])
-            c[f"{cyl}_length_m"].append(info.ram_length_m[i])
-            c[f"{cyl}_q_rad"].append(info.q_rad[i])
-            c[f"ref_{cyl}_length_m"].append(info.ram_length_ref_m[i])
-            c[f"{cyl}_valve_servo"].append(info.valve_servo[i])
-            c[f"{cyl}_valve"].append(info.valve[i])
-            c[f"true_{cyl}_q_rad"].append(gt.q[i])
-            c[f"true_{cyl}_cap_pa"].append(gt.p_cap_pa[i])
-            c[f"true_{cyl}_rod_pa"].append(gt.p_rod_pa[i])
-            c[f"true_{cyl}_force_n"].append(gt.ram_force_n[i])
-            c[f"true_{cyl}_at_relief"].append(bool(gt.at_relief[i]))
-        if sp is not None and info.mode != "position":
-            c["sp_x_m"].append(sp.x_m)
-            c["sp_y_m"].append(sp.y_m)
-            c["sp_phi_rad"].append(sp.phi_rad)
-        else:
-            c["sp_x_m"].append(math.nan)
-            c["sp_y_m"].append(math.nan)
-            c["sp_phi_rad"].append(math.nan)
-        w, cov = est.wrench, est.covariance
-        c["est_fx_n"].append(w[0])
-        c["est_fy_n"].append(w[1])
-        c["est_mz_nm"].append(w[2])
-        for (a, b), (i, j) in zip(("xx", "xy", "xm", "yy", "ym", "mm"), ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))):
-            c[f"est_cov_{a}{b}"].append(cov[i][j])
-        c["est_p_n"].append(est.digging_force_n)
-        c["est_gamma_rad"].append(est.digging_angle_rad)
-        c["est_nis"].append(est.nis)
-        c["est_payload_kg"].append(est.payload_kg)
-        c["band_lo_n"].append(info.band_n[0])
-        c["band_hi_n"].append(info.band_n[1])
-        c["depth_offset_m"].append(info.depth_offset_m)
-        c["speed_scale"].append(info.speed_scale)
-        c["envelope_events"].append([str(r) for r in info.envelope_events])
-        c["sensing_reasons"].append([str(r) for r in info.sensing_reasons])
-        c["safety_reasons"].append([str(r) for r in info.safety_reasons])
-        c["faults"].append(list(info.faults))
-        tx, ty, tphi = gt.tool_pose
-        c["true_x_m"].append(tx)
-        c["true_y_m"].append(ty)
-        c["true_phi_rad"].append(tphi)
-        c["true_fx_n"].append(gt.wrench[0])
-        c["true_fy_n"].append(gt.wrench[1])
-        c["true_mz_nm"].append(gt.wrench[2])
-        c["true_fill_frac"].append(gt.fill_frac)
-        c["true_payload_kg"].append(gt.payload_kg)
-        k = len(c["tick"]) - 1
-        c["true_terrain_heights_m"].append(list(gt.terrain_heights_m) if k % self.terrain_every == 0 else None)
+        k = len(self._cols["tick"])
+        row = tick_row(info, plant.measurement, gt, terrain=k % self.terrain_every == 0)  # type: ignore[attr-defined]
+        for name, column in self._cols.items():
+            column.append(row[name])
         self.terrain_x0_m, self.terrain_cell_m = gt.terrain_x0_m, gt.terrain_cell_m
 
     def table(self, meta: dict) -> pa.Table:
@@ -253,6 +254,8 @@ def read_run_log(path: str | Path) -> tuple[pa.Table, dict]:
     of another version, or lacks a column of `COLUMNS`.
     """
     path = Path(path)
+    if not path.is_file():
+        raise RunLogError(f"{path}: no such file")
     try:
         table = pq.read_table(path)
     except (OSError, pa.ArrowException) as e:
@@ -272,4 +275,4 @@ def read_run_log(path: str | Path) -> tuple[pa.Table, dict]:
     return table, meta
 
 
-__all__ = ["COLUMNS", "FORMAT", "SCHEMA", "VERSION", "RunLogError", "RunLogRecorder", "read_run_log", "write_run_log"]
+__all__ = ["COLUMNS", "FORMAT", "SCHEMA", "VERSION", "RunLogError", "RunLogRecorder", "read_run_log", "tick_row", "write_run_log"]

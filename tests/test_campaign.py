@@ -224,3 +224,22 @@ def test_learning_from_logs_and_runs_at_once_or_a_bad_log_is_an_error(campaign, 
     assert main(["envelope", "learn", str(bad), "-o", str(tmp_path / "e.json")]) == 2
     assert "bad.parquet: not a readable Parquet file" in capsys.readouterr().err
     assert not (tmp_path / "e.json").exists()
+
+
+def test_a_campaign_recording_and_a_replay_of_its_logs(campaign, tmp_path, capsys):
+    """``--rrd`` records the digs of the campaign (from their run logs) and ``digloop replay``
+    records any run logs; what the recording holds is `tests/test_viz.py`'s part."""
+    from rerun.chunk import RrdReader
+
+    rrd = tmp_path / "digs.rrd"
+    code, text = _run(["dig", "--runs", "1", "--seed", "7", "--rrd", str(rrd), "--quiet"])
+    assert code == 0 and f"open it with: rerun {rrd}" in text and rrd.stat().st_size > 10_000
+    paths = {c.entity_path for c in RrdReader(rrd).stream().to_chunks()}
+    assert any(p.startswith("/runs/seed_0007") for p in paths), sorted(paths)[:5]
+    logs = [str(campaign[0] / "run_0007.parquet"), str(campaign[0] / "run_0008.parquet")]
+    code, text = _run(["replay", *logs, "--rrd", str(tmp_path / "two.rrd")])
+    assert code == 0 and "recording of 2 run(s)" in text
+    paths = {c.entity_path for c in RrdReader(tmp_path / "two.rrd").stream().to_chunks()}
+    assert {p.split("/")[2] for p in paths if p.startswith("/runs/")} == {"seed_0007", "seed_0008"}
+    assert main(["replay", str(tmp_path / "missing.parquet"), "--rrd", str(tmp_path / "x.rrd")]) == 2
+    assert "missing.parquet: no such file" in capsys.readouterr().err
