@@ -44,7 +44,8 @@ def synthetic_log(m: K.Machine, path: str, n: int = N, seed: int = 0) -> None:
     pq.write_table(pa.table(cols), path)
 
 
-def main() -> None:
+def measure() -> tuple[dict, dict, float]:
+    """The best of `REPEAT` runs: (its figures, its report, the output's size in MB)."""
     m = K.default_machine()
     with tempfile.TemporaryDirectory() as d:
         log, out = os.path.join(d, "log.parquet"), os.path.join(d, "estimate.parquet")
@@ -60,6 +61,11 @@ def main() -> None:
         "compute_s": round(best["compute_s"], 3),
         "write_s": round(best["write_s"], 3),
     }
+    return figures, best, size_mb
+
+
+def main() -> None:
+    figures, best, size_mb = measure()
     print(f"estimate_log, {N} samples, Parquet (volts) → Parquet ({size_mb:.0f} MB), best of {REPEAT}")
     print(f"  read     {best['read_s']:7.3f} s")
     print(f"  compute  {best['compute_s']:7.3f} s   (compute and write overlap: a group of rows is written")
