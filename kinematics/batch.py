@@ -240,6 +240,59 @@ def wrench_from_sensors(
 # Pose, digging force and joint reactions: the twins `digloop.offline` needs
 
 
+def pin_positions(m: Machine, q: np.ndarray) -> np.ndarray:
+    """Every pin of the front linkage for N joint-angle rows (the batch twin of
+    `geometry.pin_positions`, seed 000 eq. 7–10, 15), in the field order of
+    `geometry.PinPositions`.
+
+    Parameters
+    ----------
+    m : Machine
+        The machine; only ``m.linkage`` is read.
+    q : array_like, shape (N, 3)
+        Joint angles, rad (boom, stick, bucket).
+
+    Returns
+    -------
+    numpy.ndarray, shape (N, 12, 2)
+        Pin positions, m; NaN rows where an angle is NaN or the four-bar cannot be assembled
+        (where the scalar function raises).
+    """
+    lk = m.linkage
+    q = np.asarray(q, dtype=float)
+    t1, t12 = q[:, 0], q[:, 0] + q[:, 1]
+    t123 = t12 + q[:, 2]
+    c1, s1, c12, s12, c123, s123 = np.cos(t1), np.sin(t1), np.cos(t12), np.sin(t12), np.cos(t123), np.sin(t123)
+
+    def frame(ox, oy, c, s, px, py):
+        return np.stack([ox + c * px - s * py, oy + s * px + c * py], axis=-1)
+
+    dx, dy = lk.x0 + lk.a1 * c1, lk.y0 + lk.a1 * s1
+    hx, hy = dx + lk.a2 * c12, dy + lk.a2 * s12
+    # the four-bar in the stick frame: N turns with the bucket about H, K closes rocker and link
+    ang = q[:, 2] + lk.n_ang
+    nx, ny = lk.a2 + lk.n_r * np.cos(ang), lk.n_r * np.sin(ang)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        kx, ky = _circle_meet(lk.gx, lk.gy, lk.rocker_m, nx, ny, lk.link_m, lk.br_k)
+    n = q.shape[0]
+    out = np.empty((n, 12, 2))
+    out[:, 0] = (lk.x0, lk.y0)
+    out[:, 1] = (lk.ax, lk.ay)
+    out[:, 2] = frame(lk.x0, lk.y0, c1, s1, lk.bx, lk.by)
+    out[:, 3] = frame(lk.x0, lk.y0, c1, s1, lk.cx, lk.cy)
+    out[:, 4] = np.stack([dx, dy], axis=-1)
+    out[:, 5] = frame(dx, dy, c12, s12, lk.ex, lk.ey)
+    out[:, 6] = frame(dx, dy, c12, s12, lk.fx, lk.fy)
+    out[:, 7] = frame(dx, dy, c12, s12, lk.gx, lk.gy)
+    out[:, 8] = np.stack([hx, hy], axis=-1)
+    out[:, 9] = frame(dx, dy, c12, s12, kx, ky)
+    out[:, 10] = frame(dx, dy, c12, s12, nx, ny)
+    out[:, 11] = frame(hx, hy, c123, s123, lk.a3, 0.0)
+    bad = ~(np.isfinite(q).all(axis=1) & np.isfinite(kx) & np.isfinite(ky))
+    out[bad] = np.nan
+    return out
+
+
 def forward(m: Machine, q: np.ndarray) -> np.ndarray:
     """Tool-point pose for N joint-angle rows (the batch twin of `geometry.forward`).
 

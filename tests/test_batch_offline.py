@@ -124,3 +124,24 @@ def test_rows_that_cannot_be_assembled_are_nan_and_only_they(machine):
     for name, a in zip(r._fields, r):
         assert np.isfinite(a[[0, 1, 3, 4, 5]]).all(), name
         assert np.isnan(a[2]).all() or name in {"boom_cyl_rod", "stick_cyl_base", "stick_cyl_rod"}, name
+
+
+def test_pin_positions_equal_the_scalar_pins(machine):
+    """`batch.pin_positions` (the viewer draws every tick with it) against
+    `geometry.pin_positions`, field by field; NaN rows where the scalar raises or q is NaN."""
+    q = seeded_poses(machine, N, 5)
+    pins = batch.pin_positions(machine, q)
+    names = [f.name for f in dataclasses.fields(K.PinPositions)]
+    assert pins.shape == (N, len(names), 2)
+    for i in range(N):
+        p = K.pin_positions(machine, q[i])
+        _close(pins[i], [getattr(p, n) for n in names], f"pins {i}")
+    # a NaN angle, and a bucket angle at which the four-bar cannot close (the scalar raises)
+    # (a machine whose four-bar closes at every angle has no such angle: then the NaN row only)
+    open_at = [a for a in np.linspace(-np.pi, np.pi, 721) if np.isnan(K.geometry.fourbar_points(machine.linkage, a)[0])]
+    bad = [[np.nan, q[0, 1], q[0, 2]]] + [[q[0, 0], q[0, 1], a] for a in open_at[:1]]
+    for row in bad[1:]:
+        with pytest.raises(K.KinematicsError):
+            K.pin_positions(machine, row)
+    out = batch.pin_positions(machine, np.array(bad + [list(q[0])]))
+    assert np.isnan(out[:-1]).all() and np.isfinite(out[-1]).all()

@@ -92,17 +92,7 @@ def pins_at(machine: K.Machine, q: np.ndarray) -> np.ndarray:
         Pin positions, m, machine frame; NaN rows where an angle is NaN or the four-bar cannot
         be assembled.
     """
-    q = np.asarray(q, dtype=float)
-    out = np.full((q.shape[0], len(PIN_NAMES), 2), np.nan)
-    for i, row in enumerate(q.tolist()):
-        if not all(math.isfinite(v) for v in row):
-            continue
-        try:
-            p = K.pin_positions(machine, row)
-        except K.KinematicsError:
-            continue
-        out[i] = [getattr(p, name) for name in PIN_NAMES]
-    return out
+    return batch.pin_positions(machine, q)  # vectorised, field order of PinPositions = PIN_NAMES
 
 
 def _arm_strips(pins: np.ndarray) -> np.ndarray:
