@@ -11,8 +11,9 @@ figures do, and ``summary.json`` leaves them out).
 ``envelope`` (the file, or null), ``runs`` (per dig: ``seed``, ``finished``, ``stopped``,
 ``fill_frac``, ``fill_m3``, ``payload_kg``, ``peak_digging_force_n``,
 ``peak_digging_force_est_n``, ``relief_time_s``, ``time_above_band_s``, ``time_below_band_s``,
-``adjustments``, ``dig_time_s``, ``estimator_rms_error_n``, ``log`` (its file name, or
-null)), and ``mean`` (the same numbers averaged over the runs, ``finished`` as a fraction).
+``adjustments``, ``dig_time_s``, ``estimator_rms_error_n``, ``envelope`` (the file, or null),
+``log`` (its file name, or null)), and ``mean`` (the numbers averaged over the runs,
+``finished`` and ``stopped`` as fractions).
 
 Processes are forked (Linux): each inherits the configuration built in the parent.
 """
@@ -42,6 +43,7 @@ VERSION = 1
 _RUN_FIELDS = (
     "seed", "finished", "stopped", "fill_frac", "payload_kg", "peak_digging_force_n", "peak_digging_force_est_n",
     "relief_time_s", "time_above_band_s", "time_below_band_s", "adjustments", "dig_time_s", "estimator_rms_error_n",
+    "envelope",
 )
 
 # what a forked worker inherits from the parent (set by `run_campaign` before the pool starts)
@@ -148,7 +150,7 @@ def summary_dict(summaries: Sequence[DigSummary], machine: K.Machine, scenario: 
         d["fill_m3"] = s.fill_frac * cap
         d["log"] = log_name(s.seed) if logs else None
         runs.append(d)
-    numeric = [f for f in (*_RUN_FIELDS, "fill_m3") if f not in ("seed",)]
+    numeric = [f for f in (*_RUN_FIELDS, "fill_m3") if f not in ("seed", "envelope")]
     mean = {f: (sum(float(r[f]) for r in runs) / len(runs) if runs else None) for f in numeric}
     return {"format": FORMAT, "version": VERSION, "scenario": scenario, "machine": machine.name, "envelope": envelope,
             "runs": runs, "mean": mean}

@@ -46,7 +46,7 @@ def test_a_campaign_writes_a_log_per_run_and_the_summary(campaign):
     for r in on_disk["runs"]:
         assert r["finished"] and 0.5 < r["fill_frac"] <= 1.2 and r["fill_m3"] == pytest.approx(r["fill_frac"] * cap)
         assert r["relief_time_s"] >= 0.0 and r["dig_time_s"] > 3.0 and r["peak_digging_force_n"] > 10e3
-        assert r["estimator_rms_error_n"] > 0.0 and r["time_above_band_s"] == 0.0
+        assert r["estimator_rms_error_n"] > 0.0 and r["time_above_band_s"] == 0.0 and r["envelope"] is None
     assert on_disk["mean"]["fill_frac"] == pytest.approx(np.mean([r["fill_frac"] for r in on_disk["runs"]]))
     assert on_disk["envelope"] is None
 
