@@ -1,7 +1,7 @@
 """Benchmark: mutation score of the controller's protections (mutmut 3).
 
     pip install ".[bench]"
-    python bench/mutation.py [--module safety|sensing|residuals|loop ...] [--jobs N]
+    python bench/mutation.py [--module safety|sensing|residuals|envelope_logic|loop ...] [--jobs N]
                              [--keep DIR] [--survivors-file PATH]
 
 mutmut changes one operator, constant or argument at a time in the code under test (a
@@ -12,6 +12,7 @@ suite would let through. The code measured is what protects the machine:
 * ``safety``    — `controller/safety.py`, all of it (the supervisor);
 * ``sensing``   — `controller/sensing.py`, all of it (the sensor checks);
 * ``residuals`` — `controller/residuals.py`, all of it (the stroke-drift residual);
+* ``envelope_logic`` — `controller/envelope_logic.py`, all of it (the reaction to the band);
 * ``loop``      — the fault and mode logic of `controller/loop.py`: ``_faults``, ``step``, ``_phase``
   and ``_smooth`` (not the config builder, not the `Controller` shell).
 
@@ -27,7 +28,7 @@ mutmut's ``mutants/`` copy (the editable install maps the packages to the workin
 memoises the servo design (see `_PLUGIN`). On 2 cores the four modules, ≈ 2 400 mutants, take
 under an hour.
 
-Counting, per module (``--module``, default all four):
+Counting, per module (``--module``, default all of them):
 
 * ``mutants``   — mutants of the measured functions;
 * ``killed``    — a test failed with the mutant in place;
@@ -74,6 +75,7 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
     "safety": ("controller/safety.py", ("controller.safety.*",)),
     "sensing": ("controller/sensing.py", ("controller.sensing.*",)),
     "residuals": ("controller/residuals.py", ("controller.residuals.*",)),
+    "envelope_logic": ("controller/envelope_logic.py", ("controller.envelope_logic.*",)),
     "loop": (
         "controller/loop.py",
         ("controller.loop.x__faults__mutmut_*", "controller.loop.x_step__mutmut_*", "controller.loop.x__smooth__mutmut_*",
@@ -90,6 +92,13 @@ SLOW_TESTS = (
     "tests/test_closed_loop.py",
     "tests/test_protections.py",  # closed-loop protection tests
     "tests/test_cli.py",
+    "tests/test_campaign.py",  # campaigns of digs
+    "tests/test_viz.py",  # recordings of digs
+    "tests/test_browser.py",
+    "tests/test_offline.py",  # a simulated run recorded and estimated offline
+    "tests/test_envelope_logic.py::test_a_boulder_dig_with_an_envelope_finishes",
+    "tests/test_envelope_logic.py::test_backing_off_the_tick_runs_the_path_back_with_the_bucket_held",
+    "tests/test_envelope_logic.py::test_the_tick_with_an_envelope_keeps_the_nominal_plan_inside_the_band",
 )
 
 # statuses of `mutmut results`, by column

@@ -199,7 +199,7 @@ class EnvelopeLogicConfig:
         """
         positive("hold_m", hold_m, strict=False)
         return cls(
-            BandLookup(env.n_bins, env.lookup("P", lo, lo).lo, env.lookup("P", hi, hi, widen_bins).hi), env.index, env.n_ref, control_period_s, plan.raise_max_m, plan.deepen_max_m,
+            BandLookup(env.n_bins, env.lookup("P", lo, hi).lo, env.lookup("P", lo, hi, widen_bins).hi), env.index, env.n_ref, control_period_s, plan.raise_max_m, plan.deepen_max_m,
             _back_off_ds(plan, back_off_m), plan.s_ends[0], _drag_ds(plan, hold_m), **kw,
         )
 
@@ -248,9 +248,9 @@ def _back_off_ds(plan: DigPlan, back_off_m: float) -> float:
 
 
 def _drag_ds(plan: DigPlan, length_m: float) -> float:
-    """``length_m`` along the plan's drag as path progress."""
-    i = 2  # the drag, in the order of controller.trajectory.PHASES
-    return length_m * (plan.s_ends[i] - plan.s_ends[i - 1]) / plan.lengths_m[i]
+    """``length_m`` along the plan's drag as path progress (s is the nominal path length over
+    its total, `controller.trajectory`, so a metre is the same progress in every phase)."""
+    return length_m / plan.length_m
 
 
 class EnvelopeLogicState(NamedTuple):
@@ -292,7 +292,7 @@ def init(config: EnvelopeLogicConfig) -> EnvelopeLogicState:
 
 def step(
     config: EnvelopeLogicConfig, state: EnvelopeLogicState, s: float, p_n: float, digging: bool,
-    cutting: bool = True, depth_offset_m: float = 0.0, speed_scale: float = 1.0,
+    cutting: bool, depth_offset_m: float, speed_scale: float,
 ) -> tuple[EnvelopeDecision, EnvelopeLogicState]:
     """One tick of the envelope logic (see the module docstring).
 
@@ -321,12 +321,8 @@ def step(
     if not digging:
         return _new(EnvelopeDecision, (depth_offset_m, speed_scale, math.nan, math.nan, ())), state
     ticks = state.ticks + 1
-    if config.index == "progress":
-        x = s
-    else:
-        x = state.ticks / config.n_ref
-        x = 1.0 if x > 1.0 else x
-    lo, hi = config.band.at(x)
+    # the band at this position (constant beyond the last bin: `envelope.BandLookup.at`)
+    lo, hi = config.band.at(s if config.index == "progress" else state.ticks / config.n_ref)
     side, pending, beyond = state.side, state.pending, state.beyond
     back_to, raise_to, resume = state.back_to_s, state.raise_to_m, state.resume_s
     depth, speed = depth_offset_m, speed_scale

@@ -298,3 +298,112 @@ def test_backing_off_the_tick_runs_the_path_back_with_the_bucket_held():
     held = backing[0].ram_length_ref_m[2]
     assert all(i.ram_length_ref_m[2] == held for i in backing) and st.bucket_hold_m == held
     assert all(i.phase in ("penetrate", "drag") for i in backing)
+
+
+# ------------------------------------------------------------------ edges, texts and bounds exactly
+
+
+def _exact(**kw) -> L.EnvelopeLogicConfig:
+    """Band [20, 60] kN, margin 0.25 × 40 kN + 2 kN = 12 kN: every edge a float exactly."""
+    return _cfg(margin_frac=0.25, margin_n=2e3, persist_ticks=1, below_persist_ticks=1, **kw)
+
+
+def test_the_margins_are_exclusive_and_the_release_edge_inclusive():
+    cfg = _exact()
+    assert _kinds(_drive(cfg, [72e3])[0]) == []  # at hi + margin exactly: not above
+    assert _kinds(_drive(cfg, [72e3 + 1.0])[0]) == ["above"]
+    assert _kinds(_drive(cfg, [8e3])[0]) == []  # at lo − margin exactly: not below
+    assert _kinds(_drive(cfg, [8e3 - 1.0])[0]) == ["below"]
+    assert _kinds(_drive(cfg, [15e3])[0]) == []  # inside the lower margin
+    out, _ = _drive(cfg, [1e3, 20e3])  # released at the edge itself
+    assert _kinds(out) == ["below", "inside"]
+    out, _ = _drive(cfg, [1e3, 20e3 - 1.0])
+    assert _kinds(out) == ["below"]
+
+
+def test_the_below_and_inside_events_say_what_and_where():
+    out, _ = _drive(_exact(), [1e3, 25e3], s=0.25)
+    assert texts(out[0].events) == ("envelope: below (P = 1.0 kN < 20.0 kN at s = 0.250)",)
+    assert texts(out[1].events) == ("envelope: inside (P = 25.0 kN back over 20.0 kN at s = 0.250)",)
+
+
+def test_a_back_off_ends_at_back_to_itself_and_its_resume_says_so():
+    cfg = _exact()
+    _, st = _drive(cfg, [80e3], s=0.5)
+    assert st.back_to_s == 0.4  # 0.5 − back_off_ds, exactly
+    out, st = _drive(cfg, [0.0], s=0.4, state=st, start=(-0.01, -1.0))
+    assert texts(out[0].events) == ("envelope: resume (backed off to s = 0.400, depth offset -0.013 m)",)
+    assert st.side == 0
+
+
+def test_after_a_resume_the_next_back_off_needs_its_persistence_again():
+    cfg = _cfg(persist_ticks=3)
+    _, st = _drive(cfg, [ABOVE] * 3, s=0.5)
+    out, st = _drive(cfg, [0.0], s=0.4, state=st, start=(-0.01, -1.0))  # resumed
+    out, st = _drive(cfg, [ABOVE] * 3, s=0.41, state=st, start=(out[0].depth_offset_m, out[0].speed_scale))
+    assert [bool(d.events) for d in out] == [False, False, True]
+
+
+def test_the_speed_recovers_to_one_and_no_further():
+    cfg = _cfg(speed_rate_per_s=30.0)
+    out, _ = _drive(cfg, [40e3] * 6, start=(0.0, 0.0))
+    assert [d.speed_scale for d in out] == pytest.approx([0.3, 0.6, 0.9, 1.0, 1.0, 1.0])
+    assert max(d.speed_scale for d in out) == 1.0
+
+
+def test_the_below_side_and_the_relaxing_start_at_resume_s_itself():
+    cfg = _exact(relax_rate_mps=0.1)
+    st = L.init(cfg)._replace(resume_s=0.5)
+    out, _ = _drive(cfg, [1e3], s=0.5, state=st)
+    assert _kinds(out) == ["below"]
+    out, _ = _drive(cfg, [40e3], s=0.5, state=st, start=(-0.1, 1.0))
+    assert out[0].depth_offset_m == pytest.approx(-0.099)
+
+
+def test_a_progress_band_is_read_at_s_and_a_sample_band_at_the_tick():
+    s = np.repeat((np.arange(4) + 0.5) / 4, 2)
+    ramp = np.repeat([10e3, 20e3, 30e3, 40e3], 2) + np.tile([0.0, 1e3], 4)
+    env = E.learn([E.run_from_samples(s, {c: ramp for c in E.CHANNELS})], 4)
+    cfg = L.EnvelopeLogicConfig.for_envelope(env, _plan(), DT, lo="min")
+    out, _ = _drive(cfg, [0.0] * 5, s=0.875, cutting=False)  # many ticks, one position
+    assert all(d.lo_n == 40e3 for d in out)
+    env_k = E.learn([E.run_from_samples(s, {c: ramp for c in E.CHANNELS}, k=np.arange(8))], 4, "sample")
+    cfg_k = L.EnvelopeLogicConfig.for_envelope(env_k, _plan(), DT, lo="min")
+    out, _ = _drive(cfg_k, [0.0] * 12, s=0.0, cutting=False)
+    # sample k at k / n_ref of the path (n_ref = 8): bin centres at 1, 3, 5, 7; past the last, the last
+    assert [out[k].lo_n for k in (1, 3, 5, 7, 11)] == [10e3, 20e3, 30e3, 40e3, 40e3]
+
+
+def test_defaults_and_keywords_reach_the_config():
+    plan = _plan()
+    cfg = L.EnvelopeLogicConfig.for_envelope(_band(), plan, DT, margin_n=1234.0)
+    assert cfg.margin_n == 1234.0
+    assert cfg.back_off_ds == pytest.approx(0.15 / plan.length_m) and cfg.hold_ds == pytest.approx(0.4 / plan.length_m)
+    assert L.EnvelopeLogicConfig.for_envelope(_band(), plan, DT, hold_m=0.0).hold_ds == 0.0
+    rule = L.EnvelopeLogicConfig.threshold_rule(plan, 35e6, DT)
+    assert rule.back_off_ds == pytest.approx(0.15 / plan.length_m) and rule.back_min_s == plan.s_ends[0]
+    assert (rule.margin_frac, rule.margin_n) == (0.0, 0.0)
+    assert L.EnvelopeLogicConfig.threshold_rule(plan, 35e6, DT, frac=1.0).band.at(0.5).hi == 35e6
+    for bad in (0.0, 1.5):
+        with pytest.raises(ValueError, match="^frac:"):
+            L.EnvelopeLogicConfig.threshold_rule(plan, 35e6, DT, frac=bad)
+    with pytest.raises(ValueError, match="^back_speed_scale:"):
+        _cfg(back_speed_scale=1.5)
+    with pytest.raises(ValueError, match="^index:"):
+        L.EnvelopeLogicConfig(_band().lookup("P"), "time", 1.0, DT, 0.1, 0.1, 0.1, 0.0)
+    assert _cfg(back_timeout_s=0.001)._back_timeout_ticks == 1  # at least one tick
+
+
+def test_the_event_texts_are_in_kilonewtons():
+    cfg = L.EnvelopeLogicConfig(_band(200e3, 400e3).lookup("P"), "progress", 1.0, DT, 0.25, 0.2, 0.1, 0.1,
+                                persist_ticks=1, below_persist_ticks=1)
+    out, _ = _drive(cfg, [100e3, 250e3], s=0.25)
+    assert texts(out[0].events) == ("envelope: below (P = 100.0 kN < 200.0 kN at s = 0.250)",)
+    assert texts(out[1].events) == ("envelope: inside (P = 250.0 kN back over 200.0 kN at s = 0.250)",)
+
+
+def test_the_upper_edge_is_not_widened_unless_asked():
+    s = np.repeat((np.arange(5) + 0.5) / 5, 2)
+    peaks = np.array([10e3, 20e3] * 2 + [10e3, 90e3] + [10e3, 20e3] * 2)
+    env = E.learn([E.run_from_samples(s, {c: peaks for c in E.CHANNELS})], 5)
+    assert L.EnvelopeLogicConfig.for_envelope(env, _plan(), DT, lo="min").band.hi == (20e3, 20e3, 90e3, 20e3, 20e3)
