@@ -69,31 +69,22 @@ def _row(summaries, capacity_m3: float) -> dict:
 def _width_at_coverage(env: E.Envelope, runs, target: float) -> float:
     """Mean width of ``env``'s band scaled about its mid-line until it covers ``target`` of
     ``runs`` (bisection on the scale)."""
+    parts = [E.band_along(env, r, "P", "min", "max") for r in runs]
+    mid = np.concatenate([(lo + hi) / 2 for lo, hi, _ in parts])
+    half = np.concatenate([(hi - lo) / 2 for lo, hi, _ in parts])
+    v = np.concatenate([p for _, _, p in parts])
+
+    def covered(f: float) -> float:
+        return float(np.mean((v >= mid - half * f) & (v <= mid + half * f)))
+
     lo_f, hi_f = 0.0, 20.0
-    look = env.lookup("P")
-    mid = (np.asarray(look.lo) + np.asarray(look.hi)) / 2
-    half = (np.asarray(look.hi) - np.asarray(look.lo)) / 2
-    centres = (np.arange(env.n_bins) + 0.5) / env.n_bins
-
-    def cov_width(f: float) -> tuple[float, float]:
-        inside, width, n = 0, 0.0, 0
-        for r in runs:
-            x = r.s if env.index == "progress" else np.clip(r.k / env.n_ref, 0.0, 1.0)
-            m = np.interp(x, centres, mid)
-            h = np.interp(x, centres, half) * f
-            v = r.forces["P"]
-            inside += int(np.sum((v >= m - h) & (v <= m + h)))
-            width += float(np.sum(2 * h))
-            n += v.size
-        return inside / n, width / n
-
     for _ in range(40):
         f = 0.5 * (lo_f + hi_f)
-        if cov_width(f)[0] >= target:
+        if covered(f) >= target:
             hi_f = f
         else:
             lo_f = f
-    return cov_width(hi_f)[1]
+    return float(np.mean(2 * half * hi_f))
 
 
 def main() -> None:

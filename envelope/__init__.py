@@ -15,6 +15,7 @@ from .band import (
     EnvelopeLearner,
     EnvelopeMeta,
     Run,
+    band_along,
     compare,
     coverage,
     learn,
@@ -25,6 +26,6 @@ from .store import load, loads, save
 
 __all__ = [
     "CHANNELS", "DEFAULT_BINS", "DEFAULT_QUANTILES", "FORMAT_VERSION", "INDEXES", "Band", "BandLookup",
-    "Comparison", "Envelope", "EnvelopeError", "EnvelopeLearner", "EnvelopeMeta", "Run", "compare",
+    "Comparison", "Envelope", "EnvelopeError", "EnvelopeLearner", "EnvelopeMeta", "Run", "band_along", "compare",
     "coverage", "learn", "load", "loads", "mean_width", "run_from_samples", "save",
 ]

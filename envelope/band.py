@@ -410,8 +410,20 @@ def learn(
     return learner.envelope(machine, plan, soil)
 
 
-def _band_along(env: Envelope, run: Run, channel: str, lo: str, hi: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(lower bound, upper bound, value) at each sample of ``run``, vectorised."""
+def band_along(env: Envelope, run: Run, channel: str = "P", lo: str = "min", hi: str = "max") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(lower edge, upper edge, value) at each sample of ``run``, vectorised: the band of
+    `Envelope.lookup` interpolated as `BandLookup.at` does, at the run's progress (or sample
+    number for a sample-indexed envelope).
+
+    Parameters
+    ----------
+    env : Envelope
+    run : Run
+    channel : str
+        One of `CHANNELS`.
+    lo, hi : str
+        The edges' statistics (`Envelope.lookup`).
+    """
     look = env.lookup(channel, lo, hi)
     x = run.s if env.index == "progress" else np.clip(run.k / env.n_ref, 0.0, 1.0)
     centres = (np.arange(env.n_bins) + 0.5) / env.n_bins
@@ -433,7 +445,7 @@ def coverage(env: Envelope, run: Run, channel: str = "P", lo: str = "min", hi: s
     lo, hi : str
         The band's statistics (see `Envelope.lookup`).
     """
-    lo_v, hi_v, v = _band_along(env, run, channel, lo, hi)
+    lo_v, hi_v, v = band_along(env, run, channel, lo, hi)
     if v.size == 0:
         return math.nan
     return float(np.mean((v >= lo_v) & (v <= hi_v)))
@@ -451,7 +463,7 @@ def mean_width(env: Envelope, run: Run, channel: str = "P", lo: str = "min", hi:
     lo, hi : str
         The band's statistics (see `Envelope.lookup`).
     """
-    lo_v, hi_v, v = _band_along(env, run, channel, lo, hi)
+    lo_v, hi_v, v = band_along(env, run, channel, lo, hi)
     return float(np.mean(hi_v - lo_v)) if v.size else math.nan
 
 
@@ -478,7 +490,7 @@ def compare(a: Envelope, b: Envelope, runs: Sequence[Run], channel: str = "P", l
         The band's statistics (see `Envelope.lookup`).
     """
     def pooled(env: Envelope) -> tuple[float, float]:
-        parts = [_band_along(env, r, channel, lo, hi) for r in runs]
+        parts = [band_along(env, r, channel, lo, hi) for r in runs]
         lo_v = np.concatenate([p[0] for p in parts])
         hi_v = np.concatenate([p[1] for p in parts])
         v = np.concatenate([p[2] for p in parts])
@@ -493,6 +505,6 @@ def compare(a: Envelope, b: Envelope, runs: Sequence[Run], channel: str = "P", l
 
 __all__ = [
     "CHANNELS", "DEFAULT_BINS", "DEFAULT_QUANTILES", "FORMAT_VERSION", "INDEXES", "Band", "BandLookup",
-    "Comparison", "Envelope", "EnvelopeError", "EnvelopeLearner", "EnvelopeMeta", "Run", "compare",
+    "Comparison", "Envelope", "EnvelopeError", "EnvelopeLearner", "EnvelopeMeta", "Run", "band_along", "compare",
     "coverage", "learn", "mean_width", "run_from_samples",
 ]
