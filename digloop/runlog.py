@@ -247,6 +247,22 @@ def write_run_log(table: pa.Table, path: str | Path) -> None:
     atomic_write(path, lambda f: pq.write_table(table, f, compression="zstd"))
 
 
+def table_meta(table: pa.Table) -> dict:
+    """The run's description a table carries in its metadata (`RunLogRecorder.table`); {} for
+    a table without one or with one that is not a JSON object.
+
+    Parameters
+    ----------
+    table : pyarrow.Table
+    """
+    raw = (table.schema.metadata or {}).get(_META_KEY)
+    try:
+        meta = json.loads(raw) if raw is not None else None
+    except ValueError:
+        meta = None
+    return meta if isinstance(meta, dict) else {}
+
+
 def read_run_log(path: str | Path) -> tuple[pa.Table, dict]:
     """A run log and its description (the file metadata's ``digloop`` entry).
 
@@ -260,12 +276,8 @@ def read_run_log(path: str | Path) -> tuple[pa.Table, dict]:
         table = pq.read_table(path)
     except (OSError, pa.ArrowException) as e:
         raise RunLogError(f"{path}: not a readable Parquet file ({' '.join(str(e).split())})") from None
-    raw = (table.schema.metadata or {}).get(_META_KEY)
-    try:
-        meta = json.loads(raw) if raw is not None else None
-    except ValueError:
-        meta = None
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+    meta = table_meta(table)
+    if meta.get("format") != FORMAT:
         raise RunLogError(f"{path}: format: not a {FORMAT} file")
     if meta.get("version") != VERSION:
         raise RunLogError(f"{path}: version: expected {VERSION}, got {meta.get('version')!r}")
@@ -275,4 +287,4 @@ def read_run_log(path: str | Path) -> tuple[pa.Table, dict]:
     return table, meta
 
 
-__all__ = ["COLUMNS", "FORMAT", "SCHEMA", "VERSION", "RunLogError", "RunLogRecorder", "read_run_log", "tick_row", "write_run_log"]
+__all__ = ["COLUMNS", "FORMAT", "SCHEMA", "VERSION", "RunLogError", "RunLogRecorder", "read_run_log", "table_meta", "tick_row", "write_run_log"]

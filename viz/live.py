@@ -22,8 +22,8 @@ import kinematics as K
 
 from digloop.runlog import SCHEMA, tick_row
 
-from .layout import ARROW_M_PER_N, SITE, blueprint
-from .log import EventTracker, _log_static, _log_terrain_start, _send_events, _send_terrain, send_rows
+from .layout import SITE, blueprint
+from .log import SCALES_TEXT, EventTracker, _log_static, _log_terrain_start, _send_events, _send_terrain, send_rows
 
 # the live runs of one process share a recording, so a viewer shows them side by side
 _LIVE_RECORDING_ID = str(uuid.uuid4())
@@ -100,8 +100,7 @@ class LiveLogger:
 
     def _start(self, gt) -> None:
         about = (f"### {self.root} (live)\n\n* machine {self.machine.name}\n\nSide view: machine frame (x forward, y up, "
-                 "m). Arrows at the tool point: the soil's force on the bucket, estimated (blue) and true (magenta), "
-                 f"{ARROW_M_PER_N * 1e5:g} m per 100 kN. Grey line: the terrain at the start.")
+                 f"m). {SCALES_TEXT} Grey line: the terrain at the start.")
         _log_static(self.recording, self.machine, self.root, about)
         xy = self._terrain(gt)
         if xy is not None:

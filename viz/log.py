@@ -27,7 +27,7 @@ import pyarrow as pa
 import rerun as rr
 
 import kinematics as K
-from digloop.runlog import read_run_log
+from digloop.runlog import read_run_log, table_meta
 from kinematics import CYLINDER_NAMES, batch
 
 from .layout import ABOUT, ARROW_M_PER_N, EVENTS, SERIES, SITE, TIMELINE, blueprint
@@ -263,9 +263,13 @@ def _about(meta: Mapping, machine: K.Machine, root: str) -> str:
         lines += ["", "Summary: " + ", ".join(figs)]
     lines += ["", "Side view: machine frame (x forward, y up, m), joint angles of the simulator where logged, else "
               "the sensed ones. Thin lines: the setpoint path (green) and the true tool-point path (magenta). "
-              "Arrows at the tool point: the soil's force on the bucket, estimated (blue) and true (magenta), "
-              f"{ARROW_M_PER_N * 1e5:g} m per 100 kN. Grey line: the terrain before the dig."]
+              + SCALES_TEXT + " Grey line: the terrain before the dig."]
     return "\n".join(lines)
+
+
+#: What the side view's arrows mean (the about text of a finished and of a live run)
+SCALES_TEXT = ("Arrows at the tool point: the soil's force on the bucket, estimated (blue) and true (magenta), "
+               f"{ARROW_M_PER_N * 1e5:g} m per 100 kN.")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -275,12 +279,7 @@ def _about(meta: Mapping, machine: K.Machine, root: str) -> str:
 def _full_meta(table: pa.Table, meta: Mapping) -> dict:
     """``meta`` over the table's own description (its schema metadata), so that the terrain grid
     is known when the caller passes only the run's description."""
-    raw = (table.schema.metadata or {}).get(b"digloop")
-    try:
-        own = json.loads(raw) if raw is not None else {}
-    except ValueError:
-        own = {}
-    return {**(own if isinstance(own, dict) else {}), **meta}
+    return {**table_meta(table), **meta}
 
 
 def _numeric(table: pa.Table, name: str) -> np.ndarray:
