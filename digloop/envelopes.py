@@ -15,7 +15,6 @@ and by the sample number k from the start of the dig:
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Callable
 from pathlib import Path
 
@@ -33,22 +32,26 @@ class RunRecorder:
     """Collects the envelope channels of one dig, tick by tick (an ``on_tick`` for `run_dig`)."""
 
     def __init__(self) -> None:
-        self._s: list[float] = []
         self._rows: list[tuple[float, float, float, float, float]] = []
 
     def __call__(self, info: TickInfo, plant: object = None) -> None:
         if info.mode != "dig":
             return
         est = info.estimate
-        p, g = est.digging_force_n, est.digging_angle_rad
-        self._s.append(min(max(info.s, 0.0), 1.0))
-        # in the order of envelope.CHANNELS: P, Pt, Pn, Fx, Fy
-        self._rows.append((p, p * math.cos(g), p * math.sin(g), est.wrench[0], est.wrench[1]))
+        self._rows.append((info.s, est.digging_force_n, est.digging_angle_rad, est.wrench[0], est.wrench[1]))
 
     def run(self) -> Run:
         """The recorded dig as an `envelope.Run` (sample number k from the first dig tick)."""
-        rows = np.asarray(self._rows, dtype=float).reshape(-1, 5)
-        return run_from_samples(self._s, dict(zip(CHANNELS, rows.T)))
+        s, p, g, fx, fy = np.asarray(self._rows, dtype=float).reshape(-1, 5).T
+        return _channels(s, p, g, fx, fy)
+
+
+def _channels(s: np.ndarray, p: np.ndarray, g: np.ndarray, fx: np.ndarray, fy: np.ndarray) -> Run:
+    """The envelope channels of a dig's ticks (progress, P, γ and the wrench's force), the one
+    computation the live recorder and the run logs share."""
+    # in the order of envelope.CHANNELS: P, Pt, Pn, Fx, Fy
+    values = (p, p * np.cos(g), p * np.sin(g), fx, fy)
+    return run_from_samples(np.clip(s, 0.0, 1.0), dict(zip(CHANNELS, values)))
 
 
 def record_dig(
@@ -132,10 +135,7 @@ def run_from_log(table) -> Run:
     def col(name: str) -> np.ndarray:
         return table.column(name).to_numpy()[dig]
 
-    p, g = col("est_p_n"), col("est_gamma_rad")
-    # in the order of envelope.CHANNELS: P, Pt, Pn, Fx, Fy
-    values = (p, p * np.cos(g), p * np.sin(g), col("est_fx_n"), col("est_fy_n"))
-    return run_from_samples(np.clip(col("s"), 0.0, 1.0), dict(zip(CHANNELS, values)))
+    return _channels(col("s"), col("est_p_n"), col("est_gamma_rad"), col("est_fx_n"), col("est_fy_n"))
 
 
 def learn_from_logs(paths: list[str | Path], n_bins: int = 50, index: str = "progress") -> Envelope:
