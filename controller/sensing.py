@@ -42,8 +42,15 @@ Every signal goes through these checks, first failing one wins and is named in
   misses). A jump of the same size (in volts, within the noise allowance) on another
   transducer in the same sample makes it a fault however much else moved: one electrical
   fault on several channels;
+* ``out_of_range`` — a pressure no chamber can hold: below vacuum (−0.1 MPa gauge) or above
+  the circuit's highest relief setting (the machine's port relief, ``holding_pressure_pa``),
+  each by more than ``pressure_noise_pa``; a transducer whose offset drifts gets here before
+  its output leaves the signal range;
 * ``stuck``     — a pressure output bit-identical for more than ``stuck_time_s`` while its ram
-  moved more than ``stuck_motion_m`` (a live transducer's noise and load change move it);
+  moved more than ``stuck_motion_m`` (a live transducer's noise and load change move it), or
+  for more than ``stuck_rest_time_s`` whatever the ram did (a cylinder stalled at relief, or a
+  sensor node frozen with its strokes: the transducer's own noise, 0.5 % FS ≈ 16 steps of a
+  12-bit converter, moves a live output every sample);
 * ``not_assemblable`` — a valid stroke for which the linkage cannot be assembled (joint angle
   NaN from `kinematics.geometry.joint_angle_linkage`).
 
@@ -52,9 +59,14 @@ The link IMUs (`controller.types.IMU_NAMES`; optional) are checked too, with rea
 not fitted says nothing): ``missing`` (not valid, or not a number), ``out_of_range`` (a rate
 beyond ``max_link_rate_rad_s`` or a specific force beyond ``max_specific_force_m_s2``: no
 excavator link moves like that, so the sensor is wrong), ``stale`` (its own stamp has not
-advanced for more than ``imu_stale_s``) and ``stuck`` (rate and specific force bit-identical
-for more than ``stuck_time_s`` while the stamp advances: a live MEMS sensor's noise moves
-them). An IMU fault is not a reason to stop: the joint-rate observers fall back to the strokes
+advanced for more than ``imu_stale_s``) and ``stuck`` (the rate or the specific force
+bit-identical for more than ``stuck_time_s``: a live MEMS sensor's noise moves each of them,
+and its gyro and accelerometer are separate elements that can freeze alone; a part delivering
+≥ 16 bits, as the ADIS16470's 32-bit burst does, resolves its noise). A failed IMU is out
+whole, rate and specific force: keeping a frozen boom accelerometer's gyro measured worse
+(loam_mismatch seed 2: 4.9 % of rating with its rate kept and the chain's accelerations
+dropped, 8.4 % with the observers' q̈ chained in its place, 3.3 % with the IMU out; 2.0 %
+clean). An IMU fault is not a reason to stop: the joint-rate observers fall back to the strokes
 (`controller.motion`), and the tick reports it (`controller.loop`'s ``imu_sensor`` fault kind,
 not among the supervisor's stop faults).
 
@@ -92,6 +104,9 @@ MAX_PRESSURE_RATE_PA_PER_S = 600e6
 #: there is the relief valve or the load letting go (`load_step`), not a transducer
 RELIEF_NEAR_FRAC = 0.9
 
+#: the lowest gauge pressure oil can have (absolute zero, a cavitating chamber), Pa
+VACUUM_GAUGE_PA = 0.1e6
+
 
 @dataclass(frozen=True, slots=True)
 class SensingConfig:
@@ -118,6 +133,10 @@ class SensingConfig:
     stuck_motion_m : float
         Ram travel during the identical stretch that makes it suspicious, m (10σ of the
         0.2 mm stroke noise).
+    stuck_rest_time_s : float
+        A pressure output bit-identical for longer than this is stuck even if its ram did not
+        move, s (200 identical samples at 1 kHz; ``math.inf`` for a transducer read coarser
+        than its noise, whose output can repeat).
     length_margin_m : float
         Tolerance beyond the stroke ends for the range check, m.
     max_length_rate_m_per_s : float
@@ -144,6 +163,7 @@ class SensingConfig:
     stale_periods: int = 3
     stuck_time_s: float = 0.05
     stuck_motion_m: float = 0.002
+    stuck_rest_time_s: float = 0.2
     length_margin_m: float = 0.02
     max_length_rate_m_per_s: float = 1.0
     length_noise_m: float = 0.005
@@ -161,6 +181,8 @@ class SensingConfig:
     _imu_limits: tuple[float, float, float, float] = field(init=False, repr=False, compare=False, default=(0.0, 0.0, 0.0, 0.0))
     # a chamber at or above this is at its relief pressure (90 % of the main relief), Pa
     _relief_near_pa: float = field(init=False, repr=False, compare=False, default=0.0)
+    # the pressures a chamber can hold, noise allowance included: (lowest, highest), Pa
+    _p_range: tuple[float, float] = field(init=False, repr=False, compare=False, default=(0.0, 0.0))
 
     def __post_init__(self) -> None:
         for name in (
@@ -176,6 +198,9 @@ class SensingConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise ValueError(f"{name}: must be a finite number > 0, got {v!r}")
+        v = self.stuck_rest_time_s
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or v != v or v <= 0:
+            raise ValueError(f"stuck_rest_time_s: must be a number > 0 (inf: never at rest), got {v!r}")
         for name in ("pressure_noise_pa", "stuck_motion_m", "length_margin_m", "length_noise_m"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
@@ -187,6 +212,8 @@ class SensingConfig:
             for c in self.machine.cylinders
         ))
         object.__setattr__(self, "_relief_near_pa", RELIEF_NEAR_FRAC * self.machine.working_pressure_pa)
+        p_top = max(self.machine.working_pressure_pa, self.machine.holding_pressure_pa)
+        object.__setattr__(self, "_p_range", (-VACUUM_GAUGE_PA - self.pressure_noise_pa, p_top + self.pressure_noise_pa))
         object.__setattr__(self, "_imu_limits", (self.max_link_rate_rad_s, self.max_specific_force_m_s2 ** 2,
                                                  self.imu_stale_s, self.stuck_time_s))
         for name, cals in (("_cap_cal", self.machine.cap_cal), ("_rod_cal", self.machine.rod_cal)):
@@ -219,7 +246,8 @@ class _Imu(NamedTuple):
     stamp_since_s: float = math.nan  # measurement stamp when its stamp last advanced
     raw: float = math.nan  # last rate output, for the stuck check
     raw_f: float = math.nan  # last specific force (x) output
-    raw_since_s: float = math.nan  # measurement stamp since which both have been bit-identical
+    raw_since_s: float = math.nan  # measurement stamp since which the rate has been bit-identical
+    raw_f_since_s: float = math.nan  # … and the specific force
 
 
 _IMU_FRESH = _Imu()
@@ -349,14 +377,24 @@ def _pressure(
         return _NAN, ch, Reason(name, "short", f"{v:.2f} V > {hi:.2f} V")
     # p = (v − v0) · p_fs / (v_fs − v0)  (PressureCalibration.to_pa)
     p = (v - v_zero) * full_scale / span
+    p_lo, p_hi = cfg._p_range
+    if not p_lo <= p <= p_hi:
+        return _NAN, ch, Reason(
+            name, "out_of_range",
+            f"{p / 1e6:.2f} MPa " + (f"below vacuum (< {p_lo / 1e6:.2f} MPa)" if p < p_lo
+                                     else f"above the highest relief (> {p_hi / 1e6:.2f} MPa)"),
+        )
     # stuck-check memory: since when the raw output has been bit-identical, and where the ram was
     if v == ch.raw:
         raw_since, length_at_raw = ch.raw_since_s, ch.length_at_raw_m
-        if stamp - raw_since > cfg.stuck_time_s and abs(length_now - length_at_raw) > cfg.stuck_motion_m:
+        held = stamp - raw_since
+        if held > cfg.stuck_time_s and (abs(length_now - length_at_raw) > cfg.stuck_motion_m
+                                        or held > cfg.stuck_rest_time_s):
             return _NAN, ch, Reason(
                 name, "stuck",
-                f"{v:.4f} V for {stamp - raw_since:.3f} s > {cfg.stuck_time_s:.3f} s"
-                f" while the ram moved {abs(length_now - length_at_raw) * 1e3:.1f} mm",
+                f"{v:.4f} V for {held:.3f} s > {cfg.stuck_time_s:.3f} s"
+                f" while the ram moved {abs(length_now - length_at_raw) * 1e3:.1f} mm" if held <= cfg.stuck_rest_time_s
+                else f"{v:.4f} V for {held:.3f} s > {cfg.stuck_rest_time_s:.3f} s",
             )
     else:
         raw_since, length_at_raw = stamp, length_now
@@ -494,16 +532,16 @@ def step(config: SensingConfig, state: SensingState, measurement: Measurement) -
     valid = measurement.imu_valid
     if valid[0] or valid[1] or valid[2] or imu_state[0].seen or imu_state[1].seen or imu_state[2].seen:
         gw, gx, gy, gt = measurement.gyro_rad_s, measurement.accel_x_m_s2, measurement.accel_y_m_s2, measurement.imu_stamp_s
-        a, ra, sa = _imu(config, imu_state[0], _IMU_NAMES[0], valid[0], gw[0], gx[0], gy[0], gt[0], stamp, reasons)
-        b, rb, sb = _imu(config, imu_state[1], _IMU_NAMES[1], valid[1], gw[1], gx[1], gy[1], gt[1], stamp, reasons)
-        c, rc, sc = _imu(config, imu_state[2], _IMU_NAMES[2], valid[2], gw[2], gx[2], gy[2], gt[2], stamp, reasons)
+        a, ra, ka, sa = _imu(config, imu_state[0], _IMU_NAMES[0], valid[0], gw[0], gx[0], gy[0], gt[0], stamp, reasons)
+        b, rb, kb, sb = _imu(config, imu_state[1], _IMU_NAMES[1], valid[1], gw[1], gx[1], gy[1], gt[1], stamp, reasons)
+        c, rc, kc, sc = _imu(config, imu_state[2], _IMU_NAMES[2], valid[2], gw[2], gx[2], gy[2], gt[2], stamp, reasons)
         imu_state = (sa, sb, sc)
         rates = (ra, rb, rc)
         imu_ok = (ra == ra, rb == rb, rc == rc)
         imu_stamps = (a, b, c)
         mx, my = measurement.accel_x_m_s2, measurement.accel_y_m_s2
-        acc_x = (mx[0] if imu_ok[0] else _NAN, mx[1] if imu_ok[1] else _NAN, mx[2] if imu_ok[2] else _NAN)
-        acc_y = (my[0] if imu_ok[0] else _NAN, my[1] if imu_ok[1] else _NAN, my[2] if imu_ok[2] else _NAN)
+        acc_x = (mx[0] if ka else _NAN, mx[1] if kb else _NAN, mx[2] if kc else _NAN)
+        acc_y = (my[0] if ka else _NAN, my[1] if kb else _NAN, my[2] if kc else _NAN)
     sample = _new(SensedSample, (
         stamp,
         tuple(p_cap),
@@ -596,33 +634,39 @@ def _load_steps(
 def _imu(
     config: SensingConfig, ch: _Imu, name: str, valid: bool, w: float, fx: float, fy: float, t: float, now: float,
     reasons: list[Reason],
-) -> tuple[float, float, _Imu]:
-    """Check one IMU's sample: ``(stamp, rate or NaN, channel)``, appending a reason when a
-    fitted IMU (one that has been valid before) fails a check (module docstring)."""
+) -> tuple[float, float, bool, _Imu]:
+    """Check one IMU's sample: ``(stamp, rate or NaN, specific force valid, channel)``,
+    appending a reason when a fitted IMU (one that has been valid before) fails a check (module
+    docstring). An accelerometer stuck alone leaves the rate valid."""
     if valid is not True or not (w - w == 0.0 and fx - fx == 0.0 and fy - fy == 0.0 and t - t == 0.0):
         if ch[0]:
             reasons.append(Reason(name, "missing", f"{w!r} rad/s"))
-        return t, _NAN, ch
-    seen, stamp, since, raw, raw_f, raw_since = ch
-    # the stamp must advance within imu_stale_s of measurement time; the output must change
+        return t, _NAN, False, ch
+    seen, stamp, since, raw, raw_f, raw_since, raw_f_since = ch
+    # the stamp must advance within imu_stale_s of measurement time; each output must change
+    # (a gyro or an accelerometer can freeze alone: they are separate sensing elements)
     if not t <= stamp:
         stamp, since = t, now
-    if w != raw or fx != raw_f:
+    if w != raw:
         raw_since = now
-    new = _new(_Imu, (True, stamp, since, w, fx, raw_since))
+    if fx != raw_f:
+        raw_f_since = now
+    new = _new(_Imu, (True, stamp, since, w, fx, raw_since, raw_f_since))
     w_max, f2_max, stale_s, stuck_s = config._imu_limits
     if (w if w >= 0.0 else -w) <= w_max and fx * fx + fy * fy <= f2_max and (
-            not seen or (now - since <= stale_s and now - raw_since <= stuck_s)):
-        return t, w, new
+            not seen or (now - since <= stale_s and now - raw_since <= stuck_s and now - raw_f_since <= stuck_s)):
+        return t, w, True, new
     if abs(w) > w_max:
         reasons.append(Reason(name, "out_of_range", f"|ω| = {abs(w):.2f} rad/s > {config.max_link_rate_rad_s:g} rad/s"))
     elif fx * fx + fy * fy > f2_max:
         reasons.append(Reason(name, "out_of_range", f"|f| = {math.hypot(fx, fy):.1f} m/s² > {config.max_specific_force_m_s2:g} m/s²"))
     elif now - since > stale_s:
         reasons.append(Reason(name, "stale", f"stamp {t!r} s not advancing for {now - since:.3f} s > {stale_s:g} s"))
+    elif now - raw_since > stuck_s:
+        reasons.append(Reason(name, "stuck", f"rate output unchanged for {now - raw_since:.3f} s > {stuck_s:g} s"))
     else:
-        reasons.append(Reason(name, "stuck", f"output unchanged for {now - raw_since:.3f} s > {stuck_s:g} s"))
-    return t, _NAN, new
+        reasons.append(Reason(name, "stuck", f"specific force output unchanged for {now - raw_f_since:.3f} s > {stuck_s:g} s"))
+    return t, _NAN, False, new
 
 
-__all__ = ["MAX_PRESSURE_RATE_PA_PER_S", "RELIEF_NEAR_FRAC", "SensedSample", "SensingConfig", "SensingState", "init", "step"]
+__all__ = ["MAX_PRESSURE_RATE_PA_PER_S", "RELIEF_NEAR_FRAC", "VACUUM_GAUGE_PA", "SensedSample", "SensingConfig", "SensingState", "init", "step"]

@@ -162,10 +162,33 @@ def test_stuck_only_while_ram_moves():
     assert str(out[first].reasons[0]).startswith("boom.rod: stuck")
     assert 50 + CFG.stuck_time_s / DT_S <= first <= 50 + CFG.stuck_time_s / DT_S + 2
     assert all(len(o.reasons) == 1 for o in out[first:])
-    # the same hold with the rams still: not stuck
-    still = stream(200, speed_m_per_s=0.0)
+    # the same hold with the rams still: not stuck until stuck_rest_time_s (a live transducer's
+    # noise moves it even at rest; a stalled ram's frozen transducer is stuck all the same)
+    still = stream(400, speed_m_per_s=0.0)
     still = still[:50] + [replace(m, rod_v=(held,) + m.rod_v[1:]) for m in still[50:]]
-    assert all(o.reasons == () for o in run(still))
+    out = run(still)
+    first = next(k for k, o in enumerate(out) if o.reasons)
+    assert 50 + CFG.stuck_time_s / DT_S < first and (first - 50) * DT_S == pytest.approx(CFG.stuck_rest_time_s, abs=1.5 * DT_S)
+    assert texts(out[first].reasons)[0].startswith("boom.rod: stuck (") and "s > 0.200 s)" in texts(out[first].reasons)[0]
+    never = SensingConfig(M, control_period_s=DT_S, stuck_rest_time_s=math.inf)
+    assert all(o.reasons == () for o in run(still, never))
+
+
+def test_pressure_a_chamber_cannot_hold_is_out_of_range():
+    """Below vacuum or above the highest relief setting (the port relief), each by more than the
+    noise allowance: out_of_range (before the signal-range limits: an offset drifting away)."""
+    lo, hi = -0.1e6 - CFG.pressure_noise_pa, M.holding_pressure_pa + CFG.pressure_noise_pa
+    assert CAL.v_wire_break < CAL.to_v(lo) and CAL.to_v(hi) < CAL.v_short
+    wide = SensingConfig(M, control_period_s=DT_S, max_pressure_rate_pa_per_s=1e12)
+    for p, ok, word in ((lo + 1e4, True, ""), (lo - 1e4, False, "below vacuum"),
+                        (hi - 1e4, True, ""), (hi + 1e4, False, "above the highest relief")):
+        ms = quiet(3)
+        ms[1] = set_cap(ms[1], 1, CAL.to_v(p))
+        ms[2] = set_cap(ms[2], 1, CAL.to_v(p) + 1e-4)
+        o = run(ms, wide)[-1]
+        assert o.cap_ok[1] is ok
+        if not ok:
+            assert [(r.where, r.kind) for r in o.reasons] == [("stick.cap", "out_of_range")] and word in o.reasons[0].detail
 
 
 def test_stroke_range_and_rate():
@@ -248,7 +271,9 @@ def test_signal_range_limits_are_inclusive():
         ms = quiet(3)
         ms[2] = set_cap(ms[2], 0, v)
         ms[1] = set_cap(ms[1], 0, v)  # reached at once: no rate check in between
-        assert run(ms, SensingConfig(M, control_period_s=DT_S, max_pressure_rate_pa_per_s=1e12))[-1].cap_ok[0]
+        # (the noise allowance wide enough that −3 MPa and 43 MPa are pressures a chamber can hold)
+        wide = SensingConfig(M, control_period_s=DT_S, max_pressure_rate_pa_per_s=1e12, pressure_noise_pa=10e6)
+        assert run(ms, wide)[-1].cap_ok[0]
     c = M.cylinders[1]
     for x in (c.length_min_m - CFG.length_margin_m, c.length_max_m + CFG.length_margin_m):
         lengths = list(L0)
@@ -500,6 +525,27 @@ def test_imu_dropout_stale_stuck_and_range_are_named():
     assert 200 + 49 <= first_stuck <= 200 + 51
     assert ("stick.imu", "out_of_range") in kinds
     assert not out[300].imu_ok[1]
+
+
+def test_a_gyro_or_an_accelerometer_freezing_alone_is_stuck():
+    """The gyro and the accelerometer are separate elements: either one frozen while the other
+    lives is ``stuck`` after ``stuck_time_s``, and named."""
+    ms = with_imus(stream(300))
+    for j, field, detail in ((0, "gyro_rad_s", "rate output"), (1, "accel_x_m_s2", "specific force output")):
+        bad = list(ms)
+        for k in range(100, 300):
+            held = getattr(bad[99], field)[j]
+            vals = list(getattr(bad[k], field))
+            vals[j] = held
+            bad[k] = replace(bad[k], **{field: tuple(vals)})
+        out = run(bad)
+        name = ("boom", "stick")[j] + ".imu"
+        first = next(k for k, s in enumerate(out) if any(r.where == name for r in s.reasons))
+        assert 100 + 49 <= first <= 100 + 51
+        r = next(r for r in out[first].reasons if r.where == name)
+        assert r.kind == "stuck" and r.detail.startswith(detail)
+        assert not out[first].imu_ok[j] and out[first].imu_accel_x_m_s2[j] != out[first].imu_accel_x_m_s2[j]
+        assert all(r.where == name for s in out for r in s.reasons)
 
 
 def test_an_imu_fault_is_not_a_stop_fault():
