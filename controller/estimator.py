@@ -22,6 +22,26 @@ three joints have them, R uses ``dynamics_torque_imu_nm`` instead of ``dynamics_
 and a joint whose IMU is missing falls back to its stroke that tick. `bench/estimator.py`
 measures the filters on closed-loop digs (the README's figures table has the last run).
 
+IMU checks beyond `controller.sensing`'s (a stuck, drifting or offset IMU inside its range and
+the observers' innovation gates feeds a wrong q̈ into the inertia term; each is reported as
+``<body>.imu: implausible``, an IMU fault that does not stop the machine):
+
+* parity: the accelerometer measures two components and the inertia term needs one; the other,
+  along the sensor's radius, is fixed by the rigid body (gravity, ω² r, the origin's
+  acceleration: `controller.inertial.imu_accelerations`' ρ). Low-passed over
+  ``imu_parity_time_s``, ρ of healthy IMUs stays below 0.5 m/s² on clean digs (the unknown
+  mounting angles included); beyond ``imu_parity_m_s2`` the first IMU of the chain over half
+  the limit is blamed (a link's ρ carries the errors chained into its origin's acceleration),
+  and the IMU (its rate too, as `controller.sensing` takes a failed IMU out whole) and the
+  accelerations chained from it are not used until ρ̄ falls below half (measured, a
+  +4.3 m/s³ drift on the stick's accelerometer, loam_mismatch seed 2: 12.6 % of rating
+  unchecked, 3.0 % refused, 3.5 % with its rate kept; 2.0 % clean);
+* gyro bias: a joint whose rate-bias estimate leaves ±``gyro_bias_limit_rad_s`` (1.7 °/s,
+  ≈ 9σ of the turn-on bias a factory-calibrated part leaves; clean digs stay below 0.01 rad/s)
+  has a drifting gyro; its link's IMU is not used again (its bias is then held; measured on a
+  slow drift, −0.09 rad/s², the run without the boom IMU is no better than the one with the
+  drift, 5.5 % against 4.6 % of rating, 2.0 % clean; a faster drift opens the gate first).
+
 The measurement model is linear in the state with H row i = (J0i, J1i, 1) at the current pose
 (it changes every tick: filterpy's procedural `predict`/`update`). A random walk rather than a
 constant-velocity model: digging forces are a broadband process (chip failures, τ ≈ 0.2 s) with
@@ -94,7 +114,7 @@ from kinematics.machine import Machine
 from kinematics.statics import G_ACC, digging_force
 
 from . import motion as _motion
-from .inertial import joint_accelerations, joint_rates
+from .inertial import imu_accelerations, joint_rates
 from .motion import MotionConfig, MotionState
 from .sensing import SensedSample
 from .types import IMU_NAMES, BoolTriple, Reason, Triple
@@ -104,6 +124,7 @@ _new = tuple.__new__
 
 _BACKENDS = ("filterpy", "scalar")
 _EYE3 = np.eye(3)
+_NAN = math.nan
 # |b_i| beyond this, N·m, is not a reading (the largest machines stay below 10⁷ N·m)
 _B_MAX_NM = 1e9
 _NO_ROWS: tuple = ((), (), (), (False, False, False), ())
@@ -164,6 +185,14 @@ class EstimatorConfig:
         mid-link, axes along the body's).
     backend : str
         ``"scalar"`` (the default: plain floats, the tick's) or ``"filterpy"``.
+    imu_parity_m_s2 : float
+        An IMU whose parity residual ρ (`controller.inertial.imu_accelerations`: the specific
+        force along its radius that the rigid body does not explain), low-passed over
+        ``imu_parity_time_s``, exceeds this is refused, m/s² (module docstring, IMU checks).
+    imu_parity_time_s : float
+        Time constant of that low-pass, s.
+    gyro_bias_limit_rad_s : float
+        A joint's gyro-rate bias estimate beyond this refuses its link's IMU, rad/s.
     friction : tuple of 3 kinematics.friction.CylinderFriction, optional
         Seal friction per cylinder, identified by a calibration (`digloop.calibrate`): the
         force reaching the linkage is the pressures' f less F(L̇), L̇ = (dL/dq) q̇ from the
@@ -190,6 +219,9 @@ class EstimatorConfig:
     imu_mounts: tuple | None = None
     backend: str = "scalar"
     friction: tuple[CylinderFriction, CylinderFriction, CylinderFriction] | None = None
+    imu_parity_m_s2: float = 1.5
+    imu_parity_time_s: float = 0.05
+    gyro_bias_limit_rad_s: float = 0.03
     # derived once in __post_init__: the inertia model and the joint-rate observers
     inertia: Inertia = field(init=False, repr=False, compare=False)
     motion: MotionConfig = field(init=False, repr=False, compare=False)
@@ -200,6 +232,8 @@ class EstimatorConfig:
     _weighed_ticks: int = field(init=False, repr=False, compare=False, default=0)
     _memory_ticks: int = field(init=False, repr=False, compare=False, default=1)
     _settle_ticks: int = field(init=False, repr=False, compare=False, default=0)
+    # the IMU parity check: low-pass gain per tick, refuse above, clear below (half the limit)
+    _parity: tuple[float, float, float] = field(init=False, repr=False, compare=False, default=(0.0, 0.0, 0.0))
     # derived once in __post_init__ (tick path): σ_f per ram, N, and the diagonal of Q
     _sigma_f_n: Triple = field(init=False, repr=False, compare=False, default=(0.0, 0.0, 0.0))
     _q_diag: Triple = field(init=False, repr=False, compare=False, default=(0.0, 0.0, 0.0))
@@ -220,6 +254,9 @@ class EstimatorConfig:
             "initial_sigma_n",
             "initial_sigma_nm",
             "payload_time_constant_s",
+            "imu_parity_m_s2",
+            "imu_parity_time_s",
+            "gyro_bias_limit_rad_s",
         ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
@@ -262,6 +299,8 @@ class EstimatorConfig:
         object.__setattr__(self, "_weighed_ticks", max(1, round(WEIGH_SETTLE_S / dt)))
         object.__setattr__(self, "_memory_ticks", max(1, round(self.payload_time_constant_s / dt)))
         object.__setattr__(self, "_settle_ticks", round(TARE_SETTLE_S / dt))
+        object.__setattr__(self, "_parity", (-math.expm1(-dt / self.imu_parity_time_s), self.imu_parity_m_s2,
+                                             0.5 * self.imu_parity_m_s2))
         object.__setattr__(self, "motion", MotionConfig(
             self.machine, dt, jerk_density=tuple(self.jerk_density), rate_jerk_density=tuple(self.rate_jerk_density),
             imu_mounts=self.imu_mounts))
@@ -273,8 +312,9 @@ class EstimatorConfig:
 
 class EstimatorState(NamedTuple):
     """Filter state between ticks: mean, covariance (row-major 3×3), payload, tick count, the
-    joint-rate observers, the ticks the bucket has been carried, the payload's σ, and the
-    empty bucket's Fy (the weighing's tare, N) with the ticks it is the mean of."""
+    joint-rate observers, the ticks the bucket has been carried, the payload's σ, the
+    empty bucket's Fy (the weighing's tare, N) with the ticks it is the mean of, and the link
+    IMUs' low-passed parity residuals (m/s²) with which of them the parity check refuses."""
 
     x: Triple
     P: tuple[float, float, float, float, float, float, float, float, float]
@@ -285,6 +325,8 @@ class EstimatorState(NamedTuple):
     payload_sigma_kg: float = math.nan
     tare_n: float = 0.0
     tare_ticks: int = 0
+    imu_parity: Triple = (0.0, 0.0, 0.0)
+    imu_refused: BoolTriple = (False, False, False)
 
 
 class ForceEstimate(NamedTuple):
@@ -509,11 +551,45 @@ def step(
         terms = config.pose_terms(q0, q1, q2)
     w = sensed_sample.imu_rate_rad_s
     w0, w1, w2 = w
+    parity, refused, imu_reason = state.imu_parity, state.imu_refused, None
     if finite and (w0 == w0 or w1 == w1 or w2 == w2):
+        # a gyro whose bias estimate has left what any turn-on bias is: its IMU is not used
+        # (its joint then keeps its bias: refused for the rest of the run)
+        b_lim, (b0, b1, b2) = config.gyro_bias_limit_rad_s, state.motion.bias
+        gb = 0 if not -b_lim <= b0 <= b_lim else 1 if not -b_lim <= b1 <= b_lim else 2 if not -b_lim <= b2 <= b_lim else -1
+        fx, fy = sensed_sample.imu_accel_x_m_s2, sensed_sample.imu_accel_y_m_s2
+        if gb >= 0:
+            w = tuple(_NAN if k == gb else w[k] for k in range(3))  # type: ignore[assignment]
+            imu_reason = Reason(f"{IMU_NAMES[gb]}.imu", "implausible",
+                                f"gyro bias estimate {state.motion.bias[gb]:+.3f} rad/s beyond ±{b_lim:g} rad/s")
         # joint rates and accelerations from the link IMUs (controller.inertial, .motion)
         rates = joint_rates(terms, w)  # type: ignore[arg-type]
-        acc = joint_accelerations(config.motion.imu, terms, q2, w, sensed_sample.imu_accel_x_m_s2,  # type: ignore[arg-type]
-                                  sensed_sample.imu_accel_y_m_s2, rates, state.motion.qdd)
+        acc, rho = imu_accelerations(config.motion.imu, terms, q2, w, fx, fy, rates, state.motion.qdd)  # type: ignore[arg-type]
+        # the parity check: low-passed ρ, refused above the limit until below half of it; a
+        # refused IMU (and the accelerations chained from it) is not used
+        gain, hi, lo = config._parity
+        p0, p1, p2 = parity
+        r0, r1, r2 = rho
+        p0 = p0 + gain * (r0 - p0) if r0 == r0 else p0
+        p1 = p1 + gain * (r1 - p1) if r1 == r1 else p1
+        p2 = p2 + gain * (r2 - p2) if r2 == r2 else p2
+        parity = (p0, p1, p2)
+        f0, f1, f2 = refused
+        f0 = not -(lo if f0 else hi) <= p0 <= (lo if f0 else hi)
+        f1 = not -(lo if f1 else hi) <= p1 <= (lo if f1 else hi)
+        f2 = not -(lo if f2 else hi) <= p2 <= (lo if f2 else hi)
+        refused = (f0, f1, f2)
+        if f0 or f1 or f2:
+            # blamed: the first link of the chain already over half the limit (a link's ρ carries
+            # the error of the accelerations chained into its origin's: a stick IMU's drift
+            # shows on the rocker's too, where the rocker's short radius may show it first)
+            j = 0 if not -lo <= p0 <= lo else (1 if not -lo <= p1 <= lo else 2)
+            acc = tuple(_NAN if k >= j else acc[k] for k in range(3))  # type: ignore[assignment]
+            rates = joint_rates(terms, tuple(_NAN if k == j else w[k] for k in range(3)))  # type: ignore[arg-type]
+            if imu_reason is None:
+                imu_reason = Reason(f"{IMU_NAMES[j]}.imu", "implausible",
+                                    f"specific force {parity[j]:+.2f} m/s² off the rigid body's along its radius"
+                                    f" (> {hi:g} m/s²)")
         t0, t1, t2 = sensed_sample.imu_stamp_s
         age = sensed_sample.stamp_s - min(t for t in (t0, t1, t2) if t == t)
         motion, _ = _motion.step(config.motion, state.motion, q, rates, age if age > 0.0 else 0.0, acc)
@@ -547,6 +623,8 @@ def step(
         # later joint's rate is its IMU's less the earlier link's)
         j = 0 if gd[0] >= GATE_TICKS else (1 if gd[1] >= GATE_TICKS else 2)
         reason = _IMPLAUSIBLE[j]
+    if reason is None:
+        reason = imu_reason
     payload, payload_sigma = state.payload_kg, state.payload_sigma_kg
     tare, tare_ticks = state.tare_n, state.tare_ticks
     if carrying is True and (used[0] or used[1] or used[2]):
@@ -574,7 +652,8 @@ def step(
         reason,
         payload_sigma,
     ))
-    return est, _new(EstimatorState, (x, P, payload, state.ticks + 1, motion, carried, payload_sigma, tare, tare_ticks))
+    return est, _new(EstimatorState, (x, P, payload, state.ticks + 1, motion, carried, payload_sigma, tare, tare_ticks,
+                                      parity, refused))
 
 
 __all__ = ["EstimatorConfig", "EstimatorState", "ForceEstimate", "init", "step"]

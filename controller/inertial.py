@@ -119,21 +119,33 @@ def joint_rates(terms: PoseTerms, w: Triple) -> Triple:
 
 
 def _alpha(fx: float, fy: float, rot: tuple[float, float], rx: float, ry: float, aox: float, aoy: float,
-           c: float, s: float, w: float) -> float:
-    """α of a body from its IMU's specific force (fx, fy) in the sensor axes: the module
-    docstring's projection; (aox, aoy) the origin's acceleration in the body frame, (c, s) the
-    body's absolute cos θ, sin θ, w its rate."""
+           c: float, s: float, w: float) -> tuple[float, float]:
+    """(α, ρ) of a body from its IMU's specific force (fx, fy) in the sensor axes: α the module
+    docstring's projection on r⊥, ρ the parity residual on r (m/s²); (aox, aoy) the origin's
+    acceleration in the body frame, (c, s) the body's absolute cos θ, sin θ, w its rate."""
     cd, sd = rot
     ux = cd * fx - sd * fy - aox - G_ACC * s + w * w * rx
     uy = sd * fx + cd * fy - aoy - G_ACC * c + w * w * ry
-    return (-ry * ux + rx * uy) / (rx * rx + ry * ry)
+    r2 = rx * rx + ry * ry
+    return (-ry * ux + rx * uy) / r2, (rx * ux + ry * uy) / math.sqrt(r2)
 
 
 def joint_accelerations(
     geom: ImuGeometry, terms: PoseTerms, q3: float, w: Triple, fx: Triple, fy: Triple, qd: Triple, qdd_prior: Triple
 ) -> Triple:
     """Joint accelerations measured by the IMUs, rad/s² (module docstring): NaN where a needed
-    reading is NaN.
+    reading is NaN. The arguments are `imu_accelerations`'."""
+    return imu_accelerations(geom, terms, q3, w, fx, fy, qd, qdd_prior)[0]
+
+
+def imu_accelerations(
+    geom: ImuGeometry, terms: PoseTerms, q3: float, w: Triple, fx: Triple, fy: Triple, qd: Triple, qdd_prior: Triple
+) -> tuple[Triple, Triple]:
+    """``(q̈, ρ)``: the joint accelerations measured by the IMUs, rad/s² (module docstring), and
+    each IMU's parity residual ρ, m/s² — the specific force along its radius r that the rigid
+    body does not explain, (R(δ) f − R(−θ) a_o − g (sin θ, cos θ) + ω² r) · r / |r|, zero for a
+    healthy sensor but for its noise, its mounting error (≈ g δ) and the model's; NaN where a
+    needed reading is NaN.
 
     Parameters
     ----------
@@ -154,7 +166,7 @@ def joint_accelerations(
     rb, rs, rk = geom._rot
     c1, s1, c12, s12 = terms.c1, terms.s1, terms.c12, terms.s12
     w1, w2, w3 = w
-    a_boom = _alpha(fx[0], fy[0], rb, bx, by, 0.0, 0.0, c1, s1, w1)
+    a_boom, p_boom = _alpha(fx[0], fy[0], rb, bx, by, 0.0, 0.0, c1, s1, w1)
     # the stick's origin (boom tip, a1 along the boom's x) accelerates, in the boom frame, by
     # a1 (−ω1², α1); turned into the stick frame by −q2
     a1 = geom._a1
@@ -163,7 +175,7 @@ def joint_accelerations(
     s2 = s12 * c1 - c12 * s1
     ox, oy = -a1 * w1 * w1, a1 * qdd1
     aox, aoy = c2 * ox + s2 * oy, -s2 * ox + c2 * oy
-    a_stick = _alpha(fx[1], fy[1], rs, sx, sy, aox, aoy, c12, s12, w2)
+    a_stick, p_stick = _alpha(fx[1], fy[1], rs, sx, sy, aox, aoy, c12, s12, w2)
     # the joint's acceleration relative to the boom: against the same boom α its origin used
     # the rocker pivot G on the stick: a_G = a_O2 + α2 G⊥ − ω2² G (stick frame), turned by −ψ
     psi, psi2 = geom.rocker(q3)
@@ -173,9 +185,9 @@ def joint_accelerations(
     agy = aoy + al2 * gx - w2 * w2 * gy
     cp, sp = math.cos(psi), math.sin(psi)
     ck, sk = c12 * cp - s12 * sp, s12 * cp + c12 * sp  # the rocker's absolute angle θ2 + ψ
-    a_rocker = _alpha(fx[2], fy[2], rk, kx, ky, cp * agx + sp * agy, -sp * agx + cp * agy, ck, sk, w3)
+    a_rocker, p_rocker = _alpha(fx[2], fy[2], rk, kx, ky, cp * agx + sp * agy, -sp * agx + cp * agy, ck, sk, w3)
     qd3 = qd[2]
-    return (a_boom, a_stick - qdd1, (a_rocker - al2 - psi2 * qd3 * qd3) / terms.rocker_rate)
+    return (a_boom, a_stick - qdd1, (a_rocker - al2 - psi2 * qd3 * qd3) / terms.rocker_rate), (p_boom, p_stick, p_rocker)
 
 
-__all__ = ["ImuGeometry", "joint_accelerations", "joint_rates"]
+__all__ = ["ImuGeometry", "imu_accelerations", "joint_accelerations", "joint_rates"]

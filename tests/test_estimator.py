@@ -87,8 +87,10 @@ def step_sensing(m: K.Machine) -> SensingConfig:
     """Sensing for the synthetic one-tick wrench steps: the rate check (200 MPa/s) would hold a
     pressure step no hydraulics can make back as a ``jump`` and then flag it as a ``step``
     fault, and the estimate would lose those cylinders for two ticks; with ṗ_max out of the way
-    the estimator's own response is what is measured."""
-    return SensingConfig(m, control_period_s=DT_S, max_pressure_rate_pa_per_s=1e12)
+    the estimator's own response is what is measured. W0 loads the mini's chambers beyond its
+    port relief (22 MPa), which the sensing takes for a transducer fault (``out_of_range``): the
+    noise allowance is widened to keep the physical range out of the way too."""
+    return SensingConfig(m, control_period_s=DT_S, max_pressure_rate_pa_per_s=1e12, pressure_noise_pa=20e6)
 
 
 def run(m, q, wrench_at, n_ticks, seed, cfg=None, valid_at=None, bias_pa=(0.0, 0.0, 0.0), tangent=0.0, carrying=False,
@@ -274,7 +276,7 @@ def test_settling_follows_the_design_time_constant(name):
     for j, q in enumerate(good_poses(m, W0, 2, seed=1)):
         A, P = steady_state_filter(cfg, q)
         state = estimator_init(cfg)._replace(P=tuple(P.ravel().tolist()))
-        ests = run(m, q, lambda k: W0, 150, seed=7 + j, cfg=cfg, state=state)
+        ests = run(m, q, lambda k: W0, 150, seed=7 + j, cfg=cfg, state=state, sc=step_sensing(m))
         err = force_err_xy(ests, lambda k: W0)
         lo, hi = design_settling(A, np.subtract((0.0, 0.0, 0.0), W0), 0, len(err), band, WINDOW)
         k = settling_tick(err, band, WINDOW)
@@ -571,6 +573,9 @@ def test_noise_at_rest_follows_the_noise_budget():
 
 # Every documented parameter of EstimatorConfig and values it must refuse, with the field named.
 _BAD_CONFIG = {
+    "imu_parity_m_s2": (0.0, -1.0, math.nan, math.inf, True, "1.5", None),
+    "imu_parity_time_s": (0.0, -1.0, math.nan, math.inf, True, None),
+    "gyro_bias_limit_rad_s": (0.0, -0.03, math.nan, math.inf, False, None),
     "machine": (None, "default", 3.0),
     "sample_period_s": (0.0, -0.01, math.nan, math.inf, True, "0.01", None),
     "force_rate_noise_n_per_sqrt_s": (0.0, -1.0, math.nan, math.inf, True, "5e4", None),
