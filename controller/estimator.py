@@ -42,6 +42,20 @@ the observers' innovation gates feeds a wrong q̈ into the inertia term; each is
   slow drift, −0.09 rad/s², the run without the boom IMU is no better than the one with the
   drift, 5.5 % against 4.6 % of rating, 2.0 % clean; a faster drift opens the gate first).
 
+The carry check (the one analytic redundancy the pressures have): while the bucket digs, the
+wrench's three components and the three ram forces determine each other, so a transducer's
+offset or slow drift within the physically possible pressures is a soil force to every check
+on these signals. Carried clear of the soil, the wrench is the contents' weight (0, −m g,
+Mz): the mean F̂x of the carry (from `WEIGH_SETTLE_S` on) beyond ``carry_force_limit_frac``
+of the bucket cylinder's force at the working pressure (5.9 kN on the default machine, 5× the
+largest |mean F̂x| of 17 clean carries on the shipped soils, 1.2 kN) is reported as
+``pressures: implausible`` — a pressure-sensor fault, the supervisor's stop. A boom
+transducer's offset is not among what it finds: in the carry the boom's torque maps into Fy,
+which the unknown payload takes up; only a payload no bucket can hold gives it away — below
+``payload_range_kg_per_m3[0]`` or above ``[1]`` per m³ of heaped capacity (−450 and
+2700 kg/m³: the weighing's error on an empty bucket is ≈ 0.2 t, and no loose soil is as dense as
+2.7 t/m³; clean digs weigh 350–1750 kg in a 1.19 m³ bucket), also ``pressures: implausible``.
+
 The measurement model is linear in the state with H row i = (J0i, J1i, 1) at the current pose
 (it changes every tick: filterpy's procedural `predict`/`update`). A random walk rather than a
 constant-velocity model: digging forces are a broadband process (chip failures, τ ≈ 0.2 s) with
@@ -193,6 +207,12 @@ class EstimatorConfig:
         Time constant of that low-pass, s.
     gyro_bias_limit_rad_s : float
         A joint's gyro-rate bias estimate beyond this refuses its link's IMU, rad/s.
+    carry_force_limit_frac : float
+        The carry check's limit on |mean F̂x| while the bucket is carried clear of the soil, as
+        a fraction of the bucket cylinder's force at the working pressure (module docstring).
+    payload_range_kg_per_m3 : tuple of 2 float
+        The carry check's plausible weighed payload per m³ of the bucket's heaped capacity,
+        (lowest, highest), kg/m³ (module docstring).
     friction : tuple of 3 kinematics.friction.CylinderFriction, optional
         Seal friction per cylinder, identified by a calibration (`digloop.calibrate`): the
         force reaching the linkage is the pressures' f less F(L̇), L̇ = (dL/dq) q̇ from the
@@ -222,6 +242,8 @@ class EstimatorConfig:
     imu_parity_m_s2: float = 1.5
     imu_parity_time_s: float = 0.05
     gyro_bias_limit_rad_s: float = 0.03
+    carry_force_limit_frac: float = 0.015
+    payload_range_kg_per_m3: tuple[float, float] = (-450.0, 2700.0)
     # derived once in __post_init__: the inertia model and the joint-rate observers
     inertia: Inertia = field(init=False, repr=False, compare=False)
     motion: MotionConfig = field(init=False, repr=False, compare=False)
@@ -234,6 +256,9 @@ class EstimatorConfig:
     _settle_ticks: int = field(init=False, repr=False, compare=False, default=0)
     # the IMU parity check: low-pass gain per tick, refuse above, clear below (half the limit)
     _parity: tuple[float, float, float] = field(init=False, repr=False, compare=False, default=(0.0, 0.0, 0.0))
+    # the carry check's limits: |mean F̂x|, N; the weighed payload (lowest, highest), kg
+    _carry_fx_n: float = field(init=False, repr=False, compare=False, default=0.0)
+    _payload_range_kg: tuple[float, float] = field(init=False, repr=False, compare=False, default=(0.0, 0.0))
     # derived once in __post_init__ (tick path): σ_f per ram, N, and the diagonal of Q
     _sigma_f_n: Triple = field(init=False, repr=False, compare=False, default=(0.0, 0.0, 0.0))
     _q_diag: Triple = field(init=False, repr=False, compare=False, default=(0.0, 0.0, 0.0))
@@ -257,6 +282,7 @@ class EstimatorConfig:
             "imu_parity_m_s2",
             "imu_parity_time_s",
             "gyro_bias_limit_rad_s",
+            "carry_force_limit_frac",
         ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
@@ -273,6 +299,10 @@ class EstimatorConfig:
         for name in ("jerk_density", "rate_jerk_density"):
             if not _is_triple(getattr(self, name)) or not all(x > 0 for x in getattr(self, name)):
                 raise ValueError(f"{name}: expected 3 finite numbers > 0, got {getattr(self, name)!r}")
+        pr = self.payload_range_kg_per_m3
+        if not (isinstance(pr, tuple) and len(pr) == 2 and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in pr) and pr[0] < pr[1]):
+            raise ValueError(f"payload_range_kg_per_m3: expected (lowest, highest) finite numbers, lowest < highest, got {pr!r}")
         di = self.dynamics_torque_imu_nm
         if not _is_triple(di) or not all(x >= 0 for x in di):
             raise ValueError(f"dynamics_torque_imu_nm: expected 3 finite numbers ≥ 0, got {di!r}")
@@ -299,6 +329,9 @@ class EstimatorConfig:
         object.__setattr__(self, "_weighed_ticks", max(1, round(WEIGH_SETTLE_S / dt)))
         object.__setattr__(self, "_memory_ticks", max(1, round(self.payload_time_constant_s / dt)))
         object.__setattr__(self, "_settle_ticks", round(TARE_SETTLE_S / dt))
+        object.__setattr__(self, "_carry_fx_n", self.carry_force_limit_frac * self.machine.working_pressure_pa
+                           * self.machine.cylinders[2].cap_area_m2)
+        object.__setattr__(self, "_payload_range_kg", tuple(v * self.machine.bucket_capacity_m3 for v in pr))
         object.__setattr__(self, "_parity", (-math.expm1(-dt / self.imu_parity_time_s), self.imu_parity_m_s2,
                                              0.5 * self.imu_parity_m_s2))
         object.__setattr__(self, "motion", MotionConfig(
@@ -314,7 +347,8 @@ class EstimatorState(NamedTuple):
     """Filter state between ticks: mean, covariance (row-major 3×3), payload, tick count, the
     joint-rate observers, the ticks the bucket has been carried, the payload's σ, the
     empty bucket's Fy (the weighing's tare, N) with the ticks it is the mean of, and the link
-    IMUs' low-passed parity residuals (m/s²) with which of them the parity check refuses."""
+    IMUs' low-passed parity residuals (m/s²) with which of them the parity check refuses, and
+    the mean F̂x of the carry (N)."""
 
     x: Triple
     P: tuple[float, float, float, float, float, float, float, float, float]
@@ -327,6 +361,7 @@ class EstimatorState(NamedTuple):
     tare_ticks: int = 0
     imu_parity: Triple = (0.0, 0.0, 0.0)
     imu_refused: BoolTriple = (False, False, False)
+    carry_fx_n: float = 0.0
 
 
 class ForceEstimate(NamedTuple):
@@ -626,7 +661,7 @@ def step(
     if reason is None:
         reason = imu_reason
     payload, payload_sigma = state.payload_kg, state.payload_sigma_kg
-    tare, tare_ticks = state.tare_n, state.tare_ticks
+    tare, tare_ticks, carry_fx = state.tare_n, state.tare_ticks, state.carry_fx_n
     if carrying is True and (used[0] or used[1] or used[2]):
         carried += 1
         # carried clear of the soil: F_ext is the payload's weight, Fy = −m g (less the empty
@@ -635,6 +670,21 @@ def step(
         n = carried if carried < config._memory_ticks else config._memory_ticks
         payload += (-(x[1] - tare) / G_ACC - payload) / n
         payload_sigma = math.sqrt(P[4]) / G_ACC
+        # the carry check: the weight has no horizontal part (the mean from WEIGH_SETTLE_S on:
+        # lifting out of the cut rings first)
+        settled = carried - config._weighed_ticks
+        if settled > 0:
+            carry_fx += (x[0] - carry_fx) / (settled if settled < config._memory_ticks else config._memory_ticks)
+        if reason is None and settled > 0:
+            m_lo, m_hi = config._payload_range_kg
+            if not -config._carry_fx_n <= carry_fx <= config._carry_fx_n:
+                reason = Reason("pressures", "implausible",
+                                f"mean Fx {carry_fx / 1e3:+.1f} kN while carried clear of the soil"
+                                f" (> {config._carry_fx_n / 1e3:.1f} kN): a transducer's offset or drift")
+            elif not m_lo <= payload <= m_hi:
+                reason = Reason("pressures", "implausible",
+                                f"weighed payload {payload:.0f} kg outside [{m_lo:.0f}, {m_hi:.0f}] kg:"
+                                " a transducer's offset or drift")
     if empty is True and (used[0] or used[1] or used[2]) and state.ticks >= config._settle_ticks:
         tare_ticks += 1
         tare += (x[1] - tare) / tare_ticks
@@ -653,7 +703,7 @@ def step(
         payload_sigma,
     ))
     return est, _new(EstimatorState, (x, P, payload, state.ticks + 1, motion, carried, payload_sigma, tare, tare_ticks,
-                                      parity, refused))
+                                      parity, refused, carry_fx))
 
 
 __all__ = ["EstimatorConfig", "EstimatorState", "ForceEstimate", "init", "step"]

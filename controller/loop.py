@@ -46,7 +46,10 @@ estimator whose normalised innovation squared stays above its 99.9 % χ² bound 
 ``nis_ticks`` ticks is a fault too (``estimator_diverged``): measurements the filter's model
 cannot explain, such as a chattering transducer that passes every per-signal check. It does not
 catch a slow pressure drift: with three ram forces for three wrench components the filter
-follows any bias, and the estimate drifts with it. A stroke
+follows any bias, and the estimate drifts with it — until the carry, where the estimator's
+carry check (``pressures: implausible``, a ``pressure_sensor`` fault) finds a horizontal force
+the contents' weight cannot have (`controller.estimator`). The estimator's ``implausible``
+reasons join the tick's sensing reasons (an IMU's is an ``imu_sensor`` fault). A stroke
 sensor whose readings disagree with what the valves did (`controller.residuals`: the valve
 command of the previous tick through the valve model against the measured ram velocity) is a
 ``length_sensor`` fault as well: that catches a stroke drift, which the servo would otherwise

@@ -234,3 +234,30 @@ def test_a_bucket_slipping_off_a_boulder_is_not_a_sensor_fault():
         s = run_dig(dataclasses.replace(load_scenario("boulder"), seed=seed), m, config=rule, on_tick=on_tick)
         assert not s.stopped and s.stop_reasons == (), (seed, s.stop_reasons)
         assert "load_step" in kinds and "step" not in kinds
+
+
+def test_a_transducer_offset_during_the_cut_is_found_in_the_carry():
+    """An offset that creeps onto the stick's cap transducer from the cut on (0.05 V/s =
+    0.5 MPa/s from 3 s: within every per-signal check, and a soil force to the filter) leaves
+    F̂x of the carried bucket away from the weight's zero (measured: mean 8.6 kN against
+    −0.6 kN clean; limit 5.9 kN): the carry check reports ``pressures: implausible`` (a
+    pressure-sensor fault) and the supervisor stops in the lift; the clean dig finishes
+    without it."""
+    import dataclasses
+
+    from sim.scenario import load_scenario
+    from sim.sensors import Fault
+
+    sc = dataclasses.replace(load_scenario("loam"), seed=2)
+    creep = Fault(kind="drift", start_s=3.0, signal="cap", cylinder="stick", magnitude=0.05)
+    first = []
+
+    def on_tick(info, plant):
+        if not first and any(r.where == "pressures" for r in info.sensing_reasons):
+            first.append((info.phase, str(next(r for r in info.sensing_reasons if r.where == "pressures"))))
+
+    s = run_dig(dataclasses.replace(sc, faults=(creep,)), on_tick=on_tick)
+    assert s.stopped and "pressure_sensor" in s.stop_reasons
+    assert first and first[0][0] == "lift" and "while carried clear of the soil" in first[0][1], first
+    clean = run_dig(sc)
+    assert clean.finished and not clean.stopped

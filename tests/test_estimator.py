@@ -573,6 +573,8 @@ def test_noise_at_rest_follows_the_noise_budget():
 
 # Every documented parameter of EstimatorConfig and values it must refuse, with the field named.
 _BAD_CONFIG = {
+    "payload_range_kg_per_m3": ((1.0, 0.0), (0.0, math.nan), (0.0,), [0.0, 1.0], (True, 2.0), None, "0, 1"),
+    "carry_force_limit_frac": (0.0, -0.05, math.nan, math.inf, True, None),
     "imu_parity_m_s2": (0.0, -1.0, math.nan, math.inf, True, "1.5", None),
     "imu_parity_time_s": (0.0, -1.0, math.nan, math.inf, True, None),
     "gyro_bias_limit_rad_s": (0.0, -0.03, math.nan, math.inf, False, None),
