@@ -426,6 +426,33 @@ def test_payload_estimate_when_carrying():
     assert held[-1].payload_kg == 0.0
 
 
+def test_the_carry_check_names_a_horizontal_force_or_an_impossible_payload():
+    """Carried clear of the soil the wrench is the weight: a plausible payload says nothing;
+    a horizontal force beyond the limit (1.5 % of the bucket cylinder's working force) or a
+    weighed payload outside −450 … 2700 kg per m³ of heaped capacity is ``pressures:
+    implausible`` once the weighing has settled (`WEIGH_SETTLE_S`), not before."""
+    from controller.estimator import WEIGH_SETTLE_S
+
+    m = K.default_machine()
+    cfg = EstimatorConfig(m, sample_period_s=DT_S)
+    q = good_poses(m, (0.0, 0.0, 0.0), 1, seed=13)[0]
+    limit_n = 0.015 * m.working_pressure_pa * m.cylinders[2].cap_area_m2
+    cases = (((0.0, 0.0, 0.0), 1500.0, None),
+             ((2.0 * limit_n, 0.0, 0.0), 1500.0, "mean Fx"),
+             ((0.0, 0.0, 0.0), 3000.0 * m.bucket_capacity_m3, "weighed payload"),
+             ((0.0, 0.0, 0.0), -600.0 * m.bucket_capacity_m3, "weighed payload"))
+    settle = round(WEIGH_SETTLE_S / DT_S)
+    for wrench, payload, word in cases:
+        ests = run(m, q, lambda k: wrench, 200, seed=14, cfg=cfg, carrying=True, payload_kg=payload)
+        said = [k for k, e in enumerate(ests) if e.reason is not None]
+        if word is None:
+            assert said == [], ests[said[0]].reason
+            continue
+        assert said and said[0] >= settle, (word, said[:1])
+        r = ests[-1].reason
+        assert (r.where, r.kind) == ("pressures", "implausible") and word in r.detail, r
+
+
 def test_the_weighing_is_the_mean_of_the_carry_against_the_empty_buckets_tare():
     """A zero offset on one cap transducer (100 kPa, 2.3 kN of ram force on the boom) puts a
     bias into F̂. 3 s empty and clear of the soil, 0.5 s loaded (the curl), then a 1 s carry:
