@@ -316,8 +316,9 @@ def read_run_log(path: str | Path) -> tuple[pa.Table, dict]:
     """A run log and its description (the file metadata's ``digloop`` entry).
 
     Raises `RunLogError` naming the file for a file that is not a Parquet file, not a run log,
-    of another version, lacks a column of `COLUMNS`, or declares more than `MAX_ROWS` rows or
-    `MAX_VALUES` values in its metadata (checked before the table is read).
+    of another version, lacks a column of `COLUMNS` or has one of a type that `SCHEMA`'s cannot
+    take without changing a value (naming the column and both types), or declares more than
+    `MAX_ROWS` rows or `MAX_VALUES` values in its metadata (checked before the table is read).
     """
     path = Path(path)
     if not path.is_file():
@@ -343,7 +344,31 @@ def read_run_log(path: str | Path) -> tuple[pa.Table, dict]:
     missing = [n for n in COLUMNS if n not in table.column_names]
     if missing:
         raise RunLogError(f"{path}: missing column {missing[0]!r}" + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""))
-    return table, meta
+    return _typed(path, table), meta
+
+
+def _numeric(t: pa.DataType) -> bool:
+    return pa.types.is_integer(t) or pa.types.is_floating(t) or pa.types.is_boolean(t)
+
+
+def _typed(path: Path, table: pa.Table) -> pa.Table:
+    """``table`` with every column of `COLUMNS` of `SCHEMA`'s type: a column of another numeric
+    type (or all nulls) is cast where no value changes (int64 → float64, float32 → float64);
+    anything else is a `RunLogError` naming the column and both types."""
+    for n in COLUMNS:
+        want, got = SCHEMA.field(n).type, table.schema.field(n).type
+        if got == want:
+            continue
+        if pa.types.is_null(got) or (_numeric(got) and _numeric(want)):
+            try:
+                col = table.column(n).cast(want, safe=True)
+            except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+                pass
+            else:
+                table = table.set_column(table.schema.get_field_index(n), SCHEMA.field(n), col)
+                continue
+        raise RunLogError(f"{path}: column {n!r}: {got}, expected {want}")
+    return table
 
 
 __all__ = ["ADDED_COLUMNS", "COLUMNS", "FORMAT", "MAX_ROWS", "MAX_VALUES", "SCHEMA", "VERSION", "RunLogError", "RunLogRecorder", "read_run_log", "strict_json", "table_meta", "tick_row", "write_run_log"]

@@ -165,6 +165,33 @@ def test_a_parquet_file_that_is_not_a_run_log_or_of_another_version(tmp_path, go
         runlog.read_run_log(short)
 
 
+def test_a_column_of_the_wrong_type_is_named_and_a_lossless_one_is_cast(tmp_path, good_log):
+    """A column whose type cannot become the schema's without changing a value (text, or a
+    float where an integer belongs) is named with both types; a narrower numeric one (float32
+    for float64) reads as the schema's type."""
+    table, meta = runlog.read_run_log(good_log)
+    md = table.schema.metadata
+    i = table.schema.get_field_index("est_p_n")
+    texts = table.set_column(i, "est_p_n", pa.array([str(v) for v in table.column("est_p_n").to_pylist()]))
+    bad = tmp_path / "text.parquet"
+    pq.write_table(texts.replace_schema_metadata(md), bad)
+    with pytest.raises(runlog.RunLogError, match=r"text\.parquet: column 'est_p_n': string, expected double"):
+        runlog.read_run_log(bad)
+    int_col = next(f.name for f in runlog.SCHEMA if pa.types.is_integer(f.type))
+    j = table.schema.get_field_index(int_col)
+    halves = table.set_column(j, int_col, pa.array([v + 0.5 for v in table.column(int_col).to_pylist()], pa.float64()))
+    frac = tmp_path / "frac.parquet"
+    pq.write_table(halves.replace_schema_metadata(md), frac)
+    with pytest.raises(runlog.RunLogError, match=rf"frac\.parquet: column '{int_col}': double, expected "):
+        runlog.read_run_log(frac)
+    narrow = table.set_column(i, "est_p_n", table.column("est_p_n").cast(pa.float32()))
+    small = tmp_path / "narrow.parquet"
+    pq.write_table(narrow.replace_schema_metadata(md), small)
+    again, _ = runlog.read_run_log(small)
+    assert again.schema.field("est_p_n").type == pa.float64()
+    assert again.column("est_p_n").to_pylist() == table.column("est_p_n").cast(pa.float32()).cast(pa.float64()).to_pylist()
+
+
 def test_a_log_from_before_the_added_columns_reads_with_nulls(tmp_path, good_log):
     """A version-1 log written before `runlog.ADDED_COLUMNS` existed (the IMUs, the payload σ,
     the true q̈ and friction) reads: those columns are there, all null, the others unchanged."""
