@@ -190,11 +190,11 @@ def cmd_dig(args: argparse.Namespace) -> int:
                     summaries = run_campaign(sc, machine, seeds, env, logs, jobs, bar.update, label, source,
                                              cal, args.calibration, engine=args.engine, address=args.address)
             if rrd is not None:
-                from viz import replay
+                from viz import ReplayError, replay
 
                 try:
                     replay([logs / log_name(s) for s in seeds], rrd, machine)  # type: ignore[operator]
-                except ValueError as e:  # the recording cannot be written (it names the file)
+                except ReplayError as e:  # the recording cannot be written (it names the file)
                     return _fail(e)
     except (ScenarioError, envelope.EnvelopeError, CalibrationError) as e:
         return _fail(e)
@@ -281,11 +281,12 @@ def cmd_envelope_learn(args: argparse.Namespace) -> int:
         if args.runs is not None:
             return _fail(ValueError("--runs: learn from run logs or from --runs N new digs, not both"))
         from digloop.envelopes import learn_from_logs
+        from digloop.runlog import RunLogError
 
         try:
             env = learn_from_logs([Path(p) for p in args.logs], args.bins, args.index)
             envelope.save(env, out)
-        except ValueError as e:  # RunLogError, EnvelopeError and a log of another run
+        except (RunLogError, envelope.EnvelopeError) as e:  # a log unreadable, of another run, or too few
             return _fail(e)
         except OSError as e:
             return _fail(ValueError(f"-o: cannot write {str(out)!r} ({e.strerror or e})"))
@@ -369,7 +370,8 @@ def cmd_estimate(args: argparse.Namespace) -> int:
 def cmd_replay(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from viz import replay
+    from digloop.runlog import RunLogError
+    from viz import ReplayError, replay
 
     rrd = Path(args.rrd)
     if not rrd.parent.is_dir():
@@ -377,7 +379,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     machine = None if args.machine is None else _load_machine(args.machine)
     try:
         replay([Path(p) for p in args.logs], rrd, machine)
-    except ValueError as e:
+    except (ReplayError, RunLogError) as e:  # named errors only: anything else is a bug, with its traceback
         return _fail(e)
     print(f"recording of {len(args.logs)} run(s): {rrd} — open it with: rerun {rrd}")
     return 0

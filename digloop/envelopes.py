@@ -151,10 +151,10 @@ def learn_from_logs(paths: list[str | Path], n_bins: int = 50, index: str = "pro
     index : str
         ``"progress"`` or ``"sample"``.
     """
-    from .runlog import read_run_log
+    from .runlog import RunLogError, read_run_log
 
     if not paths:
-        raise ValueError("logs: no run logs given")
+        raise RunLogError("logs: no run logs given")
     learner = EnvelopeLearner(n_bins, index)
     first: dict | None = None
     for path in paths:
@@ -162,7 +162,7 @@ def learn_from_logs(paths: list[str | Path], n_bins: int = 50, index: str = "pro
         if first is None:
             first = meta
         elif (meta.get("machine"), meta.get("scenario")) != (first.get("machine"), first.get("scenario")):
-            raise ValueError(f"{path}: a run of {meta.get('scenario')!r} on {meta.get('machine')!r}, "
+            raise RunLogError(f"{path}: a run of {meta.get('scenario')!r} on {meta.get('machine')!r}, "
                              f"the first log is of {first.get('scenario')!r} on {first.get('machine')!r}")
         seed = meta.get("seed")
         learner.add(run_from_log(table), seed if isinstance(seed, int) else None)

@@ -14,7 +14,7 @@ The entity layout and the scales are in `viz.layout`; one timeline, ``sim_time``
 
 from .layout import ARROW_M_PER_N, SERIES, TIMELINE, blueprint
 from .live import LiveLogger
-from .log import log_run, machine_of, replay, run_roots, save_rrd
+from .log import ReplayError, log_run, machine_of, replay, run_roots, save_rrd
 
-__all__ = ["ARROW_M_PER_N", "SERIES", "TIMELINE", "LiveLogger", "blueprint", "log_run", "machine_of", "replay",
+__all__ = ["ARROW_M_PER_N", "SERIES", "TIMELINE", "LiveLogger", "ReplayError", "blueprint", "log_run", "machine_of", "replay",
            "run_roots", "save_rrd"]

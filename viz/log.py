@@ -32,6 +32,13 @@ from kinematics import CYLINDER_NAMES, batch
 
 from .layout import ABOUT, ARROW_M_PER_N, EVENTS, SERIES, SITE, TIMELINE, blueprint
 
+
+class ReplayError(ValueError):
+    """A recording that cannot be made from what it was given (no logs, an empty run, a log
+    without a column the recording needs, a machine that cannot be resolved, a path that cannot
+    be written); the message names the file. A run log that cannot be read is
+    `digloop.runlog.RunLogError`."""
+
 # ---------------------------------------------------------------------------------------------
 # Geometry: every pin at every tick
 
@@ -371,16 +378,16 @@ def log_run(rec: rr.RecordingStream, table: pa.Table, meta: Mapping, machine: K.
 
     Raises
     ------
-    ValueError
+    ReplayError
         If the table lacks a column the recording needs, or has no rows.
     """
     missing = [c for c in REQUIRED_COLUMNS if c not in table.column_names]
     if missing:
-        raise ValueError(f"run log for {root!r}: missing column {missing[0]!r}"
+        raise ReplayError(f"run log for {root!r}: missing column {missing[0]!r}"
                          + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""))
     n = table.num_rows
     if n == 0:
-        raise ValueError(f"run log for {root!r}: no ticks")
+        raise ReplayError(f"run log for {root!r}: no ticks")
     r = root.rstrip("/")
     site = f"{r}/{SITE}"
     meta = _full_meta(table, meta)
@@ -503,9 +510,9 @@ def _recording_id(app_id: str, runs: Sequence[tuple[pa.Table, Mapping]]) -> str:
 def _write(path: str | Path, runs: Sequence[tuple[pa.Table, Mapping, K.Machine]], app_id: str) -> None:
     path = Path(path)
     if not runs:
-        raise ValueError(f"{path}: no runs to record")
+        raise ReplayError(f"{path}: no runs to record")
     if not path.parent.is_dir():
-        raise ValueError(f"{path}: the directory {str(path.parent)!r} does not exist")
+        raise ReplayError(f"{path}: the directory {str(path.parent)!r} does not exist")
     runs = [(table, _full_meta(table, meta), machine) for table, meta, machine in runs]
     metas = [meta for _, meta, _ in runs]
     roots = run_roots(metas)
@@ -549,7 +556,7 @@ def save_rrd(path: str | Path, runs: Sequence[tuple[pa.Table, Mapping]], machine
 
     Raises
     ------
-    ValueError
+    ReplayError
         If there are no runs, the directory of ``path`` is missing, or a run log is unusable.
     """
     _write(path, [(t, m, machine) for t, m in runs], app_id)
@@ -573,7 +580,7 @@ def machine_of(meta: Mapping, where: str = "run log") -> K.Machine:
 
     Raises
     ------
-    ValueError
+    ReplayError
         If the machine cannot be found or loaded.
     """
     src = meta.get("machine_source")
@@ -581,14 +588,14 @@ def machine_of(meta: Mapping, where: str = "run log") -> K.Machine:
         try:
             return K.find_machine(src)
         except (OSError, ValueError) as e:
-            raise ValueError(f"{where}: machine_source {src!r}: not a shipped machine "
+            raise ReplayError(f"{where}: machine_source {src!r}: not a shipped machine "
                              f"({', '.join(K.shipped_machine_names())}) nor a loadable machine file ({e})") from None
     name = meta.get("machine")
     for shipped in K.shipped_machine_names():
         m = K.shipped_machine(shipped)
         if m.name == name:
             return m
-    raise ValueError(f"{where}: no machine_source recorded and machine {name!r} is not a shipped one: "
+    raise ReplayError(f"{where}: no machine_source recorded and machine {name!r} is not a shipped one: "
                      "give the machine explicitly")
 
 
@@ -606,26 +613,26 @@ def replay(log_paths: Sequence[str | Path], rrd_path: str | Path, machine: K.Mac
 
     Raises
     ------
-    ValueError
+    ReplayError
         Naming the file: no logs, a file that is not a run log, an empty run, a machine that
         cannot be resolved, or a recording that cannot be written.
     """
     if isinstance(log_paths, (str, Path)):
         log_paths = [log_paths]
     if not log_paths:
-        raise ValueError("replay: no run logs given")
+        raise ReplayError("replay: no run logs given")
     runs = []
     for p in log_paths:
         table, meta = read_run_log(p)  # RunLogError (a ValueError) names the file
         if table.num_rows == 0:
-            raise ValueError(f"{p}: the run log has no ticks")
+            raise ReplayError(f"{p}: the run log has no ticks")
         m = machine if machine is not None else machine_of(meta, str(p))
         runs.append((table, meta, m))
     try:
         _write(rrd_path, runs, "digloop")
     except OSError as e:
-        raise ValueError(f"{rrd_path}: cannot write the recording ({e.strerror or e})") from None
+        raise ReplayError(f"{rrd_path}: cannot write the recording ({e.strerror or e})") from None
 
 
-__all__ = ["PIN_NAMES", "REQUIRED_COLUMNS", "EventTracker", "drawing_angles", "log_run", "machine_of", "pins_at",
+__all__ = ["PIN_NAMES", "REQUIRED_COLUMNS", "EventTracker", "ReplayError", "drawing_angles", "log_run", "machine_of", "pins_at",
            "replay", "run_roots", "save_rrd", "send_rows", "series_values"]
