@@ -80,8 +80,10 @@ def _envelope_texts(tmp_path: Path) -> tuple[bytes, bytes]:
     return store.dumps(old).encode(), store.dumps(new).encode()
 
 
-@pytest.mark.parametrize("stage", _STAGES)
-def test_a_writer_killed_mid_save_leaves_the_previous_file(tmp_path, stage):
+def _kill_writer_at(tmp_path: Path, stage: str) -> tuple[Path, bytes, bytes]:
+    """Put the old envelope at ``env.json``, start the writer saving the new one over it, let it
+    run up to ``stage`` (one of `_STAGES` or ``"replaced"``) and SIGKILL it there; returns the
+    target and the two texts."""
     old, new = _envelope_texts(tmp_path)
     target = tmp_path / "env.json"
     target.write_bytes(old)
@@ -90,18 +92,21 @@ def test_a_writer_killed_mid_save_leaves_the_previous_file(tmp_path, stage):
     proc = subprocess.Popen([sys.executable, "-c", _WRITER, str(target), str(payload)],
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:
-        for name in _STAGES:
-            got = proc.stdout.readline().strip()
-            assert got == name, (got, proc.poll())
-            if name == stage:
-                proc.send_signal(signal.SIGKILL)
-                break
+        while (got := proc.stdout.readline().strip()) != stage:
+            assert got in _STAGES, (got, proc.poll())
             proc.stdin.write("\n")
             proc.stdin.flush()
+        proc.send_signal(signal.SIGKILL)
         assert proc.wait(timeout=30) == -signal.SIGKILL
     finally:
         if proc.poll() is None:
             proc.kill()
+    return target, old, new
+
+
+@pytest.mark.parametrize("stage", _STAGES)
+def test_a_writer_killed_mid_save_leaves_the_previous_file(tmp_path, stage):
+    target, old, new = _kill_writer_at(tmp_path, stage)
     assert target.read_bytes() == old
     assert store.load(target).n_bins == 20
     left = sorted(p.name for p in tmp_path.iterdir() if p.name not in ("env.json", "new.bin"))
@@ -112,23 +117,7 @@ def test_a_writer_killed_mid_save_leaves_the_previous_file(tmp_path, stage):
 
 def test_a_writer_killed_after_the_rename_leaves_the_new_file(tmp_path):
     """Killed once the rename is done (before the directory's fsync): the new file is whole."""
-    old, new = _envelope_texts(tmp_path)
-    target = tmp_path / "env.json"
-    target.write_bytes(old)
-    payload = tmp_path / "new.bin"
-    payload.write_bytes(new)
-    proc = subprocess.Popen([sys.executable, "-c", _WRITER, str(target), str(payload)],
-                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
-    try:
-        while (line := proc.stdout.readline().strip()) != "replaced":
-            assert line in _STAGES, line
-            proc.stdin.write("\n")
-            proc.stdin.flush()
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    target, _, new = _kill_writer_at(tmp_path, "replaced")
     assert target.read_bytes() == new
     assert sorted(p.name for p in tmp_path.iterdir()) == ["env.json", "new.bin"]
 
