@@ -161,60 +161,56 @@ class MotionConfig:
             if (not isinstance(jd, (tuple, list)) or len(jd) != 3
                     or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0 for v in jd)):
                 raise ValueError(f"{name}: expected 3 finite numbers > 0, got {jd!r}")
-        jd = self.jerk_density
         dt = self.sample_period_s
-        A = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
-        H = np.array([[1.0, 0.0, 0.0]])
         lk, q_ref = self.machine.linkage, self.machine.q_ref
-        gains = []
-        for i in range(3):
-            Q = Q_continuous_white_noise(dim=3, dt=dt, spectral_density=jd[i] ** 2)
-            r = self.length_sigma_m / abs(moment_arm_linkage(lk, i, q_ref[i]))
-            # prior covariance of the steady state: P = A P Aᵀ − A P Hᵀ (H P Hᵀ + r²)⁻¹ H P Aᵀ + Q
-            P = scipy.linalg.solve_discrete_are(A.T, H.T, Q, np.array([[r * r]]))
-            K = (P @ H.T / (H @ P @ H.T + r * r)).ravel()
-            gains.append((float(K[0]), float(K[1]), float(K[2])))
-        # with the gyro rate: x = (q, q̇, q̈, b), z = (q, q̇ + b)
-        A4 = np.eye(4)
-        A4[:3, :3] = A
-        H2 = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 1.0]])
         psi_ref = abs(pose_terms(self.machine)(*q_ref).rocker_rate)
         sg = self.gyro_sigma_rad_s
         rate_sigma = (sg, math.sqrt(2.0) * sg, math.sqrt(2.0) * sg / psi_ref)
-        rate_gains = []
-        for i in range(3):
-            Q4 = np.zeros((4, 4))
-            Q4[:3, :3] = Q_continuous_white_noise(dim=3, dt=dt, spectral_density=self.rate_jerk_density[i] ** 2)
-            Q4[3, 3] = self.bias_density**2 * dt
-            r = self.length_sigma_m / abs(moment_arm_linkage(lk, i, q_ref[i]))
-            R = np.diag([r * r, rate_sigma[i] ** 2])
-            P = scipy.linalg.solve_discrete_are(A4.T, H2.T, Q4, R)
-            K = P @ H2.T @ np.linalg.inv(H2 @ P @ H2.T + R)
-            rate_gains.append(tuple(float(v) for v in K[:, 0]) + tuple(float(v) for v in K[:, 1]))
-        # with the acceleration too: x = (q, q̇, q̈, b_r, b_a), z = (q, q̇ + b_r, q̈ + b_a)
         imu = ImuGeometry(self.machine, self.imu_mounts)
         radius = [math.hypot(mt[0], mt[1]) for mt in imu.imu_mounts]  # type: ignore[union-attr]
         sa = self.accel_sigma_m_s2
         acc_sigma = (sa / radius[0], sa / radius[1], sa / radius[2] / psi_ref)
-        A5 = np.eye(5)
-        A5[:3, :3] = A
-        H3 = np.array([[1.0, 0.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 1.0, 0.0], [0.0, 0.0, 1.0, 0.0, 1.0]])
-        accel_gains = []
+        gains, rate_gains, accel_gains = [], [], []
         for i in range(3):
-            Q5 = np.zeros((5, 5))
-            Q5[:3, :3] = Q_continuous_white_noise(dim=3, dt=dt, spectral_density=self.accel_jerk_density[i] ** 2)
-            Q5[3, 3] = self.bias_density**2 * dt
-            Q5[4, 4] = self.accel_bias_density**2 * dt
             r = self.length_sigma_m / abs(moment_arm_linkage(lk, i, q_ref[i]))
-            R = np.diag([r * r, rate_sigma[i] ** 2, acc_sigma[i] ** 2])
-            P = scipy.linalg.solve_discrete_are(A5.T, H3.T, Q5, R)
-            K = P @ H3.T @ np.linalg.inv(H3 @ P @ H3.T + R)
-            accel_gains.append(tuple(float(v) for v in K.T.ravel()))
+            # the stroke alone: x = (q, q̇, q̈), z = q
+            gains.append(_steady_gain(dt, self.jerk_density[i], (), (r,)))
+            # with the gyro rate: x = (q, q̇, q̈, b), z = (q, q̇ + b)
+            rate_gains.append(_steady_gain(dt, self.rate_jerk_density[i], (self.bias_density,), (r, rate_sigma[i])))
+            # with the acceleration too: x = (q, q̇, q̈, b_r, b_a), z = (q, q̇ + b_r, q̈ + b_a)
+            accel_gains.append(_steady_gain(dt, self.accel_jerk_density[i], (self.bias_density, self.accel_bias_density),
+                                            (r, rate_sigma[i], acc_sigma[i])))
         object.__setattr__(self, "imu", imu)
         object.__setattr__(self, "gains", tuple(gains))
         object.__setattr__(self, "rate_gains", tuple(rate_gains))
         object.__setattr__(self, "accel_gains", tuple(accel_gains))
         object.__setattr__(self, "max_predict_ticks", max(1, round(self.max_predict_s / dt)))
+
+
+def _steady_gain(dt: float, jerk_density: float, bias_densities: tuple[float, ...], sigmas: tuple[float, ...]) -> tuple[float, ...]:
+    """Steady-state Kalman gain of one joint's constant-acceleration observer with bias states:
+    x = (q, q̇, q̈, b_1 … b_n) with white jerk of ``jerk_density`` and each bias a random walk of
+    its density, z = (q, q̇ + b_1, q̈ + b_2)[:len(sigmas)] with the measurement σ's ``sigmas``
+    (n = len(sigmas) − 1). P from the discrete algebraic Riccati equation, K = P Hᵀ S⁻¹;
+    returned column by column (the gain of z_0, then of z_1, …)."""
+    n, m = 3 + len(bias_densities), len(sigmas)
+    A = np.eye(n)
+    A[:3, :3] = [[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]]
+    H = np.zeros((m, n))
+    for k in range(m):
+        H[k, k] = 1.0
+        if k:
+            H[k, 2 + k] = 1.0
+    Q = np.zeros((n, n))
+    Q[:3, :3] = Q_continuous_white_noise(dim=3, dt=dt, spectral_density=jerk_density**2)
+    for j, d in enumerate(bias_densities):
+        Q[3 + j, 3 + j] = d**2 * dt
+    R = np.diag([v * v for v in sigmas])
+    # prior covariance of the steady state: P = A P Aᵀ − A P Hᵀ (H P Hᵀ + R)⁻¹ H P Aᵀ + Q
+    P = scipy.linalg.solve_discrete_are(A.T, H.T, Q, R)
+    S = H @ P @ H.T + R
+    K = P @ H.T / S[0, 0] if m == 1 else P @ H.T @ np.linalg.inv(S)
+    return tuple(float(v) for v in K.T.ravel())
 
 
 class MotionState(NamedTuple):
