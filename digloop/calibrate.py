@@ -186,7 +186,6 @@ import json
 import math
 import sys
 import time
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
@@ -199,7 +198,7 @@ from kinematics import batch
 from kinematics.dynamics import Inertia
 from kinematics.friction import CylinderFriction
 from kinematics.fused import pose_terms
-from kinematics.machine import TextFileError, read_text_file, with_mass_model
+from kinematics.machine import TextFileError, read_toml_file, with_mass_model
 from kinematics.statics import G_ACC
 
 from ._args import seed as _seed_arg
@@ -1298,13 +1297,9 @@ def load_calibration(path: str | Path, machine: K.Machine | None = None) -> Cali
     """
     path = Path(path)
     try:
-        text = read_text_file(path, MAX_FILE_BYTES, "calibration file")
+        data = read_toml_file(path, MAX_FILE_BYTES, "calibration file")
     except TextFileError as e:
         raise CalibrationError(f"{path}: {e}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise CalibrationError(f"{path}: not valid TOML ({e})") from None
     cal = calibration_from_dict(data, str(path))
     if machine is not None:
         try:

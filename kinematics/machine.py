@@ -118,6 +118,21 @@ def read_text_file(path: str | Path, max_bytes: int, what: str) -> str:
         raise TextFileError(f"line {line}: not UTF-8 text (byte 0x{raw[e.start]:02x} at offset {e.start})") from None
 
 
+def read_toml_file(path: str | Path, max_bytes: int, what: str) -> dict:
+    """The TOML table of ``path``, read by `read_text_file` (the machine and calibration files).
+
+    Raises
+    ------
+    TextFileError
+        As `read_text_file` does, or ``not valid TOML: …`` (tomllib's reason, with its line).
+    """
+    text = read_text_file(path, max_bytes, what)
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise TextFileError(f"not valid TOML: {e}") from None
+
+
 Vec = tuple[float, float]
 
 
@@ -739,13 +754,9 @@ def load_machine(path: str | Path) -> Machine:
     """
     path = Path(path)
     try:
-        text = read_text_file(path, MAX_FILE_BYTES, "machine file")
+        data = read_toml_file(path, MAX_FILE_BYTES, "machine file")
     except TextFileError as e:
         raise MachineError(f"{path}: {e}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise MachineError(f"{path}: not valid TOML: {e}") from e
     return machine_from_dict(data, str(path))
 
 
