@@ -532,16 +532,16 @@ def step(config: SensingConfig, state: SensingState, measurement: Measurement) -
     valid = measurement.imu_valid
     if valid[0] or valid[1] or valid[2] or imu_state[0].seen or imu_state[1].seen or imu_state[2].seen:
         gw, gx, gy, gt = measurement.gyro_rad_s, measurement.accel_x_m_s2, measurement.accel_y_m_s2, measurement.imu_stamp_s
-        a, ra, ka, sa = _imu(config, imu_state[0], _IMU_NAMES[0], valid[0], gw[0], gx[0], gy[0], gt[0], stamp, reasons)
-        b, rb, kb, sb = _imu(config, imu_state[1], _IMU_NAMES[1], valid[1], gw[1], gx[1], gy[1], gt[1], stamp, reasons)
-        c, rc, kc, sc = _imu(config, imu_state[2], _IMU_NAMES[2], valid[2], gw[2], gx[2], gy[2], gt[2], stamp, reasons)
+        a, ra, sa = _imu(config, imu_state[0], _IMU_NAMES[0], valid[0], gw[0], gx[0], gy[0], gt[0], stamp, reasons)
+        b, rb, sb = _imu(config, imu_state[1], _IMU_NAMES[1], valid[1], gw[1], gx[1], gy[1], gt[1], stamp, reasons)
+        c, rc, sc = _imu(config, imu_state[2], _IMU_NAMES[2], valid[2], gw[2], gx[2], gy[2], gt[2], stamp, reasons)
         imu_state = (sa, sb, sc)
         rates = (ra, rb, rc)
         imu_ok = (ra == ra, rb == rb, rc == rc)
         imu_stamps = (a, b, c)
         mx, my = measurement.accel_x_m_s2, measurement.accel_y_m_s2
-        acc_x = (mx[0] if ka else _NAN, mx[1] if kb else _NAN, mx[2] if kc else _NAN)
-        acc_y = (my[0] if ka else _NAN, my[1] if kb else _NAN, my[2] if kc else _NAN)
+        acc_x = (mx[0] if imu_ok[0] else _NAN, mx[1] if imu_ok[1] else _NAN, mx[2] if imu_ok[2] else _NAN)
+        acc_y = (my[0] if imu_ok[0] else _NAN, my[1] if imu_ok[1] else _NAN, my[2] if imu_ok[2] else _NAN)
     sample = _new(SensedSample, (
         stamp,
         tuple(p_cap),
@@ -634,14 +634,14 @@ def _load_steps(
 def _imu(
     config: SensingConfig, ch: _Imu, name: str, valid: bool, w: float, fx: float, fy: float, t: float, now: float,
     reasons: list[Reason],
-) -> tuple[float, float, bool, _Imu]:
-    """Check one IMU's sample: ``(stamp, rate or NaN, specific force valid, channel)``,
-    appending a reason when a fitted IMU (one that has been valid before) fails a check (module
-    docstring). An accelerometer stuck alone leaves the rate valid."""
+) -> tuple[float, float, _Imu]:
+    """Check one IMU's sample: ``(stamp, rate or NaN, channel)``, appending a reason when a
+    fitted IMU (one that has been valid before) fails a check (module docstring); a failed IMU
+    is out whole (NaN rate, and its specific force with it)."""
     if valid is not True or not (w - w == 0.0 and fx - fx == 0.0 and fy - fy == 0.0 and t - t == 0.0):
         if ch[0]:
             reasons.append(Reason(name, "missing", f"{w!r} rad/s"))
-        return t, _NAN, False, ch
+        return t, _NAN, ch
     seen, stamp, since, raw, raw_f, raw_since, raw_f_since = ch
     # the stamp must advance within imu_stale_s of measurement time; each output must change
     # (a gyro or an accelerometer can freeze alone: they are separate sensing elements)
@@ -655,7 +655,7 @@ def _imu(
     w_max, f2_max, stale_s, stuck_s = config._imu_limits
     if (w if w >= 0.0 else -w) <= w_max and fx * fx + fy * fy <= f2_max and (
             not seen or (now - since <= stale_s and now - raw_since <= stuck_s and now - raw_f_since <= stuck_s)):
-        return t, w, True, new
+        return t, w, new
     if abs(w) > w_max:
         reasons.append(Reason(name, "out_of_range", f"|ω| = {abs(w):.2f} rad/s > {config.max_link_rate_rad_s:g} rad/s"))
     elif fx * fx + fy * fy > f2_max:
@@ -666,7 +666,7 @@ def _imu(
         reasons.append(Reason(name, "stuck", f"rate output unchanged for {now - raw_since:.3f} s > {stuck_s:g} s"))
     else:
         reasons.append(Reason(name, "stuck", f"specific force output unchanged for {now - raw_f_since:.3f} s > {stuck_s:g} s"))
-    return t, _NAN, False, new
+    return t, _NAN, new
 
 
 __all__ = ["MAX_PRESSURE_RATE_PA_PER_S", "RELIEF_NEAR_FRAC", "VACUUM_GAUGE_PA", "SensedSample", "SensingConfig", "SensingState", "init", "step"]
