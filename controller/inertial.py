@@ -130,14 +130,6 @@ def _alpha(fx: float, fy: float, rot: tuple[float, float], rx: float, ry: float,
     return (-ry * ux + rx * uy) / r2, (rx * ux + ry * uy) / math.sqrt(r2)
 
 
-def joint_accelerations(
-    geom: ImuGeometry, terms: PoseTerms, q3: float, w: Triple, fx: Triple, fy: Triple, qd: Triple, qdd_prior: Triple
-) -> Triple:
-    """Joint accelerations measured by the IMUs, rad/s² (module docstring): NaN where a needed
-    reading is NaN. The arguments are `imu_accelerations`'."""
-    return imu_accelerations(geom, terms, q3, w, fx, fy, qd, qdd_prior)[0]
-
-
 def imu_accelerations(
     geom: ImuGeometry, terms: PoseTerms, q3: float, w: Triple, fx: Triple, fy: Triple, qd: Triple, qdd_prior: Triple
 ) -> tuple[Triple, Triple]:
@@ -190,4 +182,4 @@ def imu_accelerations(
     return (a_boom, a_stick - qdd1, (a_rocker - al2 - psi2 * qd3 * qd3) / terms.rocker_rate), (p_boom, p_stick, p_rocker)
 
 
-__all__ = ["ImuGeometry", "imu_accelerations", "joint_accelerations", "joint_rates"]
+__all__ = ["ImuGeometry", "imu_accelerations", "joint_rates"]

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import kinematics as K
-from controller.inertial import ImuGeometry, joint_accelerations, joint_rates
+from controller.inertial import ImuGeometry, imu_accelerations, joint_rates
 from kinematics.fused import pose_terms
 from sim.imu import ImuMount, imu_truth, link_motion
 
@@ -32,7 +32,8 @@ def _frac(lo, hi):
        st.tuples(*(st.floats(-3.0, 3.0) for _ in range(3))))
 def test_exact_readings_give_the_joint_motion(q, qd, qdd):
     """Noise-free readings of IMUs at arbitrary mounts (angles known), with the true q̈ as the
-    prior: the joint rates and accelerations come back to 1e-9."""
+    prior: the joint rates and accelerations come back to 1e-9, and each IMU's parity residual
+    (the specific force along its radius the rigid body does not explain) vanishes."""
     terms = TERMS(*q)
     motion = link_motion(M.linkage, q, qd, qdd)
     reads = [imu_truth(body, ImuMount(*mt)) for body, mt in zip(motion, MOUNTS)]
@@ -40,8 +41,10 @@ def test_exact_readings_give_the_joint_motion(q, qd, qdd):
     fx = tuple(r.accel_x_m_s2 for r in reads)
     fy = tuple(r.accel_y_m_s2 for r in reads)
     assert_close(joint_rates(terms, w), qd, atol=1e-9, what="q̇")
-    got = joint_accelerations(GEOM, terms, q[2], w, fx, fy, qd, qdd)
+    got, rho = imu_accelerations(GEOM, terms, q[2], w, fx, fy, qd, qdd)
     assert_close(got, qdd, atol=2e-5 * (1 + max(abs(v) for v in qd) ** 2), what="q̈")
+    # the parity residual: what the rigid body leaves of the specific force along each radius
+    assert_close(rho, (0.0, 0.0, 0.0), atol=2e-5 * (1 + max(abs(v) for v in qd) ** 2), what="ρ")
 
 
 def test_an_unknown_mounting_angle_is_an_offset_of_g_delta_along_r():
@@ -53,8 +56,8 @@ def test_an_unknown_mounting_angle_is_an_offset_of_g_delta_along_r():
     motion = link_motion(M.linkage, q, qd, qdd)
     off = math.radians(1.0)
     reads = [imu_truth(body, ImuMount(mt[0], mt[1], mt[2] + off)) for body, mt in zip(motion, MOUNTS)]
-    got = joint_accelerations(GEOM, TERMS(*q), q[2], tuple(r.gyro_rad_s for r in reads),
-                              tuple(r.accel_x_m_s2 for r in reads), tuple(r.accel_y_m_s2 for r in reads), qd, qdd)
+    got, _ = imu_accelerations(GEOM, TERMS(*q), q[2], tuple(r.gyro_rad_s for r in reads),
+                               tuple(r.accel_x_m_s2 for r in reads), tuple(r.accel_y_m_s2 for r in reads), qd, qdd)
     rx, ry = MOUNTS[0][0], MOUNTS[0][1]
     gb = (K.G_ACC * math.sin(q[0]), K.G_ACC * math.cos(q[0]))
     # u = R(−δ) g_b − g_b, α = u · r⊥ / |r|²  (≈ −δ (g_b · r) / |r|² to first order)
