@@ -397,12 +397,10 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
 
     # -- the bucket's contents from the cut so far, then the force estimate
     # (the bucket starts the dig empty: positioning cuts nothing on purpose)
+    tool = (terms.x_m, terms.y_m) if terms is not None else _NAN2
     fill_state, contents_kg = state.fill, math.nan
     if mode != "position":
-        if terms is not None:
-            contents, fill_state = _fill.step(config.fill, state.fill, terms.x_m, terms.y_m)
-        else:
-            contents, fill_state = _fill.step(config.fill, state.fill, math.nan, math.nan)
+        contents, fill_state = _fill.step(config.fill, state.fill, tool[0], tool[1])
         contents_kg = contents.payload_kg
     estimate, est_state = _estimator.step(
         config.estimator, state.estimator, sensed, q, tangent, phase in _CARRY_PHASES or mode == "done", terms,
@@ -416,7 +414,6 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
     u_servo, servo_state = _servo.step(config.servo, state.servo, l_ref, ld_ref, lengths)
     # measured joint speeds for the supervisor: the estimator's joint observers (controller.motion)
     q_rates = est_state.motion.qd
-    tool = (terms.x_m, terms.y_m) if terms is not None else _NAN2
     # a stroke sensor that disagrees with what the valves did (drift): the residual
     res_reasons, res_state = _residuals.step(
         config.residual, state.residual, state.valve_prev, sensed.stamp_s, lengths, sensed.p_cap_pa, sensed.p_rod_pa
