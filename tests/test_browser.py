@@ -1,9 +1,11 @@
 """The recording as a user sees it: the bundled Rerun web viewer in headless Chromium.
 
 A short loam dig is saved with `viz.save_rrd`, served with ``rerun FILE --serve-web`` and shot
-after the viewer had time to compile and draw (≈ 25 s under the software rasterizer,
-/work/shared/reference/dependencies.md). The 2-D side view must hold the arm's yellow and the
-plots the P estimate's blue: drawn pixels, not a blank view or the loading screen.
+once the viewer has drawn it. The WASM bundle compiles slowly under the software rasterizer
+(20–25 s on one host, more than 25 s on another under load: /work/shared/reference/dependencies.md),
+so the test waits for the thing itself: it polls screenshots until the 2-D side view holds the
+arm's yellow and the plots the P estimate's blue (drawn pixels, not a blank view or the loading
+screen), with a generous deadline (`DEADLINE_S`), and asserts on the last shot.
 
 Skipped without Chromium (``/usr/bin/chromium``), playwright, Pillow or the ``rerun``
 executable. Slow (≈ 35 s).
@@ -12,6 +14,7 @@ executable. Slow (≈ 35 s).
 from __future__ import annotations
 
 import dataclasses
+import io
 import os
 import signal
 import socket
@@ -19,6 +22,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import pytest
@@ -27,7 +31,8 @@ CHROMIUM = Path("/usr/bin/chromium")
 RERUN = Path(sys.executable).with_name("rerun")
 LAUNCH_ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--ignore-gpu-blocklist"]
 VIEWPORT = {"width": 1600, "height": 1000}
-WAIT_S = 25.0
+DEADLINE_S = 240.0  # for the viewer to draw (a loaded 2-core machine: ≈ 40 s); the poll ends as soon as it has
+POLL_S = 0.5  # between two screenshots while waiting
 
 ARM_RGB = (250, 200, 40)  # viz.log: the boom
 P_EST_RGB = (40, 140, 255)  # viz.layout: the P estimate's series (and the estimated force arrow)
@@ -39,31 +44,90 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def shoot(rrd: Path, png: Path, wait_s: float = WAIT_S, time_frac: float | None = None) -> None:
-    """Serve ``rrd`` with the bundled web viewer, open it in headless Chromium, wait ``wait_s``,
-    and save a screenshot to ``png``. ``time_frac``: click the time bar at that fraction of its
-    width first (to show the machine mid-run)."""
+def _until(ready: Callable[[], object], deadline: float, what: str):
+    """Call ``ready`` until it returns something truthy (returned) or ``deadline`` (monotonic
+    seconds) passes (AssertionError naming ``what``)."""
+    while True:
+        got = ready()
+        if got:
+            return got
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{what}: not within the deadline")
+        time.sleep(POLL_S)
+
+
+def _listening(port: int) -> bool:
+    with socket.socket() as s:
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+def _near(img: np.ndarray, rgb: tuple[int, int, int], tol: int = 40) -> np.ndarray:
+    return (np.abs(img[..., :3].astype(int) - np.array(rgb)) <= tol).all(axis=-1)
+
+
+def drawn(img: np.ndarray) -> dict[str, int]:
+    """What a shot shows: arm-coloured pixels in the side view (left half), P-estimate-coloured
+    pixels in the plots (right half), and distinct colours (a drawn viewer has many; the loading
+    screen a handful), all without the top bar and the time panel."""
+    h, w, _ = img.shape
+    body = img[int(0.05 * h): int(0.95 * h)]
+    left, right = body[:, : w // 2], body[:, w // 2:]
+    return {
+        "arm": int(_near(left, ARM_RGB).sum()),
+        "p_est": int(_near(right, P_EST_RGB).sum()),
+        "colours": len(np.unique(body.reshape(-1, 3) // 16, axis=0)),
+    }
+
+
+def is_drawn(img: np.ndarray) -> bool:
+    d = drawn(img)
+    return d["arm"] > 300 and d["p_est"] > 150 and d["colours"] > 200
+
+
+def _grab(page) -> np.ndarray:
+    from PIL import Image
+
+    return np.asarray(Image.open(io.BytesIO(page.screenshot())).convert("RGB"))
+
+
+def shoot(rrd: Path, png: Path, deadline_s: float = DEADLINE_S, time_frac: float | None = None) -> None:
+    """Serve ``rrd`` with the bundled web viewer, open it in headless Chromium, wait until the
+    viewer has drawn it (at most ``deadline_s``), and save a screenshot to ``png`` (the last one
+    taken if it never drew). ``time_frac``: then click the time bar at that fraction of its width
+    (to show the machine mid-run) and shoot once the view has changed."""
     from playwright.sync_api import sync_playwright
 
+    deadline = time.monotonic() + deadline_s
     web, grpc = _free_port(), _free_port()
     # the `rerun` script runs the viewer binary as its child: a session of their own, ended together
     server = subprocess.Popen([str(RERUN), str(rrd), "--serve-web", "--web-viewer-port", str(web), "--port", str(grpc)],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
-        time.sleep(2.0)
+        _until(lambda: server.poll() is not None or (_listening(web) and _listening(grpc)), deadline, "rerun --serve-web")
         assert server.poll() is None, "rerun --serve-web exited"
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=str(CHROMIUM), args=LAUNCH_ARGS)
             try:
                 page = browser.new_page(viewport=VIEWPORT)
                 page.goto(f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}%2Fproxy&renderer=webgl")
-                time.sleep(wait_s)
-                if time_frac is not None:
-                    # the collapsed time panel's bar runs from ≈ 18 % to ≈ 87 % of the width, at the bottom
-                    x = VIEWPORT["width"] * (0.185 + 0.685 * time_frac)
-                    page.mouse.click(x, VIEWPORT["height"] - 14)
-                    time.sleep(3.0)
-                page.screenshot(path=str(png))
+                last = [_grab(page)]
+
+                def shown(before: np.ndarray | None = None) -> bool:
+                    last[0] = _grab(page)
+                    return is_drawn(last[0]) and (before is None or not np.array_equal(last[0], before))
+
+                try:
+                    _until(shown, deadline, "the viewer drawing the recording")
+                    if time_frac is not None:
+                        # the collapsed time panel's bar runs from ≈ 18 % to ≈ 87 % of the width, at the bottom
+                        before = last[0]
+                        page.mouse.click(VIEWPORT["width"] * (0.185 + 0.685 * time_frac), VIEWPORT["height"] - 14)
+                        _until(lambda: shown(before), deadline, "the viewer showing the clicked time")
+                except AssertionError:
+                    pass  # the last shot is saved; the test's assertions say what it lacks
+                from PIL import Image
+
+                Image.fromarray(last[0]).save(png)
             finally:
                 browser.close()
     finally:
@@ -76,10 +140,6 @@ def shoot(rrd: Path, png: Path, wait_s: float = WAIT_S, time_frac: float | None 
         except subprocess.TimeoutExpired:
             os.killpg(server.pid, signal.SIGKILL)
             server.wait(timeout=30)
-
-
-def _near(img: np.ndarray, rgb: tuple[int, int, int], tol: int = 40) -> np.ndarray:
-    return (np.abs(img[..., :3].astype(int) - np.array(rgb)) <= tol).all(axis=-1)
 
 
 @pytest.fixture(scope="module")
@@ -109,13 +169,7 @@ def shot(tmp_path_factory) -> np.ndarray:
 
 
 def test_the_viewer_draws_the_side_view_and_the_plots(shot):
-    h, w, _ = shot.shape
-    body = shot[int(0.05 * h): int(0.95 * h)]  # without the top bar and the time panel
-    left, right = body[:, : w // 2], body[:, w // 2:]
-    arm = int(_near(left, ARM_RGB).sum())
-    p_est = int(_near(right, P_EST_RGB).sum())
-    assert arm > 300, f"the side view shows {arm} arm-coloured pixels: blank or still loading"
-    assert p_est > 150, f"the plots show {p_est} P-estimate-coloured pixels: blank or still loading"
-    # a drawn viewer has many colours; the loading screen has a handful
-    colours = len(np.unique(body.reshape(-1, 3) // 16, axis=0))
-    assert colours > 200, f"only {colours} colours: the loading screen?"
+    d = drawn(shot)
+    assert d["arm"] > 300, f"the side view shows {d['arm']} arm-coloured pixels: blank or still loading"
+    assert d["p_est"] > 150, f"the plots show {d['p_est']} P-estimate-coloured pixels: blank or still loading"
+    assert d["colours"] > 200, f"only {d['colours']} colours: the loading screen?"
