@@ -201,6 +201,86 @@ def _shape(model: CylinderModel, wc: float, lead_deg: float, ti_factor: float):
     return 1.0 / mag, ti, alpha, t
 
 
+# How far the screen's margins (`_screen`) may be from python-control's before a candidate is
+# decided by the exact margins rather than skipped: 100× the largest difference seen between
+# the two over every candidate of six (τ, T_d) pairs at 1, 2, 5, 10 and 20 ms (0.005°, 0.003 dB
+# and, near the M_s bound, 0.01 %; tests/test_servo.py holds the design to the exact scan's).
+_SCREEN_PM_DEG = 0.5
+_SCREEN_GM_DB = 0.3
+_SCREEN_MS_FRAC = 0.01
+
+
+def _screen(model: CylinderModel, pd, omega, crossovers, lead_deg: float, ti_factor: float):
+    """Phase margin (°), gain margin (dB) and M_s of every candidate crossover at once, from the
+    loop's samples on ``omega``: a vectorised twin of the exact scan's `_margins`, used only to
+    skip candidates that fail clearly.
+
+    Returns
+    -------
+    numpy.ndarray, shape (len(crossovers), 3)
+    """
+    import control as ct
+    import numpy as np
+
+    z = np.exp(1j * omega * pd.dt)
+    # P_d(z) = C (zI − A)⁻¹ B + D, every frequency in one batched solve
+    eye = np.eye(pd.A.shape[0])
+    x = np.linalg.solve(z[:, None, None] * eye - pd.A, np.broadcast_to(pd.B, (z.size, *pd.B.shape)))
+    p_z = (pd.C @ x)[:, 0, 0] + pd.D[0, 0]
+    wc = np.asarray(crossovers, dtype=float)[:, None]
+    sphi = math.sin(math.radians(lead_deg))
+    alpha = (1 + sphi) / (1 - sphi)
+    t, ti = 1.0 / (wc * math.sqrt(alpha)), ti_factor / wc
+
+    def c1(s):  # C(s) at kp = 1
+        return (1 + 1 / (ti * s)) * (alpha * t * s + 1) / (t * s + 1)
+
+    # K_p: |C P(jω_c)| = 1 on the continuous, Padé-delayed plant (as `_shape`)
+    sc = 1j * wc
+    num, den = ct.pade(model.delay_s, 3) if model.delay_s > 0.0 else ([1.0], [1.0])
+    kp = 1.0 / np.abs(c1(sc) * np.polyval(num, sc) / np.polyval(den, sc) / (sc * (model.lag_s * sc + 1)))
+    # Tustin: C_d(z) = C((2/ts)(z − 1)/(z + 1))
+    loops = kp * c1((2.0 / pd.dt) * (z - 1) / (z + 1)) * p_z
+    return np.array([_sampled_margins(loop) for loop in loops])
+
+
+def _sampled_margins(loop) -> tuple[float, float, float]:
+    """(PM °, GM dB, M_s) of a loop's samples: python-control's rules for frequency data
+    (`control.stability_margins`), crossings interpolated linearly, M_s at the sampled minima."""
+    import numpy as np
+
+    with np.errstate(divide="ignore", invalid="ignore"):
+        arg = np.angle(-loop)  # phase crossings of −180° where Re L ≤ 0
+        i = np.flatnonzero(np.diff(np.sign(arg)))
+        i = i[loop[i].real <= 0]
+        f = arg[i] / (arg[i] - arg[i + 1])
+        gms = 1.0 / (np.abs(loop[i]) + f * (np.abs(loop[i + 1]) - np.abs(loop[i])))
+        gm = gms[np.argmin(np.abs(np.log(gms)))] if i.size else math.inf
+        mod = np.abs(loop) - 1.0  # gain crossings
+        i = np.flatnonzero(np.diff(np.sign(mod)))
+        f = mod[i] / (mod[i] - mod[i + 1])
+        pms = np.remainder(np.angle(loop[i] + f * (loop[i + 1] - loop[i]), deg=True), 360.0) - 180.0
+        pm = pms[np.argmin(np.abs(pms))] if i.size else math.inf
+        d = np.abs(loop + 1.0)  # distance from −1 at its local minima
+        i = np.flatnonzero(np.diff(np.sign(np.diff(d))) > 0) + 1
+        sm = d[i].min() if i.size else math.inf
+    gm_db = 20.0 * math.log10(gm) if math.isfinite(gm) and gm > 0 else math.inf
+    return float(pm), gm_db, (1.0 / sm if sm > 0.0 else math.inf)
+
+
+def _margins(pd, omega, cd) -> tuple[float, float, float, float]:
+    """(PM °, GM dB, gain-crossover rad/s, M_s) of the discrete loop C_d P_d, python-control's
+    margins of its frequency response on ``omega`` (the figures a design is accepted on)."""
+    import control as ct
+    import numpy as np
+
+    loop = np.asarray(ct.frequency_response(ct.series(cd, pd), omega).complex).ravel()
+    gm, pm, sm, wcg, wcp, _ = (float(v) for v in ct.stability_margins(ct.frd(loop, omega, dt=pd.dt)))
+    gm_db = 20.0 * math.log10(gm) if math.isfinite(gm) and gm > 0 else math.inf
+    ms = 1.0 / sm if sm > 0.0 else math.inf
+    return float(pm), float(gm_db), float(wcp), float(ms)
+
+
 def design_loop(
     model: CylinderModel,
     control_period_s: float,
@@ -211,7 +291,13 @@ def design_loop(
     gm_min_db: float = 8.0,
     ms_max: float = 1.6,
 ) -> LoopGains:
-    """Design one loop (see the module docstring); offline. Raises ValueError if none fits."""
+    """Design one loop (see the module docstring); offline. Raises ValueError if none fits.
+
+    The scan tries the candidates largest first and takes the first whose exact margins
+    (`_margins`) pass. A vectorised screen (`_screen`) of all of them first skips those that
+    fail by more than its tolerance, so the exact margins are computed for one or two
+    candidates instead of about 24: the same design, twenty times faster.
+    """
     import control as ct
     import numpy as np
 
@@ -221,24 +307,28 @@ def design_loop(
     # coefficients cancel), while (zI − A)⁻¹B stays well conditioned
     pd = ct.c2d(ct.ss(plant_tf(model)), ts, "zoh")
     omega = np.geomspace(1e-2, 0.999 * math.pi / ts, 500)
-    best = None
     # largest crossover first: scan down from 3/(τ + T_d)
-    for wc in np.geomspace(3.0 / (model.lag_s + model.delay_s), 0.2 / (model.lag_s + model.delay_s), 40):
-        wc = float(wc)
-        if wc > 0.2 * math.pi / ts:
-            continue
+    grid = np.geomspace(3.0 / (model.lag_s + model.delay_s), 0.2 / (model.lag_s + model.delay_s), 40)
+    crossovers = [float(wc) for wc in grid if float(wc) <= 0.2 * math.pi / ts]
+    best = None
+    for wc, (pm_s, gm_s, ms_s) in zip(crossovers, _screen(model, pd, omega, crossovers, lead_deg, ti_factor)):
+        if pm_s < pm_min_deg - _SCREEN_PM_DEG or gm_s < gm_min_db - _SCREEN_GM_DB or ms_s > ms_max * (1 + _SCREEN_MS_FRAC):
+            continue  # fails clearly: the exact margins would too
         kp, ti, alpha, t = _shape(model, wc, lead_deg, ti_factor)
-        cd = ct.c2d(ct.ss(compensator_tf(kp, ti, alpha, t)), ts, "tustin")
-        loop = np.asarray(ct.frequency_response(ct.series(cd, pd), omega).complex).ravel()
-        gm, pm, sm, wcg, wcp, _ = (float(v) for v in ct.stability_margins(ct.frd(loop, omega, dt=ts)))
-        gm_db = 20.0 * math.log10(gm) if math.isfinite(gm) and gm > 0 else math.inf
-        ms = 1.0 / sm if sm > 0.0 else math.inf
+        pm, gm_db, wcp, ms = _margins(pd, omega, ct.c2d(ct.ss(compensator_tf(kp, ti, alpha, t)), ts, "tustin"))
         if pm >= pm_min_deg and gm_db >= gm_min_db and ms <= ms_max:
-            best = (wc, kp, ti, alpha, t, float(pm), float(gm_db), float(wcp), float(ms))
+            best = (wc, kp, ti, alpha, t, pm, gm_db, wcp, ms)
             break
     if best is None:
         raise ValueError(f"{model.name}: no crossover meets {pm_min_deg}° / {gm_min_db} dB / M_s ≤ {ms_max}")
-    wc, kp, ti, alpha, t, pm, gm_db, wcp, ms = best
+    return _loop_gains(model, ts, *best[1:])
+
+
+def _loop_gains(model: CylinderModel, ts: float, kp: float, ti: float, alpha: float, t: float,
+                pm: float, gm_db: float, wcp: float, ms: float) -> LoopGains:
+    """The difference equations of the accepted design (`LoopGains`)."""
+    import numpy as np
+
     c = compensator_tf(kp, ti, alpha, t)
     # Tustin of the factors: lead (αTs+1)/(Ts+1), s → (2/ts)(z−1)/(z+1)
     k = 2.0 / ts
@@ -252,7 +342,7 @@ def design_loop(
     den = tuple(float(v) for v in np.squeeze(c.den[0][0]))
     return LoopGains(
         model.name, float(kp), b0, b1, a1, ki, model.v_max_extend_mps, model.v_max_retract_mps,
-        model.dead_band, float(wcp), pm, gm_db, ms, num, den, ti, alpha, t,
+        model.dead_band, wcp, pm, gm_db, ms, num, den, ti, alpha, t,
     )
 
 

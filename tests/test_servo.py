@@ -230,3 +230,67 @@ def test_design_holds_at_short_control_periods(period_s):
             warnings.simplefilter("ignore")
             gmc, pmc, _, _ = ct.margin(c * plant_tf(mdl, pade_order=5))
         assert pmc >= 45.0 and 20 * math.log10(gmc) >= 6.0
+
+
+# The design of python-control's full scan (every candidate's exact margins, before the
+# vectorised screen skipped the clear failures), both shipped machines (their cylinders share
+# τ and T_d, so one loop shape per period), as float.hex: the screen must not change a bit.
+_SCAN_DESIGN = {
+    0.01: {
+        "kp": "0x1.da215f2dba0c9p+0", "b0": "0x1.79704b382c3c0p+1", "b1": "-0x1.72e096705877fp+1",
+        "a1": "-0x1.e5c12ce0b0efcp-1", "ki": "0x1.f1a4e81556642p-10", "crossover_radps": "0x1.84c89a4d1ffcap+1",
+        "phase_margin_deg": "0x1.383a6aa89947cp+6", "gain_margin_db": "0x1.5aa2d47490122p+3",
+        "sensitivity_peak": "0x1.90262b595d248p+0",
+        "num": ("0x1.640ec7d14102fp+1", "0x1.7bca28a005654p+2", "0x1.da215f2dba0c9p+0"),
+        "den": ("0x1.0054c56a62c14p-1", "0x1.5121fdb4f6ce2p+1", "0x0.0p+0"),
+        "ti_s": "0x1.5121fdb4f6ce2p+1", "lead_alpha": "0x1.8000000000000p+1", "lead_t_s": "0x1.85499306c7404p-3",
+    },
+    0.001: {
+        "kp": "0x1.00524aa8abc45p+1", "b0": "0x1.7f47bc271e668p+1", "b1": "-0x1.7e8f784e3ccd1p+1",
+        "a1": "-0x1.fd1ef09c799a5p-1", "ki": "0x1.aabde0891bec9p-13", "crossover_radps": "0x1.a0bd6c97e3fc2p+1",
+        "phase_margin_deg": "0x1.32127a5abd7f0p+6", "gain_margin_db": "0x1.58648a13bb07fp+3",
+        "sensitivity_peak": "0x1.9321d53638830p+0",
+        "num": ("0x1.4f0fe271d54a6p+1", "0x1.7f17cbaf75a20p+2", "0x1.00524aa8abc45p+1"),
+        "den": ("0x1.be306af58a55fp-2", "0x1.3a8479cfdef1bp+1", "0x0.0p+0"),
+        "ti_s": "0x1.3a8479cfdef1bp+1", "lead_alpha": "0x1.8000000000000p+1", "lead_t_s": "0x1.6b2c6b013421ep-3",
+    },
+}
+
+
+def _hex(v):
+    return tuple(x.hex() for x in v) if isinstance(v, tuple) else v.hex()
+
+
+@pytest.mark.parametrize("period_s", sorted(_SCAN_DESIGN))
+@pytest.mark.parametrize("machine", K.shipped_machine_names())
+def test_design_is_bit_identical_to_the_full_scan(machine, period_s):
+    """Regression: the screened scan gives the gains of the full scan, bit for bit."""
+    models = cylinder_models(K.shipped_machine(machine))
+    g = design_servo(models, period_s)
+    for lg, mdl in zip(g.loops, models):
+        assert {k: _hex(getattr(lg, k)) for k in _SCAN_DESIGN[period_s]} == _SCAN_DESIGN[period_s]
+        assert (lg.name, lg.v_max_extend_mps, lg.v_max_retract_mps, lg.dead_band) == (
+            mdl.name, mdl.v_max_extend_mps, mdl.v_max_retract_mps, mdl.dead_band)
+
+
+def test_the_screen_skips_only_candidates_the_exact_margins_refuse():
+    """Around the accepted crossover (where pm, gm and M_s pass their bounds one after another),
+    the screen's margins are within a tenth of its tolerance of python-control's."""
+    import control as ct
+
+    from controller import servo
+
+    mdl = cylinder_models(K.default_machine())[1]
+    pd = ct.c2d(ct.ss(plant_tf(mdl)), TS, "zoh")
+    omega = np.geomspace(1e-2, 0.999 * math.pi / TS, 500)
+    grid = [float(w) for w in np.geomspace(3.0 / (mdl.lag_s + mdl.delay_s), 0.2 / (mdl.lag_s + mdl.delay_s), 40)]
+    near = grid[12:25]
+    screened = servo._screen(mdl, pd, omega, near, 30.0, 8.0)
+    for wc, (pm_s, gm_s, ms_s) in zip(near, screened):
+        kp, ti, alpha, t = servo._shape(mdl, wc, 30.0, 8.0)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            pm, gm_db, _, ms = servo._margins(pd, omega, ct.c2d(ct.ss(compensator_tf(kp, ti, alpha, t)), TS, "tustin"))
+        assert abs(pm_s - pm) < 0.1 * servo._SCREEN_PM_DEG
+        assert abs(gm_s - gm_db) < 0.1 * servo._SCREEN_GM_DB
+        assert abs(ms_s - ms) < 0.1 * servo._SCREEN_MS_FRAC * ms
