@@ -9,6 +9,12 @@ Hypothesis profiles (``pytest --hypothesis-profile=NAME``):
   reproduces exactly; no deadline (the first call of a numeric routine pays for imports).
 * ``random``: fresh examples every run and ten times as many of them (`examples` scales the
   per-test counts), for a longer search by hand.
+
+The ``golden`` marker (`GOLDEN_MODULES`) is set here on the tests that compare against recorded
+or published numbers, or a vectorised twin against the scalar chain: the results where another
+CPU, BLAS kernel or libm could differ. ``.ci/run`` runs ``pytest -m golden`` a second time with
+numpy's CPU dispatch narrowed to its baseline, another OpenBLAS kernel and (x86-64) glibc's libm
+without its FMA/AVX2 variants.
 """
 
 from __future__ import annotations
@@ -29,6 +35,25 @@ settings.register_profile(
     suppress_health_check=[HealthCheck.too_slow],
 )
 settings.load_profile("seeded")  # `--hypothesis-profile` (hypothesis' pytest plugin) loads another after this
+
+
+#: test modules whose tests are ``golden`` (module docstring)
+GOLDEN_MODULES = frozenset({
+    "test_recorded_ticks.py",  # the tick against three recorded runs
+    "test_loop.py",  # replays of a recorded dig
+    "test_servo.py",  # the servo design's gains and margins
+    "test_motion.py",  # the observers' Riccati gains
+    "test_soil.py",  # FEE reference values
+    "test_statics.py",  # the digging force's reference values
+    "test_ratings.py",  # tool-force ratings against data sheets
+    "test_batch_offline.py", "test_offline.py",  # numpy twins against the scalar chain
+})
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    for item in items:
+        if item.path.name in GOLDEN_MODULES:
+            item.add_marker(pytest.mark.golden)
 
 
 def examples(n: int) -> int:
