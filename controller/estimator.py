@@ -118,8 +118,6 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
-from filterpy.kalman import predict as _kf_predict
-from filterpy.kalman import update as _kf_update
 
 from kinematics.dynamics import Inertia, inertial_torques
 from kinematics.friction import CylinderFriction
@@ -486,6 +484,11 @@ def _predict_q(config: EstimatorConfig) -> Triple:
 
 
 def _step_filterpy(x, P, qd, hs, zs, rs):
+    # here, not at the top: importing filterpy.kalman imports every filterpy subpackage and
+    # scipy.stats (≈ 0.6 s), which the default scalar back end never needs
+    from filterpy.kalman import predict as _kf_predict
+    from filterpy.kalman import update as _kf_update
+
     xa = np.array(x)
     Pa = np.array(P).reshape(3, 3)
     # random walk: F = I, Q = diag(q)·Δt

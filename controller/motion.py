@@ -8,7 +8,7 @@ Kalman filter on the constant-acceleration model driven by white jerk::
 
     x = (q, q̇, q̈),   x_{k+1} = A x_k + w_k,   A = [[1, Δt, Δt²/2], [0, 1, Δt], [0, 0, 1]]
     Q = q_j² · ∫₀^Δt e^{As} G Gᵀ e^{Aᵀs} ds   (continuous white jerk of spectral density q_j²,
-                                              filterpy's ``Q_continuous_white_noise``)
+                                              `white_jerk_q`, filterpy's ``Q_continuous_white_noise``)
     z_k = q_k + v_k,   v_k ~ N(0, r²),   r = σ_L / |dL/dq| at the machine's reference pose
 
 The model is time-invariant, so the filter runs at its steady-state gain K (the discrete
@@ -71,7 +71,6 @@ from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg
-from filterpy.common import Q_continuous_white_noise
 
 from kinematics.fused import pose_terms
 from kinematics.geometry import moment_arm_linkage
@@ -187,6 +186,16 @@ class MotionConfig:
         object.__setattr__(self, "max_predict_ticks", max(1, round(self.max_predict_s / dt)))
 
 
+def white_jerk_q(dt: float, spectral_density: float) -> np.ndarray:
+    """Q of (q, q̇, q̈) over Δt under continuous white jerk of ``spectral_density`` (the module
+    docstring's integral), shape (3, 3): filterpy's ``Q_continuous_white_noise(dim=3)``, the same
+    operations (tests/test_motion.py holds them bit-identical), without importing filterpy,
+    which imports every one of its subpackages and scipy.stats (≈ 0.6 s)."""
+    return np.array([[dt**5 / 20.0, dt**4 / 8.0, dt**3 / 6.0],
+                     [dt**4 / 8.0, dt**3 / 3.0, dt**2 / 2.0],
+                     [dt**3 / 6.0, dt**2 / 2.0, dt]]) * spectral_density
+
+
 def _steady_gain(dt: float, jerk_density: float, bias_densities: tuple[float, ...], sigmas: tuple[float, ...]) -> tuple[float, ...]:
     """Steady-state Kalman gain of one joint's constant-acceleration observer with bias states:
     x = (q, q̇, q̈, b_1 … b_n) with white jerk of ``jerk_density`` and each bias a random walk of
@@ -202,7 +211,7 @@ def _steady_gain(dt: float, jerk_density: float, bias_densities: tuple[float, ..
         if k:
             H[k, 2 + k] = 1.0
     Q = np.zeros((n, n))
-    Q[:3, :3] = Q_continuous_white_noise(dim=3, dt=dt, spectral_density=jerk_density**2)
+    Q[:3, :3] = white_jerk_q(dt, jerk_density**2)
     for j, d in enumerate(bias_densities):
         Q[3 + j, 3 + j] = d**2 * dt
     R = np.diag([v * v for v in sigmas])
@@ -321,4 +330,4 @@ def step(
     return new, new
 
 
-__all__ = ["MotionConfig", "MotionState", "init", "step"]
+__all__ = ["MotionConfig", "MotionState", "init", "step", "white_jerk_q"]

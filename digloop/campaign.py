@@ -39,7 +39,7 @@ from envelope.store import atomic_write
 from sim.scenario import Scenario
 
 from .experiment import DigSummary, run_dig
-from .runlog import RunLogRecorder, strict_json, write_run_log
+from .jsonout import strict_json
 
 FORMAT = "digloop-campaign"
 VERSION = 1
@@ -71,6 +71,8 @@ def dig_one(job: _Job, seed: int, table: bool = False):
     """The dig of ``seed``: its summary, with its run log written to ``job.out_dir`` (if any);
     with ``table``, ``(summary, the run log's table or None)`` and nothing written (the Ray
     engine's workers: the driver writes, `digloop.ray_engine`)."""
+    from .runlog import RunLogRecorder, write_run_log  # pyarrow: only for digs that keep their logs
+
     sc = dataclasses.replace(job.scenario, seed=seed)
     rec = RunLogRecorder() if job.out_dir is not None else None
     s = run_dig(sc, job.machine, None, on_tick=rec, config=job.config)

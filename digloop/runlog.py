@@ -40,6 +40,8 @@ from envelope.store import atomic_write
 from controller.types import IMU_NAMES
 from kinematics import CYLINDER_NAMES
 
+from .jsonout import strict_json
+
 FORMAT = "digloop-runlog"
 VERSION = 1
 #: Most ticks `read_run_log` reads (2.8 h at a 10-ms control period; a dig is ≈ 1500), checked
@@ -266,18 +268,6 @@ class RunLogRecorder:
         arrays = [pa.array(self._cols[f.name], type=f.type) for f in SCHEMA]
         schema = SCHEMA.with_metadata({_META_KEY: json.dumps(strict_json(full), allow_nan=False, default=_jsonable).encode()})
         return pa.Table.from_arrays(arrays, schema=schema)
-
-
-def strict_json(v: object) -> object:
-    """``v`` with every NaN (a figure a run did not produce) as None, so that it writes as
-    strict JSON (``json.dumps(..., allow_nan=False)``): dicts, lists and tuples are walked."""
-    if isinstance(v, float) and v != v:
-        return None
-    if isinstance(v, dict):
-        return {k: strict_json(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [strict_json(x) for x in v]
-    return v
 
 
 def _jsonable(v: object) -> object:

@@ -35,7 +35,6 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
-from scipy.ndimage import maximum_filter1d, minimum_filter1d
 
 #: Force channels of an envelope, N: the digging force P (seed 000 eq. 19–25: what the bucket
 #: exerts on the soil), its components along the path tangent (``Pt``) and normal to it
@@ -245,6 +244,8 @@ class Envelope:
         a = np.asarray(_filled(self.statistic(channel, lo), self.count))
         b = np.asarray(_filled(self.statistic(channel, hi), self.count))
         if widen_bins:
+            from scipy.ndimage import maximum_filter1d, minimum_filter1d  # ≈ 0.3 s to import: only here
+
             size = 2 * widen_bins + 1
             a = minimum_filter1d(a, size, mode="nearest")
             b = maximum_filter1d(b, size, mode="nearest")

@@ -29,7 +29,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from kinematics.statics import G_ACC
 
@@ -346,6 +345,8 @@ def fee(soil: SoilClass, width_m: float, depth_m: float, rake_rad: float,
     lo = float(_BETA_GRID_RAD[max(i - 1, 0)])
     hi = float(_BETA_GRID_RAD[min(i + 1, len(_BETA_GRID_RAD) - 1)])
     beta = float(_BETA_GRID_RAD[i])
+    from scipy.optimize import minimize_scalar  # ≈ 0.3 s to import; a dig uses the grid table only
+
     res = minimize_scalar(
         lambda b: float(_unit_fee_grid(soil, depth_m, rake_rad, surcharge_pa, b)),
         bounds=(lo, hi), method="bounded", options={"xatol": 1e-9},

@@ -11,6 +11,7 @@ from filterpy.kalman import KalmanFilter
 import kinematics as K
 from controller.motion import MotionConfig, MotionState
 from controller.motion import step as motion_step
+from controller.motion import white_jerk_q
 from kinematics.geometry import moment_arm_linkage
 
 from conftest import assert_close
@@ -199,3 +200,12 @@ def test_a_rate_out_of_its_gate_is_refused_and_counted():
     assert (off.q[1], off.qd[1], off.qdd[1]) == (strokes.q[1], strokes.qd[1], strokes.qdd[1])
     back, _ = motion_step(cfg, off, z, (0.01, 0.02, 0.03))
     assert back.rate_used == (True, True, True) and back.gated == (0, 0, 0)
+
+
+def test_white_jerk_q_is_filterpys_bit_for_bit():
+    """Regression: the observer's Q is filterpy's, computed without importing filterpy."""
+    for dt in (0.001, 0.002, 0.01, 0.0137):
+        for density in (1.0, 40.0**2, 3.7e-3):
+            want = Q_continuous_white_noise(dim=3, dt=dt, spectral_density=density)
+            got = white_jerk_q(dt, density)
+            assert got.dtype == want.dtype and got.tobytes() == want.tobytes()
