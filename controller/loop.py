@@ -138,6 +138,7 @@ class ControllerConfig:
         envelope: Envelope | None = None,
         max_pressure_rate_pa_per_s: float = MAX_PRESSURE_RATE_PA_PER_S,
         calibration=None,
+        servo: ServoGains | None = None,
         **plan_fields: float,
     ) -> ControllerConfig:
         """Defaults for machine ``m``: the default dig plan (`DigPlan.for_machine`), sensing
@@ -157,9 +158,15 @@ class ControllerConfig:
         with its ``machine(nominal) -> Machine`` and ``friction``, three
         `kinematics.friction.CylinderFriction`): the force estimator then uses the calibrated
         gravity and inertia and compensates the seal friction. Only the estimator: the config's
-        ``machine``, sensing, servo, supervisor and residuals stay those of ``m``."""
+        ``machine``, sensing, servo, supervisor and residuals stay those of ``m``.
+
+        ``servo``: the servo loops, designed already (`controller.servo.design_servo` of
+        ``m``'s cylinders at ``control_period_s``, e.g. kept from an earlier run); None designs
+        them here."""
         from .servo import cylinder_models, design_servo
 
+        if servo is not None and servo.control_period_s != control_period_s:
+            raise ValueError(f"servo: designed for {servo.control_period_s} s, the controller runs at {control_period_s} s")
         if plan is None:
             plan = DigPlan.for_machine(m, **plan_fields)
         if floor_y_m is None:
@@ -182,7 +189,7 @@ class ControllerConfig:
                 backend=estimator_backend, dynamics=estimator_dynamics,
                 friction=None if calibration is None else tuple(calibration.friction),
             ),
-            servo=design_servo(cylinder_models(m), control_period_s),
+            servo=design_servo(cylinder_models(m), control_period_s) if servo is None else servo,
             safety=safety,
             envelope=None if envelope is None else EnvelopeLogicConfig.for_envelope(envelope, plan, control_period_s),
         )

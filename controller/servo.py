@@ -295,8 +295,8 @@ def design_loop(
 
     The scan tries the candidates largest first and takes the first whose exact margins
     (`_margins`) pass. A vectorised screen (`_screen`) of all of them first skips those that
-    fail by more than its tolerance, so the exact margins are computed for one or two
-    candidates instead of about 24: the same design, twenty times faster.
+    fail by more than its tolerance, so the exact margins are computed only near the bounds:
+    the same design, without python-control's margins of every candidate.
     """
     import control as ct
     import numpy as np
@@ -374,7 +374,7 @@ def design_servo(models: Sequence[CylinderModel], control_period_s: float, **kw:
                 done[key], name=mdl.name, v_max_extend_mps=mdl.v_max_extend_mps,
                 v_max_retract_mps=mdl.v_max_retract_mps, dead_band=mdl.dead_band,
             ))
-    return ServoGains(control_period_s, loops)  # type: ignore[arg-type]
+    return ServoGains(control_period_s, tuple(loops))  # type: ignore[arg-type]
 
 
 def dead_band_inverse(u_eff: float, dead_band: float) -> float:

@@ -904,6 +904,7 @@ def run_excitation(scenario="free_motion", machine: K.Machine | None = None, see
 
     from .experiment import scenario_machine
     from .runlog import RunLogRecorder
+    from .servo_cache import servo_gains
 
     wall0 = time.perf_counter()
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
@@ -920,7 +921,7 @@ def run_excitation(scenario="free_motion", machine: K.Machine | None = None, see
     safety_cfg = SafetyConfig.for_machine(m)  # no floor: the soil is off, the bucket may pass the ground
     sensing_cfg = SensingConfig(m, control_period_s=period, stale_periods=max(0, round(safety_cfg.watchdog_s / period)))
     est_cfg = EstimatorConfig(m, sample_period_s=period)
-    gains = _servo.design_servo(_servo.cylinder_models(m), period)
+    gains = servo_gains(m, period)
     l0, _ = design.reference(0.0)
     q0 = tuple(_q_at_length(m, i, l0[i])[i] for i in range(3))
     plant = SimMachine(sc, m, q0=q0)

@@ -2,8 +2,8 @@
 
 `run_campaign` runs the digs (optionally with a force envelope), writes a run log per dig
 (`digloop.runlog`, ``run_{seed:04d}.parquet``) and ``summary.json`` into the output folder,
-and returns the summaries in seed order. The controller configuration (its servo design is
-most of a dig's set-up time) is built once per process, not per dig. The runs are independent
+and returns the summaries in seed order. The controller configuration is built once, not per
+dig, with the servo design kept between runs (`digloop.servo_cache`). The runs are independent
 and seeded, so the results do not depend on the number of processes (the per-run timing
 figures do, and ``summary.json`` leaves them out).
 
@@ -40,6 +40,7 @@ from sim.scenario import Scenario
 
 from .experiment import DigSummary, run_dig
 from .jsonout import strict_json
+from .servo_cache import controller_config
 
 FORMAT = "digloop-campaign"
 VERSION = 1
@@ -164,7 +165,7 @@ def run_campaign(
     out = None if out_dir is None else Path(out_dir)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-    config = ControllerConfig.build(machine, scenario.control_period_s, envelope=envelope, calibration=calibration)
+    config = controller_config(machine, scenario.control_period_s, envelope=envelope, calibration=calibration)
     if calibration is not None and calibration_label is None:
         calibration_label = f"{calibration.log} ({calibration.date})"
     label = envelope_label if envelope_label is not None else (

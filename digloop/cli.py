@@ -228,11 +228,11 @@ LEARN_SEED = 1000
 
 def _dig_live(sc, machine, seeds, env, label, source, calibration=None):
     """The digs one after another in this process, each logged live to a spawned viewer."""
-    from controller.loop import ControllerConfig
     from digloop.experiment import run_dig
+    from digloop.servo_cache import controller_config
     from viz import LiveLogger
 
-    config = ControllerConfig.build(machine, sc.control_period_s, envelope=env, calibration=calibration)
+    config = controller_config(machine, sc.control_period_s, envelope=env, calibration=calibration)
     out = []
     for seed in seeds:
         live = LiveLogger(machine, f"runs/seed_{seed:04d}", spawn=True)

@@ -26,6 +26,7 @@ from envelope import CHANNELS, Envelope, EnvelopeLearner, Run, run_from_samples
 from sim.scenario import Scenario, load_scenario
 
 from .experiment import DigSummary, run_dig, scenario_machine
+from .servo_cache import controller_config
 
 
 class RunRecorder:
@@ -108,7 +109,7 @@ def learn_from_digs(
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     first = sc.seed if seed is None else seed
     m = machine if machine is not None else scenario_machine(sc)
-    config = ControllerConfig.build(m, sc.control_period_s)  # the servo design once, not per dig
+    config = controller_config(m, sc.control_period_s)  # the servo design once, not per dig
     learner = EnvelopeLearner(n_bins, index)
     for k in range(runs):
         run, _ = record_dig(dataclasses.replace(sc, seed=first + k), m, None, config)

@@ -21,6 +21,8 @@ from controller.runner import RunStats, run_simulated
 from sim.plant import SimMachine
 from sim.scenario import Scenario, load_scenario
 
+from .servo_cache import controller_config
+
 _DIG_PHASES = ("penetrate", "drag", "curl")
 
 
@@ -85,7 +87,8 @@ def run_dig(
 
     ``on_tick(info, plant)`` is called after every control tick (e.g. to record a run).
     ``config``: the controller (default `ControllerConfig.build` for the machine at the
-    scenario's control period); its machine and period must be the scenario's.
+    scenario's control period, with the servo design of `digloop.servo_cache`); its machine
+    and period must be the scenario's.
     ``envelope``: a force envelope (or its file) for the envelope logic; it replaces the
     config's (which is rebuilt with it), None keeps the config as it is.
     """
@@ -97,10 +100,10 @@ def run_dig(
     elif envelope is not None:
         env_label = f"{envelope.meta.soil} ({len(envelope.meta.runs)} runs)"
     if envelope is not None:
-        base = config if config is not None else ControllerConfig.build(m, sc.control_period_s)
+        base = config if config is not None else controller_config(m, sc.control_period_s)
         cfg = dataclasses.replace(base, envelope=EnvelopeLogicConfig.for_envelope(envelope, base.plan, base.control_period_s))
     else:
-        cfg = config if config is not None else ControllerConfig.build(m, sc.control_period_s)
+        cfg = config if config is not None else controller_config(m, sc.control_period_s)
     if cfg.machine != m or cfg.control_period_s != sc.control_period_s:
         raise ValueError(f"config: built for machine {cfg.machine.name!r} at {cfg.control_period_s} s, "
                          f"the scenario runs {m.name!r} at {sc.control_period_s} s")
