@@ -234,7 +234,18 @@ def test_design_holds_at_short_control_periods(period_s):
 
 # The design of python-control's full scan (every candidate's exact margins, before the
 # vectorised screen skipped the clear failures), both shipped machines (their cylinders share
-# τ and T_d, so one loop shape per period), as float.hex: the screen must not change a bit.
+# τ and T_d, so one loop shape per period), as float.hex.
+#
+# What must hold on any CPU: the screen picks the full scan's candidate, so the compensator's
+# coefficients are the same few float operations on the same crossover: equal to COEFF_REL
+# (2e-13 ≈ 1e3 ε: libm's ulp in the shape's tan/sqrt, a handful of products). The margins and
+# the exact crossover are python-control's, through LAPACK (the loop's frequency-response roots),
+# and move with the BLAS kernel: by up to 7.3e-16 (≈ 3 ε) with OPENBLAS_CORETYPE=Prescott (the
+# coefficients not at all); held to
+# MARGIN_REL = 1e-9. Another candidate changes kp and the lead by per cent and fails both.
+COEFF_REL = 2e-13
+MARGIN_REL = 1e-9
+_MARGINS = ("crossover_radps", "phase_margin_deg", "gain_margin_db", "sensitivity_peak")
 _SCAN_DESIGN = {
     0.01: {
         "kp": "0x1.da215f2dba0c9p+0", "b0": "0x1.79704b382c3c0p+1", "b1": "-0x1.72e096705877fp+1",
@@ -257,18 +268,22 @@ _SCAN_DESIGN = {
 }
 
 
-def _hex(v):
-    return tuple(x.hex() for x in v) if isinstance(v, tuple) else v.hex()
+def _floats(v) -> tuple[float, ...]:
+    return tuple(float.fromhex(x) for x in v) if isinstance(v, tuple) else (float.fromhex(v),)
 
 
 @pytest.mark.parametrize("period_s", sorted(_SCAN_DESIGN))
 @pytest.mark.parametrize("machine", K.shipped_machine_names())
-def test_design_is_bit_identical_to_the_full_scan(machine, period_s):
-    """Regression: the screened scan gives the gains of the full scan, bit for bit."""
+def test_design_is_the_full_scans(machine, period_s):
+    """Regression: the screened scan gives the design of the full scan (its coefficients to
+    `COEFF_REL`, python-control's margins to `MARGIN_REL`)."""
     models = cylinder_models(K.shipped_machine(machine))
     g = design_servo(models, period_s)
     for lg, mdl in zip(g.loops, models):
-        assert {k: _hex(getattr(lg, k)) for k in _SCAN_DESIGN[period_s]} == _SCAN_DESIGN[period_s]
+        for key, want in _SCAN_DESIGN[period_s].items():
+            got = getattr(lg, key)
+            assert_close(got if isinstance(got, tuple) else (got,), _floats(want),
+                         rtol=MARGIN_REL if key in _MARGINS else COEFF_REL, what=f"{mdl.name} {key}")
         assert (lg.name, lg.v_max_extend_mps, lg.v_max_retract_mps, lg.dead_band) == (
             mdl.name, mdl.v_max_extend_mps, mdl.v_max_retract_mps, mdl.dead_band)
 
