@@ -41,13 +41,13 @@ def _estimate(sim: SimMachine, ticks: int) -> list:
 
 def test_probe_wrench_recovered_with_sensor_noise():
     """Shipped `probe` scenario (soil off, machine holding still, 0.5 % FS transducer noise and
-    offsets): a constant probe of (−20, 5, 0) kN·(m) over 1–5 s and a step to (−40, −15, 2) from
-    7 s. Measured: mean error ≈ 0.2 kN (≤ 1 % of |F|), RMS 1.66 / 1.76 kN (1.22 / 1.32 kN without
-    the inertia term, whose observed accelerations add noise on an arm at rest); the 0.1 s mean
-    is within 5 % of the step from 0.6 s after it."""
+    offsets): a constant probe of (−20, 5, 0) kN·(m) over 1–5 s and a step to (−40, −15, 2) over
+    5.5–7 s. Measured: mean error ≈ 0.2 kN (≤ 1 % of |F|), RMS 1.66 / 1.76 kN (1.22 / 1.32 kN
+    without the inertia term, whose observed accelerations add noise on an arm at rest); the
+    0.1 s mean is within 5 % of the step from 0.6 s after it."""
     sim = SimMachine("probe", K.default_machine())
-    r = np.array([(gt.time_s, *gt.probe_wrench, *est.wrench) for gt, est in _estimate(sim, 1200)])
-    for t0, t1 in ((1.5, 5.0), (7.5, 12.0)):
+    r = np.array([(gt.time_s, *gt.probe_wrench, *est.wrench) for gt, est in _estimate(sim, 720)])
+    for t0, t1 in ((1.5, 5.0), (6.0, 7.0)):
         sel = (r[:, 0] >= t0) & (r[:, 0] < t1)
         e = r[sel, 4:6] - r[sel, 1:3]
         size = math.hypot(*r[sel, 1:3][0])
@@ -65,7 +65,7 @@ def test_probe_wrench_recovered_with_sensor_noise():
     # settling after the step: every 0.1 s mean error within 5 % of |F| from 0.6 s after it
     # (the arm rings on its oil springs after the load step; the quasi-static estimate sees
     # that inertia: 15 kN in the first 0.1 s, 4.4 kN at 0.3–0.4 s, < 2.7 kN after 0.4 s)
-    for t0 in np.arange(7.6, 11.9, 0.1):
+    for t0 in np.arange(6.1, 6.85, 0.1):
         w = r[(r[:, 0] >= t0) & (r[:, 0] < t0 + 0.1)]
         e = w[:, 4:6].mean(axis=0) - w[:, 1:3].mean(axis=0)
         assert np.hypot(*e) <= 0.05 * math.hypot(40e3, 15e3), (t0, e)
@@ -95,15 +95,24 @@ def test_two_sensor_estimate_when_one_cylinder_drops_out(dropped):
 
 
 FAULT_STOP_TICKS = {"dropout": 1, "wire_break": 1, "short": 1, "spike": 2, "stuck": 10}
+# one fault of each kind that latches the stop: a dig shows one of them (the shipped `faults`
+# scenario ends on its wire break), so each is dug alone here, 3 s into a loam dig
+LATCHING = {
+    "dropout": Fault(kind="dropout", start_s=3.0, duration_s=0.2, signal="cap", cylinder="stick"),
+    "stuck": Fault(kind="stuck", start_s=3.0, duration_s=0.5, signal="rod", cylinder="boom"),
+    "wire_break": Fault(kind="wire_break", start_s=3.0, duration_s=0.5, signal="cap", cylinder="bucket"),
+    "short": Fault(kind="short", start_s=3.0, duration_s=0.5, signal="rod", cylinder="stick"),
+    "spike": Fault(kind="spike", start_s=3.0, duration_s=0.001, signal="cap", cylinder="boom", magnitude=1.0),
+    "drift": Fault(kind="drift", start_s=3.0, duration_s=1.0, signal="length", cylinder="bucket", magnitude=0.02),
+}
 
 
 @pytest.mark.parametrize("kind", list(FAULT_STOP_TICKS))
 def test_sensor_fault_latches_a_safe_stop(kind):
-    """Each fault of the shipped `faults` scenario, alone, 3 s into a loam dig: the supervisor
-    stops the machine (all valves 0, latched) within the stated number of 10 ms ticks."""
+    """Each latching fault, alone, 3 s into a loam dig: the supervisor stops the machine (all
+    valves 0, latched) within the stated number of 10 ms ticks."""
     base = load_scenario("faults")
-    fault = next(f for f in base.faults if f.kind == kind)
-    sc = dataclasses.replace(base, faults=(dataclasses.replace(fault, start_s=3.0),))
+    sc = dataclasses.replace(base, faults=(LATCHING[kind],))
     stop = {}
 
     def watch(info, plant):
@@ -138,8 +147,7 @@ def test_stroke_drift_is_detected_while_it_drifts():
     """The bucket stroke drifting at 20 mm/s over 3–4 s: the valve-velocity residual trips while
     it drifts (measured: at 3.62 s, the safe stop latched in the same tick)."""
     base = load_scenario("faults")
-    fault = next(f for f in base.faults if f.kind == "drift")
-    sc = dataclasses.replace(base, faults=(dataclasses.replace(fault, start_s=3.0, duration_s=1.0),))
+    sc = dataclasses.replace(base, faults=(LATCHING["drift"],))
     seen = []
     run_dig(sc, on_tick=lambda info, p: seen.append(info) if info.faults and info.time_s < 3.99 else None)
     assert seen

@@ -121,11 +121,15 @@ def test_shipped_contents():
     assert probe.soil.enabled is False
     assert [p.kind for p in probe.probes] == ["constant", "step"]
     assert probe.probes[0].end_s <= probe.probes[1].start_s
+    assert all(p.end_s <= 7.0 for p in probe.probes)  # off before the carry (the plan lifts at ≈ 7.4 s)
     faults = load_scenario("faults")
     assert faults.soil.class_name == "loam"
-    assert sorted(f.kind for f in faults.faults) == sorted(FAULT_KINDS)
-    windows = sorted((f.start_s, f.end_s) for f in faults.faults)
-    assert all(a[1] <= b[0] for a, b in zip(windows, windows[1:]))  # staggered, no overlap
+    windows = [(f.start_s, f.end_s) for f in faults.faults]
+    assert windows == sorted(windows) and all(a[1] <= b[0] for a, b in zip(windows, windows[1:]))  # staggered
+    # the faults ridden through first (the watchdog's stop, the IMU's), the latching one last
+    assert [(f.kind, f.signal) for f in faults.faults] == [("stale", "all"), ("dropout", "gyro"), ("stuck", "gyro"),
+                                                            ("wire_break", "cap")]
+    assert set(f.kind for f in faults.faults) <= set(FAULT_KINDS)
     assert load_scenario("stiff_clay").soil.class_name == "stiff_clay"
 
 
