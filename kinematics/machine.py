@@ -36,6 +36,7 @@ Absent keys take these values (a 400 bar, 0.5–4.5 V ratiometric transducer, He
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
@@ -781,13 +782,23 @@ def find_machine(name_or_path: str | Path | None) -> Machine:
     Raises
     ------
     MachineError
-        If it is neither a shipped name nor a loadable file (the message names the file).
+        If it is neither a shipped name nor a loadable file (the message names the file); a
+        plain word (letters, digits, ``_``, ``-``) that is no file either is taken for a
+        mistyped name, and the message lists the shipped machines.
     """
     if name_or_path is None:
         return default_machine()
-    if str(name_or_path) in shipped_machine_names():
+    names = shipped_machine_names()
+    if str(name_or_path) in names:
         return shipped_machine(str(name_or_path))
+    if isinstance(name_or_path, str) and _PLAIN_NAME.fullmatch(name_or_path) and not Path(name_or_path).exists():
+        raise MachineError(f"{name_or_path}: no shipped machine of that name (shipped: {', '.join(names)}), "
+                           "and no such machine file")
     return load_machine(name_or_path)
+
+
+# what `find_machine` reads as a machine's name rather than a path (as sim.scenario's names)
+_PLAIN_NAME = re.compile(r"[A-Za-z0-9_\-]+")
 
 
 _DEFAULT: Machine | None = None

@@ -153,6 +153,18 @@ def test_unknown_shipped_machine():
         K.shipped_machine("nope")
 
 
+def test_a_mistyped_machine_name_lists_the_shipped_ones(tmp_path, monkeypatch):
+    """Regression: ``find_machine("minii")`` said "minii: cannot read: No such file or directory"."""
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(K.MachineError, match=r"^minii: no shipped machine of that name \(shipped: default, mini\), and no "
+                                             r"such machine file$"):
+        K.find_machine("minii")
+    with pytest.raises(K.MachineError, match="minii.toml: cannot read"):  # a file name stays a file's error
+        K.find_machine("minii.toml")
+    (tmp_path / "minii").write_text((Path(K.__file__).parent / "machines" / "mini.toml").read_text())
+    assert K.find_machine("minii").name == K.shipped_machine("mini").name  # a plain word that is a file: the file
+
+
 def test_stick_stroke_through_the_boom_line_is_rejected():
     path = Path(__file__).parent / "data" / "stick_through_boom_line.toml"
     with pytest.raises(K.MachineError, match=r"cylinders\.stick: the stroke takes the stick line through the boom line"):
