@@ -24,6 +24,9 @@ from sim.scenario import Scenario, load_scenario
 from .servo_cache import controller_config
 
 _DIG_PHASES = ("penetrate", "drag", "curl")
+# what the sensor checks report that is not a fault (controller.loop._faults): a value held back
+# one sample, and a load change the other chambers moved with
+_NOT_FAULTS = ("jump", "load_step")
 
 
 @dataclass(frozen=True, slots=True)
@@ -60,6 +63,8 @@ class DigSummary:
     payload_est_kg: float = math.nan  # the estimator's weighed payload at the end (NaN: never carried)
     payload_sigma_kg: float = math.nan  # its σ
     carried_s: float = 0.0  # how long the bucket was carried (weighed)
+    stop_causes: tuple[str, ...] = ()  # the reasons (`controller.types.Reason`, as text) of the faults that latched the stop
+    sensor_faults: tuple[tuple[float, str], ...] = ()  # (s, "<where>: <kind>") of each fault the checks reported, first seen first
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -152,6 +157,8 @@ def run_dig(
         payload_est_kg=ctl.state.estimator.payload_kg if ctl.state.estimator.carried_ticks else math.nan,
         payload_sigma_kg=ctl.state.estimator.payload_sigma_kg,
         carried_s=ctl.state.estimator.carried_ticks * cfg.control_period_s,
+        stop_causes=tuple(acc.stop_causes),
+        sensor_faults=tuple(acc.faults),
     )
 
 
@@ -195,6 +202,8 @@ class _Accumulator:
         self.below_ticks = 0
         self.adjustments = 0
         self.peak_cap = 0.0
+        self.faults: list[tuple[float, str]] = []
+        self.stop_causes: list[str] = []
 
     def add(self, info: TickInfo, gt) -> None:
         if info.safety_reasons:
@@ -203,6 +212,8 @@ class _Accumulator:
                 key = f"{r.where}: {r.kind}"
                 if key not in self.reasons:
                     self.reasons.append(key)
+        if info.sensing_reasons or info.faults:
+            self._faults(info)
         for e in info.envelope_events:
             self.adjustments += e.kind in ("above", "below")
         if info.mode == "dig":
@@ -233,6 +244,17 @@ class _Accumulator:
             self.n_track += 1
             self.sum_track2 += e * e
             self.max_track = max(self.max_track, e)
+
+    def _faults(self, info: TickInfo) -> None:
+        """The checks' faults first seen, and in the tick whose stop latched, why."""
+        faults = [r for r in info.sensing_reasons if r.kind not in _NOT_FAULTS]
+        for r in faults:
+            key = f"{r.where}: {r.kind}"
+            if all(key != k for _, k in self.faults):
+                self.faults.append((round(info.time_s, 6), key))  # the tick's time, without k·Δt's last bits
+        if not self.stop_causes and any(r.kind == "fault" for r in info.safety_reasons):
+            causes = [str(r) for r in faults if r.where != "all"]
+            self.stop_causes = causes or list(info.faults)  # a fault without a signal's reason: estimator_diverged
 
     def rms_err(self) -> float:
         return math.sqrt(self.sum_err2 / self.n_err) if self.n_err else math.nan
