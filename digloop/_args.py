@@ -1,16 +1,85 @@
-"""Checks of command-line values shared by the subcommands (argparse ``type=`` functions)."""
+"""What the subcommands share at the command-line boundary: bounded ``argparse`` types (each
+says its range), the ``-o/--out`` option, and the one-line usage error.
+
+Every numeric option has a range its type checks before anything runs: a value the run could
+not hold (10¹² digs, a 10⁹-second excitation) is a usage error, not a MemoryError later.
+"""
 
 from __future__ import annotations
 
 import argparse
+import math
+import sys
+from collections.abc import Callable
+
+#: the largest seed an option takes (32 bits: a seed is a label, not a quantity)
+MAX_SEED = 2**32 - 1
 
 
-def seed(text: str) -> int:
-    """``--seed``: an integer ≥ 0 (a scenario's seed), checked here rather than in the run."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer ≥ 0, got {text!r}")
-    return value
+class UsageError(ValueError):
+    """An option's value the command cannot use (a folder where a file goes, a folder that does
+    not exist, one without run logs); the message names the option or the path."""
+
+
+def integer(lo: int, hi: int) -> Callable[[str], int]:
+    """An ``argparse`` type: an integer from ``lo`` to ``hi``."""
+
+    def check(text: str) -> int:
+        try:
+            n = int(text)
+        except ValueError:
+            n = lo - 1
+        if not lo <= n <= hi:
+            raise argparse.ArgumentTypeError(f"must be an integer from {lo} to {hi}, got {text!r}")
+        return n
+
+    return check
+
+
+def number(lo: float, hi: float, unit: str) -> Callable[[str], float]:
+    """An ``argparse`` type: a finite number from ``lo`` to ``hi`` (``unit`` names it in the
+    message, e.g. ``"seconds"``)."""
+
+    def check(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            v = math.nan
+        if not (math.isfinite(v) and lo <= v <= hi):
+            raise argparse.ArgumentTypeError(f"must be a number of {unit} from {lo:g} to {hi:g}, got {text!r}")
+        return v
+
+    return check
+
+
+#: ``--seed``: a scenario's seed, from 0 to `MAX_SEED`
+seed = integer(0, MAX_SEED)
+
+
+def recording(text: str) -> str:
+    """An ``argparse`` type: the path of a Rerun recording, which must end in ``.rrd`` (what the
+    viewer opens; anything else is a slip, e.g. a run-log folder given where the file goes)."""
+    if not text.lower().endswith(".rrd"):
+        raise argparse.ArgumentTypeError(f"a Rerun recording's file name must end in .rrd, got {text!r}")
+    return text
+
+
+def add_out(parser: argparse.ArgumentParser, help: str, *, required: bool = False, old: str | None = None,
+            type: Callable[[str], str] | None = None) -> None:
+    """The command's primary output, ``-o/--out PATH`` (``args.out``); ``old``: the option it had
+    before (``--output``, ``--rrd``), still taken, not shown in ``--help``."""
+    if old is None:
+        parser.add_argument("-o", "--out", required=required, type=type, metavar="PATH", help=help)
+        return
+    group = parser.add_mutually_exclusive_group(required=required)
+    group.add_argument("-o", "--out", type=type, metavar="PATH", help=help)
+    group.add_argument(old, dest="out", type=type, help=argparse.SUPPRESS)
+
+
+def fail(e: Exception) -> int:
+    """A usage error: its message on one line of stderr, exit code 2."""
+    print("digloop: " + " ".join(str(e).splitlines()), file=sys.stderr)
+    return 2
+
+
+__all__ = ["MAX_SEED", "UsageError", "add_out", "fail", "integer", "number", "recording", "seed"]

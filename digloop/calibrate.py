@@ -184,7 +184,6 @@ import dataclasses
 import datetime
 import json
 import math
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -703,6 +702,17 @@ def fit_arrays(
 
 #: length of the excitation run, s (simulated)
 EXCITE_DURATION_S = 40.0
+#: the shortest excitation a calibration takes, s: `excitation_design` holds the sweep to half
+#: the speed budget, so a shorter run sweeps less of each stroke, and `fit_arrays` wants
+#: `MIN_RANGE_FRAC` of every joint's range. Runs of 18 s and more pass on both shipped machines
+#: (16 s leaves the default machine's bucket at 28 %); tests/test_calibrate.py calibrates from one
+#: of this length. ``digloop excite`` refuses a shorter ``--duration``, ``digloop calibrate`` a
+#: shorter excitation's log.
+EXCITE_MIN_DURATION_S = 20.0
+#: the longest, s: the run log is built in memory (≈ 6 MB per simulated second at the 1 ms
+#: sample period: ≈ 1.8 GB) and 0.3 M rows stay well inside what the readers take
+#: (`digloop.runlog.MAX_ROWS`, `digloop.offline.MAX_LOG_ROWS`)
+EXCITE_MAX_DURATION_S = 300.0
 #: peak planned ram speed, as a fraction of the valve's extending speed at full opening
 EXCITE_SPEED_FRAC = 0.5
 #: the strokes' band the references stay in, fractions of each stroke
@@ -779,8 +789,9 @@ def excitation_design(m: K.Machine, duration_s: float = EXCITE_DURATION_S, seed:
     from controller.safety import SafetyConfig
 
     if isinstance(duration_s, bool) or not isinstance(duration_s, (int, float)) or not (
-            math.isfinite(duration_s) and duration_s > 2.0 * EXCITE_FADE_S):
-        raise CalibrationError(f"duration_s: must be a finite number > {2.0 * EXCITE_FADE_S:g} s, got {duration_s!r}")
+            EXCITE_MIN_DURATION_S <= duration_s <= EXCITE_MAX_DURATION_S):
+        raise CalibrationError(f"duration_s: must be a number of seconds from {EXCITE_MIN_DURATION_S:g} to "
+                               f"{EXCITE_MAX_DURATION_S:g} (a calibration needs {EXCITE_MIN_DURATION_S:g}), got {duration_s!r}")
     safety = SafetyConfig.for_machine(m)
     rng = np.random.default_rng(np.random.SeedSequence([seed, 7]))
     lo_f, hi_f = EXCITE_STROKE_BAND
@@ -855,9 +866,19 @@ class ExcitationSummary(NamedTuple):
     wall_s: float
 
 
+def check_free_motion(sc) -> None:
+    """Raise `CalibrationError` if scenario ``sc`` is no place for an excitation: the soil
+    enabled, or probes (the arm must move in the air, without an external wrench)."""
+    if sc.soil.enabled:
+        raise CalibrationError(f"{sc.name}: the soil is enabled: an excitation moves the arm in the air "
+                               f"(use free_motion, or a scenario with [soil] enabled = false)")
+    if sc.probes:
+        raise CalibrationError(f"{sc.name}: the scenario has probes: an excitation needs free motion (no external wrench)")
+
+
 def run_excitation(scenario="free_motion", machine: K.Machine | None = None, seed: int | None = None,
                    duration_s: float = EXCITE_DURATION_S, machine_source: str | None = None,
-                   control_period_s: float | None = None):
+                   control_period_s: float | None = None, progress=None):
     """Run the scripted free-motion excitation (module docstring) and record it.
 
     Parameters
@@ -876,6 +897,8 @@ def run_excitation(scenario="free_motion", machine: K.Machine | None = None, see
         Period of the loop and of the log's rows, s; default the sensors' sample period (every
         sample is recorded: the fit's precision grows with the samples, and a dig's 10 ms
         control period would use a tenth of them).
+    progress : callable, optional
+        Called with 1.0 after each simulated second (e.g. a progress bar's ``update``).
 
     Returns
     -------
@@ -910,11 +933,7 @@ def run_excitation(scenario="free_motion", machine: K.Machine | None = None, see
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     if seed is not None:
         sc = dataclasses.replace(sc, seed=seed)
-    if sc.soil.enabled:
-        raise CalibrationError(f"{sc.name}: the soil is enabled: an excitation moves the arm in the air "
-                               f"(use free_motion, or a scenario with [soil] enabled = false)")
-    if sc.probes:
-        raise CalibrationError(f"{sc.name}: the scenario has probes: an excitation needs free motion (no external wrench)")
+    check_free_motion(sc)
     m = machine if machine is not None else scenario_machine(sc)
     period = sc.sensors.sample_period_s if control_period_s is None else control_period_s
     design = excitation_design(m, duration_s, sc.seed)
@@ -929,6 +948,7 @@ def run_excitation(scenario="free_motion", machine: K.Machine | None = None, see
     if n_sub < 1 or abs(n_sub * plant.dt_s - period) > 1e-9:
         raise CalibrationError(f"{sc.name}: control period {period} s is not a whole multiple of the plant step {plant.dt_s} s")
     ticks = max(1, round(duration_s / period))
+    per_second = max(1, round(1.0 / period))
     rec = RunLogRecorder(terrain_every=ticks)
     sst, est, srv, saf = _sensing.init(sensing_cfg), _estimator.init(est_cfg), _servo.init(gains), _safety.init(safety_cfg)
     length_signals = {f"{j}.length" for j in JOINTS}
@@ -961,6 +981,8 @@ def run_excitation(scenario="free_motion", machine: K.Machine | None = None, see
         if saf.latched:
             break
         plant.advance(n_sub)
+        if progress is not None and (k + 1) % per_second == 0:
+            progress(1.0)
     meta = {"scenario": sc.name, "machine": m.name, "seed": sc.seed}
     table = rec.table(meta)
     # the summary from the record: truth for the range, strokes (20 ms means) for the speeds
@@ -1367,8 +1389,9 @@ def read_free_motion_log(path: str | Path, machine: K.Machine):
     Raises
     ------
     CalibrationError
-        For a log of another machine or of a dig; `digloop.offline.LogError` for a log that
-        cannot be read (naming file, column and row).
+        For a log of another machine, of a dig, or of an excitation shorter than
+        `EXCITE_MIN_DURATION_S`; `digloop.offline.LogError` for a log that cannot be read
+        (naming file, column and row).
     """
     from . import offline
     from .runlog import table_meta
@@ -1387,6 +1410,10 @@ def read_free_motion_log(path: str | Path, machine: K.Machine):
         if meta.get("format") == "digloop-runlog" and meta.get("run") != "excitation" and "summary" in meta:
             raise CalibrationError(f"{path}: a dig's run log (the soil loads the bucket): a calibration needs a "
                                    f"free-motion run (digloop excite)")
+        length = (meta.get("excitation") or {}).get("duration_s") if meta.get("run") == "excitation" else None
+        if isinstance(length, (int, float)) and length < EXCITE_MIN_DURATION_S:
+            raise CalibrationError(f"{path}: an excitation of {length:g} s: a calibration needs one of at least "
+                                   f"{EXCITE_MIN_DURATION_S:g} s (digloop excite --duration)")
     cap, rod = log.cap, log.rod
     if log.pressure_unit == "V":
         cap = np.stack([machine.cap_cal[i].to_pa(log.cap[:, i]) for i in range(3)], axis=1)
@@ -1447,6 +1474,8 @@ def add_parsers(subparsers) -> None:
     subparsers : argparse._SubParsersAction
         What ``ArgumentParser.add_subparsers`` returned.
     """
+    from ._args import add_out, number
+
     p = subparsers.add_parser("excite", help="a scripted free-motion run in the simulator, for a calibration",
                               description="Drive the simulated arm through its range in the air (multi-sine ram-length "
                                           "references, the controller's servo loops) and record the run log a "
@@ -1454,10 +1483,13 @@ def add_parsers(subparsers) -> None:
     p.add_argument("--scenario", default="free_motion",
                    help="scenario with the soil disabled (default: free_motion)")
     p.add_argument("--machine", help="machine TOML file or shipped machine name (default: the scenario's)")
-    p.add_argument("--seed", type=_seed_arg, help="replaces the scenario's seed (an integer ≥ 0)")
-    p.add_argument("--duration", type=_duration_arg, default=EXCITE_DURATION_S,
-                   help=f"simulated seconds (default: {EXCITE_DURATION_S:g})")
-    p.add_argument("-o", "--output", required=True, help="the run log to write (.parquet)")
+    p.add_argument("--seed", type=_seed_arg, help="replaces the scenario's seed (an integer from 0 to 2³² − 1)")
+    p.add_argument("--duration", type=number(EXCITE_MIN_DURATION_S, EXCITE_MAX_DURATION_S, "seconds"),
+                   default=EXCITE_DURATION_S,
+                   help=f"simulated seconds, {EXCITE_MIN_DURATION_S:g} (the shortest a calibration takes) to "
+                        f"{EXCITE_MAX_DURATION_S:g} (default: {EXCITE_DURATION_S:g})")
+    add_out(p, "the run log to write (.parquet)", required=True, old="--output")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.set_defaults(func=cmd_excite)
     p = subparsers.add_parser("calibrate", help="gravity, inertia and seal friction from a free-motion log",
@@ -1468,24 +1500,15 @@ def add_parsers(subparsers) -> None:
                                "strokes and pressures (digloop estimate's columns)")
     p.add_argument("--machine", help="machine TOML file or shipped machine name (default: the log's, else the "
                                      "embedded default)")
-    p.add_argument("-o", "--output", required=True, help="the calibration file to write (.toml)")
+    add_out(p, "the calibration file to write (.toml)", required=True, old="--output")
     p.add_argument("--json", action="store_true", help="print the calibration as one JSON object")
     p.set_defaults(func=cmd_calibrate)
 
 
-def _duration_arg(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        v = math.nan
-    if not (math.isfinite(v) and v > 2.0 * EXCITE_FADE_S):
-        raise argparse.ArgumentTypeError(f"must be a number of seconds > {2.0 * EXCITE_FADE_S:g}, got {text!r}")
-    return v
-
-
-def _fail(e: Exception) -> int:
-    print("digloop: " + " ".join(str(e).splitlines()), file=sys.stderr)
-    return 2
+def _out_dir_error(out: Path) -> Exception | None:
+    if not out.parent.is_dir():
+        return ValueError(f"-o/--out: the directory {str(out.parent)!r} does not exist")
+    return None
 
 
 def cmd_excite(args: argparse.Namespace) -> int:
@@ -1495,27 +1518,33 @@ def cmd_excite(args: argparse.Namespace) -> int:
     Parameters
     ----------
     args : argparse.Namespace
-        ``scenario``, ``machine``, ``seed``, ``duration``, ``output``, ``json`` (`add_parsers`).
+        ``scenario``, ``machine``, ``seed``, ``duration``, ``out``, ``quiet``, ``json`` (`add_parsers`).
     """
+    from tqdm import tqdm
+
     from sim.scenario import ScenarioError, load_scenario
 
+    from ._args import fail
+    from .jsonout import dumps
     from .runlog import write_run_log
 
-    out = Path(args.output)
-    if not out.parent.is_dir():
-        return _fail(ValueError(f"-o: the directory {str(out.parent)!r} does not exist"))
+    out = Path(args.out)
+    if (e := _out_dir_error(out)) is not None:
+        return fail(e)
     try:
         sc = load_scenario(args.scenario)
+        check_free_motion(sc)  # before the progress bar: a bad scenario is one line
         m = None if args.machine is None else K.find_machine(args.machine)
         source = args.machine if args.machine is not None else (sc.machine if isinstance(sc.machine, str) else str(sc.machine))
-        table, s = run_excitation(sc, m, args.seed, args.duration, machine_source=source)
+        with tqdm(total=args.duration, desc="excitation", unit="s", disable=args.quiet or args.json) as bar:
+            table, s = run_excitation(sc, m, args.seed, args.duration, machine_source=source, progress=bar.update)
         write_run_log(table, out)
     except (ScenarioError, CalibrationError, K.MachineError) as e:
-        return _fail(e)
+        return fail(e)
     except OSError as e:
-        return _fail(ValueError(f"-o: cannot write {str(out)!r} ({e.strerror or e})"))
+        return fail(ValueError(f"-o/--out: cannot write {str(out)!r} ({e.strerror or e})"))
     if args.json:
-        print(json.dumps({**s._asdict(), "output": str(out)}))
+        print(dumps({**s._asdict(), "output": str(out)}))
         return 0
     end = "stopped by the supervisor: " + ", ".join(s.stop_reasons) if s.stopped else "done"
     print(f"excite: scenario {s.scenario}, machine {s.machine}, seed {s.seed} — {end} at t = {s.duration_s:.1f} s "
@@ -1527,6 +1556,21 @@ def cmd_excite(args: argparse.Namespace) -> int:
     return 0
 
 
+def _log_machine_source(log: str) -> str | None:
+    """The shipped name or file of the machine a run log was recorded on, if it says."""
+    if Path(log).suffix.lower() != ".parquet" or not Path(log).is_file():
+        return None
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from .runlog import table_meta
+
+    try:
+        return table_meta(pq.read_schema(log).empty_table()).get("machine_source")
+    except (OSError, pa.ArrowException):  # an unreadable file is read_log's to report
+        return None
+
+
 def cmd_calibrate(args: argparse.Namespace) -> int:
     """Run ``digloop calibrate``: 0 on success; 2 with one line on stderr for a log that cannot
     be read or calibrated from, a bad machine or output.
@@ -1534,38 +1578,33 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     Parameters
     ----------
     args : argparse.Namespace
-        ``log``, ``machine``, ``output``, ``json`` (`add_parsers`).
+        ``log``, ``machine``, ``out``, ``json`` (`add_parsers`).
     """
     from . import offline
+    from ._args import fail
+    from .jsonout import dumps
 
-    out = Path(args.output)
-    if not out.parent.is_dir():
-        return _fail(ValueError(f"-o: the directory {str(out.parent)!r} does not exist"))
+    out = Path(args.out)
+    if (e := _out_dir_error(out)) is not None:
+        return fail(e)
     t0 = time.perf_counter()
     try:
-        name = args.machine
-        if name is None and Path(args.log).suffix.lower() == ".parquet" and Path(args.log).is_file():
-            import pyarrow.parquet as pq
-
-            from .runlog import table_meta
-
-            import pyarrow as pa
-
-            try:
-                name = table_meta(pq.read_schema(args.log).empty_table()).get("machine_source")
-            except (OSError, pa.ArrowException):  # an unreadable file is read_log's to report
-                name = None
-        m = K.find_machine(name)
+        m = K.find_machine(args.machine if args.machine is not None else _log_machine_source(args.log))
         cal, _ = calibrate_log(args.log, m)
         cal.save(out)
     except (CalibrationError, offline.LogError, K.MachineError) as e:
-        return _fail(e)
+        return fail(e)
     except OSError as e:
-        return _fail(ValueError(f"-o: cannot write {str(out)!r} ({e.strerror or e})"))
+        return fail(ValueError(f"-o/--out: cannot write {str(out)!r} ({e.strerror or e})"))
     wall = time.perf_counter() - t0
     if args.json:
-        print(json.dumps({**dataclasses.asdict(cal), "output": str(out), "seconds": wall}))
+        print(dumps({**dataclasses.asdict(cal), "output": str(out), "seconds": wall}))
         return 0
+    _print_calibration(cal, out, wall)
+    return 0
+
+
+def _print_calibration(cal: Calibration, out: Path, wall: float) -> None:
     print(f"calibrate: {cal.samples} rows of {cal.log} (machine {cal.machine_name}) in {wall:.1f} s, "
           f"condition number {cal.condition_number:.0f}; written to {out}")
     print("  gravity (mass × CoG lumps, kg·m)")
@@ -1578,14 +1617,13 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     for i, j in enumerate(JOINTS):
         print(f"    {j:<7} {cal.coulomb_n[i]:8.0f} ± {cal.coulomb_sigma_n[i]:<6.0f} {cal.viscous_n_s_per_m[i]:9.0f} ± "
               f"{cal.viscous_sigma_n_s_per_m[i]:<7.0f} residual {cal.rms_residual_nm[i]:7.0f}")
-    return 0
 
 
 __all__ = [
-    "CUTOFF_HZ", "END_MARGIN_FRAC", "EXCITE_DURATION_S", "EXCITE_FADE_S", "EXCITE_HARMONICS", "EXCITE_SPEED_FRAC",
+    "CUTOFF_HZ", "END_MARGIN_FRAC", "EXCITE_DURATION_S", "EXCITE_FADE_S", "EXCITE_MAX_DURATION_S", "EXCITE_MIN_DURATION_S", "EXCITE_HARMONICS", "EXCITE_SPEED_FRAC",
     "EXCITE_STROKE_BAND", "EXCITE_SWEEP_FRAC", "FILTER_ORDER", "GRAVITY_KEYS", "INERTIA_KEYS", "JOINTS", "MAX_ABS_VALUE", "MAX_CONDITION", "MAX_FILE_BYTES",
     "MIN_FAST_S", "MIN_RANGE_FRAC", "MIN_SPEED_M_S", "OFFSET_PRIOR_FRAC", "SCHEMA", "STICTION_BAND_M_S", "WINDOW_S",
     "Calibration", "CalibrationError", "ExcitationDesign", "ExcitationSummary", "Fit", "add_parsers", "calibrate_log",
-    "calibration_from_dict", "calibration_from_fit", "cmd_calibrate", "cmd_excite", "excitation_design", "fit_arrays",
+    "calibration_from_dict", "calibration_from_fit", "check_free_motion", "cmd_calibrate", "cmd_excite", "excitation_design", "fit_arrays",
     "known_machine", "load_calibration", "read_free_motion_log", "regressor", "rigid_body_parameters", "run_excitation",
 ]

@@ -4,19 +4,33 @@
 (`digloop.runlog`, ``run_{seed:04d}.parquet``) and ``summary.json`` into the output folder,
 and returns the summaries in seed order. The controller configuration is built once, not per
 dig, with the servo design kept between runs (`digloop.servo_cache`). The runs are independent
-and seeded, so the results do not depend on the number of processes (the per-run timing
-figures do, and ``summary.json`` leaves them out).
+and seeded, so the results do not depend on the number of processes.
 
-``summary.json``: ``format`` (``"digloop-campaign"``), ``version``, ``scenario``, ``machine``,
-``envelope`` (the file, or null), ``calibration`` (the calibration file the estimator used, or
-null: `digloop.calibrate`), ``runs`` (per dig: ``seed``, ``finished``, ``stopped``,
-``fill_frac``, ``fill_m3``, ``payload_kg`` (the simulator's), ``payload_est_kg`` and
-``payload_sigma_kg`` (the estimator's weighing of the carried bucket and its σ; null for a run
-that never carried), ``peak_digging_force_n``,
-``peak_digging_force_est_n``, ``relief_time_s``, ``time_above_band_s``, ``time_below_band_s``,
-``adjustments``, ``dig_time_s``, ``estimator_rms_error_n``, ``envelope`` (the file, or null),
-``log`` (its file name, or null)), and ``mean`` (the numbers averaged over the runs,
-``finished`` and ``stopped`` as fractions).
+The summary (`summary_dict`; ``summary.json``, and what ``digloop dig --json`` prints for one
+dig or many) is strict JSON — a figure a run does not have (NaN) is null — of one shape::
+
+    {"format": "digloop-campaign", "version": 2,
+     "scenario": NAME, "machine": NAME, "envelope": FILE or null, "calibration": FILE or null,
+     "runs": [RUN, …],          # one per dig, in seed order
+     "mean": {FIELD: number or null, …}}
+
+``calibration`` is the calibration file the estimator used (`digloop.calibrate`). Each RUN
+(`RUN_FIELDS`, in this order) has every figure of `digloop.experiment.DigSummary` but the
+scenario and machine (they are the campaign's) and the controller tick's median and p99
+(figures of the computer, not of the run; the text printout and the run log's summary have
+them): ``seed``; ``finished``, ``stopped``; ``stop_reasons`` (the fault kinds that latched
+the stop), ``stop_causes`` (the checks' reasons behind them, as text, e.g. ``"stick.cap:
+wire_break (0.05 V < 0.20 V)"``), ``sensor_faults`` (``[time_s, "<where>: <kind>"]`` of each
+fault the checks reported, first seen first); ``sim_time_s``, ``dig_time_s``; ``fill_frac``,
+``fill_m3``, ``payload_kg`` (the simulator's), ``payload_est_kg`` and ``payload_sigma_kg``
+(the estimator's weighing of the carried bucket and its σ; null for a run that never
+carried), ``carried_s``; ``peak_digging_force_n``, ``peak_digging_force_est_n``,
+``estimator_rms_error_n``, ``estimator_rms_error_frac``, ``direction_error_deg``;
+``tracking_rms_m``, ``tracking_max_m``; ``safety_interventions``, ``intervention_reasons``;
+``relief_time_s``, ``peak_cap_pressure_pa``; ``time_above_band_s``, ``time_below_band_s``,
+``adjustments``, ``envelope`` (the file, or null); ``log`` (the run log's file name, or null
+where no logs are kept). ``mean`` holds the numbers averaged over the runs that have them
+(``finished`` and ``stopped`` as fractions; null where no run has the figure).
 
 Processes are forked (Linux): each inherits the configuration built in the parent. With
 ``engine="ray"`` the same digs run as Ray tasks (`digloop.ray_engine`, an optional extra),
@@ -26,7 +40,6 @@ locally or on a cluster, with the same results.
 from __future__ import annotations
 
 import dataclasses
-import json
 import multiprocessing
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -39,21 +52,25 @@ from envelope.store import atomic_write
 from sim.scenario import Scenario
 
 from .experiment import DigSummary, run_dig
-from .jsonout import strict_json
+from .jsonout import dumps, strict_json
 from .servo_cache import controller_config
 
 FORMAT = "digloop-campaign"
-VERSION = 1
+VERSION = 2
 #: where the digs run: a process pool on this machine, or Ray tasks (`digloop.ray_engine`)
 ENGINES = ("process", "ray")
 
-# the per-run figures of summary.json (DigSummary fields), in this order
-_RUN_FIELDS = (
-    "seed", "finished", "stopped", "fill_frac", "payload_kg", "payload_est_kg", "payload_sigma_kg",
-    "peak_digging_force_n", "peak_digging_force_est_n",
-    "relief_time_s", "time_above_band_s", "time_below_band_s", "adjustments", "dig_time_s", "estimator_rms_error_n",
-    "envelope",
+#: the per-run record of the summary (module docstring), in this order: the DigSummary
+#: fields but the campaign's and the computer's, with ``fill_m3`` and ``log``
+RUN_FIELDS = (
+    "seed", "finished", "stopped", "stop_reasons", "stop_causes", "sensor_faults", "sim_time_s", "dig_time_s",
+    "fill_frac", "fill_m3", "payload_kg", "payload_est_kg", "payload_sigma_kg", "carried_s",
+    "peak_digging_force_n", "peak_digging_force_est_n", "estimator_rms_error_n", "estimator_rms_error_frac",
+    "direction_error_deg", "tracking_rms_m", "tracking_max_m", "safety_interventions", "intervention_reasons",
+    "relief_time_s", "peak_cap_pressure_pa", "time_above_band_s", "time_below_band_s", "adjustments", "envelope", "log",
 )
+_NOT_RUN_FIELDS = ("scenario", "machine", "tick_median_us", "tick_p99_us")  # DigSummary fields left out
+
 
 # what a forked worker inherits from the parent (set by `run_campaign` before the pool starts)
 _JOB: dict = {}
@@ -72,16 +89,17 @@ def dig_one(job: _Job, seed: int, table: bool = False):
     """The dig of ``seed``: its summary, with its run log written to ``job.out_dir`` (if any);
     with ``table``, ``(summary, the run log's table or None)`` and nothing written (the Ray
     engine's workers: the driver writes, `digloop.ray_engine`)."""
-    from .runlog import RunLogRecorder, write_run_log  # pyarrow: only for digs that keep their logs
-
     sc = dataclasses.replace(job.scenario, seed=seed)
-    rec = RunLogRecorder() if job.out_dir is not None else None
+    if job.out_dir is None:  # no log kept: no recorder, and no pyarrow to import
+        s = run_dig(sc, job.machine, None, config=job.config)
+        return (s, None) if table else s
+    from .runlog import RunLogRecorder, write_run_log
+
+    rec = RunLogRecorder()
     s = run_dig(sc, job.machine, None, on_tick=rec, config=job.config)
-    log = None
-    if rec is not None:
-        log = rec.table({**job.meta, "seed": seed, "summary": s.as_dict()})
-        if not table:
-            write_run_log(log, job.out_dir / log_name(seed))  # type: ignore[operator]
+    log = rec.table({**job.meta, "seed": seed, "summary": s.as_dict()})
+    if not table:
+        write_run_log(log, job.out_dir / log_name(seed))
     return (s, log) if table else s
 
 
@@ -194,33 +212,45 @@ def run_campaign(
     return summaries
 
 
+def run_record(s: DigSummary, machine: K.Machine, log: str | None) -> dict:
+    """One dig's record in the summary (`RUN_FIELDS`; the module docstring), ``log`` its run
+    log's file name."""
+    d = {f.name: getattr(s, f.name) for f in dataclasses.fields(s) if f.name not in _NOT_RUN_FIELDS}
+    d.update(fill_m3=s.fill_frac * machine.bucket_capacity_m3, log=log)
+    return strict_json({f: d[f] for f in RUN_FIELDS})  # type: ignore[return-value]
+
+
+# the figures ``mean`` averages: the numbers (and booleans) of a run
+_MEAN_FIELDS = tuple(f for f in RUN_FIELDS if f not in (
+    "seed", "stop_reasons", "stop_causes", "sensor_faults", "intervention_reasons", "envelope", "log"))
+
+
+def _mean(runs: list[dict]) -> dict:
+    """Each of `_MEAN_FIELDS` averaged over the runs that have it (booleans as fractions; None
+    where no run has it, e.g. the weighing of runs that never carried)."""
+    mean = {}
+    for f in _MEAN_FIELDS:
+        have = [float(r[f]) for r in runs if r[f] is not None]
+        mean[f] = sum(have) / len(have) if have else None
+    return mean
+
+
 def summary_dict(summaries: Sequence[DigSummary], machine: K.Machine, scenario: str, envelope: str | None,
                  logs: bool = False, calibration: str | None = None) -> dict:
-    """The content of ``summary.json`` (module docstring); ``logs``: the runs have log files;
-    ``calibration``: the calibration file the estimator used."""
-    cap = machine.bucket_capacity_m3
-    runs = []
-    for s in summaries:
-        d = {f: getattr(s, f) for f in _RUN_FIELDS}
-        d["fill_m3"] = s.fill_frac * cap
-        d["log"] = log_name(s.seed) if logs else None
-        runs.append(d)
-    numeric = [f for f in (*_RUN_FIELDS, "fill_m3") if f not in ("seed", "envelope")]
-    mean = {}
-    for f in numeric:  # over the runs that have the figure (a run that never carried has no weighing)
-        have = [float(r[f]) for r in runs if r[f] is not None and float(r[f]) == float(r[f])]
-        mean[f] = sum(have) / len(have) if have else None
+    """The summary of the digs (module docstring; strict JSON as it is); ``logs``: the runs
+    have log files; ``calibration``: the calibration file the estimator used."""
+    runs = [run_record(s, machine, log_name(s.seed) if logs else None) for s in summaries]
     return {"format": FORMAT, "version": VERSION, "scenario": scenario, "machine": machine.name, "envelope": envelope,
-            "calibration": calibration, "runs": runs, "mean": mean}
+            "calibration": calibration, "runs": runs, "mean": _mean(runs)}
 
 
 def write_summary(path: str | Path, summaries: Sequence[DigSummary], machine: K.Machine, scenario: str,
                   envelope: str | None, logs: bool = False, calibration: str | None = None) -> None:
     """Write ``summary.json`` atomically (temporary file, fsync, rename)."""
     path = Path(path)
-    text = json.dumps(strict_json(summary_dict(summaries, machine, scenario, envelope, logs, calibration)), indent=1,
-                      allow_nan=False) + "\n"
+    text = dumps(summary_dict(summaries, machine, scenario, envelope, logs, calibration), indent=1) + "\n"
     atomic_write(path, lambda f: f.write(text.encode("utf-8")))
 
 
-__all__ = ["ENGINES", "FORMAT", "VERSION", "dig_one", "forked_map", "log_name", "run_campaign", "summary_dict", "write_summary"]
+__all__ = ["ENGINES", "FORMAT", "RUN_FIELDS", "VERSION", "dig_one", "forked_map", "log_name", "run_campaign", "run_record",
+           "summary_dict", "write_summary"]

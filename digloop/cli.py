@@ -1,43 +1,52 @@
 """The ``digloop`` command line.
 
-    digloop rate [--machine FILE] [--json]     ratings and working range of a machine
-    digloop dig [--scenario NAME|FILE] [--machine FILE] [--seed S] [--runs N]
+    digloop rate [--machine NAME|FILE] [--json]  ratings and working range of a machine
+    digloop dig [--scenario NAME|FILE] [--machine NAME|FILE] [--seed S] [--runs N]
                 [--envelope FILE | --learn K [--learn-scenario NAME|FILE]] [--calibration FILE]
-                [--jobs J] [--engine process|ray [--address ADDR]] [--out DIR] [--rrd FILE]
+                [--jobs J] [--engine process|ray [--address ADDR]] [-o/--out DIR] [--rrd FILE.rrd]
                 [--spawn] [--quiet] [--json]
                                                closed-loop digs in the simulator (seeds S, S+1, …),
-                                               their run logs, summary.json and a recording
-    digloop replay LOG… --rrd FILE [--machine FILE]
-                                               run logs into a Rerun recording
-    digloop estimate LOG [--machine FILE] [--calibration FILE] -o OUT [--json]
+                                               their run logs and summary.json in DIR, a recording
+    digloop replay LOG|DIR… -o/--out FILE.rrd [--machine NAME|FILE]
+                                               run logs (a folder: its run_*.parquet) into a Rerun
+                                               recording
+    digloop estimate LOG [--machine NAME|FILE] [--calibration FILE] -o/--out FILE [--json]
                                                the force from a recording of pressures and strokes
-    digloop excite [--scenario NAME|FILE] [--machine FILE] [--seed S] [--duration T] -o LOG [--json]
+    digloop excite [--scenario NAME|FILE] [--machine NAME|FILE] [--seed S] [--duration T]
+                   -o/--out FILE [--quiet] [--json]
                                                a scripted free-motion run for a calibration
-    digloop calibrate LOG [--machine FILE] -o CALIB [--json]
+    digloop calibrate LOG [--machine NAME|FILE] -o/--out FILE [--json]
                                                gravity, inertia and seal friction from a
                                                free-motion log (digloop.calibrate)
-    digloop envelope learn [--scenario NAME|FILE] [--machine FILE] --runs N [--seed S]
-                           [--bins B] [--index progress|sample] -o FILE
+    digloop envelope learn [--scenario NAME|FILE] [--machine NAME|FILE] --runs N [--seed S]
+                           [--bins B] [--index progress|sample] -o/--out FILE
                                                learn a force envelope from N digs
-    digloop envelope learn RUN_LOG… [--bins B] [--index progress|sample] -o FILE
+    digloop envelope learn RUN_LOG… [--bins B] [--index progress|sample] -o/--out FILE
                                                … or from recorded runs
     digloop envelope show FILE [--json]        what an envelope file holds
 
-A usage error (an unknown option, a bad value, a scenario or machine file that does not load)
-prints one line naming the option, file or field to stderr and exits with 2; anything else
-that raises is a bug and keeps its traceback.
+Every command's primary output is ``-o/--out`` (``--output``, and ``--rrd`` on ``replay``, are
+still taken); ``dig --rrd`` is dig's recording, beside its run logs. A recording's name ends in
+``.rrd``. Every ``--json`` prints one strict JSON object (a missing figure is null).
+
+A usage error (an unknown option, a value out of its range, a scenario or machine file that
+does not load) prints one line naming the option, file or field to stderr and exits with 2;
+anything else that raises is a bug and keeps its traceback.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
+import os
 import sys
-from typing import NoReturn, Sequence
+from pathlib import Path
+from typing import NamedTuple, NoReturn, Sequence
 
 import kinematics as K
+from digloop._args import UsageError, add_out, fail, integer, recording
 from digloop._args import seed as _seed_arg
+from digloop.jsonout import dumps
 
 
 class _Parser(argparse.ArgumentParser):
@@ -48,20 +57,19 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def _fail(e: Exception) -> int:
-    print("digloop: " + " ".join(str(e).splitlines()), file=sys.stderr)
-    return 2
-
-
 def _load_machine(arg: str | None) -> K.Machine:
     return K.find_machine(arg)
+
+
+# ---------------------------------------------------------------------------------------------
+# rate
 
 
 def cmd_rate(args: argparse.Namespace) -> int:
     m = _load_machine(args.machine)
     r = K.machine_ratings(m)
     if args.json:
-        print(json.dumps(r.as_dict(), indent=None))
+        print(dumps(r.as_dict()))
         return 0
     deg = 180.0 / 3.141592653589793
     print(f"machine: {m.name}")
@@ -85,9 +93,22 @@ def cmd_rate(args: argparse.Namespace) -> int:
     return 0
 
 
+# ---------------------------------------------------------------------------------------------
+# dig: what it prints
+
+
+def _end(s) -> str:
+    """How a dig ended, in words: for a stop, the reasons of the faults that latched it."""
+    if s.finished:
+        return f"finished at t = {s.sim_time_s:.2f} s"
+    if not s.stopped:
+        return f"time out at t = {s.sim_time_s:.2f} s"
+    causes = "; ".join(s.stop_causes) or ", ".join(s.stop_reasons)
+    return f"stopped by the supervisor at t = {s.sim_time_s:.2f} s: {causes} (latched: {', '.join(s.stop_reasons)})"
+
+
 def _print_summary(s) -> None:
-    end = "finished" if s.finished else ("stopped by the supervisor: " + ", ".join(s.stop_reasons) if s.stopped else "time out")
-    print(f"dig: scenario {s.scenario}, machine {s.machine}, seed {s.seed} — {end} at t = {s.sim_time_s:.2f} s")
+    print(f"dig: scenario {s.scenario}, machine {s.machine}, seed {s.seed} — {_end(s)}")
     print(f"  dig time (penetrate + drag + curl)  {s.dig_time_s:7.2f} s")
     print(f"  bucket fill                         {s.fill_frac * 100:7.1f} %   ({s.payload_kg:.0f} kg)")
     if s.payload_est_kg == s.payload_est_kg:
@@ -97,6 +118,8 @@ def _print_summary(s) -> None:
     print(f"  direction error (|F| > 20 % rating) {s.direction_error_deg:7.1f} °")
     print(f"  tool-point tracking error RMS / max {s.tracking_rms_m * 1e3:7.0f} / {s.tracking_max_m * 1e3:.0f} mm")
     print(f"  safety interventions                {s.safety_interventions:7d} ticks  {', '.join(s.intervention_reasons)}")
+    if s.sensor_faults:
+        print("  sensor faults (first seen)          " + ", ".join(f"{what} at {t:.2f} s" for t, what in s.sensor_faults))
     print(f"  time at relief (dig phases)         {s.relief_time_s:7.2f} s, peak cap pressure {s.peak_cap_pressure_pa / 1e6:.1f} MPa")
     if s.envelope is not None:
         print(f"  envelope                            {s.envelope}")
@@ -114,112 +137,168 @@ def _print_campaign(summaries, machine: K.Machine) -> None:
     n = len(summaries)
     print(f"{n} digs: {sum(s.finished for s in summaries)} finished, mean fill {sum(s.fill_frac for s in summaries) / n * 100:.1f} %, "
           f"mean time at relief {sum(s.relief_time_s for s in summaries) / n:.2f} s")
+    for s in summaries:
+        if s.stopped:
+            print(f"  seed {s.seed} {_end(s)}")
 
 
-def cmd_dig(args: argparse.Namespace) -> int:
-    import os
-    import tempfile
-    from pathlib import Path
+def _print_files(args, out: Path | None, rrd: Path | None, first_log: str) -> None:
+    """What the dig wrote, and how to open it (commands that work where digloop is installed)."""
+    if args.calibration is not None:
+        print(f"force estimator calibrated with {args.calibration}")
+    if out is not None:
+        print(f"run logs and summary.json in {out}/; read a run log in Python with: "
+              f"from digloop.runlog import read_run_log; table, meta = read_run_log({str(out / first_log)!r})")
+    if rrd is not None:
+        print(f"recording: {rrd} — open it with: rerun {rrd}")
 
-    from tqdm import tqdm
 
-    import envelope
-    from digloop.calibrate import CalibrationError, load_calibration
-    from digloop.campaign import log_name, run_campaign
-    from digloop.envelopes import learn_from_logs
-    from digloop.experiment import scenario_machine
-    from sim.scenario import ScenarioError, load_scenario
+# ---------------------------------------------------------------------------------------------
+# dig: what it does
 
+
+def _dig_option_error(args: argparse.Namespace) -> Exception | None:
+    """Options that do not go together, or a Ray that is not there."""
     if args.spawn and args.jobs not in (None, 1):
-        return _fail(ValueError("--spawn: the live viewer follows one process; use it with --jobs 1"))
+        return ValueError("--spawn: the live viewer follows one process; use it with --jobs 1")
     if args.spawn and args.engine == "ray":
-        return _fail(ValueError("--spawn: the live viewer follows this process; not with --engine ray"))
+        return ValueError("--spawn: the live viewer follows this process; not with --engine ray")
     if args.address is not None and args.engine != "ray":
-        return _fail(ValueError("--address: a Ray cluster's address needs --engine ray"))
+        return ValueError("--address: a Ray cluster's address needs --engine ray")
+    if args.envelope is not None and args.learn is not None:
+        return ValueError("--learn: an envelope is learned or given (--envelope), not both")
     if args.engine == "ray":
         from digloop.ray_engine import RayUnavailable, _ray
 
         try:
             _ray()
         except RayUnavailable as e:
-            return _fail(ValueError(f"--engine: {e}"))
-    if args.envelope is not None and args.learn is not None:
-        return _fail(ValueError("--learn: an envelope is learned or given (--envelope), not both"))
-    jobs = args.jobs if args.jobs is not None else (1 if args.spawn else (os.cpu_count() or 1))
+            return ValueError(f"--engine: {e}")
+    return None
+
+
+def _dig_paths(args: argparse.Namespace) -> tuple[Path | None, Path | None]:
+    """The run-log folder and the recording, checked before any dig (UsageError naming the option)."""
     out = None if args.out is None else Path(args.out)
     if out is not None and out.exists() and not out.is_dir():
-        return _fail(ValueError(f"--out: {str(out)!r} is not a directory"))
+        raise UsageError(f"-o/--out: {str(out)!r} is not a directory (the folder for the run logs)")
     rrd = None if args.rrd is None else Path(args.rrd)
     if rrd is not None and not rrd.parent.is_dir() and (out is None or rrd.parent.resolve() != out.resolve()):
-        return _fail(ValueError(f"--rrd: the directory {str(rrd.parent)!r} does not exist"))
+        raise UsageError(f"--rrd: the directory {str(rrd.parent)!r} does not exist")
     if rrd is not None and rrd.is_dir():
-        return _fail(ValueError(f"--rrd: {str(rrd)!r} is a directory, not a recording file"))
+        raise UsageError(f"--rrd: {str(rrd)!r} is a directory, not a recording file")
+    return out, rrd
+
+
+class _Setup(NamedTuple):
+    """What every campaign of one ``digloop dig`` shares."""
+
+    machine: K.Machine
+    source: str  # the machine's shipped name or file, for the run logs
+    calibration: object  # digloop.calibrate.Calibration or None
+    jobs: int
+    quiet: bool
+
+
+def _run(args, setup: _Setup, sc, seeds, env, label, logs: Path | None, bar):
+    from digloop.campaign import run_campaign
+
+    return run_campaign(sc, setup.machine, seeds, env, logs, setup.jobs, bar.update, label, setup.source,
+                        setup.calibration, args.calibration, engine=args.engine, address=args.address)
+
+
+def _learn(args, setup: _Setup, out: Path | None, tmp: Path):
+    """``--learn K``: the learning digs, a campaign of their own (out/learn/ keeps their logs),
+    and the envelope learned from them (saved as out/envelope.json): (envelope, its label)."""
+    from tqdm import tqdm
+
+    import envelope
+    from digloop.campaign import log_name
+    from digloop.envelopes import learn_from_logs
+    from sim.scenario import load_scenario
+
+    nominal = load_scenario(args.learn_scenario)
+    learn_dir = (out if out is not None else tmp) / "learn"
+    seeds = [LEARN_SEED + k for k in range(args.learn)]
+    with tqdm(total=args.learn, desc="learning", unit="dig", disable=setup.quiet) as bar:
+        _run(args, setup, nominal, seeds, None, None, learn_dir, bar)
+    env = learn_from_logs([learn_dir / log_name(k) for k in seeds])
+    if out is None:
+        return env, f"learned from {args.learn} {nominal.name} digs (seeds {LEARN_SEED}…)"
+    envelope.save(env, out / "envelope.json")
+    return env, str(out / "envelope.json")
+
+
+def _digs(args, setup: _Setup, sc, seeds, env, label, logs: Path | None):
+    """The digs themselves: live in a spawned viewer, or a campaign."""
+    from tqdm import tqdm
+
+    if args.spawn:
+        return _dig_live(sc, setup.machine, seeds, env, label, setup.source, setup.calibration)
+    with tqdm(total=len(seeds), desc="digs", unit="dig", disable=setup.quiet or len(seeds) < 3) as bar:
+        return _run(args, setup, sc, seeds, env, label, logs, bar)
+
+
+def _setup(args, sc) -> _Setup:
+    from digloop.calibrate import load_calibration
+    from digloop.experiment import scenario_machine
+
+    machine = _load_machine(args.machine) if args.machine is not None else scenario_machine(sc)
+    source = args.machine if args.machine is not None else (sc.machine if isinstance(sc.machine, str) else str(sc.machine))
+    cal = None if args.calibration is None else load_calibration(args.calibration, machine)
+    jobs = args.jobs if args.jobs is not None else (1 if args.spawn else (os.cpu_count() or 1))
+    return _Setup(machine, source, cal, jobs, args.quiet or args.json)
+
+
+def cmd_dig(args: argparse.Namespace) -> int:
+    import tempfile
+
+    import envelope
+    from digloop.calibrate import CalibrationError
+    from digloop.campaign import log_name, summary_dict
+    from sim.scenario import ScenarioError, load_scenario
+
+    if (e := _dig_option_error(args)) is not None:
+        return fail(e)
     try:
+        out, rrd = _dig_paths(args)
         sc = load_scenario(args.scenario)
         if args.seed is not None:
             sc = dataclasses.replace(sc, seed=args.seed)
-        machine = _load_machine(args.machine) if args.machine is not None else scenario_machine(sc)
-        source = args.machine if args.machine is not None else (sc.machine if isinstance(sc.machine, str) else str(sc.machine))
-        env, label = None, None
-        if args.envelope is not None:
-            env, label = envelope.load(args.envelope), args.envelope
-        cal = None if args.calibration is None else load_calibration(args.calibration, machine)
-        quiet = args.quiet or args.json
+        setup = _setup(args, sc)
+        env, label = (envelope.load(args.envelope), args.envelope) if args.envelope is not None else (None, None)
         seeds = [sc.seed + k for k in range(args.runs)]
-        logs = out
         with tempfile.TemporaryDirectory() as tmp:
             if args.learn is not None:
-                # the learning digs are a campaign of their own (out/learn/ keeps their logs)
-                nominal = load_scenario(args.learn_scenario)
-                learn_dir = out / "learn" if out is not None else Path(tmp) / "learn"
-                learn_seeds = [LEARN_SEED + k for k in range(args.learn)]
-                with tqdm(total=args.learn, desc="learning", unit="dig", disable=quiet) as bar:
-                    run_campaign(nominal, machine, learn_seeds, None, learn_dir, jobs, bar.update, None, source,
-                                 cal, args.calibration, engine=args.engine, address=args.address)
-                env = learn_from_logs([learn_dir / log_name(k) for k in learn_seeds])
-                label = f"learned from {args.learn} {nominal.name} digs (seeds {LEARN_SEED}…)"
-                if out is not None:
-                    envelope.save(env, out / "envelope.json")
-                    label = str(out / "envelope.json")
-            if logs is None and rrd is not None:
-                logs = Path(tmp)  # the recording is made from the run logs
-            if args.spawn:
-                summaries = _dig_live(sc, machine, seeds, env, label, source, cal)
-            else:
-                with tqdm(total=len(seeds), desc="digs", unit="dig", disable=quiet or len(seeds) < 3) as bar:
-                    summaries = run_campaign(sc, machine, seeds, env, logs, jobs, bar.update, label, source,
-                                             cal, args.calibration, engine=args.engine, address=args.address)
+                env, label = _learn(args, setup, out, Path(tmp))
+            logs = out if out is not None or rrd is None else Path(tmp)  # a recording is made from the run logs
+            summaries = _digs(args, setup, sc, seeds, env, label, logs)
             if rrd is not None:
-                from viz import ReplayError, replay
-
-                try:
-                    replay([logs / log_name(s) for s in seeds], rrd, machine)  # type: ignore[operator]
-                except ReplayError as e:  # the recording cannot be written (it names the file)
-                    return _fail(e)
-    except (ScenarioError, envelope.EnvelopeError, CalibrationError) as e:
-        return _fail(e)
+                _record([logs / log_name(s) for s in seeds], rrd, setup.machine)  # type: ignore[operator]
+    except (UsageError, ScenarioError, envelope.EnvelopeError, CalibrationError) as e:
+        return fail(e)
     except OSError as e:
-        return _fail(ValueError(f"cannot write {e.filename!r} ({e.strerror or e})"))
+        return fail(ValueError(f"cannot write {e.filename!r} ({e.strerror or e})"))
     if args.json:
-        if len(summaries) == 1 and out is None:
-            print(json.dumps(summaries[0].as_dict()))
-        else:
-            from digloop.campaign import summary_dict
-
-            print(json.dumps(summary_dict(summaries, machine, sc.name, label, logs=out is not None,
-                                          calibration=args.calibration)))
+        print(dumps(summary_dict(summaries, setup.machine, sc.name, label, logs=out is not None,
+                                 calibration=args.calibration)))
         return 0
     if len(summaries) == 1:
         _print_summary(summaries[0])
     else:
-        _print_campaign(summaries, machine)
-    if args.calibration is not None:
-        print(f"force estimator calibrated with {args.calibration}")
-    if out is not None:
-        print(f"run logs and summary.json in {out}/ (Parquet: pandas.read_parquet('{out / log_name(seeds[0])}'))")
-    if rrd is not None:
-        print(f"recording: {rrd} — open it with: rerun {rrd}")
+        _print_campaign(summaries, setup.machine)
+    _print_files(args, out, rrd, log_name(seeds[0]))
     return 0
+
+
+def _record(logs: list[Path], rrd: Path, machine: K.Machine) -> None:
+    """The recording of the digs, from their run logs (UsageError naming the file it cannot write)."""
+    from viz import ReplayError, replay
+
+    try:
+        replay(logs, rrd, machine)
+    except ReplayError as e:
+        raise UsageError(str(e)) from None
 
 
 # seeds of the digs an envelope is learned from with --learn (disjoint from the scenarios' own)
@@ -241,71 +320,60 @@ def _dig_live(sc, machine, seeds, env, label, source, calibration=None):
     return out
 
 
-def _count(most: int):
-    """An ``argparse`` type: an integer from 1 to ``most`` (a count the run must be able to
-    hold: 10⁷ digs is a long campaign, 10¹² a list that never fits)."""
-
-    def check(text: str) -> int:
-        try:
-            n = int(text)
-        except ValueError:
-            n = 0
-        if not 1 <= n <= most:
-            raise argparse.ArgumentTypeError(f"must be an integer from 1 to {most}, got {text!r}")
-        return n
-
-    return check
-
-
 #: the largest counts the options take: digs of a campaign (and its learning), processes or
-#: Ray CPUs, bins of an envelope (each bin holds every statistic of every channel)
+#: Ray CPUs, bins of an envelope (each bin holds every statistic of every channel). A count
+#: the run must be able to hold: 10⁷ digs is a long campaign, 10¹² a list that never fits.
 MAX_RUNS = 10_000_000
 MAX_JOBS = 4096
 MAX_BINS = 100_000
-_positive = _count(MAX_RUNS)
+_positive = integer(1, MAX_RUNS)
+
+
+# ---------------------------------------------------------------------------------------------
+# envelope learn / show
 
 
 def cmd_envelope_learn(args: argparse.Namespace) -> int:
-    from pathlib import Path
+    import envelope
+    from digloop.runlog import RunLogError
+    from sim.scenario import ScenarioError
 
+    out = Path(args.out)
+    if not out.parent.is_dir():
+        return fail(ValueError(f"-o/--out: the directory {str(out.parent)!r} does not exist"))
+    if args.logs and args.runs is not None:
+        return fail(ValueError("--runs: learn from run logs or from --runs N new digs, not both"))
+    if not args.logs and args.runs is None:
+        return fail(ValueError("--runs: required unless run logs are given"))
+    try:
+        env, what = _learn_from_logs(args) if args.logs else _learn_from_digs(args)
+        envelope.save(env, out)
+    except (RunLogError, ScenarioError, envelope.EnvelopeError) as e:  # a log unreadable, of another run, or too few
+        return fail(e)
+    except OSError as e:
+        return fail(ValueError(f"-o/--out: cannot write {str(out)!r} ({e.strerror or e})"))
+    print(f"envelope of {what} written to {out}")
+    return 0
+
+
+def _learn_from_logs(args):
+    from digloop.envelopes import learn_from_logs
+
+    env = learn_from_logs([Path(p) for p in args.logs], args.bins, args.index)
+    return env, f"{len(args.logs)} run logs ({env.meta.soil})"
+
+
+def _learn_from_digs(args):
     from tqdm import tqdm
 
-    import envelope
     from digloop.envelopes import learn_from_digs
-    from sim.scenario import ScenarioError, load_scenario
+    from sim.scenario import load_scenario
 
-    out = Path(args.output)
-    if not out.parent.is_dir():
-        return _fail(ValueError(f"-o: the directory {str(out.parent)!r} does not exist"))
-    if args.logs:
-        if args.runs is not None:
-            return _fail(ValueError("--runs: learn from run logs or from --runs N new digs, not both"))
-        from digloop.envelopes import learn_from_logs
-        from digloop.runlog import RunLogError
-
-        try:
-            env = learn_from_logs([Path(p) for p in args.logs], args.bins, args.index)
-            envelope.save(env, out)
-        except (RunLogError, envelope.EnvelopeError) as e:  # a log unreadable, of another run, or too few
-            return _fail(e)
-        except OSError as e:
-            return _fail(ValueError(f"-o: cannot write {str(out)!r} ({e.strerror or e})"))
-        print(f"envelope of {len(args.logs)} run logs ({env.meta.soil}) written to {out}")
-        return 0
-    if args.runs is None:
-        return _fail(ValueError("--runs: required unless run logs are given"))
     machine = None if args.machine is None else _load_machine(args.machine)
-    try:
-        scenario = load_scenario(args.scenario)  # before the progress bar: a bad file is one line
-        with tqdm(total=args.runs, desc="digs", unit="dig", disable=args.quiet) as bar:
-            env = learn_from_digs(scenario, machine, args.runs, args.seed, args.bins, args.index, bar.update)
-        envelope.save(env, out)
-    except (ScenarioError, envelope.EnvelopeError) as e:
-        return _fail(e)
-    except OSError as e:
-        return _fail(ValueError(f"-o: cannot write {str(out)!r} ({e.strerror or e})"))
-    print(f"envelope of {args.runs} digs ({env.meta.soil}, seeds {env.meta.runs[0]}–{env.meta.runs[-1]}) written to {out}")
-    return 0
+    scenario = load_scenario(args.scenario)  # before the progress bar: a bad file is one line
+    with tqdm(total=args.runs, desc="digs", unit="dig", disable=args.quiet) as bar:
+        env = learn_from_digs(scenario, machine, args.runs, args.seed, args.bins, args.index, bar.update)
+    return env, f"{args.runs} digs ({env.meta.soil}, seeds {env.meta.runs[0]}–{env.meta.runs[-1]})"
 
 
 def cmd_envelope_show(args: argparse.Namespace) -> int:
@@ -314,7 +382,7 @@ def cmd_envelope_show(args: argparse.Namespace) -> int:
     try:
         env = envelope.load(args.file)
     except envelope.EnvelopeError as e:
-        return _fail(e)
+        return fail(e)
     p_lo, p_hi = env.statistic("P", "min"), env.statistic("P", "max")
     filled = env.count > 0
     summary = {
@@ -325,7 +393,7 @@ def cmd_envelope_show(args: argparse.Namespace) -> int:
         "p_mean_width_n": float((p_hi - p_lo)[filled].mean()) if filled.any() else None,
     }
     if args.json:
-        print(json.dumps(summary))
+        print(dumps(summary))
         return 0
     print(f"envelope {args.file}: {env.meta.soil}, machine {env.meta.machine}")
     print(f"  plan      {env.meta.plan}")
@@ -341,6 +409,10 @@ def cmd_envelope_show(args: argparse.Namespace) -> int:
     return 0
 
 
+# ---------------------------------------------------------------------------------------------
+# estimate, replay
+
+
 def cmd_estimate(args: argparse.Namespace) -> int:
     """``digloop estimate`` (`digloop.offline`), with the machine of a calibration file if
     ``--calibration`` is given (its gravity lumps; friction needs rates the offline estimate has
@@ -354,96 +426,137 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     try:
         m = K.find_machine(args.machine)
         cal = load_calibration(args.calibration, m)
-        r = offline.estimate_log(args.log, cal.machine(m), args.output)
-    except (offline.LogError, K.MachineError, CalibrationError) as e:
-        return _fail(e)
-    if args.json:
-        print(json.dumps({**r, "calibration": args.calibration}))
-        return 0
-    print(f"estimate: {r['rows']} samples of {r['log']} (machine {r['machine']}, calibrated with {args.calibration}, "
-          f"pressures in {r['pressures']}) written to {r['output']}")
-    print(f"  rows without an estimate  {r['rows_nan']}")
-    print(f"  time                      {r['seconds']:.3f} s")
-    return 0
+    except (K.MachineError, CalibrationError) as e:
+        return fail(e)
+    return offline.cmd_estimate(args, machine=cal.machine(m), calibration=args.calibration)
+
+
+def _run_logs(paths: Sequence[str]) -> tuple[list[Path], list[str]]:
+    """The run logs the arguments name (a folder: its ``run_*.parquet``, sorted), and what was
+    taken from each folder, for the report; UsageError naming a folder without any."""
+    logs: list[Path] = []
+    folders: list[str] = []
+    for p in map(Path, paths):
+        if not p.is_dir():
+            logs.append(p)
+            continue
+        found = sorted(p.glob("run_*.parquet"))
+        if not found:
+            raise UsageError(f"{p}: no run logs (run_*.parquet) in this folder")
+        logs.extend(found)
+        folders.append(f"{len(found)} from {p}/ ({found[0].name} … {found[-1].name})" if len(found) > 1
+                       else f"1 from {p}/ ({found[0].name})")
+    return logs, folders
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from digloop.runlog import RunLogError
     from viz import ReplayError, replay
 
-    rrd = Path(args.rrd)
+    rrd = Path(args.out)
     if not rrd.parent.is_dir():
-        return _fail(ValueError(f"--rrd: the directory {str(rrd.parent)!r} does not exist"))
-    machine = None if args.machine is None else _load_machine(args.machine)
+        return fail(ValueError(f"-o/--out: the directory {str(rrd.parent)!r} does not exist"))
     try:
-        replay([Path(p) for p in args.logs], rrd, machine)
-    except (ReplayError, RunLogError) as e:  # named errors only: anything else is a bug, with its traceback
-        return _fail(e)
-    print(f"recording of {len(args.logs)} run(s): {rrd} — open it with: rerun {rrd}")
+        logs, folders = _run_logs(args.logs)
+        machine = None if args.machine is None else _load_machine(args.machine)
+        replay(logs, rrd, machine)
+    except (UsageError, ReplayError, RunLogError) as e:  # named errors only: anything else is a bug, with its traceback
+        return fail(e)
+    taken = f" ({'; '.join(folders)})" if folders else ""
+    print(f"recording of {len(logs)} run(s){taken}: {rrd} — open it with: rerun {rrd}")
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="digloop", description="Excavation-automation controller prototype.")
-    sub = p.add_subparsers(dest="command", required=True)
-    rate = sub.add_parser("rate", help="tool-force ratings and working range of a machine")
-    rate.add_argument("--machine", help="machine TOML file or shipped machine name (default: the embedded default)")
-    rate.add_argument("--json", action="store_true", help="print the ratings as one JSON object")
-    rate.set_defaults(func=cmd_rate)
-    dig = sub.add_parser("dig", help="closed-loop digs in the simulator: one, or a campaign of seeds S, S+1, …")
+# ---------------------------------------------------------------------------------------------
+# the parser
+
+#: ``digloop dig --help``'s epilog: what --json prints (digloop.campaign's docstring has it all)
+DIG_EPILOG = """\
+--json prints one strict JSON object (a figure a run does not have is null), the same for one
+dig or many, and the content of DIR/summary.json with -o/--out DIR:
+  {"format": "digloop-campaign", "version": 2, "scenario", "machine", "envelope", "calibration",
+   "runs": [{"seed", "finished", "stopped", "stop_reasons", "stop_causes", "sensor_faults",
+             "sim_time_s", "dig_time_s", "fill_frac", "fill_m3", "payload_kg", "payload_est_kg",
+             "payload_sigma_kg", "carried_s", "peak_digging_force_n", … "adjustments", "envelope",
+             "log"}, …],
+   "mean": {figure: the mean over the runs that have it, …}}
+The controller tick's timing is in the text printout and each run log's summary (it is a
+figure of this computer, not of the run)."""
+
+
+def _add_machine(p: argparse.ArgumentParser, default: str) -> None:
+    p.add_argument("--machine", help=f"shipped machine name ({', '.join(K.shipped_machine_names())}) or machine "
+                                     f"TOML file (default: {default})")
+
+
+def _add_dig(sub) -> None:
+    dig = sub.add_parser("dig", help="closed-loop digs in the simulator: one, or a campaign of seeds S, S+1, …",
+                         epilog=DIG_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     dig.add_argument("--scenario", default="loam", help="shipped scenario name or scenario TOML file (default: loam)")
-    dig.add_argument("--machine", help="machine TOML file or shipped machine name (default: the scenario's)")
-    dig.add_argument("--seed", type=_seed_arg, help="the first seed S (an integer ≥ 0; default: the scenario's)")
-    dig.add_argument("--runs", type=_positive, default=1, help="number of digs, seeds S, S+1, … (default: 1)")
+    _add_machine(dig, "the scenario's")
+    dig.add_argument("--seed", type=_seed_arg, help="the first seed S (an integer from 0 to 2³² − 1; default: the scenario's)")
+    dig.add_argument("--runs", type=_positive, default=1, help=f"number of digs, seeds S, S+1, … (1 to {MAX_RUNS}; default: 1)")
     dig.add_argument("--envelope", help="a force envelope file (digloop envelope learn): dig with the envelope logic")
     dig.add_argument("--learn", type=_positive, metavar="K",
                      help=f"learn an envelope from K nominal digs first (seeds {LEARN_SEED}, …), then dig with it")
     dig.add_argument("--learn-scenario", default="loam", help="the nominal scenario --learn digs (default: loam)")
     dig.add_argument("--calibration", help="a calibration file (digloop calibrate): the force estimator uses its "
                                            "gravity, inertia and seal friction")
-    dig.add_argument("--jobs", type=_count(MAX_JOBS), help="processes for the digs (default: the machine's cores); with "
-                                                    "--engine ray, the CPUs of the local cluster")
+    dig.add_argument("--jobs", type=integer(1, MAX_JOBS), help=f"processes for the digs (1 to {MAX_JOBS}; default: the "
+                                                              "machine's cores); with --engine ray, the CPUs of the local cluster")
     dig.add_argument("--engine", choices=("process", "ray"), default="process",
                      help="where the digs run: a process pool here (default), or Ray tasks (pip install \".[ray]\")")
     dig.add_argument("--address", help="with --engine ray: the Ray cluster to use (e.g. auto, ray://head:10001); "
                                        "default: a local one for the campaign")
-    dig.add_argument("--out", help="a folder for the run logs (Parquet), summary.json and a learned envelope")
-    dig.add_argument("--rrd", help="write a Rerun recording of the digs to this file")
+    add_out(dig, "a folder for the run logs (Parquet), summary.json and a learned envelope")
+    dig.add_argument("--rrd", type=recording, metavar="FILE.rrd", help="write a Rerun recording of the digs to this file")
     dig.add_argument("--spawn", action="store_true", help="show the digs live in Rerun's native viewer")
     dig.add_argument("--quiet", action="store_true", help="no progress bar")
-    dig.add_argument("--json", action="store_true", help="print the summary (a campaign's summary.json) as JSON")
+    dig.add_argument("--json", action="store_true", help="print the summary as one JSON object (below)")
     dig.set_defaults(func=cmd_dig)
-    replay = sub.add_parser("replay", help="run logs into a Rerun recording")
-    replay.add_argument("logs", nargs="+", help="run logs (Parquet, digloop dig --out)")
-    replay.add_argument("--rrd", required=True, help="the recording to write")
-    replay.add_argument("--machine", help="machine TOML file or shipped machine name (default: the logs')")
-    replay.set_defaults(func=cmd_replay)
-    from digloop import calibrate, offline
 
-    est = offline.add_parser(sub)
-    est.add_argument("--calibration", help="a calibration file (digloop calibrate): estimate with its gravity")
-    est.set_defaults(func=cmd_estimate)
-    calibrate.add_parsers(sub)
+
+def _add_envelope(sub) -> None:
     env = sub.add_parser("envelope", help="learn or show a force envelope")
     env_sub = env.add_subparsers(dest="envelope_command", required=True)
     learn = env_sub.add_parser("learn", help="learn a force envelope from run logs, or from new closed-loop digs in the simulator")
     learn.add_argument("logs", nargs="*", help="run logs (Parquet, digloop dig --out) to learn from, instead of new digs")
     learn.add_argument("--scenario", default="loam", help="shipped scenario name or scenario TOML file (default: loam)")
-    learn.add_argument("--machine", help="machine TOML file or shipped machine name (default: the scenario's)")
-    learn.add_argument("--runs", type=_positive, help="number of new digs (seeds S, S+1, …), without run logs")
+    _add_machine(learn, "the scenario's")
+    learn.add_argument("--runs", type=_positive, help=f"number of new digs (seeds S, S+1, …; 1 to {MAX_RUNS}), without run logs")
     learn.add_argument("--seed", type=_seed_arg, help="the first seed S (default: the scenario's)")
-    learn.add_argument("--bins", type=_count(MAX_BINS), default=50, help="bins of path progress (default: 50)")
+    learn.add_argument("--bins", type=integer(1, MAX_BINS), default=50, help=f"bins of path progress (1 to {MAX_BINS}; default: 50)")
     learn.add_argument("--index", choices=("progress", "sample"), default="progress",
                        help="index the band by path progress (default) or by sample number (Hemami's)")
-    learn.add_argument("-o", "--output", required=True, help="the envelope file to write (JSON)")
+    add_out(learn, "the envelope file to write (JSON)", required=True, old="--output")
     learn.add_argument("--quiet", action="store_true", help="no progress bar")
     learn.set_defaults(func=cmd_envelope_learn)
     show = env_sub.add_parser("show", help="what an envelope file holds")
     show.add_argument("file", help="an envelope file")
     show.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     show.set_defaults(func=cmd_envelope_show)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from digloop import calibrate, offline
+
+    p = _Parser(prog="digloop", description="Excavation-automation controller prototype.")
+    sub = p.add_subparsers(dest="command", required=True)
+    rate = sub.add_parser("rate", help="tool-force ratings and working range of a machine")
+    _add_machine(rate, "the embedded default")
+    rate.add_argument("--json", action="store_true", help="print the ratings as one JSON object")
+    rate.set_defaults(func=cmd_rate)
+    _add_dig(sub)
+    replay = sub.add_parser("replay", help="run logs into a Rerun recording")
+    replay.add_argument("logs", nargs="+", help="run logs (Parquet, digloop dig -o DIR), or folders of them (their run_*.parquet)")
+    add_out(replay, "the recording to write (FILE.rrd)", required=True, old="--rrd", type=recording)
+    _add_machine(replay, "the logs'")
+    replay.set_defaults(func=cmd_replay)
+    est = offline.add_parser(sub)
+    est.add_argument("--calibration", help="a calibration file (digloop calibrate): estimate with its gravity")
+    est.set_defaults(func=cmd_estimate)
+    calibrate.add_parsers(sub)
+    _add_envelope(sub)
     return p
 
 
@@ -452,4 +565,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return args.func(args)
     except (K.MachineError, K.KinematicsError) as e:
-        return _fail(e)
+        return fail(e)
+    except BrokenPipeError:  # `digloop dig | head`: the reader has gone, nothing more to say
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # the interpreter's last flush must not fail again
+        return 0

@@ -46,10 +46,8 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import math
 import os
-import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -137,33 +135,26 @@ def _where(suffix: str, i: int) -> str:
 
 
 def _resolve(path: Path, names: list[str]) -> tuple[dict[str, str], str]:
-    """Canonical column → the name in the file, and the pressure unit; LogError if one is missing."""
+    """Canonical column → the name in the file, and the pressure unit; LogError naming every
+    missing column at once."""
     present = set(names)
 
     def find(c: str) -> str | None:
         return c if c in present else (_PREFIX + c if _PREFIX + c in present else None)
 
-    def missing(c: str) -> LogError:
-        return LogError(f"{path}: missing column {c!r} (or {_PREFIX + c!r})")
-
-    use = {}
-    for c in ("time_s",) + _STROKES:
-        if find(c) is None:
-            raise missing(c)
-        use[c] = find(c)
+    missing = [c for c in ("time_s",) + _STROKES if find(c) is None]
     sets = {unit: cap + rod for unit, (cap, rod) in _PRESSURES.items()}
-    found = {unit: [c for c in cols if find(c) is not None] for unit, cols in sets.items()}
-    complete = [unit for unit in sets if len(found[unit]) == 6]
-    if not complete:
-        unit = max(sets, key=lambda u: len(found[u]))  # the set the file seems to use ("Pa" on a tie)
-        first = next(c for c in sets[unit] if find(c) is None)
-        raise LogError(f"{path}: missing column {first!r} (or {_PREFIX + first!r}): the pressures need all six "
-                       f"*_pa columns or all six *_v columns")
-    unit = complete[0]
-    use.update({c: find(c) for c in sets[unit]})
+    complete = [unit for unit in sets if all(find(c) is not None for c in sets[unit])]
+    unit = complete[0] if complete else max(sets, key=lambda u: sum(find(c) is not None for c in sets[u]))  # "Pa" on a tie
+    pressures = [] if complete else [c for c in sets[unit] if find(c) is None]
+    if missing or pressures:
+        why = ": the pressures need all six *_pa columns or all six *_v columns" if pressures else ""
+        listed = ", ".join(f"{c!r} (or {_PREFIX + c!r})" for c in missing + pressures)
+        raise LogError(f"{path}: missing column{'s' if len(missing + pressures) > 1 else ''} {listed}{why}")
+    use = {c: find(c) for c in ("time_s",) + _STROKES + sets[unit]}
     if find("payload_kg") is not None:
         use["payload_kg"] = find("payload_kg")
-    return use, unit
+    return use, unit  # type: ignore[return-value]
 
 
 def _first_text(path: Path, suffix: str, column: str, values: list, null_values) -> LogError | None:
@@ -440,6 +431,51 @@ def _write(groups, out: Path, suffix: str, metadata: dict[str, str]) -> tuple[fl
     return times[0], total - times[0]
 
 
+#: Why a row has no estimate, in the order `rows_without_estimate` asks (a row counts once,
+#: for the first that applies), and what the report says.
+NO_ESTIMATE_REASONS: dict[str, str] = {
+    "stroke_missing": "a stroke is missing",
+    "stroke_out_of_range": "a stroke outside its cylinder's range",
+    "not_assemblable": "the linkage does not assemble at its strokes",
+    "pressure_missing": "a pressure is missing",
+    "payload_missing": "the payload is missing",
+    "other": "no wrench at its pose (the Jacobian is singular)",
+}
+
+
+def rows_without_estimate(m: K.Machine, nan_rows: np.ndarray, lengths_m: np.ndarray, p_cap_pa: np.ndarray,
+                          p_rod_pa: np.ndarray, payload_kg: np.ndarray) -> dict[str, int]:
+    """How many of the rows without an estimate (``nan_rows``, shape (N,)) are so for each of
+    `NO_ESTIMATE_REASONS`: the first reason that applies to a row counts it.
+
+    Parameters
+    ----------
+    m : kinematics.Machine
+    nan_rows : numpy.ndarray of bool, shape (N,)
+    lengths_m : numpy.ndarray, shape (N, 3)
+    p_cap_pa, p_rod_pa : numpy.ndarray, shape (N, 3)
+    payload_kg : numpy.ndarray, shape (N,)
+    """
+    L = lengths_m[nan_rows]
+    lo = np.array([c.length_min_m for c in m.cylinders])
+    hi = np.array([c.length_max_m for c in m.cylinders])
+    with np.errstate(invalid="ignore"):
+        tests = {
+            "stroke_missing": np.isnan(L).any(axis=1),
+            "stroke_out_of_range": ((L < lo) | (L > hi)).any(axis=1),
+            "not_assemblable": np.isnan(batch.joint_angles(m, L)).any(axis=1) if L.size else np.zeros(0, dtype=bool),
+            "pressure_missing": np.isnan(p_cap_pa[nan_rows]).any(axis=1) | np.isnan(p_rod_pa[nan_rows]).any(axis=1),
+            "payload_missing": np.isnan(payload_kg[nan_rows]),
+        }
+    left = np.ones(L.shape[0], dtype=bool)
+    out = {}
+    for reason, hit in tests.items():
+        out[reason] = int(np.count_nonzero(hit & left))
+        left &= ~hit
+    out["other"] = int(np.count_nonzero(left))
+    return out
+
+
 def estimate_log(log_path: str | os.PathLike, machine: K.Machine, out_path: str | os.PathLike) -> dict:
     """Read a log, estimate every sample, write the estimate (see the module docstring).
 
@@ -456,7 +492,8 @@ def estimate_log(log_path: str | os.PathLike, machine: K.Machine, out_path: str 
     -------
     dict
         ``rows``; ``rows_nan`` (rows without a wrench: strokes not assemblable or a pressure
-        missing); ``pressures`` ("Pa" or "V", the columns used); ``seconds`` end to end;
+        missing) and ``rows_nan_by_reason`` (how many of them for each reason,
+        `rows_without_estimate`); ``pressures`` ("Pa" or "V", the columns used); ``seconds`` end to end;
         ``read_s`` (reading and checking the log), ``compute_s`` and ``write_s`` (estimating
         and writing, which overlap: they add up to more than the rest of ``seconds``); ``log``,
         ``output`` and ``machine``.
@@ -479,12 +516,11 @@ def estimate_log(log_path: str | os.PathLike, machine: K.Machine, out_path: str 
             cap[:, i] = machine.cap_cal[i].to_pa(log.cap[:, i])
             rod[:, i] = machine.rod_cal[i].to_pa(log.rod[:, i])
     t1 = time.perf_counter()
-    rows_nan = 0
+    no_wrench = []  # per group, the rows without a wrench
 
     def counted(groups):
-        nonlocal rows_nan
         for cols in groups:
-            rows_nan += int(np.count_nonzero(np.isnan(cols["fx_n"])))
+            no_wrench.append(np.isnan(cols["fx_n"]))
             yield cols
 
     groups = counted(_groups(machine, log.time_s, log.lengths_m, cap, rod, log.payload_kg))
@@ -492,9 +528,11 @@ def estimate_log(log_path: str | os.PathLike, machine: K.Machine, out_path: str 
         compute_s, write_s = _write(groups, out, suffix, {"machine": machine.name, "log": str(log_path)})
     except OSError as e:
         raise LogError(f"{out}: cannot write ({e.strerror or e})") from e
+    nan_rows = np.concatenate(no_wrench) if no_wrench else np.zeros(0, dtype=bool)
     return {
         "rows": int(log.time_s.shape[0]),
-        "rows_nan": rows_nan,
+        "rows_nan": int(np.count_nonzero(nan_rows)),
+        "rows_nan_by_reason": rows_without_estimate(machine, nan_rows, log.lengths_m, cap, rod, log.payload_kg),
         "pressures": log.pressure_unit,
         "seconds": time.perf_counter() - t0,
         "read_s": t1 - t0,
@@ -507,7 +545,21 @@ def estimate_log(log_path: str | os.PathLike, machine: K.Machine, out_path: str 
 
 
 # ---------------------------------------------------------------------------------------------
-# The command line: ``digloop estimate LOG [--machine FILE] -o OUT [--json]``
+# The command line: ``digloop estimate LOG [--machine FILE] [--calibration FILE] -o OUT [--json]``
+
+#: What ``digloop estimate --help`` says of the log's columns (the module docstring's table).
+COLUMNS_HELP = """\
+the log's columns (extra columns are ignored; every name may carry the prefix meas_):
+  time_s                                   s    required; finite and strictly increasing
+  boom_length_m, stick_length_m,           m    required; ram pin-to-pin lengths (strokes)
+    bucket_length_m
+  boom_cap_pa, boom_rod_pa, stick_cap_pa,  Pa   the six chamber pressures (gauge) ...
+    stick_rod_pa, bucket_cap_pa, bucket_rod_pa
+  boom_cap_v, boom_rod_v, ... bucket_rod_v V    ... or the six transducer outputs, converted
+                                                with the machine's [sensors] calibration
+  payload_kg                               kg   optional (default 0), at the bucket's CoG
+An empty cell (or null, nan) is a missing sample: the row's forces that depend on it are NaN,
+and the report counts the rows without an estimate by reason."""
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -523,54 +575,75 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     argparse.ArgumentParser
         The ``estimate`` parser (its ``func`` default is `cmd_estimate`).
     """
+    from ._args import add_out
+
     p = subparsers.add_parser("estimate", help="digging force, wrench and pin forces of a recorded log",
                               description="Estimate the wrench on the bucket, the digging force and the pin "
-                                          "forces of every sample of a recorded log (CSV or Parquet).")
+                                          "forces of every sample of a recorded log (CSV or Parquet).",
+                              epilog=COLUMNS_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("log", help="the log: .csv (with a header line) or .parquet")
     p.add_argument("--machine", help="machine TOML file or shipped machine name (default: the embedded default)")
-    p.add_argument("-o", "--output", required=True, help="the estimate to write: .csv or .parquet")
+    add_out(p, "the estimate to write: .csv or .parquet", required=True, old="--output")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     p.set_defaults(func=cmd_estimate)
     return p
 
 
-def cmd_estimate(args: argparse.Namespace) -> int:
+def cmd_estimate(args: argparse.Namespace, machine: K.Machine | None = None, calibration: str | None = None) -> int:
     """Run ``digloop estimate``: 0 on success; 2 with one line on stderr for a bad log,
     machine or output (as `digloop.cli`).
 
     Parameters
     ----------
     args : argparse.Namespace
-        ``log``, ``machine``, ``output``, ``json`` (from `add_parser`).
+        ``log``, ``machine``, ``out``, ``json`` (from `add_parser`).
+    machine : kinematics.Machine, optional
+        Estimate with this machine (``digloop.cli``: the calibrated one) instead of
+        ``args.machine``'s.
+    calibration : str, optional
+        The calibration file ``machine`` comes from, for the report.
     """
+    from ._args import fail
+    from .jsonout import dumps
+
     try:
-        m = K.find_machine(args.machine)
-        r = estimate_log(args.log, m, args.output)
+        m = K.find_machine(args.machine) if machine is None else machine
+        r = {**estimate_log(args.log, m, args.out), "calibration": calibration}
     except (LogError, K.MachineError) as e:
-        print("digloop: " + " ".join(str(e).splitlines()), file=sys.stderr)
-        return 2
+        return fail(e)
     if args.json:
-        print(json.dumps(r))
+        print(dumps(r))
         return 0
+    _print_report(r)
+    return 0
+
+
+def _print_report(r: dict) -> None:
     rate = r["rows"] / r["seconds"] if r["seconds"] > 0 else math.inf
-    print(f"estimate: {r['rows']} samples of {r['log']} (machine {r['machine']}, pressures in {r['pressures']}) "
+    cal = "" if r["calibration"] is None else f", calibrated with {r['calibration']}"
+    print(f"estimate: {r['rows']} samples of {r['log']} (machine {r['machine']}{cal}, pressures in {r['pressures']}) "
           f"written to {r['output']}")
     print(f"  rows without an estimate  {r['rows_nan']}")
+    for reason, n in r["rows_nan_by_reason"].items():
+        if n:
+            print(f"    {n:>8} rows: {NO_ESTIMATE_REASONS[reason]}")
     print(f"  time                      {r['seconds']:.3f} s ({rate / 1e6:.2f} M samples/s)")
-    return 0
 
 
 __all__ = [
     "MAX_CSV_BYTES",
     "MAX_LOG_ROWS",
     "MIN_SPEED_MPS",
+    "NO_ESTIMATE_REASONS",
     "OUTPUT_COLUMNS",
     "Log",
     "LogError",
+    "COLUMNS_HELP",
     "add_parser",
     "cmd_estimate",
     "estimate_arrays",
     "estimate_log",
     "path_tangent",
     "read_log",
+    "rows_without_estimate",
 ]

@@ -1,8 +1,9 @@
 """Run logs: every control tick of a closed-loop dig in one Parquet file (pyarrow).
 
 A run log is a table with one row per control tick (positioning, dig and end hold) and the
-columns of `COLUMNS` (name → unit, what it is); typed, columnar, it opens in pandas or polars
-(``pandas.read_parquet(path)``). The units are in each field's metadata (``unit``) too. Names:
+columns of `COLUMNS` (name → unit, what it is); typed, columnar, it opens with `read_run_log`
+(checked), ``pyarrow.parquet.read_table(path)``, or pandas and polars where they are installed.
+The units are in each field's metadata (``unit``) too. Names:
 ``{cyl}`` is one of ``boom``, ``stick``, ``bucket`` and ``{imu}`` one of ``boom``, ``stick``,
 ``rocker`` (the link IMUs, NaN where none is fitted); ``meas_`` columns are what the sensors
 delivered (raw volts and strokes, the acquisition's valid flags), the unprefixed ones what the

@@ -397,11 +397,13 @@ def test_the_campaign_builds_its_config_with_the_calibration(excited, monkeypatc
 
 @pytest.mark.parametrize("argv, message", [
     (["calibrate", "missing.parquet", "-o", "{tmp}/c.toml"], "missing.parquet: no such file"),
-    (["calibrate", "{log}", "-o", "{tmp}/nodir/c.toml"], "-o: the directory"),
+    (["calibrate", "{log}", "-o", "{tmp}/nodir/c.toml"], "-o/--out: the directory"),
     (["calibrate", "{log}", "--machine", "mini", "-o", "{tmp}/c.toml"], "machine: the log was recorded on"),
     (["excite", "--scenario", "loam", "-o", "{tmp}/e.parquet"], "loam: the soil is enabled"),
     (["excite", "--scenario", "no_such", "-o", "{tmp}/e.parquet"], "no shipped scenario"),
-    (["excite", "--duration", "2", "-o", "{tmp}/e.parquet"], "--duration: must be a number of seconds > 6"),
+    (["excite", "--duration", "2", "-o", "{tmp}/e.parquet"], "--duration: must be a number of seconds from 20 to 300, got '2'"),
+    (["excite", "--duration", "1e9", "-o", "{tmp}/e.parquet"], "--duration: must be a number of seconds from 20 to 300"),
+    (["excite", "--duration", "nan", "-o", "{tmp}/e.parquet"], "--duration: must be a number of seconds from 20 to 300"),
     (["dig", "--calibration", "{tmp}/missing.toml"], "missing.toml: cannot read"),
     (["dig", "--machine", "mini", "--calibration", "{cal}"], "machine: the calibration is for"),
     (["estimate", "{log}", "--calibration", "{tmp}/missing.toml", "-o", "{tmp}/o.csv"], "missing.toml: cannot read"),

@@ -91,11 +91,13 @@ def dig_runs():
         code_j, out_j = _run(["dig", "--json", "--seed", "4"])
         code_t, out_t = _run(["dig", "--seed", "4"])
     assert code_j == code_t == 0 and len(runs) == 1
-    return json.loads(out_j), out_t
+    doc = json.loads(out_j)
+    assert doc["format"] == "digloop-campaign" and len(doc["runs"]) == 1  # one dig: a campaign of one
+    return {**doc["runs"][0], "scenario": doc["scenario"], "machine": doc["machine"]}, out_t, runs[0]
 
 
 def test_dig_runs_a_closed_loop_dig(dig_runs):
-    s, _ = dig_runs
+    s, _, _ = dig_runs
     assert s["scenario"] == "loam" and s["seed"] == 4
     assert s["finished"] and not s["stopped"]
     assert s["fill_frac"] > 0.5  # a real cut filled the bucket
@@ -104,7 +106,7 @@ def test_dig_runs_a_closed_loop_dig(dig_runs):
 
 def test_dig_text_states_the_json_figures(dig_runs):
     """The text says what the JSON says, at the resolution it prints."""
-    s, text = dig_runs
+    s, text, summary = dig_runs
     head = text.splitlines()[0]
     assert head == f"dig: scenario loam, machine {s['machine']}, seed 4 — finished at t = {s['sim_time_s']:.2f} s"
     assert _number(text, "dig time (penetrate + drag + curl)")[0] == _as_printed(s["dig_time_s"], 2)
@@ -120,8 +122,9 @@ def test_dig_text_states_the_json_figures(dig_runs):
     rms_mm, max_mm = _number(text, "tool-point tracking error RMS / max")
     assert rms_mm == _as_printed(1e3 * s["tracking_rms_m"], 0) and max_mm == _as_printed(1e3 * s["tracking_max_m"], 0)
     assert _number(text, "safety interventions") == [s["safety_interventions"]]
-    median_us, p99_us = _number(text, "controller tick median / p99")
-    assert median_us == _as_printed(s["tick_median_us"], 1) and p99_us == _as_printed(s["tick_p99_us"], 1)
+    median_us, p99_us = _number(text, "controller tick median / p99")  # the computer's figures: not in the JSON
+    assert median_us == _as_printed(summary.tick_median_us, 1) and p99_us == _as_printed(summary.tick_p99_us, 1)
+    assert "tick_median_us" not in s
 
 
 def _as_printed(value: float, decimals: int) -> float:
@@ -261,8 +264,8 @@ def test_envelope_show_states_the_file(learned):
     (["envelope", "learn", "--runs", "10000001", "-o", "x.json"], r"argument --runs: must be an integer from 1 to 10000000"),
     (["envelope", "learn", "--bins", "1000000000", "-o", "x.json"], r"argument --bins: must be an integer from 1 to 100000"),
     (["dig", "--jobs", "100000"], r"argument --jobs: must be an integer from 1 to 4096"),
-    (["envelope", "learn", "--runs", "1"], r"the following arguments are required: -o/--output"),
-    (["envelope", "learn", "--runs", "1", "-o", "/no/such/dir/x.json"], r"-o: the directory '/no/such/dir' does not exist"),
+    (["envelope", "learn", "--runs", "1"], r"one of the arguments -o/--out is required"),
+    (["envelope", "learn", "--runs", "1", "-o", "/no/such/dir/x.json"], r"-o/--out: the directory '/no/such/dir' does not exist"),
     (["envelope", "learn", "--runs", "1", "--scenario", "nope", "-o", "x.json"], r"nope"),
     (["envelope", "learn", "--runs", "1", "--index", "time", "-o", "x.json"], r"argument --index: invalid choice"),
     (["envelope", "show", "/no/such/file.json"], r"cannot read"),
@@ -291,7 +294,7 @@ def test_dig_with_an_envelope_reports_the_band(learned):
     so (the file, time above and below the band, adjustments, time at relief)."""
     _, _, path = learned
     code, out = _run(["dig", "--seed", "3", "--envelope", str(path), "--json"])
-    s = json.loads(out)
+    s = json.loads(out)["runs"][0]
     assert code == 0 and s["finished"] and s["envelope"] == str(path)
     assert isinstance(s["adjustments"], int) and s["adjustments"] >= 0
     assert 0.0 <= s["time_above_band_s"] <= s["dig_time_s"] + 5.0 and s["time_below_band_s"] >= 0.0

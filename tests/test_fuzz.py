@@ -580,9 +580,9 @@ OPTIONS = {
     ("rate",): ["--machine", "--json"],
     ("dig",): ["--scenario", "--machine", "--seed", "--runs", "--envelope", "--learn", "--learn-scenario", "--calibration",
                "--jobs", "--out", "--rrd", "--spawn", "--quiet", "--json"],
-    ("replay",): ["--rrd", "--machine", None, None],
+    ("replay",): ["-o", "--rrd", "--machine", None, None],
     ("estimate",): ["--machine", "--calibration", "-o", "--json", None],
-    ("excite",): ["--scenario", "--machine", "--seed", "--duration", "-o", "--json"],
+    ("excite",): ["--scenario", "--machine", "--seed", "--duration", "-o", "--quiet", "--json"],
     ("calibrate",): ["--machine", "-o", "--json", None],
     ("envelope", "learn"): ["--scenario", "--machine", "--runs", "--seed", "--bins", "--index", "-o", "--quiet", None],
     ("envelope", "show"): ["--json", None],
@@ -689,8 +689,12 @@ def test_an_envelope_with_ragged_quantile_rows_is_an_envelope_error(files, tmp_p
 
 
 def test_dig_with_a_recording_that_is_a_directory_exits_2(tmp_path, no_simulation):
-    """Found by the fuzz: ``dig --rrd DIR`` raised replay's ValueError after the digs."""
+    """Found by the fuzz: ``dig --rrd DIR`` raised replay's ValueError after the digs (a name
+    without .rrd is refused by the option itself; a folder named like a recording here)."""
     code, _, err = _cli(["dig", "--rrd", str(tmp_path)])
+    assert code == 2 and "--rrd" in err and "must end in .rrd" in err
+    (tmp_path / "d.rrd").mkdir()
+    code, _, err = _cli(["dig", "--rrd", str(tmp_path / "d.rrd")])
     assert code == 2 and "--rrd" in err and "is a directory" in err
 
 
