@@ -257,6 +257,11 @@ def test_a_dig_log_or_another_machine_is_refused(excited, tmp_path):
         C.calibrate_log(rewrite({"run": None, "summary": {"finished": True}}), excited["m"])
     with pytest.raises(C.CalibrationError, match="machine: the log was recorded on 'other', not"):
         C.calibrate_log(rewrite({"machine": "other"}), excited["m"])
+    # an excitation shorter than digloop excite now allows: refused with the same constant
+    short = {**meta["excitation"], "duration_s": C.EXCITE_MIN_DURATION_S - 4.0}
+    with pytest.raises(C.CalibrationError, match=r"an excitation of 16 s: a calibration needs one of at least 20 s "
+                                                   r"\(digloop excite --duration\)"):
+        C.calibrate_log(rewrite({"excitation": short}), excited["m"])
 
 
 def test_an_excitation_needs_the_soil_off():
