@@ -11,6 +11,7 @@ import argparse
 import math
 import sys
 from collections.abc import Callable
+from pathlib import Path
 
 #: the largest seed an option takes (32 bits: a seed is a label, not a quantity)
 MAX_SEED = 2**32 - 1
@@ -76,10 +77,16 @@ def add_out(parser: argparse.ArgumentParser, help: str, *, required: bool = Fals
     group.add_argument(old, dest="out", type=type, help=argparse.SUPPRESS)
 
 
+def out_file_error(path: str) -> UsageError | None:
+    """The error of an ``-o/--out`` file whose folder does not exist (None if it does)."""
+    parent = Path(path).parent
+    return None if parent.is_dir() else UsageError(f"-o/--out: the directory {str(parent)!r} does not exist")
+
+
 def fail(e: Exception) -> int:
     """A usage error: its message on one line of stderr, exit code 2."""
     print("digloop: " + " ".join(str(e).splitlines()), file=sys.stderr)
     return 2
 
 
-__all__ = ["MAX_SEED", "UsageError", "add_out", "fail", "integer", "number", "recording", "seed"]
+__all__ = ["MAX_SEED", "UsageError", "add_out", "fail", "integer", "number", "out_file_error", "recording", "seed"]

@@ -1505,12 +1505,6 @@ def add_parsers(subparsers) -> None:
     p.set_defaults(func=cmd_calibrate)
 
 
-def _out_dir_error(out: Path) -> Exception | None:
-    if not out.parent.is_dir():
-        return ValueError(f"-o/--out: the directory {str(out.parent)!r} does not exist")
-    return None
-
-
 def cmd_excite(args: argparse.Namespace) -> int:
     """Run ``digloop excite``: 0 on success; 2 with one line on stderr for a bad scenario,
     machine or output.
@@ -1524,12 +1518,12 @@ def cmd_excite(args: argparse.Namespace) -> int:
 
     from sim.scenario import ScenarioError, load_scenario
 
-    from ._args import fail
+    from ._args import fail, out_file_error
     from .jsonout import dumps
     from .runlog import write_run_log
 
     out = Path(args.out)
-    if (e := _out_dir_error(out)) is not None:
+    if (e := out_file_error(args.out)) is not None:
         return fail(e)
     try:
         sc = load_scenario(args.scenario)
@@ -1581,11 +1575,11 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         ``log``, ``machine``, ``out``, ``json`` (`add_parsers`).
     """
     from . import offline
-    from ._args import fail
+    from ._args import fail, out_file_error
     from .jsonout import dumps
 
     out = Path(args.out)
-    if (e := _out_dir_error(out)) is not None:
+    if (e := out_file_error(args.out)) is not None:
         return fail(e)
     t0 = time.perf_counter()
     try:

@@ -44,7 +44,7 @@ from pathlib import Path
 from typing import NamedTuple, NoReturn, Sequence
 
 import kinematics as K
-from digloop._args import UsageError, add_out, fail, integer, recording
+from digloop._args import UsageError, add_out, fail, integer, out_file_error, recording
 from digloop._args import seed as _seed_arg
 from digloop.jsonout import dumps
 
@@ -339,8 +339,8 @@ def cmd_envelope_learn(args: argparse.Namespace) -> int:
     from sim.scenario import ScenarioError
 
     out = Path(args.out)
-    if not out.parent.is_dir():
-        return fail(ValueError(f"-o/--out: the directory {str(out.parent)!r} does not exist"))
+    if (e := out_file_error(args.out)) is not None:
+        return fail(e)
     if args.logs and args.runs is not None:
         return fail(ValueError("--runs: learn from run logs or from --runs N new digs, not both"))
     if not args.logs and args.runs is None:
@@ -454,8 +454,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from viz import ReplayError, replay
 
     rrd = Path(args.out)
-    if not rrd.parent.is_dir():
-        return fail(ValueError(f"-o/--out: the directory {str(rrd.parent)!r} does not exist"))
+    if (e := out_file_error(args.out)) is not None:
+        return fail(e)
     try:
         logs, folders = _run_logs(args.logs)
         machine = None if args.machine is None else _load_machine(args.machine)
