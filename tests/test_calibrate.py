@@ -428,7 +428,7 @@ def test_bad_input_is_one_line_and_exit_code_2(argv, message, excited, tmp_path,
 def test_calibrate_and_estimate_from_the_command_line(excited, tmp_path, capsys):
     out = tmp_path / "c.toml"
     assert main(["calibrate", str(excited["path"]), "-o", str(out), "--json"]) == 0
-    report = json.loads(capsys.readouterr().out)
+    report = json.loads(capsys.readouterr().out, parse_constant=lambda name: pytest.fail(f"not strict JSON: {name}"))
     assert report["output"] == str(out) and report["samples"] == excited["cal"].samples
     cal = C.load_calibration(out, excited["m"])
     assert cal.gravity_kgm == excited["cal"].gravity_kgm and cal.friction == excited["cal"].friction
