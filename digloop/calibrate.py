@@ -927,7 +927,7 @@ def run_excitation(scenario="free_motion", machine: K.Machine | None = None, see
 
     from .experiment import scenario_machine
     from .runlog import RunLogRecorder
-    from .servo_cache import servo_gains
+    from .design_cache import servo_gains
 
     wall0 = time.perf_counter()
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)

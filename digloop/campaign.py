@@ -3,8 +3,8 @@
 `run_campaign` runs the digs (optionally with a force envelope), writes a run log per dig
 (`digloop.runlog`, ``run_{seed:04d}.parquet``) and ``summary.json`` into the output folder,
 and returns the summaries in seed order. The controller configuration is built once, not per
-dig, with the servo design kept between runs (`digloop.servo_cache`). The runs are independent
-and seeded, so the results do not depend on the number of processes.
+dig, with the servo design and the working range kept between runs (`digloop.design_cache`).
+The runs are independent and seeded, so the results do not depend on the number of processes.
 
 The summary (`summary_dict`; ``summary.json``, and what ``digloop dig --json`` prints for one
 dig or many) is strict JSON — a figure a run does not have (NaN) is null — of one shape::
@@ -53,7 +53,7 @@ from sim.scenario import Scenario
 
 from .experiment import DigSummary, run_dig
 from .jsonout import dumps, strict_json
-from .servo_cache import controller_config
+from .design_cache import controller_config
 
 FORMAT = "digloop-campaign"
 VERSION = 2

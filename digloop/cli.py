@@ -308,7 +308,7 @@ LEARN_SEED = 1000
 def _dig_live(sc, machine, seeds, env, label, source, calibration=None):
     """The digs one after another in this process, each logged live to a spawned viewer."""
     from digloop.experiment import run_dig
-    from digloop.servo_cache import controller_config
+    from digloop.design_cache import controller_config
     from viz import LiveLogger
 
     config = controller_config(machine, sc.control_period_s, envelope=env, calibration=calibration)

@@ -26,7 +26,7 @@ from envelope import CHANNELS, Envelope, EnvelopeLearner, Run, run_from_samples
 from sim.scenario import Scenario, load_scenario
 
 from .experiment import DigSummary, run_dig, scenario_machine
-from .servo_cache import controller_config
+from .design_cache import controller_config
 
 
 class RunRecorder:

@@ -21,7 +21,7 @@ from controller.runner import RunStats, run_simulated
 from sim.plant import SimMachine
 from sim.scenario import Scenario, load_scenario
 
-from .servo_cache import controller_config
+from .design_cache import controller_config, machine_figures
 
 _DIG_PHASES = ("penetrate", "drag", "curl")
 # what the sensor checks report that is not a fault (controller.loop._faults): a value held back
@@ -92,7 +92,7 @@ def run_dig(
 
     ``on_tick(info, plant)`` is called after every control tick (e.g. to record a run).
     ``config``: the controller (default `ControllerConfig.build` for the machine at the
-    scenario's control period, with the servo design of `digloop.servo_cache`); its machine
+    scenario's control period, with the servo design of `digloop.design_cache`); its machine
     and period must be the scenario's.
     ``envelope``: a force envelope (or its file) for the envelope logic; it replaces the
     config's (which is rebuilt with it), None keeps the config as it is.
@@ -114,7 +114,7 @@ def run_dig(
                          f"the scenario runs {m.name!r} at {sc.control_period_s} s")
     plant = SimMachine(sc, m, q0=_start_q(cfg))
     ctl = Controller(cfg)
-    rating = K.max_tool_force(m, "bucket").force_n
+    rating = machine_figures(m).bucket_force_n  # K.max_tool_force(m, "bucket"), kept between runs
 
     # the truth is the plant's: its bucket (with the contents at its CoG) may differ from the drawing
     acc = _Accumulator(plant.plant_machine, rating)

@@ -1,0 +1,221 @@
+"""What a dig's set-up designs from the machine alone, kept between runs.
+
+Before its first tick a dig designs the servo loops (`controller.servo.design_servo`:
+python-control, and its import of matplotlib) and works out the machine's working range (the
+dig plan scales with its reach at ground, `kinematics.working_range`) and its rated bucket
+force (what the summary's estimator error is a fraction of, `kinematics.max_tool_force`),
+both bounded searches with scipy.optimize. None of it changes from dig to dig, so `servo_gains`
+and `machine_figures` keep each result in one JSON file in the user's cache folder
+(``$XDG_CACHE_HOME/digloop/designs.json``, else ``~/.cache/digloop/``) and return the stored
+one, bit-identical to a fresh computation, while nothing it depends on has changed.
+
+Each entry's key is a SHA-256 over everything the result is a function of: for the servo, the
+three `controller.servo.CylinderModel` (so a machine whose cylinders change misses, one whose
+link masses change does not need to), the period, the design's settings and the source of
+`controller.servo`; for the machine figures, the whole machine (`dataclasses.asdict`) and the
+sources of `kinematics`; for both, the versions of python-control, numpy and scipy. Floats are
+stored as ``float.hex`` (exact, and ±inf where a margin is unbounded). The file is JSON, never
+pickle; it is written atomically (`envelope.store.atomic_write`), holds at most `MAX_ENTRIES`
+entries (the oldest go first) and is read only up to `MAX_FILE_BYTES`. A cache that cannot be
+read (missing, corrupt, of another format, an entry of the wrong shape) is a miss, and one that
+cannot be written is left as it is: the cache never fails a run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import NamedTuple
+
+import kinematics as K
+from controller import servo
+from controller.servo import LoopGains, ServoGains
+
+FORMAT = "digloop-designs"
+VERSION = 1
+FILE_NAME = "designs.json"
+#: entries kept (a machine's servo at a period, a machine's figures); the oldest go first
+MAX_ENTRIES = 64
+#: the largest cache file read, bytes (64 servo designs take ≈ 60 kB)
+MAX_FILE_BYTES = 1 << 20
+
+_LOOP_FIELDS = tuple(f.name for f in dataclasses.fields(LoopGains))
+_RANGE_KEYS = ("reach_at_ground_m", "max_reach_m", "digging_depth_m", "cutting_height_m", "loading_height_m")
+
+
+class MachineFigures(NamedTuple):
+    """What a dig's set-up works out from the machine alone.
+
+    Attributes
+    ----------
+    working_range : dict
+        `kinematics.working_range` (m).
+    bucket_force_n : float
+        The rated bucket tool force, `kinematics.max_tool_force` (N).
+    """
+
+    working_range: dict[str, float]
+    bucket_force_n: float
+
+
+def cache_file() -> Path:
+    """``$XDG_CACHE_HOME/digloop/designs.json`` (``~/.cache`` when unset or relative)."""
+    base = os.environ.get("XDG_CACHE_HOME", "")
+    root = Path(base) if base and os.path.isabs(base) else Path.home() / ".cache"
+    return root / "digloop" / FILE_NAME
+
+
+def _hexed(v):
+    """``v`` with every float as ``float.hex`` (dicts, lists and tuples walked)."""
+    if isinstance(v, float):
+        return v.hex()
+    if isinstance(v, dict):
+        return {k: _hexed(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_hexed(x) for x in v]
+    return v
+
+
+def _versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {}
+    for dist in ("control", "numpy", "scipy"):
+        try:
+            out[dist] = version(dist)
+        except PackageNotFoundError:
+            out[dist] = "?"
+    return out
+
+
+def _key(kind: str, material: dict, *sources: Path) -> str:
+    code = hashlib.sha256(b"".join(p.read_bytes() for p in sources)).hexdigest()
+    text = json.dumps({"kind": kind, **material, "code": code, "versions": _versions()}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def design_key(models, control_period_s: float, settings: dict | None = None) -> str:
+    """The key of `design_servo` (``models``, ``control_period_s``, ``settings``)."""
+    material = {"models": [_hexed(dataclasses.asdict(m)) for m in models], "control_period_s": float(control_period_s).hex(),
+                "settings": {k: float(v).hex() for k, v in sorted((settings or {}).items())}}
+    return _key("servo", material, Path(servo.__file__))
+
+
+def machine_key(machine: K.Machine) -> str:
+    """The key of `machine_figures` (``machine``)."""
+    return _key("machine", {"machine": _hexed(dataclasses.asdict(machine))}, *sorted(Path(K.__file__).parent.glob("*.py")))
+
+
+def _read(path: Path) -> dict:
+    """The stored entries by key; {} for a cache that is missing or not ours."""
+    try:
+        with open(path, "rb") as f:
+            raw = f.read(MAX_FILE_BYTES + 1)
+        data = json.loads(raw) if len(raw) <= MAX_FILE_BYTES else None
+    except (OSError, ValueError):
+        return {}
+    if not isinstance(data, dict) or data.get("format") != FORMAT or data.get("version") != VERSION:
+        return {}
+    entries = data.get("entries")
+    return entries if isinstance(entries, dict) else {}
+
+
+def _write(path: Path, entries: dict) -> None:
+    from envelope.store import atomic_write
+
+    keep = dict(list(entries.items())[-MAX_ENTRIES:])
+    text = json.dumps({"format": FORMAT, "version": VERSION, "entries": keep}, indent=1, allow_nan=False) + "\n"
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(path, lambda f: f.write(text.encode("utf-8")))
+    except OSError:
+        pass  # a read-only home, a full disk: the next run computes again
+
+
+def _cached(key: str, path: Path | None, decode: Callable, compute: Callable, encode: Callable):
+    """The stored value of ``key`` (``decode`` of its entry), else ``compute()``, stored."""
+    path = cache_file() if path is None else Path(path)
+    entries = _read(path)
+    if key in entries:
+        try:
+            return decode(entries[key])
+        except (ValueError, TypeError, KeyError, AttributeError):
+            pass  # a damaged entry: compute again and replace it
+    value = compute()
+    entries.pop(key, None)
+    entries[key] = encode(value)
+    _write(path, entries)
+    return value
+
+
+def _decode_loop(lg: dict) -> LoopGains:
+    if set(lg) != set(_LOOP_FIELDS) or not isinstance(lg["name"], str):
+        raise ValueError("a loop: the LoopGains fields")
+    if not (isinstance(lg["num"], list) and isinstance(lg["den"], list)):
+        raise TypeError("num, den: lists")
+    return LoopGains(**{f: (lg[f] if f == "name" else (tuple(map(float.fromhex, lg[f])) if f in ("num", "den")
+                                                          else float.fromhex(lg[f]))) for f in _LOOP_FIELDS})
+
+
+def servo_gains(machine: K.Machine, control_period_s: float, path: str | Path | None = None) -> ServoGains:
+    """`controller.servo.design_servo` of ``machine``'s cylinders (`controller.servo.cylinder_models`)
+    at ``control_period_s``, from the cache at ``path`` (default `cache_file`) when it holds it,
+    else designed and stored there.
+
+    Raises
+    ------
+    ValueError
+        As `design_servo` (a period ≤ 0, no loop that fits).
+    """
+    models = servo.cylinder_models(machine)
+
+    def decode(entry: dict) -> ServoGains:
+        loops = entry["servo"]
+        if not isinstance(loops, list) or len(loops) != 3 or float.fromhex(entry["control_period_s"]) != control_period_s:
+            raise ValueError("servo: three loops at the period")
+        return ServoGains(control_period_s, tuple(_decode_loop(lg) for lg in loops))  # type: ignore[arg-type]
+
+    def encode(gains: ServoGains) -> dict:
+        return {"control_period_s": gains.control_period_s.hex(),
+                "servo": [_hexed({f: getattr(lg, f) for f in _LOOP_FIELDS}) for lg in gains.loops]}
+
+    return _cached(design_key(models, control_period_s), path, decode,
+                   lambda: servo.design_servo(models, control_period_s), encode)
+
+
+def machine_figures(machine: K.Machine, path: str | Path | None = None) -> MachineFigures:
+    """`MachineFigures` of ``machine``, from the cache at ``path`` (default `cache_file`) when
+    it holds them, else computed and stored there."""
+
+    def decode(entry: dict) -> MachineFigures:
+        wr = entry["working_range"]
+        if not isinstance(wr, dict) or set(wr) != set(_RANGE_KEYS):
+            raise ValueError("working_range: its five figures")
+        return MachineFigures({k: float.fromhex(v) for k, v in wr.items()}, float.fromhex(entry["bucket_force_n"]))
+
+    def compute() -> MachineFigures:
+        return MachineFigures(K.working_range(machine), K.max_tool_force(machine, "bucket").force_n)
+
+    def encode(fig: MachineFigures) -> dict:
+        return {"working_range": _hexed(dict(fig.working_range)), "bucket_force_n": fig.bucket_force_n.hex()}
+
+    return _cached(machine_key(machine), path, decode, compute, encode)
+
+
+def controller_config(machine: K.Machine, control_period_s: float, **build):
+    """`controller.loop.ControllerConfig.build` (``machine``, ``control_period_s``, ``**build``)
+    with the kept servo design (`servo_gains`) and the kept working range the dig plan scales
+    with (`machine_figures`): what digloop's digs, campaigns and envelope learning run."""
+    from controller.loop import ControllerConfig
+
+    if "plan" not in build:
+        build.setdefault("working_range", machine_figures(machine).working_range)
+    return ControllerConfig.build(machine, control_period_s, servo=servo_gains(machine, control_period_s), **build)
+
+
+__all__ = ["FILE_NAME", "FORMAT", "MAX_ENTRIES", "MAX_FILE_BYTES", "VERSION", "MachineFigures", "cache_file",
+           "controller_config", "design_key", "machine_figures", "machine_key", "servo_gains"]
