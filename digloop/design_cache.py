@@ -13,7 +13,10 @@ Each entry's key is a SHA-256 over everything the result is a function of: for t
 three `controller.servo.CylinderModel` (so a machine whose cylinders change misses, one whose
 link masses change does not need to), the period, the design's settings and the source of
 `controller.servo`; for the machine figures, the whole machine (`dataclasses.asdict`) and the
-sources of `kinematics`; for both, the versions of python-control, numpy and scipy. Floats are
+sources of `kinematics`; for both, the versions of python-control, numpy and scipy, the
+processor's architecture and the settings that change how numpy, OpenBLAS and libm compute on
+it (`_NUMERIC_ENV`: a hit is the result this computer would compute, to the bit; another CPU of
+the same architecture sharing the cache folder may differ from it in the last bits). Floats are
 stored as ``float.hex`` (exact, and ±inf where a margin is unbounded). The file is JSON, never
 pickle; it is written atomically (`envelope.store.atomic_write`), holds at most `MAX_ENTRIES`
 entries (the oldest go first) and is read only up to `MAX_FILE_BYTES`. A cache that cannot be
@@ -92,9 +95,16 @@ def _versions() -> dict[str, str]:
     return out
 
 
+# what changes the last bits of LAPACK's and libm's results on one computer (.ci/run sets them)
+_NUMERIC_ENV = ("NPY_DISABLE_CPU_FEATURES", "OPENBLAS_CORETYPE", "GLIBC_TUNABLES")
+
+
 def _key(kind: str, material: dict, *sources: Path) -> str:
+    import platform
+
     code = hashlib.sha256(b"".join(p.read_bytes() for p in sources)).hexdigest()
-    text = json.dumps({"kind": kind, **material, "code": code, "versions": _versions()}, sort_keys=True)
+    env = {v: os.environ.get(v) for v in _NUMERIC_ENV} | {"machine": platform.machine()}
+    text = json.dumps({"kind": kind, **material, "code": code, "versions": _versions(), "environment": env}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()
 
 

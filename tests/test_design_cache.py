@@ -105,7 +105,10 @@ def test_the_keys_cover_the_code_and_the_settings(monkeypatch, tmp_path):
     monkeypatch.setattr(servo, "__file__", str(changed))
     assert design_cache.design_key(models, PERIOD_S) != key
     m = K.default_machine()
-    assert design_cache.machine_key(m) != design_cache.machine_key(_bigger_boom(m))
+    before = design_cache.machine_key(m)
+    assert before != design_cache.machine_key(_bigger_boom(m))
+    monkeypatch.setenv("OPENBLAS_CORETYPE", "another-kernel")  # another kernel computes other last bits
+    assert design_cache.machine_key(m) != before
 
 
 @pytest.mark.parametrize("damage", ["not json {", json.dumps({"format": "other", "version": 1, "entries": {}}),
