@@ -7,6 +7,9 @@
 * ``main_job_wall_s``: the README's main job, ``digloop dig --learn 6 --runs 4 --out DIR
   --rrd DIR/digs.rrd`` (6 learning digs, 4 digs with the learned envelope, their run logs,
   ``summary.json`` and a Rerun recording), in a fresh temporary folder each time;
+* ``dig_cold_wall_s``: the same dig with an empty design cache (``XDG_CACHE_HOME`` a fresh
+  folder: `digloop.design_cache`), as the first dig after an install or a change of the
+  machine pays it; ``dig_wall_s`` finds the design cached;
 * ``baseline_python_numpy_wall_s``: ``python -c "import numpy"`` timed in the same run, and
   each figure's ratio to it (``*_per_baseline``), which travel between machines better than
   the seconds do.
@@ -34,10 +37,12 @@ REPEAT = 5
 DIGLOOP = [sys.executable, "-m", "digloop"]
 
 
-def wall_s(argv: list[str]) -> float:
-    """Seconds from starting ``argv`` to its exit (it must succeed; its output is discarded)."""
+def wall_s(argv: list[str], env: dict[str, str] | None = None) -> float:
+    """Seconds from starting ``argv`` to its exit (it must succeed; its output is discarded);
+    ``env``: variables set for it on top of this process's."""
     t = time.perf_counter()
-    subprocess.run(argv, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    subprocess.run(argv, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                   env=None if env is None else {**os.environ, **env})
     return time.perf_counter() - t
 
 
@@ -49,15 +54,19 @@ def main_job(folder: str) -> list[str]:
 
 def measure(repeat: int) -> dict[str, float]:
     """The medians of ``repeat`` interleaved runs of each command, and their ratios."""
-    times: dict[str, list[float]] = {"baseline_python_numpy_wall_s": [], "dig_wall_s": [], "main_job_wall_s": []}
+    times: dict[str, list[float]] = {k: [] for k in ("baseline_python_numpy_wall_s", "dig_wall_s", "dig_cold_wall_s",
+                                                       "main_job_wall_s")}
     for _ in range(repeat):
         times["baseline_python_numpy_wall_s"].append(wall_s([sys.executable, "-c", "import numpy"]))
         times["dig_wall_s"].append(wall_s([*DIGLOOP, "dig", "--quiet"]))
+        with tempfile.TemporaryDirectory() as cache:
+            times["dig_cold_wall_s"].append(wall_s([*DIGLOOP, "dig", "--quiet"], {"XDG_CACHE_HOME": cache}))
         with tempfile.TemporaryDirectory() as d:
             times["main_job_wall_s"].append(wall_s(main_job(os.path.join(d, "runs"))))
     fig = {k: round(statistics.median(v), 3) for k, v in times.items()}
     base = fig["baseline_python_numpy_wall_s"]
     fig["dig_per_baseline"] = round(fig["dig_wall_s"] / base, 1)
+    fig["dig_cold_per_baseline"] = round(fig["dig_cold_wall_s"] / base, 1)
     fig["main_job_per_baseline"] = round(fig["main_job_wall_s"] / base, 1)
     fig["repeat"] = repeat
     fig["cpu_count"] = os.cpu_count() or 1
@@ -74,6 +83,7 @@ def main() -> None:
     print(f"median of {fig['repeat']} runs each, {fig['cpu_count']} CPUs")
     print(f"  python -c 'import numpy'      {fig['baseline_python_numpy_wall_s']:7.3f} s")
     print(f"  digloop dig (one loam dig)    {fig['dig_wall_s']:7.3f} s  ({fig['dig_per_baseline']:.1f} × baseline; target ≤ 2 s)")
+    print(f"  … with no design cached       {fig['dig_cold_wall_s']:7.3f} s  ({fig['dig_cold_per_baseline']:.1f} × baseline)")
     print(f"  the README's main job         {fig['main_job_wall_s']:7.3f} s  ({fig['main_job_per_baseline']:.1f} × baseline)")
     print(json.dumps(fig))
 
