@@ -1,7 +1,7 @@
 """Benchmark: mutation score of the controller's protections (mutmut 3).
 
     pip install ".[bench]"
-    python bench/mutation.py [--module safety|sensing|residuals|envelope_logic|loop ...] [--jobs N]
+    python bench/mutation.py [--module safety|sensing|estimator|residuals|envelope_logic|loop ...] [--jobs N]
                              [--keep DIR] [--survivors-file PATH]
 
 mutmut changes one operator, constant or argument at a time in the code under test (a
@@ -11,6 +11,8 @@ suite would let through. The code measured is what protects the machine:
 
 * ``safety``    — `controller/safety.py`, all of it (the supervisor);
 * ``sensing``   — `controller/sensing.py`, all of it (the sensor checks);
+* ``estimator`` — `controller/estimator.py`, all of it (the force estimator: its IMU parity,
+  gyro-bias and carry checks, the update, the weighing, and the config's validation);
 * ``residuals`` — `controller/residuals.py`, all of it (the stroke-drift residual);
 * ``envelope_logic`` — `controller/envelope_logic.py`, all of it (the reaction to the band);
 * ``loop``      — the fault and mode logic of `controller/loop.py`: ``_faults``, ``step``, ``_phase``
@@ -74,6 +76,7 @@ EQUIVALENT_FILE = Path(__file__).resolve().parent / "mutation_equivalent.toml"
 MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
     "safety": ("controller/safety.py", ("controller.safety.*",)),
     "sensing": ("controller/sensing.py", ("controller.sensing.*",)),
+    "estimator": ("controller/estimator.py", ("controller.estimator.*",)),
     "residuals": ("controller/residuals.py", ("controller.residuals.*",)),
     "envelope_logic": ("controller/envelope_logic.py", ("controller.envelope_logic.*",)),
     "loop": (
@@ -92,7 +95,13 @@ SLOW_TESTS = (
     "tests/test_closed_loop.py",
     "tests/test_protections.py",  # closed-loop protection tests
     "tests/test_cli.py",
+    "tests/test_cli_doors.py",  # the command line's digs, as test_cli's
     "tests/test_campaign.py",  # campaigns of digs
+    "tests/test_fault_campaign.py",  # faulted campaigns of digs (a 30-run campaign as a module fixture)
+    # campaigns on Ray: besides digs, ray.init in mutmut's process leaves its gRPC client
+    # threads there, and a process forked after it (the process-pool campaign of the same test,
+    # every mutant's run) can crash collecting the client's copy (SIGSEGV in grpc's Channel)
+    "tests/test_ray.py",
     "tests/test_viz.py",  # recordings of digs
     "tests/test_browser.py",
     "tests/test_offline.py",  # a simulated run recorded and estimated offline
@@ -358,7 +367,8 @@ def _natural(name: str) -> tuple[str, int]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--module", action="append", choices=list(MODULES), help="module to measure (repeatable; default all)")
+    ap.add_argument("--module", action="extend", nargs="+", choices=list(MODULES),
+                    help="modules to measure (one or more, the flag repeatable; default all)")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="mutmut's --max-children (default: the CPU count)")
     ap.add_argument("--keep", type=Path, metavar="DIR", help="make the copy in DIR (new or empty) and keep it, for `mutmut browse`")
     ap.add_argument("--survivors-file", type=Path, metavar="PATH", help="write the surviving mutants with their diffs here")
