@@ -638,3 +638,384 @@ def test_two_chambers_jumping_differently_are_a_load_step():
     assert sorted(r.kind for r in out[5].reasons) == ["jump", "jump"]
     assert sorted((r.where, r.kind) for r in out[6].reasons) == [("bucket.rod", "load_step"), ("stick.rod", "load_step")]
     assert out[6].rod_ok == (True, True, True)
+
+
+# -- the IMU checks' limits and records, on exact binary stamps (1/1024 s a sample)
+
+T_IMU = 1.0 / 1024.0
+# the stale and stuck limits as whole numbers of samples, exact in binary
+CFG_IMU = SensingConfig(M, control_period_s=T_IMU, imu_stale_s=30 * T_IMU, stuck_time_s=50 * T_IMU)
+
+
+def imu_stream(n, w=(0.1, 0.2, 0.3), fx=(1.0, 2.0, 3.0), fy=(9.0, 8.0, 7.0), valid=T3):
+    """``n`` noise-free samples at rest with IMUs whose outputs change every sample by a small
+    step (a live sensor's noise), stamps k·T_IMU."""
+    out = []
+    for k, m in enumerate(quiet(n, dt=T_IMU)):
+        d = 1e-4 * k
+        out.append(replace(m, imu_stamp_s=(m.stamp_s,) * 3, imu_valid=valid, gyro_rad_s=tuple(v + d for v in w),
+                           accel_x_m_s2=tuple(v + d for v in fx), accel_y_m_s2=tuple(v + d for v in fy)))
+    return out
+
+
+def set_imu(m, i, **kw):
+    """``m`` with IMU ``i``'s fields given as keywords (``gyro_rad_s=…``, ``imu_valid=…``) replaced."""
+    new = {}
+    for f, v in kw.items():
+        vals = list(getattr(m, f))
+        vals[i] = v
+        new[f] = tuple(vals)
+    return replace(m, **new)
+
+
+def test_imu_range_limits_are_inclusive_and_either_sign_or_axis_beyond_is_named():
+    """|ω| exactly at ``max_link_rate_rad_s`` and |f| exactly at ``max_specific_force_m_s2`` are in
+    range, whatever the sign or the axis; beyond is ``out_of_range`` with the figure and the limit,
+    the IMU out whole (rate and specific force NaN), the other IMUs untouched."""
+    cases = (
+        ({"gyro_rad_s": 3.0}, None), ({"gyro_rad_s": -3.0}, None),
+        ({"accel_x_m_s2": 49.0, "accel_y_m_s2": 0.0}, None), ({"accel_x_m_s2": 0.0, "accel_y_m_s2": -49.0}, None),
+        ({"gyro_rad_s": 3.5}, "stick.imu: out_of_range (|ω| = 3.50 rad/s > 3 rad/s)"),
+        ({"gyro_rad_s": -3.25}, "stick.imu: out_of_range (|ω| = 3.25 rad/s > 3 rad/s)"),
+        ({"accel_x_m_s2": 50.0, "accel_y_m_s2": 0.0}, "stick.imu: out_of_range (|f| = 50.0 m/s² > 49 m/s²)"),
+        ({"accel_x_m_s2": 0.0, "accel_y_m_s2": 50.0}, "stick.imu: out_of_range (|f| = 50.0 m/s² > 49 m/s²)"),
+        ({"accel_x_m_s2": -35.0, "accel_y_m_s2": 35.0}, "stick.imu: out_of_range (|f| = 49.5 m/s² > 49 m/s²)"),
+    )
+    for kw, text in cases:
+        ms = imu_stream(4)
+        ms[3] = set_imu(ms[3], 1, **kw)
+        o = run(ms, CFG_IMU)[-1]
+        assert texts(o.reasons) == (() if text is None else (text,)), kw
+        assert o.imu_ok == ((True, True, True) if text is None else (True, False, True)), kw
+        if text is None:
+            assert o.imu_rate_rad_s[1] == ms[3].gyro_rad_s[1] and o.imu_accel_x_m_s2[1] == ms[3].accel_x_m_s2[1]
+        else:
+            assert math.isnan(o.imu_rate_rad_s[1]) and math.isnan(o.imu_accel_x_m_s2[1]) and math.isnan(o.imu_accel_y_m_s2[1])
+        assert o.imu_rate_rad_s[0] == ms[3].gyro_rad_s[0] and o.imu_accel_y_m_s2[2] == ms[3].accel_y_m_s2[2]
+
+
+def test_a_rate_limit_below_one_rad_s_holds_for_positive_rates():
+    """The rate limit is the configured one for small limits too (a slow machine's 0.5 rad/s)."""
+    cfg = replace(CFG_IMU, max_link_rate_rad_s=0.5)
+    for w, ok in ((0.5, True), (0.75, False), (-0.75, False)):
+        ms = imu_stream(3)
+        ms[2] = set_imu(ms[2], 0, gyro_rad_s=w)
+        o = run(ms, cfg)[-1]
+        assert o.imu_ok[0] is ok, w
+        assert [r.kind for r in o.reasons] == ([] if ok else ["out_of_range"]), w
+
+
+def test_imu_stale_and_stuck_limits_are_inclusive():
+    """A stamp unchanged for exactly ``imu_stale_s``, or an output bit-identical for exactly
+    ``stuck_time_s``, still passes; one sample more is ``stale`` / ``stuck`` (rate or specific
+    force named), the IMU out whole."""
+    n = 60
+    cases = (
+        ("stale", 30, "stamp"), ("stuck", 50, "gyro_rad_s"), ("stuck", 50, "accel_x_m_s2"),
+    )
+    for kind, limit, what in cases:
+        ms = imu_stream(n + 1)
+        if what == "stamp":  # frozen from sample 5 on
+            ms = [set_imu(m, 2, imu_stamp_s=ms[5].stamp_s) if k > 5 else m for k, m in enumerate(ms)]
+        else:
+            ms = [set_imu(m, 2, **{what: getattr(ms[5], what)[2]}) if k > 5 else m for k, m in enumerate(ms)]
+        out = run(ms, CFG_IMU)
+        said = [k for k, o in enumerate(out) if o.reasons]
+        assert said and said[0] == 5 + limit + 1, (kind, what, said[:1])
+        r = out[said[0]].reasons
+        assert [(x.where, x.kind) for x in r] == [("rocker.imu", kind)], r
+        detail = {"stamp": f"stamp {ms[5].stamp_s!r} s not advancing for 0.030 s > 0.0292969 s",
+                  "gyro_rad_s": "rate output unchanged for 0.050 s > 0.0488281 s",
+                  "accel_x_m_s2": "specific force output unchanged for 0.050 s > 0.0488281 s"}[what]
+        assert r[0].detail == detail, r[0]
+        assert out[said[0]].imu_ok == (True, True, False) and out[said[0] - 1].imu_ok == T3
+
+
+def test_an_imu_check_exactly_at_its_limit_does_not_take_the_report_from_the_one_beyond():
+    """The rate frozen past ``stuck_time_s`` while the stamp has been frozen exactly
+    ``imu_stale_s``: stuck (the rate), not stale; the specific force frozen past it while the
+    rate has been frozen exactly ``stuck_time_s``: stuck (the specific force)."""
+    ms = imu_stream(60)
+    g, f = ms[5].gyro_rad_s[2], ms[5].accel_x_m_s2[2]
+    stale_at_limit = [set_imu(m, 2, gyro_rad_s=g, imu_stamp_s=ms[26].stamp_s if k > 26 else m.stamp_s) if k > 5 else m
+                      for k, m in enumerate(ms)]
+    r = run(stale_at_limit, CFG_IMU)[56].reasons
+    assert [(x.where, x.kind) for x in r] == [("rocker.imu", "stuck")] and r[0].detail.startswith("rate output"), r
+    rate_at_limit = [set_imu(m, 2, accel_x_m_s2=f, gyro_rad_s=ms[6].gyro_rad_s[2] if k > 6 else m.gyro_rad_s[2])
+                     if k > 5 else m for k, m in enumerate(ms)]
+    r = run(rate_at_limit, CFG_IMU)[56].reasons
+    assert [(x.where, x.kind) for x in r] == [("rocker.imu", "stuck")] and r[0].detail.startswith("specific force"), r
+
+
+def test_the_first_failing_imu_check_is_named_with_a_rate_or_force_at_its_limit():
+    """A rate or a specific force exactly at its limit is in range, so a stale or stuck IMU
+    reading it is reported as stale / stuck, not out of range."""
+    for kw in ({"gyro_rad_s": 3.0}, {"gyro_rad_s": -3.0}, {"accel_x_m_s2": 49.0, "accel_y_m_s2": 0.0}):
+        ms = imu_stream(40)
+        ms = [set_imu(m, 0, imu_stamp_s=ms[2].stamp_s, **kw) if k > 2 else m for k, m in enumerate(ms)]
+        kinds = {(r.where, r.kind) for o in run(ms, CFG_IMU) for r in o.reasons}
+        assert kinds == {("boom.imu", "stale")}, (kw, kinds)
+
+
+def test_an_imu_sample_with_any_field_missing_is_missing():
+    """Flagged invalid with finite values, or flagged valid with the rate, either specific-force
+    axis or the stamp not a number: ``missing`` (the rate in the detail), the IMU out whole."""
+    for kw, detail in (({"imu_valid": False}, "0.1003 rad/s"), ({"gyro_rad_s": math.nan}, "nan rad/s"),
+                       ({"accel_x_m_s2": math.nan}, "0.1003 rad/s"), ({"accel_y_m_s2": math.inf}, "0.1003 rad/s"),
+                       ({"imu_stamp_s": math.nan}, "0.1003 rad/s")):
+        ms = imu_stream(4)
+        ms[3] = set_imu(ms[3], 0, **kw)
+        o = run(ms, CFG_IMU)[-1]
+        assert texts(o.reasons) == (f"boom.imu: missing ({detail})",), kw
+        assert o.imu_ok == (False, True, True) and math.isnan(o.imu_accel_x_m_s2[0]), kw
+
+
+def test_an_imu_that_was_never_valid_says_nothing_while_the_others_are_checked():
+    """Only the boom's IMU fitted (the others never valid, from the first sample): the boom's is
+    checked, the stick's and rocker's say nothing and are not ok; once the boom's has been
+    valid, its dropping out is ``missing``."""
+    ms = imu_stream(10, valid=(True, False, False))
+    ms = [set_imu(set_imu(m, 1, gyro_rad_s=math.nan), 2, imu_stamp_s=0.0) for m in ms]
+    ms[8] = set_imu(ms[8], 0, imu_valid=False)
+    out = run(ms, CFG_IMU)
+    assert all(o.reasons == () for o in out[:8])
+    assert all(o.imu_ok == (True, False, False) for o in out[:8])
+    assert texts(out[8].reasons) == (f"boom.imu: missing ({ms[8].gyro_rad_s[0]!r} rad/s)",)
+    # a fitted IMU whose stamp was 0.0 is fitted all the same
+    ms = imu_stream(4)
+    ms = [set_imu(m, 1, imu_stamp_s=0.0) for m in ms[:2]] + [set_imu(ms[2], 1, imu_valid=False)]
+    assert [(r.where, r.kind) for r in run(ms, CFG_IMU)[-1].reasons] == [("stick.imu", "missing")]
+
+
+# -- the pressure checks' limits and records
+
+def test_pressure_range_limits_are_inclusive():
+    """A pressure exactly at the lowest or the highest a chamber can hold (noise allowance
+    included) is valid: allowances chosen so that the limit is a pressure the calibration gives
+    exactly (−2.5 MPa at 0.25 V, 42.5 MPa at 4.75 V)."""
+    for noise, v in ((2.4e6, 0.25), (4.5e6, 4.75)):
+        cfg = SensingConfig(M, control_period_s=DT_S, max_pressure_rate_pa_per_s=1e12, pressure_noise_pa=noise)
+        p = (v - CAL.v_zero) * CAL.full_scale_pa / (CAL.v_full - CAL.v_zero)
+        assert p in cfg._p_range  # the premise: exactly at a limit
+        ms = quiet(3)
+        ms[2] = set_cap(ms[2], 1, v)
+        o = run(ms, cfg)[-1]
+        assert o.reasons == () and o.p_cap_pa[1] == p
+
+
+def test_pressure_out_of_range_texts():
+    """The figures of an out_of_range pressure: the reading and the limit it passed, in MPa to
+    two decimals (values a part in 10⁶ past a rounding edge, so that each figure depends on its
+    scale)."""
+    odd = SensingConfig(M, control_period_s=DT_S, max_pressure_rate_pa_per_s=1e12, pressure_noise_pa=2.005001e6)
+    cases = (
+        (CFG, -2.105001e6, "stick.cap: out_of_range (-2.11 MPa below vacuum (< -2.10 MPa))"),
+        (CFG, 40.105001e6, "stick.cap: out_of_range (40.11 MPa above the highest relief (> 40.00 MPa))"),
+        (odd, -2.5e6, "stick.cap: out_of_range (-2.50 MPa below vacuum (< -2.11 MPa))"),
+        (odd, 41e6, "stick.cap: out_of_range (41.00 MPa above the highest relief (> 40.01 MPa))"),
+    )
+    for cfg, p, text in cases:
+        ms = quiet(3)
+        ms[2] = set_cap(ms[2], 1, CAL.to_v(p))
+        o = run(ms, cfg)[-1]
+        assert texts(o.reasons) == (text,) and not o.cap_ok[1]
+
+
+def test_a_repeated_stamp_at_the_signal_range_limits_holds_the_last_value():
+    """A repeat whose output is exactly at ``v_wire_break`` or ``v_short`` is in the signal
+    range: the last value is held, no reason."""
+    for v in (CAL.v_wire_break, CAL.v_short):
+        ms = quiet(3)
+        rep = replace(set_cap(ms[2], 2, v), stamp_s=ms[1].stamp_s)
+        o = run([ms[0], ms[1], rep])[-1]
+        assert o.reasons == () and o.p_cap_pa[2] == pytest.approx(12e6, rel=1e-12)
+
+
+# Ties, on pressures exact in binary: volts 0.5 + k/16 are k·0.625 MPa exactly, and with a
+# 0.25 s period, ṗ_max 7.5 MPa/s and a 1.25 MPa allowance every bound is a whole number of
+# 0.625 MPa steps (U): 5 U over one period, 8 U over two; the same-step allowance in volts is
+# 2/16 V (2 U), the load-step threshold 4 U (2.5 MPa). The rams at rest, the rest-stuck check
+# off (each output is held for whole periods of 0.25 s).
+U = 0.625e6
+CFG_EXACT = SensingConfig(M, control_period_s=0.25, max_pressure_rate_pa_per_s=7.5e6, pressure_noise_pa=2 * U,
+                          load_step_pa=4 * U, stuck_rest_time_s=math.inf)
+
+
+def exact(cap_u, rod_u):
+    """Samples at 0.25 s from per-sample pressures in units of U: ``cap_u[k]`` = (boom, stick,
+    bucket) cap pressures of sample k, ``rod_u[k]`` the rod's."""
+    return [Measurement(k, 0.25 * k, tuple(0.5 + c / 16 for c in cu), tuple(0.5 + r / 16 for r in ru), L0, T3, T3, T3)
+            for k, (cu, ru) in enumerate(zip(cap_u, rod_u))]
+
+
+def kinds(o):
+    return [(r.where, r.kind) for r in o.reasons]
+
+
+def test_the_spike_bounds_are_inclusive():
+    """After a jump, a sample back exactly at the two-period bound from the level before it is a
+    spike, and so is one exactly midway between that level and the jumped value."""
+    cap = [(16, 16, 16)] * 2
+    for jumped, back in ((48, 24), (32, 24)):  # 8 U back of 32 U away; 8 U back, 8 U from 32
+        o = run(exact(cap + [(16, jumped, 16), (16, back, 16)], [(3, 3, 3)] * 4), CFG_EXACT)
+        assert kinds(o[2]) == [("stick.cap", "jump")]
+        assert kinds(o[3]) == [("stick.cap", "spike")] and o[3].cap_ok[1]
+
+
+def test_load_step_ties():
+    """At the limits: another chamber moving exactly the one-period bound is within it (not a
+    jump, so no common fault, and it corroborates); one moving exactly the load-step threshold
+    corroborates; two jumps exactly the volts allowance apart are one electrical fault."""
+    rest = [(16, 16, 16)] * 2
+    rod = [(3, 3, 3)] * 2
+    # the bucket's rod +7 U (a jump), the boom's cap +5 U (the bound) with it, 2 U apart
+    o = run(exact(rest + [(21, 16, 16)] * 2, rod + [(3, 3, 10)] * 2), CFG_EXACT)
+    assert kinds(o[2]) == [("bucket.rod", "jump")] and kinds(o[3]) == [("bucket.rod", "load_step")]
+    # the stick's rod moving exactly the threshold (4 U) with the jump
+    o = run(exact(rest * 2, rod + [(3, 7, 12)] * 2), CFG_EXACT)
+    assert kinds(o[3]) == [("bucket.rod", "load_step")]
+    assert o[3].reasons[0].detail.endswith("; another chamber moved with its jump")
+    # two jumps, +9 U and +7 U: 2 U apart is the same step in volts: both faults
+    o = run(exact(rest + [(23, 16, 16)] * 2, rod + [(3, 3, 12)] * 2), CFG_EXACT)
+    assert kinds(o[3]) == [("boom.cap", "step"), ("bucket.rod", "step")]
+
+
+def test_a_step_down_from_exactly_the_relief_threshold_is_a_load_step():
+    """``_relief_near_pa`` (90 % of the working pressure, 31.5 MPa, which 3.65 V gives exactly)
+    is at relief: a step down from it, alone, is a load step."""
+    p = (3.65 - CAL.v_zero) * CAL.full_scale_pa / (CAL.v_full - CAL.v_zero)
+    assert p == CFG100._relief_near_pa  # the premise
+    def at(k, v):
+        L = tuple(c.length_min_m + 0.3 * c.stroke_m for c in M.cylinders)
+        return Measurement(k, 0.01 * k, (CAL.to_v(10e6), CAL.to_v(1e6), CAL.to_v(1e6)),
+                           (CAL.to_v(1e6), CAL.to_v(20e6), v), L, T3, T3, T3)
+    out = run([at(k, 3.65 if k < 5 else CAL.to_v(15e6)) for k in range(8)], CFG100)
+    assert kinds(out[6]) == [("bucket.rod", "load_step")] and "31.50 MPa, at relief" in out[6].reasons[0].detail
+
+
+def _load(k, bucket_rod, boom_cap=10e6, stick_rod=20e6, dt=0.01, boom_cap_v=None):
+    L = tuple(c.length_min_m + 0.3 * c.stroke_m for c in M.cylinders)
+    cap = (CAL.to_v(boom_cap) if boom_cap_v is None else boom_cap_v, CAL.to_v(1e6), CAL.to_v(1e6))
+    return Measurement(k, dt * k, cap, (CAL.to_v(1e6), CAL.to_v(stick_rod), CAL.to_v(bucket_rod)), L, T3, T3, T3)
+
+
+def test_a_chamber_within_its_rate_bound_corroborates_even_by_the_same_volts():
+    """Only a jump (beyond the one-period bound, ṗ_max·Δt + allowance, Δt the stamps' spacing)
+    on another transducer can be the same electrical fault: the boom's cap moving 7.5 MPa (within
+    the 8 MPa bound at 100 Hz) with the bucket rod's +9 MPa jump is the load moving; at 50 Hz
+    samples (14 MPa bound) a 13.5 MPa move with a 15 MPa jump is too. Beyond the bound, the same
+    steps are one fault."""
+    for dt, jump, move, kind in ((0.01, 9e6, 7.5e6, "load_step"), (0.02, 15e6, 13.5e6, "load_step"),
+                                 (0.01, 9.5e6, 8.5e6, "step")):
+        ms = [_load(k, 3e6 if k < 5 else 3e6 + jump, boom_cap=10e6 if k < 5 else 10e6 + move, dt=dt) for k in range(8)]
+        out = run(ms, CFG100)
+        assert ("bucket.rod", "jump") in kinds(out[5]), (dt, kinds(out[5]))
+        assert ("bucket.rod", kind) in kinds(out[6]), (dt, kinds(out[6]))
+
+
+def test_a_transducer_out_of_its_signal_range_or_missing_does_not_move_with_a_step():
+    """A chamber whose transducer is out of its signal range, or missing, in the jump's sample
+    has no reading to corroborate with: a lone step beside it is a fault; and a missing one does
+    not hide a chamber that did move with it (the stick's rod, 3 MPa)."""
+    lone = [_load(k, 3e6 if k < 5 else 18e6, boom_cap_v=0.05 if k == 5 else None) for k in range(8)]
+    out = run(lone, CFG100)
+    assert ("boom.cap", "wire_break") in kinds(out[5]) and kinds(out[6]) == [("bucket.rod", "step")]
+    moved = [_load(k, 3e6 if k < 5 else 18e6, stick_rod=20e6 if k < 5 else 17e6, boom_cap_v=math.nan if k >= 5 else None)
+             for k in range(8)]
+    out = run(moved, CFG100)
+    assert ("bucket.rod", "load_step") in kinds(out[6]), kinds(out[6])
+    # a missing chamber moved by nothing, even against a threshold of 0.5 Pa (the others exact)
+    tiny = replace(CFG_EXACT, load_step_pa=0.5)
+    cap = [(16, 16, 16)] * 4
+    ms = exact(cap, [(3, 3, 3)] * 2 + [(3, 3, 12)] * 2)
+    ms = ms[:2] + [replace(m, cap_valid=(False, True, True), cap_v=(math.nan,) + m.cap_v[1:]) for m in ms[2:]]
+    assert ("bucket.rod", "step") in kinds(run(ms, tiny)[3])
+
+
+def test_a_chamber_at_its_signal_range_limits_moves_with_a_step():
+    """The signal range is inclusive here too: a boom cap reaching exactly ``v_short`` (43 MPa)
+    or ``v_wire_break`` (−3 MPa) with a 3 MPa move corroborates the bucket rod's jump (an
+    allowance wide enough that those are pressures a chamber can hold)."""
+    wide = SensingConfig(M, control_period_s=0.01, max_pressure_rate_pa_per_s=1e6, pressure_noise_pa=10e6)
+    for before, v in ((40e6, CAL.v_short), (0.0, CAL.v_wire_break)):
+        ms = [_load(k, 3e6 if k < 5 else 25e6, boom_cap=before, boom_cap_v=v if k >= 5 else None) for k in range(8)]
+        out = run(ms, wide)
+        assert kinds(out[5]) == [("bucket.rod", "jump")], kinds(out[5])
+        assert kinds(out[6]) == [("bucket.rod", "load_step")], kinds(out[6])
+
+
+def test_the_same_step_on_every_transducer_or_nearly_the_same_is_one_fault():
+    """+1.3 V on all six transducers: six steps (every other channel the same fault, none left
+    to corroborate); +1.30 / 1.35 / 1.40 V on the rods (within the 0.2 V allowance of each
+    other) are the same fault too."""
+    def at(k, shifts_cap, shifts_rod):
+        L = tuple(c.length_min_m + 0.3 * c.stroke_m for c in M.cylinders)
+        cap = tuple(CAL.to_v(p) + s for p, s in zip((10e6, 5e6, 5e6), shifts_cap))
+        rod = tuple(CAL.to_v(p) + s for p, s in zip((5e6, 20e6, 18e6), shifts_rod))
+        return Measurement(k, 0.01 * k, cap, rod, L, T3, T3, T3)
+
+    all6 = [at(k, (1.3,) * 3 if k >= 5 else (0.0,) * 3, (1.3,) * 3 if k >= 5 else (0.0,) * 3) for k in range(8)]
+    assert [r.kind for r in run(all6, CFG100)[6].reasons] == ["step"] * 6
+    near = [at(k, (0.0,) * 3, (1.30, 1.35, 1.40) if k >= 5 else (0.0,) * 3) for k in range(8)]
+    assert kinds(run(near, CFG100)[6]) == [("boom.rod", "step"), ("stick.rod", "step"), ("bucket.rod", "step")]
+
+
+def test_a_jump_in_a_load_steps_confirming_sample_does_not_stop_its_verdict():
+    """The bucket rod's jump corroborated (the stick's rod moved 3 MPa with it); in the next
+    sample, where it is confirmed a load step, the boom's cap jumps: both verdicts stand."""
+    ms = [_load(k, 3e6 if k < 5 else 18e6, stick_rod=20e6 if k < 5 else 17e6, boom_cap=10e6 if k < 6 else 25e6)
+          for k in range(9)]
+    out = run(ms, CFG100)
+    assert kinds(out[6]) == [("boom.cap", "jump"), ("bucket.rod", "load_step")]
+
+
+def test_a_load_step_on_a_cap_side_sets_the_cap_pressure():
+    """A load step on a cap chamber (the stick's cap falling from relief): the new level is the
+    cap pressure, valid, and the rod pressure is its own."""
+    def at(k):
+        L = tuple(c.length_min_m + 0.3 * c.stroke_m for c in M.cylinders)
+        cap = (CAL.to_v(10e6), CAL.to_v(34e6 if k < 5 else 17e6), CAL.to_v(1e6))
+        return Measurement(k, 0.01 * k, cap, (CAL.to_v(1e6), CAL.to_v(2e6), CAL.to_v(1e6)), L, T3, T3, T3)
+
+    o = run([at(k) for k in range(8)], CFG100)[6]
+    assert kinds(o) == [("stick.cap", "load_step")]
+    assert o.cap_ok[1] and o.p_cap_pa[1] == pytest.approx(17e6, abs=1.0) and o.p_rod_pa[1] == pytest.approx(2e6, abs=1.0)
+
+
+def test_load_step_texts():
+    """The load step's detail: the step's own figures, then why it is the load — the pressure
+    it fell from at relief, or how far another chamber moved with it, or that one moved with the
+    jump (figures a part in 10⁶ past a rounding edge, so that each depends on its scale)."""
+    down = [_load(k, 34.005001e6 if k < 5 else 17e6) for k in range(8)]
+    (r,) = run(down, CFG100)[6].reasons
+    assert r.detail == "stays 17.01 MPa from 34.01 MPa > 14.00 MPa; from 34.01 MPa, at relief"
+    late = [_load(k, 18e6 if k < 5 else 3e6, stick_rod=20e6 if k < 6 else 16.994999e6) for k in range(8)]
+    (r,) = run(late, CFG100)[6].reasons
+    assert r.detail == "stays 15.00 MPa from 18.00 MPa > 14.00 MPa; another chamber moved 3.01 MPa with it"
+    lost = [_load(k, 18e6 if k < 5 else 3e6, stick_rod=20e6 if k < 5 else 17e6) for k in range(8)]
+    (r,) = run(lost, CFG100)[6].reasons
+    assert r.detail == "stays 15.00 MPa from 18.00 MPa > 14.00 MPa; another chamber moved with its jump"
+
+
+def test_the_stuck_checks_motion_and_rest_limits_are_inclusive():
+    """Exactly ``stuck_motion_m`` of ram travel does not make a frozen output stuck before the
+    rest time; with more travel it is stuck, reported with the travel while it has been frozen
+    at most ``stuck_rest_time_s`` (exactly that included), and with the rest time after (lengths
+    and limits dyadic, so the travel and the hold time are exact)."""
+    cfg = replace(CFG_IMU, stuck_motion_m=2 / 1024, stuck_rest_time_s=100 * T_IMU)
+    x0 = round(L0[0] * 1024) / 1024
+
+    def frozen(travel_at):
+        ms = quiet(110, dt=T_IMU)
+        return [replace(m, length_m=(x0 + travel_at(k), L0[1], L0[2])) for k, m in enumerate(ms)]
+
+    # to exactly 2/1024 m within 20 samples, then still: stuck only after the rest time
+    out = run(frozen(lambda k: min(k, 20) / 10240), cfg)
+    first = next(k for k, o in enumerate(out) if o.reasons)
+    assert first == 101 and out[first].reasons[0].detail == "1.5000 V for 0.099 s > 0.098 s", out[first].reasons
+    # 3/1024 m: stuck after stuck_time_s, the travel reported up to the rest time inclusive
+    out = run(frozen(lambda k: min(k, 30) / 10240), cfg)
+    said = {k: o.reasons[0].detail for k, o in enumerate(out) if o.reasons and o.reasons[0].where == "boom.cap"}
+    assert min(said) == 51
+    assert said[100] == "1.5000 V for 0.098 s > 0.049 s while the ram moved 2.9 mm"
+    assert said[101] == "1.5000 V for 0.099 s > 0.098 s"
