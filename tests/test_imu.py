@@ -649,8 +649,9 @@ def test_ground_truth_qdd_is_the_last_steps_acceleration():
     assert any(abs(x) > 1e-3 for x in after.qdd)
 
 
-#: the shipped scenarios that fit link IMUs: the realistic-mismatch set
-WITH_IMUS = ("free_motion", "loam_mismatch", "stiff_clay_mismatch")
+#: the shipped scenarios that fit link IMUs: the realistic-mismatch set, and the fault
+#: demonstration (its gyro dropout and stuck gyro)
+WITH_IMUS = ("free_motion", "loam_mismatch", "stiff_clay_mismatch", "faults")
 
 
 @pytest.mark.parametrize("name", [n for n in shipped_scenarios() if n not in WITH_IMUS])
