@@ -649,9 +649,10 @@ def test_ground_truth_qdd_is_the_last_steps_acceleration():
     assert any(abs(x) > 1e-3 for x in after.qdd)
 
 
-#: the shipped scenarios that fit link IMUs: the realistic-mismatch set, and the fault
-#: demonstration (its gyro dropout and stuck gyro)
-WITH_IMUS = ("free_motion", "loam_mismatch", "stiff_clay_mismatch", "faults")
+#: the shipped scenarios that fit link IMUs: the realistic-mismatch set (mounted a little off),
+#: and the fault demonstration (mounted as drawn; its gyro dropout and stuck gyro)
+MISMATCH_IMUS = ("free_motion", "loam_mismatch", "stiff_clay_mismatch")
+WITH_IMUS = (*MISMATCH_IMUS, "faults")
 
 
 @pytest.mark.parametrize("name", [n for n in shipped_scenarios() if n not in WITH_IMUS])
@@ -669,7 +670,7 @@ def test_shipped_scenarios_without_imus_read_none(name):
     assert NO_IMU.imu_valid == (False, False, False)
 
 
-@pytest.mark.parametrize("name", WITH_IMUS)
+@pytest.mark.parametrize("name", MISMATCH_IMUS)
 def test_the_mismatch_scenarios_fit_three_imus_a_little_off(name):
     """The realistic-mismatch scenarios fit all three IMUs, mid-link, each with a mounting
     angle of 0.5–1.5° the controller does not know, and their first reads are valid."""
