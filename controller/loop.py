@@ -168,7 +168,7 @@ class ControllerConfig:
         if servo is not None and servo.control_period_s != control_period_s:
             raise ValueError(f"servo: designed for {servo.control_period_s} s, the controller runs at {control_period_s} s")
         if plan is None:
-            plan = DigPlan.for_machine(m, **plan_fields)
+            plan = _default_plan(m, plan_fields)
         if floor_y_m is None:
             floor_y_m = m.ground_y_m - plan.depth_m - plan.deepen_max_m - 0.3
         safety = SafetyConfig.for_machine(m, floor_y_m=floor_y_m)
@@ -193,6 +193,29 @@ class ControllerConfig:
             safety=safety,
             envelope=None if envelope is None else EnvelopeLogicConfig.for_envelope(envelope, plan, control_period_s),
         )
+
+
+#: `_default_plan`'s memo: (machine, plan fields) → plan, at most `_PLANS_MAX`, the oldest out first
+_PLANS: dict[tuple, DigPlan] = {}
+_PLANS_MAX = 16
+
+
+def _default_plan(m: Machine, plan_fields: dict) -> DigPlan:
+    """`DigPlan.for_machine` ``(m, **plan_fields)``, kept per process: its validation samples the
+    path at five depth offsets (most of a dig's set-up), and a campaign or a test session builds
+    the same plan for dig after dig. A plan is frozen, so one object serves every config; a
+    machine is keyed by its values (a frozen dataclass), a dict field by its items."""
+    key = (m, tuple(sorted((k, tuple(sorted(v.items())) if isinstance(v, dict) else v) for k, v in plan_fields.items())))
+    try:
+        plan = _PLANS.get(key)
+    except TypeError:  # a field that cannot be a key: no memo
+        return DigPlan.for_machine(m, **plan_fields)
+    if plan is None:
+        plan = DigPlan.for_machine(m, **plan_fields)
+        if len(_PLANS) >= _PLANS_MAX:
+            del _PLANS[next(iter(_PLANS))]
+        _PLANS[key] = plan
+    return plan
 
 
 class ControllerState(NamedTuple):

@@ -359,3 +359,16 @@ def test_an_exception_inside_the_kinematics_propagates(config, recorded, monkeyp
     meas, _ = recorded
     with pytest.raises(ZeroDivisionError):
         step(config, controller_init(config), meas[0])
+
+
+def test_the_default_plan_is_kept_per_machine_and_fields():
+    """`ControllerConfig.build` keeps the plan it builds: the same machine and plan fields give
+    the very plan object, equal to a fresh `DigPlan.for_machine`; another field, another plan."""
+    from controller.trajectory import DigPlan
+
+    m = K.default_machine()
+    a = ControllerConfig.build(m, 0.01, depth_m=0.25).plan
+    b = ControllerConfig.build(K.default_machine(), 0.01, depth_m=0.25).plan
+    assert a is b and a == DigPlan.for_machine(m, depth_m=0.25)
+    c = ControllerConfig.build(m, 0.01, depth_m=0.2).plan
+    assert c.depth_m == 0.2 and c != a
