@@ -14,7 +14,7 @@ import kinematics as K
 from controller.sensing import SensedSample, SensingConfig
 from controller.sensing import init as sensing_init
 from controller.sensing import step as convert
-from controller.types import Measurement, PressureCalibration
+from controller.types import IMU_NAMES, Measurement, PressureCalibration
 
 from conftest import examples, texts
 
@@ -1019,3 +1019,87 @@ def test_the_stuck_checks_motion_and_rest_limits_are_inclusive():
     assert min(said) == 51
     assert said[100] == "1.5000 V for 0.098 s > 0.049 s while the ram moved 2.9 mm"
     assert said[101] == "1.5000 V for 0.099 s > 0.098 s"
+
+
+def test_a_stroke_the_linkage_cannot_take_is_not_assemblable_and_alone():
+    """A stroke inside the range check (a wide margin) that the boom's linkage cannot assemble
+    is ``not_assemblable`` with the stroke, invalid; the stick's and bucket's strokes of the
+    same sample are converted all the same."""
+    cfg = SensingConfig(M, control_period_s=DT_S, length_margin_m=1.0, max_length_rate_m_per_s=1e6)
+    x = M.cylinders[0].length_min_m - 0.5
+    ms = quiet(2)
+    ms[1] = _with(ms[1], length_m=(x, L0[1], L0[2]))
+    o = run(ms, cfg)[-1]
+    assert texts(o.reasons) == (f"boom.length: not_assemblable ({x:.4f} m)",)
+    assert o.length_ok == (False, True, True) and math.isnan(o.q_rad[0]) and math.isnan(o.length_m[0])
+    assert o.length_m[1:] == L0[1:] and all(v == v for v in o.q_rad[1:])
+
+
+def test_the_stuck_check_takes_the_travel_of_a_stroke_flagged_invalid():
+    """The ram's travel for the stuck check comes from the stroke reading even when the stroke
+    is flagged invalid (a number all the same): a frozen pressure on a ram moving 50 mm/s is
+    stuck after ``stuck_time_s``, not only after the rest time."""
+    ms = stream(120)
+    held = ms[10].cap_v[0]
+    ms = [replace(m, cap_v=(held,) + m.cap_v[1:], length_valid=(False, True, True)) if k >= 10 else m
+          for k, m in enumerate(ms)]
+    ms = [replace(m, length_m=(L0[0] + 0.05 * k * DT_S,) + m.length_m[1:]) for k, m in enumerate(ms)]
+    out = run(ms)
+    first = next(k for k, o in enumerate(out) if any(r.kind == "stuck" for r in o.reasons))
+    assert first <= 10 + CFG.stuck_time_s / DT_S + 2
+
+
+def test_a_stale_stretch_keeps_the_imus_memory():
+    """Past ``stale_periods`` repeats the IMUs' memory is kept as well: a fitted IMU that drops
+    out after the stale stretch is missing (it is still known to be fitted)."""
+    ms = imu_stream(10)
+    s = sensing_init(CFG_IMU)
+    for m in ms[:3]:
+        _, s = convert(CFG_IMU, s, m)
+    before = s.imu
+    for j in range(CFG_IMU.stale_periods + 2):
+        o, s = convert(CFG_IMU, s, replace(ms[2], tick=3 + j))
+    assert o.stale and s.imu == before
+    o, _ = convert(CFG_IMU, s, set_imu(ms[3], 1, imu_valid=False))
+    assert [(r.where, r.kind) for r in o.reasons] == [("stick.imu", "missing")]
+
+
+@pytest.mark.parametrize("i", [0, 1, 2])
+def test_each_imu_alone_is_checked_and_a_failed_one_is_out_whole(i):
+    """One IMU fitted (the others never valid): it is checked on its own values and, once
+    fitted, its dropout is missing; a fault on one of three IMUs (its specific force out of
+    range on y, or flagged invalid, or its stamp frozen) takes that one out whole — rate and
+    both specific forces NaN — and leaves the others' values as they came."""
+    only = tuple(j == i for j in range(3))
+    ms = imu_stream(6, valid=only)
+    ms[5] = set_imu(ms[5], i, imu_valid=False)
+    out = run(ms, CFG_IMU)
+    assert all(o.reasons == () and o.imu_ok == only for o in out[:5]), i
+    assert out[1].imu_rate_rad_s[i] == ms[1].gyro_rad_s[i]
+    assert [(r.where, r.kind) for r in out[5].reasons] == [(f"{IMU_NAMES[i]}.imu", "missing")]
+    for fault, kind in (({"accel_y_m_s2": 60.0}, "out_of_range"), ({"imu_valid": False}, "missing")):
+        ms = imu_stream(4)
+        ms[3] = set_imu(ms[3], i, **fault)
+        o = run(ms, CFG_IMU)[-1]
+        assert [(r.where, r.kind) for r in o.reasons] == [(f"{IMU_NAMES[i]}.imu", kind)], (i, fault)
+        for j in range(3):
+            got = (o.imu_rate_rad_s[j], o.imu_accel_x_m_s2[j], o.imu_accel_y_m_s2[j])
+            if j == i:
+                assert all(math.isnan(v) for v in got) and not o.imu_ok[j]
+            else:
+                assert got == (ms[3].gyro_rad_s[j], ms[3].accel_x_m_s2[j], ms[3].accel_y_m_s2[j]) and o.imu_ok[j]
+    ms = imu_stream(40)
+    ms = [set_imu(m, i, imu_stamp_s=ms[2].stamp_s) if k > 2 else m for k, m in enumerate(ms)]
+    assert {(r.where, r.kind) for o in run(ms, CFG_IMU) for r in o.reasons} == {(f"{IMU_NAMES[i]}.imu", "stale")}
+
+
+def test_stroke_jump_and_step_texts_carry_the_bound():
+    """The stroke bound in the jump and step texts: L̇_max·Δt + allowance in mm to one decimal
+    (an allowance of 8.949 mm puts the bounds, 9.949 and 10.949 mm, a part in 10³ from a
+    rounding edge)."""
+    cfg = SensingConfig(M, control_period_s=DT_S, max_pressure_rate_pa_per_s=200e6, length_noise_m=0.008949)
+    ms = quiet(6)
+    ms = ms[:3] + [_with(m, length_m=(L0[0] + 0.125, L0[1], L0[2])) for m in ms[3:]]
+    out = run(ms, cfg)
+    assert texts(out[3].reasons) == ("boom.length: jump (|ΔL| = 125.0 mm > 9.9 mm)",)
+    assert texts(out[4].reasons) == (f"boom.length: step (stays 125.0 mm from {L0[0]:.4f} m > 10.9 mm)",)
