@@ -1,0 +1,158 @@
+"""The force estimator's measurement rows and bookkeeping, each against its formula in the
+module docstring of `controller.estimator` (rows built at a seeded pose and checked term by
+term; the filter's prediction and its guards on short runs)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import kinematics as K
+from controller import estimator as E
+from controller.estimator import EstimatorConfig
+from controller.estimator import init as estimator_init
+from controller.estimator import step as estimator_step
+from controller.sensing import SensingConfig
+from controller.sensing import init as sensing_init
+from controller.sensing import step as convert
+from kinematics.friction import CylinderFriction
+
+from conftest import assert_close
+from test_estimator import DT_S, T3, W0, good_poses, measurement
+
+M = K.default_machine()
+Q = good_poses(M, W0, 1, seed=4)[0]
+SC = SensingConfig(M, control_period_s=DT_S)
+
+
+def _sensed(k=0, seed=1, q=Q, wrench=W0):
+    s, _ = convert(SC, sensing_init(SC), measurement(M, k, q, wrench, np.random.default_rng(seed)))
+    return s
+
+
+def test_the_rows_are_the_torque_balance_less_the_seal_friction():
+    """z_i = g_i − (f_i − F_i(L̇_i))·dL_i/dq_i + inertia_i with L̇_i = dL_i/dq_i·q̇_i, each
+    cylinder with its own friction law and rate; h_i = (J0i, J1i, 1); r_i = (dL_i/dq_i σ_f,i)²
+    + σ_dyn,i². Without gravity, g_i = 0."""
+    fr = (CylinderFriction(coulomb_n=3e3, viscous_n_s_per_m=1e4), CylinderFriction(coulomb_n=2e3, viscous_n_s_per_m=3e4),
+          CylinderFriction(coulomb_n=1e3, viscous_n_s_per_m=5e4))
+    forces, qd, inertial, dyn = (2.1e5, -1.3e5, 4.2e4), (0.05, -0.11, 0.27), (310.0, -120.0, 45.0), (9e6, 2.25e6, 2.5e5)
+    for gravity in (True, False):
+        cfg = EstimatorConfig(M, sample_period_s=DT_S, friction=fr, gravity=gravity)
+        t = cfg.pose_terms(*Q)
+        hs, zs, rs, used, pseudo = E._rows(cfg, forces, t, 0.0, inertial, qd, dyn)
+        arms = (t.arm1_m, t.arm2_m, t.arm3_m)
+        grav = (t.grav1_nm, t.grav2_nm, t.grav3_nm) if gravity else (0.0, 0.0, 0.0)
+        want = [grav[i] - (forces[i] - fr[i].force_n(arms[i] * qd[i])) * arms[i] + inertial[i] for i in range(3)]
+        assert_close(zs, want, rtol=1e-12, what="z")
+        assert hs == [(t.j00, t.j10, 1.0), (t.j01, t.j11, 1.0), (t.j02, t.j12, 1.0)]
+        sf = cfg.force_sigma_n()
+        assert_close(rs, [(arms[i] * sf[i]) ** 2 + dyn[i] for i in range(3)], rtol=1e-12, what="r")
+        assert used == [True, True, True] and pseudo == []
+
+
+def test_the_pseudo_rows_of_two_and_of_one_cylinder():
+    """Two cylinders: Mz = 0 with σ_Mz,pseudo; one: also u × F = −u_y Fx + u_x Fy = 0 with
+    σ_⊥,pseudo, u opposite to the digging force at γ from the tangent; without a tangent, no u
+    row."""
+    cfg = EstimatorConfig(M, sample_period_s=DT_S, digging_angle_rad=0.3, pseudo_moment_sigma_nm=700.0,
+                          pseudo_perp_sigma_n=900.0)
+    t = cfg.pose_terms(*Q)
+    two = E._rows(cfg, (math.nan, 1e5, 2e4), t, 0.4, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), cfg._dyn_sq)
+    assert two[3] == [False, True, True] and two[4] == ["Mz=0"]
+    assert two[0][2:] == [(0.0, 0.0, 1.0)] and two[1][2:] == [0.0] and two[2][2:] == [700.0**2]
+    one = E._rows(cfg, (math.nan, math.nan, 2e4), t, 0.4, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), cfg._dyn_sq)
+    a = 0.4 + 0.3 + math.pi
+    assert one[3] == [False, False, True] and one[4] == ["Mz=0", "u×F=0"]
+    assert one[0][1] == (0.0, 0.0, 1.0)
+    assert_close(one[0][2], (-math.sin(a), math.cos(a), 0.0), rtol=1e-12, atol=1e-15, what="u×F row")
+    assert one[1][1:] == [0.0, 0.0] and one[2][1:] == [700.0**2, 900.0**2]
+    none = E._rows(cfg, (math.nan, math.nan, 2e4), t, math.nan, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), cfg._dyn_sq)
+    assert none[4] == ["Mz=0"] and len(none[0]) == 2
+
+
+def test_a_row_without_a_finite_positive_variance_or_beyond_the_reading_limit_is_left_out():
+    """A cylinder whose R_ii is 0 (no moment arm, no model noise), between 0 and 1, or infinite
+    (an absurd arm with no force), or whose |b_i| is beyond 10⁹ N·m, is left out, and the others
+    are used; |b_i| exactly 10⁹ N·m is a reading."""
+    cfg = EstimatorConfig(M, sample_period_s=DT_S, gravity=False)
+    t = cfg.pose_terms(*Q)
+    zero = (0.0, 0.0, 0.0)
+    dyn = (0.0, 1e6, 1e6)
+    out = E._rows(cfg, (1e5, 1e5, 1e5), t._replace(arm1_m=0.0), 0.0, zero, zero, dyn)
+    assert out[3] == [False, True, True]
+    tiny = 0.5 / cfg.force_sigma_n()[0]  # (arm σ_f)² = 0.25
+    out = E._rows(cfg, (1e5, 1e5, 1e5), t._replace(arm1_m=tiny), 0.0, zero, zero, dyn)
+    assert out[3] == [True, True, True] and out[2][0] == pytest.approx(0.25)
+    out = E._rows(cfg, (0.0, 1e5, 1e5), t._replace(arm1_m=1e306), 0.0, zero, zero, dyn)
+    assert out[3] == [False, True, True]
+    out = E._rows(cfg, (-1e9, 1e5, 1e5), t._replace(arm1_m=1.0), 0.0, zero, zero, dyn)
+    assert out[3] == [True, True, True] and out[1][0] == 1e9
+    out = E._rows(cfg, (-2e9, 1e5, 1e5), t._replace(arm1_m=1.0), 0.0, zero, zero, dyn)
+    assert out[3] == [False, True, True]
+
+
+@pytest.mark.parametrize("backend", ["scalar", "filterpy"])
+def test_the_prediction_adds_q_per_state(backend):
+    """Predict only (no valid cylinder): P grows by Q = diag(q_F², q_F², q_M²)·Δt a tick, with
+    q_F ≠ q_M, the mean stays."""
+    cfg = EstimatorConfig(M, sample_period_s=DT_S, force_rate_noise_n_per_sqrt_s=2e3, moment_rate_noise_nm_per_sqrt_s=7e3,
+                          backend=backend)
+    s = _sensed()._replace(ram_force_n=(math.nan,) * 3)
+    es = estimator_init(cfg)
+    e0, es = estimator_step(cfg, es, s, Q, 0.0, False)
+    e1, _ = estimator_step(cfg, es, s, Q, 0.0, False)
+    grow = np.diag(np.array(e1.covariance) - np.array(e0.covariance))
+    assert_close(grow, (2e3**2 * DT_S, 2e3**2 * DT_S, 7e3**2 * DT_S), rtol=1e-9, what="ΔP diagonal")
+    assert e1.wrench == e0.wrench == (0.0, 0.0, 0.0) and e1.nis_dof == 0 and math.isnan(e1.nis)
+
+
+@pytest.mark.parametrize("bad", [0, 1, 2])
+@pytest.mark.parametrize("model", [True, False])
+def test_any_joint_angle_not_a_number_makes_the_step_predict_only(bad, model):
+    """With or without the gravity and inertia terms (without them a row's b_i may be a number
+    at a pose half known, its Jacobian row is not)."""
+    cfg = EstimatorConfig(M, sample_period_s=DT_S, gravity=model, dynamics=model)
+    q = tuple(math.nan if i == bad else v for i, v in enumerate(Q))
+    e, _ = estimator_step(cfg, estimator_init(cfg), _sensed(), q, 0.0, False)
+    assert e.used == (False, False, False) and e.nis_dof == 0 and math.isnan(e.nis) and e.wrench == (0.0, 0.0, 0.0)
+    assert e.reason is None  # nothing was computed to be non-finite: predicting is all it did
+
+
+def test_the_tare_is_taken_only_when_the_caller_says_empty():
+    """Not passing ``empty`` is not empty: no tare; passing it, the tare counts from
+    `TARE_SETTLE_S` on."""
+    cfg = EstimatorConfig(M, sample_period_s=DT_S)
+    s = _sensed()
+    es = estimator_init(cfg)
+    tared = es
+    n = round(E.TARE_SETTLE_S / DT_S) + 5
+    for _ in range(n):
+        _, es = estimator_step(cfg, es, s, Q, 0.0, False)
+        _, tared = estimator_step(cfg, tared, s, Q, 0.0, False, empty=True)
+    assert es.tare_ticks == 0 and es.tare_n == 0.0
+    assert tared.tare_ticks == 5
+
+
+def test_the_filterpy_back_end_predicts_only_without_rows():
+    """The filterpy back end with no row: the prediction, NaN NIS, as the scalar one."""
+    a = EstimatorConfig(M, sample_period_s=DT_S, backend="filterpy")
+    b = EstimatorConfig(M, sample_period_s=DT_S, backend="scalar")
+    s = _sensed()._replace(ram_force_n=(math.nan,) * 3)
+    ea, _ = estimator_step(a, estimator_init(a), s, Q, 0.0, False)
+    eb, _ = estimator_step(b, estimator_init(b), s, Q, 0.0, False)
+    assert math.isnan(ea.nis) and ea.nis_dof == 0
+    assert_close(ea.covariance, eb.covariance, rtol=1e-12, what="predicted covariance")
+    assert ea.wrench == eb.wrench
+
+
+def test_used_cylinders_and_valid_forces():
+    """The cylinders used are those whose ram force is a number (the sensed sample's)."""
+    cfg = EstimatorConfig(M, sample_period_s=DT_S)
+    for valid in ((True, False, True), (False, True, False), T3):
+        s = _sensed()
+        s = s._replace(ram_force_n=tuple(f if v else math.nan for f, v in zip(s.ram_force_n, valid)))
+        e, _ = estimator_step(cfg, estimator_init(cfg), s, Q, 0.0, False)
+        assert e.used == valid
