@@ -269,3 +269,15 @@ def test_the_rates_are_carried_forward_by_the_age_of_the_oldest_imu_sample():
                                    rates, start.motion.qdd)
         want, _ = motion_block.step(CFG.motion, start.motion, Q, rates, age, acc)
         assert got.motion == want, stamps
+
+
+@pytest.mark.parametrize("imu", [1, 2])
+def test_a_gyro_refused_for_its_bias_is_still_reported_while_its_imu_alone_delivers(imu):
+    """The stick joint's bias estimate beyond the limit, then only one IMU delivering (the
+    stick's or the rocker's): the refusal is still reported each tick."""
+    states: list = []
+    run(10, out_states=states)
+    start = states[-1]._replace(motion=states[-1].motion._replace(bias=(0.0, 0.05, 0.0)))
+    w = tuple(r.gyro_rad_s if i == imu else math.nan for i, r in enumerate(AT_REST))
+    ests = run(5, lambda k, s: with_imus(s, w=w), state=start, seed=2)
+    assert all(e.reason is not None and e.reason.where == "stick.imu" and e.reason.detail.startswith("gyro bias") for e in ests)
