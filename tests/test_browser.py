@@ -32,7 +32,7 @@ RERUN = Path(sys.executable).with_name("rerun")
 LAUNCH_ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--ignore-gpu-blocklist"]
 VIEWPORT = {"width": 1600, "height": 1000}
 DEADLINE_S = 240.0  # for the viewer to draw (a loaded 2-core machine: ≈ 40 s); the poll ends as soon as it has
-POLL_S = 0.5  # between two screenshots while waiting
+POLL_S = 2.0  # between two screenshots while waiting (each shot and its analysis take CPU the other tests need)
 
 ARM_RGB = (250, 200, 40)  # viz.log: the boom
 P_EST_RGB = (40, 140, 255)  # viz.layout: the P estimate's series (and the estimated force arrow)
