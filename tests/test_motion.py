@@ -166,9 +166,16 @@ def test_rate_gains_are_the_two_measurement_steady_state():
         r = cfg.length_sigma_m / moment_arm_linkage(m.linkage, i, m.q_ref[i])
         rs = (sg, math.sqrt(2) * sg, math.sqrt(2) * sg / psi)[i]
         kf.R = np.diag([r * r, rs * rs])
-        for _ in range(20000):
-            kf.predict()
-            kf.update(np.array([0.0, 0.0]))
+        gain = np.zeros(8)
+        for _ in range(40):  # until the gain stops changing (here after 2500–4000 steps)
+            for _ in range(500):
+                kf.predict()
+                kf.update(np.array([0.0, 0.0]))
+            prev, gain = gain, np.concatenate([kf.K[:, 0], kf.K[:, 1]])
+            if np.all(np.abs(gain - prev) <= 1e-9 * np.abs(gain)):
+                break
+        else:
+            raise AssertionError(f"joint {i}: the filter's gain still changes after 20000 steps")
         assert_close(cfg.rate_gains[i], np.concatenate([kf.K[:, 0], kf.K[:, 1]]), rtol=1e-4, atol=1e-9, what=f"joint {i}")
 
 
