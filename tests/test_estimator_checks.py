@@ -152,6 +152,35 @@ def test_a_refused_imu_is_used_again_once_its_residual_is_below_half_the_limit()
     assert all(e.reason is None for e in run(60, lambda k, s: with_imus(s, dfx=(0.0, 1.0, 0.0))))
 
 
+def test_the_hysteresis_holds_on_the_negative_side_too():
+    """The boom's accelerometer −2 m/s² off along its radius, then −1 m/s²: refused, and kept
+    refused while its residual is below −0.75 m/s²; −1 m/s² from the start is never refused."""
+    ds = [0.0] * 5 + [-2.0] * 15 + [-1.0] * 30
+    want = low_passed(ds)
+    states: list = []
+    run(len(ds), lambda k, s: with_imus(s, dfx=(ds[k], 0.0, 0.0)), out_states=states)
+    on = next(k for k, p in enumerate(want) if p < -1.5)
+    assert [s.imu_refused[0] for s in states] == [k >= on for k in range(len(ds))]
+    assert all(e.reason is None for e in run(60, lambda k, s: with_imus(s, dfx=(-1.0, 0.0, 0.0))))
+
+
+@pytest.mark.parametrize("imu", [0, 1, 2])
+def test_the_parity_limits_are_inclusive_and_a_missing_reading_holds_the_residual(imu):
+    """An IMU whose reading is missing (its gyro NaN) leaves its low-passed residual where it was
+    (nothing refused, nothing reported on that account); held exactly at ±``imu_parity_m_s2`` it is
+    not refused, and refused, held exactly at ±half the limit, it is used again."""
+    w = tuple(math.nan if i == imu else r.gyro_rad_s for i, r in enumerate(AT_REST))
+    states: list = []
+    ests = run(20, lambda k, s: with_imus(s, w=w), out_states=states)
+    assert all(s.imu_parity[imu] == 0.0 and not any(s.imu_refused) for s in states) and all(e.reason is None for e in ests)
+    for held, refused_before in ((1.5, False), (-1.5, False), (0.75, True), (-0.75, True)):
+        start = states[-1]._replace(imu_parity=tuple(held if i == imu else 0.0 for i in range(3)),
+                                    imu_refused=tuple(refused_before and i == imu for i in range(3)))
+        after: list = []
+        run(1, lambda k, s: with_imus(s, w=w), state=start, seed=3, out_states=after)
+        assert after[0].imu_parity[imu] == held and after[0].imu_refused == (False, False, False), (held, after[0])
+
+
 def test_the_first_imu_of_the_chain_over_half_the_limit_is_blamed():
     """While an IMU's residual is over the limit, the IMU blamed each tick is the first of the
     chain whose residual is over half the limit (a link's residual carries what is chained into
@@ -178,7 +207,8 @@ def test_the_first_imu_of_the_chain_over_half_the_limit_is_blamed():
 
 @pytest.mark.parametrize("joint, bias, refused", [
     (1, 0.05, True), (1, -0.05, True), (0, 0.031, True), (2, -0.04, True),
-    (1, 0.03, False), (0, -0.03, False), (2, 0.029, False),
+    (0, 0.03, False), (0, -0.03, False), (1, 0.03, False), (1, -0.03, False), (2, 0.03, False), (2, -0.03, False),
+    (2, 0.029, False),
 ])
 def test_a_gyro_bias_estimate_beyond_the_limit_refuses_its_imu(joint, bias, refused):
     """A joint's gyro-bias estimate beyond ±``gyro_bias_limit_rad_s`` (the limit itself is
