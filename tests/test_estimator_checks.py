@@ -31,13 +31,14 @@ from conftest import assert_close
 from test_estimator import DT_S, W0, good_poses, measurement
 
 M = K.default_machine()
-CFG = EstimatorConfig(M, sample_period_s=DT_S)
 SC = SensingConfig(M, control_period_s=DT_S)
 Q = good_poses(M, W0, 1, seed=4)[0]
 MOUNTS = tuple(ImuMount(default_x_m(M.linkage, n)) for n in IMU_NAMES)  # the estimator's default mounts
 AT_REST = tuple(imu_truth(b, mt) for b, mt in zip(link_motion(M.linkage, Q, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)), MOUNTS))
 LATENCY_S = 0.002
-GAIN = -math.expm1(-DT_S / CFG.imu_parity_time_s)  # the parity low-pass's gain per tick
+# the parity check's defaults: low-pass time constant 50 ms, limit 1.5 m/s², cleared below half
+PARITY_TIME_S, LIMIT, CLEAR = 0.05, 1.5, 0.75
+GAIN = -math.expm1(-DT_S / PARITY_TIME_S)  # the low-pass's gain per tick
 # the joints that keep a gyro rate without IMU i's: q̇1 = ω_boom, q̇2 = ω_stick − ω_boom,
 # q̇3 = (ω_rocker − ω_stick) / ψ′
 RATES_WITHOUT = {0: (False, False, True), 1: (True, False, False), 2: (True, True, False)}
@@ -56,9 +57,11 @@ def with_imus(s, w=None, dfx=(0.0, 0.0, 0.0), stamps=None):
     )
 
 
-def run(n, imu_at=lambda k, s: with_imus(s), cfg=CFG, seed=1, state=None, out_states=None):
+def run(n, imu_at=lambda k, s: with_imus(s), cfg=None, seed=1, state=None, out_states=None):
     """``n`` ticks at rest at Q under W0 (pressures with their noise, seeded), the IMUs from
-    ``imu_at(k, sensed sample)``; the estimates (and the states, into ``out_states``)."""
+    ``imu_at(k, sensed sample)``, with ``cfg`` or a config of the defaults built for the run;
+    the estimates (and the states, into ``out_states``)."""
+    cfg = cfg or EstimatorConfig(M, sample_period_s=DT_S)
     rng = np.random.default_rng(seed)
     ss, es = sensing_init(SC), state or estimator_init(cfg)
     out = []
@@ -92,18 +95,25 @@ def test_healthy_imus_at_rest_say_nothing_and_feed_the_observers():
 
 
 def test_the_imus_measurement_noise_applies_while_all_three_rates_are_used():
-    """R takes ``dynamics_torque_imu_nm`` while all three joints take their gyro rates, and
-    ``dynamics_torque_nm`` otherwise (the covariance depends on nothing else that differs)."""
-    other = EstimatorConfig(M, sample_period_s=DT_S, dynamics_torque_imu_nm=(2000.0, 1000.0, 400.0))
-    a, b = run(20), run(20, cfg=other)
-    assert a[0].covariance == b[0].covariance  # the observers' first tick: no rates used yet
-    assert all(x.covariance != y.covariance for x, y in zip(a[1:], b[1:]))
-    # the rocker's gyro missing: the stroke figures, whatever the IMU figures
-    no_rocker = lambda k, s: with_imus(s, w=(0.0, 0.0, math.nan))  # noqa: E731
-    a, b = run(20, no_rocker), run(20, no_rocker, cfg=other)
-    assert all(x.covariance == y.covariance for x, y in zip(a, b))
-    plain = run(20, lambda k, s: s)
-    assert all(x.covariance == y.covariance for x, y in zip(a, plain))
+    """R takes σ_dyn from ``dynamics_torque_imu_nm`` while all three joints take their gyro
+    rates, and from ``dynamics_torque_nm`` otherwise: from the same state, a step with the IMUs
+    gives the covariance a step without them gives under σ_dyn = the IMU figures (P depends on
+    nothing else that differs), and a step with one gyro missing the stroke figures'."""
+    imu_sd = (1200.0, 700.0, 300.0)
+    cfg = EstimatorConfig(M, sample_period_s=DT_S, dynamics_torque_imu_nm=imu_sd)
+    as_imu = EstimatorConfig(M, sample_period_s=DT_S, dynamics_torque_nm=imu_sd, dynamics_torque_imu_nm=imu_sd)
+    states: list = []
+    run(10, cfg=cfg, out_states=states)
+    start = states[-1]
+    s = convert(SC, sensing_init(SC), measurement(M, 0, Q, W0, np.random.default_rng(5)))[0]
+    with_all, st = estimator_step(cfg, start, with_imus(s), Q, 0.0, False)
+    assert st.motion.rate_used == (True, True, True)
+    without, st = estimator_step(as_imu, start, s, Q, 0.0, False)
+    assert st.motion.rate_used == (False, False, False)
+    assert with_all.covariance == without.covariance
+    no_rocker, _ = estimator_step(cfg, start, with_imus(s, w=(0.0, 0.0, math.nan)), Q, 0.0, False)
+    strokes, _ = estimator_step(cfg, start, s, Q, 0.0, False)
+    assert no_rocker.covariance == strokes.covariance != with_all.covariance
 
 
 @pytest.mark.parametrize("imu, d", [(1, 2.0), (1, -2.0), (0, 2.5), (2, -3.0)])
@@ -118,8 +128,8 @@ def test_the_parity_check_refuses_an_accelerometer_off_the_rigid_body(imu, d):
     ests = run(40, lambda k, s: with_imus(s, dfx=dfx if k >= k0 else (0.0, 0.0, 0.0)), out_states=states)
     want = low_passed([d if k >= k0 else 0.0 for k in range(40)])
     assert_close([s.imu_parity[imu] for s in states], want, rtol=1e-9, atol=1e-5, what="low-passed parity residual")
-    first = next(k for k, p in enumerate(want) if abs(p) > CFG.imu_parity_m_s2)
-    assert all(abs(abs(p) - CFG.imu_parity_m_s2) > 1e-3 for p in want)  # no tie with the limit
+    first = next(k for k, p in enumerate(want) if abs(p) > LIMIT)
+    assert all(abs(abs(p) - LIMIT) > 1e-3 for p in want)  # no tie with the limit
     said = [k for k, e in enumerate(ests) if e.reason is not None]
     assert said == list(range(first, 40))
     r = ests[first].reason
@@ -278,8 +288,9 @@ def test_the_rates_are_carried_forward_by_the_age_of_the_oldest_imu_sample():
     from controller import motion as motion_block
     from controller.inertial import imu_accelerations, joint_rates
 
+    cfg = EstimatorConfig(M, sample_period_s=DT_S)
     states: list = []
-    run(10, out_states=states)
+    run(10, cfg=cfg, out_states=states)
     # a moving prior (q̈ ≠ 0), so that the age matters
     start = states[-1]._replace(motion=states[-1].motion._replace(qdd=(0.3, -0.4, 0.5)))
     rng = np.random.default_rng(3)
@@ -292,12 +303,12 @@ def test_the_rates_are_carried_forward_by_the_age_of_the_oldest_imu_sample():
         if stamps[1] != stamps[1]:
             w = (w[0], math.nan, w[2])
         sample = with_imus(s, w=w, stamps=stamps)
-        _, got = estimator_step(CFG, start, sample, Q, 0.0, False)
-        terms = CFG.pose_terms(*Q)
+        _, got = estimator_step(cfg, start, sample, Q, 0.0, False)
+        terms = cfg.pose_terms(*Q)
         rates = joint_rates(terms, w)
-        acc, _ = imu_accelerations(CFG.motion.imu, terms, Q[2], w, sample.imu_accel_x_m_s2, sample.imu_accel_y_m_s2,
+        acc, _ = imu_accelerations(cfg.motion.imu, terms, Q[2], w, sample.imu_accel_x_m_s2, sample.imu_accel_y_m_s2,
                                    rates, start.motion.qdd)
-        want, _ = motion_block.step(CFG.motion, start.motion, Q, rates, age, acc)
+        want, _ = motion_block.step(cfg.motion, start.motion, Q, rates, age, acc)
         assert got.motion == want, stamps
 
 
