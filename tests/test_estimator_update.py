@@ -156,3 +156,80 @@ def test_used_cylinders_and_valid_forces():
         s = s._replace(ram_force_n=tuple(f if v else math.nan for f, v in zip(s.ram_force_n, valid)))
         e, _ = estimator_step(cfg, estimator_init(cfg), s, Q, 0.0, False)
         assert e.used == valid
+
+
+# -- the weighing and the carry check at their limits
+
+def _carry(cfg, payload_kg, n, wrench=(0.0, 0.0, 0.0), seed=14):
+    from test_estimator import run as run_digs
+
+    q = good_poses(M, (0.0, 0.0, 0.0), 1, seed=13)[0]
+    return run_digs(M, q, lambda k: wrench, n, seed=seed, cfg=cfg, carrying=True, payload_kg=payload_kg)
+
+
+def test_the_payload_range_is_per_cubic_metre_of_heaped_capacity():
+    """2500 and −350 kg per m³ of the bucket's heaped capacity (2975 and −417 kg in the default
+    1.19 m³ bucket) are inside −450 … 2700 kg/m³: weighed, nothing said."""
+    cfg = EstimatorConfig(M, sample_period_s=DT_S)
+    for per_m3 in (2500.0, -350.0):
+        ests = _carry(cfg, per_m3 * M.bucket_capacity_m3, 150)
+        assert all(e.reason is None for e in ests), (per_m3, next(e.reason for e in ests if e.reason))
+        assert abs(ests[-1].payload_kg - per_m3 * M.bucket_capacity_m3) < 100.0
+
+
+def test_the_carry_check_starts_once_the_weighing_has_settled_at_a_long_period():
+    """At a 0.25 s period `WEIGH_SETTLE_S` is one tick: an impossible payload is reported from the
+    second carried tick on, not the first."""
+    cfg = EstimatorConfig(M, sample_period_s=0.25)
+    ests = _carry(cfg, 3500.0 * M.bucket_capacity_m3, 4)
+    assert [e.reason is not None for e in ests] == [False, True, True, True]
+    assert all(e.reason.where == "pressures" for e in ests[1:])
+
+
+def test_a_weighing_memory_of_one_tick_is_the_latest_tick():
+    """τ_payload of one period: the weighed payload is each tick's own −F̂y/g (no tare)."""
+    cfg = EstimatorConfig(M, sample_period_s=DT_S, payload_time_constant_s=DT_S)
+    ests = _carry(cfg, 1500.0, 20)
+    assert_close([e.payload_kg for e in ests], [-e.wrench[1] / K.G_ACC for e in ests], rtol=1e-12, what="payload")
+
+
+# -- the configuration
+
+def test_the_prior_is_zero_with_the_configured_sigmas():
+    cfg = EstimatorConfig(M, initial_sigma_n=123e3, initial_sigma_nm=45e3)
+    st = estimator_init(cfg)
+    assert st.x == (0.0, 0.0, 0.0)
+    assert st.P == (123e3**2, 0.0, 0.0, 0.0, 123e3**2, 0.0, 0.0, 0.0, 45e3**2)
+
+
+def test_config_messages_say_what_was_expected_and_what_came():
+    with pytest.raises(ValueError) as e:
+        EstimatorConfig("default")
+    assert str(e.value) == "machine: expected a kinematics.Machine, got str"
+    with pytest.raises(ValueError) as e:
+        EstimatorConfig(M, jerk_density=[0.0, 2.0, 2.0])
+    assert str(e.value) == "jerk_density: expected 3 finite numbers > 0, got [0.0, 2.0, 2.0]"
+    with pytest.raises(ValueError) as e:
+        EstimatorConfig(M, rate_jerk_density=[20.0, 0.0, 50.0])
+    assert str(e.value) == "rate_jerk_density: expected 3 finite numbers > 0, got [20.0, 0.0, 50.0]"
+    with pytest.raises(ValueError) as e:
+        EstimatorConfig(M, pressure_noise_pa=0.0, dynamics_torque_nm=(0.0, 1.0, 1.0))
+    assert str(e.value) == "pressure_noise_pa, dynamics_torque_nm: R would be singular (all zero)"
+    with pytest.raises(ValueError, match="^payload_range_kg_per_m3: "):
+        EstimatorConfig(M, payload_range_kg_per_m3=(100.0, 100.0))
+
+
+def test_config_accepts_what_its_parameters_allow():
+    """σ_dyn of the IMU path zero or below one; triples as 1-d arrays; a friction that is zero
+    on every cylinder is no friction (None)."""
+    assert EstimatorConfig(M, dynamics_torque_imu_nm=(0.0, 0.0, 0.0))._dyn_imu_sq == (0.0, 0.0, 0.0)
+    assert EstimatorConfig(M, dynamics_torque_imu_nm=(0.5, 0.5, 0.5))._dyn_imu_sq == (0.25, 0.25, 0.25)
+    cfg = EstimatorConfig(M, dynamics_torque_nm=np.array([3000.0, 1500.0, 500.0]), jerk_density=np.array([0.5, 2.0, 2.0]))
+    assert cfg._dyn_sq == (9e6, 2.25e6, 2.5e5)
+    assert EstimatorConfig(M, friction=(CylinderFriction(),) * 3).friction is None
+
+
+def test_the_joint_rate_observers_take_the_estimators_period_and_densities():
+    cfg = EstimatorConfig(M, sample_period_s=0.005, jerk_density=(1.0, 3.0, 3.0), rate_jerk_density=(30.0, 60.0, 70.0))
+    assert cfg.motion.sample_period_s == 0.005
+    assert cfg.motion.jerk_density == (1.0, 3.0, 3.0) and cfg.motion.rate_jerk_density == (30.0, 60.0, 70.0)
