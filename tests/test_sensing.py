@@ -401,6 +401,11 @@ def test_config_validation_names_the_field():
         with pytest.raises(ValueError, match="^stale_periods: must be an integer ≥ 0"):
             SensingConfig(M, stale_periods=bad)
     SensingConfig(M, stale_periods=0)
+    for bad in (0.0, -0.2, math.nan, -math.inf, True, "0.2", None):
+        with pytest.raises(ValueError) as e:
+            SensingConfig(M, stuck_rest_time_s=bad)
+        assert str(e.value) == f"stuck_rest_time_s: must be a number > 0 (inf: never at rest), got {bad!r}"
+    SensingConfig(M, stuck_rest_time_s=math.inf)
 
 
 def test_a_stale_sample_is_wholly_invalid_and_keeps_the_memory():
@@ -601,12 +606,16 @@ def test_a_step_down_from_relief_is_a_load_step_and_up_to_it_is_not():
     """A stalled bucket at its relief pressure (34 MPa of the 35 MPa working pressure) let go:
     the rod pressure falls 17 MPa and stays, alone — the relief or the load, not the transducer
     (``load_step``). The same step up from 17 MPa, alone, is a ``step``."""
-    assert CFG100._relief_near_pa == pytest.approx(0.9 * M.working_pressure_pa)
+    cfg = SensingConfig(M, control_period_s=0.01)
+    assert cfg._relief_near_pa == pytest.approx(0.9 * M.working_pressure_pa)
     down = [_at100(k, 34e6 if k < 5 else 17e6) for k in range(10)]
-    r = run(down, CFG100)[6].reasons
+    r = run(down, cfg)[6].reasons
     assert [x.kind for x in r] == ["load_step"] and "at relief" in str(r[0])
     up = [_at100(k, 17e6 if k < 5 else 34e6) for k in range(10)]
-    assert [x.kind for x in run(up, CFG100)[6].reasons] == ["step"]
+    assert [x.kind for x in run(up, cfg)[6].reasons] == ["step"]
+    # 30 MPa is not at relief (90 % of 35 MPa): a lone step down from it is a fault
+    below = [_at100(k, 30e6 if k < 5 else 14e6) for k in range(10)]
+    assert [x.kind for x in run(below, SensingConfig(M, control_period_s=0.01))[6].reasons] == ["step"]
 
 
 def test_the_same_step_on_several_transducers_is_a_fault_not_a_load_step():
@@ -643,8 +652,12 @@ def test_two_chambers_jumping_differently_are_a_load_step():
 # -- the IMU checks' limits and records, on exact binary stamps (1/1024 s a sample)
 
 T_IMU = 1.0 / 1024.0
-# the stale and stuck limits as whole numbers of samples, exact in binary
-CFG_IMU = SensingConfig(M, control_period_s=T_IMU, imu_stale_s=30 * T_IMU, stuck_time_s=50 * T_IMU)
+
+
+def imu_config():
+    """The stale and stuck limits as whole numbers of samples, exact in binary (built for each
+    run: the limits the checks use are derived when a config is built)."""
+    return SensingConfig(M, control_period_s=T_IMU, imu_stale_s=30 * T_IMU, stuck_time_s=50 * T_IMU)
 
 
 def imu_stream(n, w=(0.1, 0.2, 0.3), fx=(1.0, 2.0, 3.0), fy=(9.0, 8.0, 7.0), valid=T3):
@@ -684,7 +697,7 @@ def test_imu_range_limits_are_inclusive_and_either_sign_or_axis_beyond_is_named(
     for kw, text in cases:
         ms = imu_stream(4)
         ms[3] = set_imu(ms[3], 1, **kw)
-        o = run(ms, CFG_IMU)[-1]
+        o = run(ms, imu_config())[-1]
         assert texts(o.reasons) == (() if text is None else (text,)), kw
         assert o.imu_ok == ((True, True, True) if text is None else (True, False, True)), kw
         if text is None:
@@ -696,7 +709,7 @@ def test_imu_range_limits_are_inclusive_and_either_sign_or_axis_beyond_is_named(
 
 def test_a_rate_limit_below_one_rad_s_holds_for_positive_rates():
     """The rate limit is the configured one for small limits too (a slow machine's 0.5 rad/s)."""
-    cfg = replace(CFG_IMU, max_link_rate_rad_s=0.5)
+    cfg = replace(imu_config(), max_link_rate_rad_s=0.5)
     for w, ok in ((0.5, True), (0.75, False), (-0.75, False)):
         ms = imu_stream(3)
         ms[2] = set_imu(ms[2], 0, gyro_rad_s=w)
@@ -719,7 +732,7 @@ def test_imu_stale_and_stuck_limits_are_inclusive():
             ms = [set_imu(m, 2, imu_stamp_s=ms[5].stamp_s) if k > 5 else m for k, m in enumerate(ms)]
         else:
             ms = [set_imu(m, 2, **{what: getattr(ms[5], what)[2]}) if k > 5 else m for k, m in enumerate(ms)]
-        out = run(ms, CFG_IMU)
+        out = run(ms, imu_config())
         said = [k for k, o in enumerate(out) if o.reasons]
         assert said and said[0] == 5 + limit + 1, (kind, what, said[:1])
         r = out[said[0]].reasons
@@ -739,11 +752,11 @@ def test_an_imu_check_exactly_at_its_limit_does_not_take_the_report_from_the_one
     g, f = ms[5].gyro_rad_s[2], ms[5].accel_x_m_s2[2]
     stale_at_limit = [set_imu(m, 2, gyro_rad_s=g, imu_stamp_s=ms[26].stamp_s if k > 26 else m.stamp_s) if k > 5 else m
                       for k, m in enumerate(ms)]
-    r = run(stale_at_limit, CFG_IMU)[56].reasons
+    r = run(stale_at_limit, imu_config())[56].reasons
     assert [(x.where, x.kind) for x in r] == [("rocker.imu", "stuck")] and r[0].detail.startswith("rate output"), r
     rate_at_limit = [set_imu(m, 2, accel_x_m_s2=f, gyro_rad_s=ms[6].gyro_rad_s[2] if k > 6 else m.gyro_rad_s[2])
                      if k > 5 else m for k, m in enumerate(ms)]
-    r = run(rate_at_limit, CFG_IMU)[56].reasons
+    r = run(rate_at_limit, imu_config())[56].reasons
     assert [(x.where, x.kind) for x in r] == [("rocker.imu", "stuck")] and r[0].detail.startswith("specific force"), r
 
 
@@ -753,7 +766,7 @@ def test_the_first_failing_imu_check_is_named_with_a_rate_or_force_at_its_limit(
     for kw in ({"gyro_rad_s": 3.0}, {"gyro_rad_s": -3.0}, {"accel_x_m_s2": 49.0, "accel_y_m_s2": 0.0}):
         ms = imu_stream(40)
         ms = [set_imu(m, 0, imu_stamp_s=ms[2].stamp_s, **kw) if k > 2 else m for k, m in enumerate(ms)]
-        kinds = {(r.where, r.kind) for o in run(ms, CFG_IMU) for r in o.reasons}
+        kinds = {(r.where, r.kind) for o in run(ms, imu_config()) for r in o.reasons}
         assert kinds == {("boom.imu", "stale")}, (kw, kinds)
 
 
@@ -765,7 +778,7 @@ def test_an_imu_sample_with_any_field_missing_is_missing():
                        ({"imu_stamp_s": math.nan}, "0.1003 rad/s")):
         ms = imu_stream(4)
         ms[3] = set_imu(ms[3], 0, **kw)
-        o = run(ms, CFG_IMU)[-1]
+        o = run(ms, imu_config())[-1]
         assert texts(o.reasons) == (f"boom.imu: missing ({detail})",), kw
         assert o.imu_ok == (False, True, True) and math.isnan(o.imu_accel_x_m_s2[0]), kw
 
@@ -777,14 +790,14 @@ def test_an_imu_that_was_never_valid_says_nothing_while_the_others_are_checked()
     ms = imu_stream(10, valid=(True, False, False))
     ms = [set_imu(set_imu(m, 1, gyro_rad_s=math.nan), 2, imu_stamp_s=0.0) for m in ms]
     ms[8] = set_imu(ms[8], 0, imu_valid=False)
-    out = run(ms, CFG_IMU)
+    out = run(ms, imu_config())
     assert all(o.reasons == () for o in out[:8])
     assert all(o.imu_ok == (True, False, False) for o in out[:8])
     assert texts(out[8].reasons) == (f"boom.imu: missing ({ms[8].gyro_rad_s[0]!r} rad/s)",)
     # a fitted IMU whose stamp was 0.0 is fitted all the same
     ms = imu_stream(4)
     ms = [set_imu(m, 1, imu_stamp_s=0.0) for m in ms[:2]] + [set_imu(ms[2], 1, imu_valid=False)]
-    assert [(r.where, r.kind) for r in run(ms, CFG_IMU)[-1].reasons] == [("stick.imu", "missing")]
+    assert [(r.where, r.kind) for r in run(ms, imu_config())[-1].reasons] == [("stick.imu", "missing")]
 
 
 # -- the pressure checks' limits and records
@@ -883,13 +896,14 @@ def test_load_step_ties():
 def test_a_step_down_from_exactly_the_relief_threshold_is_a_load_step():
     """``_relief_near_pa`` (90 % of the working pressure, 31.5 MPa, which 3.65 V gives exactly)
     is at relief: a step down from it, alone, is a load step."""
+    cfg = SensingConfig(M, control_period_s=0.01)
     p = (3.65 - CAL.v_zero) * CAL.full_scale_pa / (CAL.v_full - CAL.v_zero)
-    assert p == CFG100._relief_near_pa  # the premise
+    assert p == cfg._relief_near_pa  # the premise
     def at(k, v):
         L = tuple(c.length_min_m + 0.3 * c.stroke_m for c in M.cylinders)
         return Measurement(k, 0.01 * k, (CAL.to_v(10e6), CAL.to_v(1e6), CAL.to_v(1e6)),
                            (CAL.to_v(1e6), CAL.to_v(20e6), v), L, T3, T3, T3)
-    out = run([at(k, 3.65 if k < 5 else CAL.to_v(15e6)) for k in range(8)], CFG100)
+    out = run([at(k, 3.65 if k < 5 else CAL.to_v(15e6)) for k in range(8)], cfg)
     assert kinds(out[6]) == [("bucket.rod", "load_step")] and "31.50 MPa, at relief" in out[6].reasons[0].detail
 
 
@@ -1002,7 +1016,7 @@ def test_the_stuck_checks_motion_and_rest_limits_are_inclusive():
     rest time; with more travel it is stuck, reported with the travel while it has been frozen
     at most ``stuck_rest_time_s`` (exactly that included), and with the rest time after (lengths
     and limits dyadic, so the travel and the hold time are exact)."""
-    cfg = replace(CFG_IMU, stuck_motion_m=2 / 1024, stuck_rest_time_s=100 * T_IMU)
+    cfg = replace(imu_config(), stuck_motion_m=2 / 1024, stuck_rest_time_s=100 * T_IMU)
     x0 = round(L0[0] * 1024) / 1024
 
     def frozen(travel_at):
@@ -1053,14 +1067,15 @@ def test_a_stale_stretch_keeps_the_imus_memory():
     """Past ``stale_periods`` repeats the IMUs' memory is kept as well: a fitted IMU that drops
     out after the stale stretch is missing (it is still known to be fitted)."""
     ms = imu_stream(10)
-    s = sensing_init(CFG_IMU)
+    cfg = imu_config()
+    s = sensing_init(cfg)
     for m in ms[:3]:
-        _, s = convert(CFG_IMU, s, m)
+        _, s = convert(cfg, s, m)
     before = s.imu
-    for j in range(CFG_IMU.stale_periods + 2):
-        o, s = convert(CFG_IMU, s, replace(ms[2], tick=3 + j))
+    for j in range(cfg.stale_periods + 2):
+        o, s = convert(cfg, s, replace(ms[2], tick=3 + j))
     assert o.stale and s.imu == before
-    o, _ = convert(CFG_IMU, s, set_imu(ms[3], 1, imu_valid=False))
+    o, _ = convert(cfg, s, set_imu(ms[3], 1, imu_valid=False))
     assert [(r.where, r.kind) for r in o.reasons] == [("stick.imu", "missing")]
 
 
@@ -1073,14 +1088,14 @@ def test_each_imu_alone_is_checked_and_a_failed_one_is_out_whole(i):
     only = tuple(j == i for j in range(3))
     ms = imu_stream(6, valid=only)
     ms[5] = set_imu(ms[5], i, imu_valid=False)
-    out = run(ms, CFG_IMU)
+    out = run(ms, imu_config())
     assert all(o.reasons == () and o.imu_ok == only for o in out[:5]), i
     assert out[1].imu_rate_rad_s[i] == ms[1].gyro_rad_s[i]
     assert [(r.where, r.kind) for r in out[5].reasons] == [(f"{IMU_NAMES[i]}.imu", "missing")]
     for fault, kind in (({"accel_y_m_s2": 60.0}, "out_of_range"), ({"imu_valid": False}, "missing")):
         ms = imu_stream(4)
         ms[3] = set_imu(ms[3], i, **fault)
-        o = run(ms, CFG_IMU)[-1]
+        o = run(ms, imu_config())[-1]
         assert [(r.where, r.kind) for r in o.reasons] == [(f"{IMU_NAMES[i]}.imu", kind)], (i, fault)
         for j in range(3):
             got = (o.imu_rate_rad_s[j], o.imu_accel_x_m_s2[j], o.imu_accel_y_m_s2[j])
@@ -1090,7 +1105,7 @@ def test_each_imu_alone_is_checked_and_a_failed_one_is_out_whole(i):
                 assert got == (ms[3].gyro_rad_s[j], ms[3].accel_x_m_s2[j], ms[3].accel_y_m_s2[j]) and o.imu_ok[j]
     ms = imu_stream(40)
     ms = [set_imu(m, i, imu_stamp_s=ms[2].stamp_s) if k > 2 else m for k, m in enumerate(ms)]
-    assert {(r.where, r.kind) for o in run(ms, CFG_IMU) for r in o.reasons} == {(f"{IMU_NAMES[i]}.imu", "stale")}
+    assert {(r.where, r.kind) for o in run(ms, imu_config()) for r in o.reasons} == {(f"{IMU_NAMES[i]}.imu", "stale")}
 
 
 def test_stroke_jump_and_step_texts_carry_the_bound():
