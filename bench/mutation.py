@@ -27,8 +27,14 @@ unit tests only: `SLOW_TESTS`, the closed-loop digs, are left out of the mutatio
 these scores are what the unit tests of each block catch on their own. A pytest plugin
 written into the copy stops the run if a project package is imported from anywhere but
 mutmut's ``mutants/`` copy (the editable install maps the packages to the working tree), and
-memoises the servo design (see `_PLUGIN`). On 2 cores the four modules, ≈ 2 400 mutants, take
-under an hour.
+memoises the servo design (see `_PLUGIN`). A killed mutant costs its fastest failing test; a
+surviving one every test that calls its function (for the tick's blocks, hundreds), so the wall
+time (``bench_s``) grows with the survivors more than with the mutants.
+
+The tests see the code under test as mutmut's parent process left it: a configuration built at
+a test module's import is built before any mutant is active, so the limits a configuration
+derives when it is built (`SensingConfig`'s pressure range, `EstimatorConfig`'s parity gain)
+are tested only by tests that build their own.
 
 Counting, per module (``--module``, default all of them):
 
