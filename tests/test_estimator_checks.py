@@ -111,9 +111,15 @@ def test_the_imus_measurement_noise_applies_while_all_three_rates_are_used():
     without, st = estimator_step(as_imu, start, s, Q, 0.0, False)
     assert st.motion.rate_used == (False, False, False)
     assert with_all.covariance == without.covariance
-    no_rocker, _ = estimator_step(cfg, start, with_imus(s, w=(0.0, 0.0, math.nan)), Q, 0.0, False)
     strokes, _ = estimator_step(cfg, start, s, Q, 0.0, False)
-    assert no_rocker.covariance == strokes.covariance != with_all.covariance
+    assert strokes.covariance != with_all.covariance
+    # one joint without its gyro rate (the rocker's missing; the boom's or the stick's 0.1 / 0.2
+    # rad/s off, beyond that joint's gate and within the next's): the stroke figures
+    for w, used in (((0.0, 0.0, math.nan), (True, True, False)), ((0.1, 0.0, 0.0), (False, True, True)),
+                    ((0.0, 0.2, 0.0), (True, False, True))):
+        one_out, st = estimator_step(cfg, start, with_imus(s, w=w), Q, 0.0, False)
+        assert st.motion.rate_used == used, w
+        assert one_out.covariance == strokes.covariance, w
 
 
 @pytest.mark.parametrize("imu, d", [(1, 2.0), (1, -2.0), (0, 2.5), (2, -3.0)])
@@ -322,3 +328,17 @@ def test_a_gyro_refused_for_its_bias_is_still_reported_while_its_imu_alone_deliv
     w = tuple(r.gyro_rad_s if i == imu else math.nan for i, r in enumerate(AT_REST))
     ests = run(5, lambda k, s: with_imus(s, w=w), state=start, seed=2)
     assert all(e.reason is not None and e.reason.where == "stick.imu" and e.reason.detail.startswith("gyro bias") for e in ests)
+
+
+@pytest.mark.parametrize("held", [(0.75, 0.0, 1.6), (-0.75, 0.0, 1.6), (0.0, 0.75, 1.6), (0.0, -0.75, 1.6)])
+def test_a_residual_exactly_at_half_the_limit_is_not_blamed(held):
+    """Blame goes to the first IMU over half the limit; exactly half is not over (the residuals
+    held: the boom's and the rocker's gyros missing, so no residual is computed this tick)."""
+    w = (math.nan, AT_REST[1].gyro_rad_s, math.nan)
+    states: list = []
+    run(3, lambda k, s: with_imus(s, w=w), out_states=states)
+    start = states[-1]._replace(imu_parity=held, imu_refused=(False, False, True))
+    after: list = []
+    (e,) = run(1, lambda k, s: with_imus(s, w=w), state=start, seed=3, out_states=after)
+    assert after[0].imu_parity == held
+    assert e.reason.where == "rocker.imu"

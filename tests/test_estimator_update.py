@@ -233,3 +233,72 @@ def test_the_joint_rate_observers_take_the_estimators_period_and_densities():
     cfg = EstimatorConfig(M, sample_period_s=0.005, jerk_density=(1.0, 3.0, 3.0), rate_jerk_density=(30.0, 60.0, 70.0))
     assert cfg.motion.sample_period_s == 0.005
     assert cfg.motion.jerk_density == (1.0, 3.0, 3.0) and cfg.motion.rate_jerk_density == (30.0, 60.0, 70.0)
+
+
+def test_one_update_is_the_kalman_update_of_the_rows():
+    """Without the inertia term (``dynamics=False``) one step from the prior is the textbook
+    update of its rows: P⁻ = P₀ + Q, x = P⁻Hᵀ(HP⁻Hᵀ + R)⁻¹ z (x₀ = 0), z_i = g_i − f_i dL_i/dq_i."""
+    cfg = EstimatorConfig(M, sample_period_s=DT_S, dynamics=False)
+    s = _sensed()
+    e, _ = estimator_step(cfg, estimator_init(cfg), s, Q, 0.0, False)
+    hs, zs, rs, _, _ = E._rows(cfg, s.ram_force_n, cfg.pose_terms(*Q), 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), cfg._dyn_sq)
+    H, z, R = np.array(hs), np.array(zs), np.diag(rs)
+    P = np.array(estimator_init(cfg).P).reshape(3, 3) + np.diag(cfg._q_diag)
+    x = P @ H.T @ np.linalg.solve(H @ P @ H.T + R, z)
+    assert_close(e.wrench, x, rtol=1e-9, atol=1e-6, what="wrench after one update")
+
+
+def test_the_weighed_payload_replaces_the_cuts_estimate_once_the_weighing_has_settled():
+    """The inertia term takes ``contents_kg`` until the bucket has been carried for
+    `WEIGH_SETTLE_S` (25 ticks at 100 Hz), the weighed payload from then on: from a state 24
+    carried ticks in, the contents change the estimate; from one 25 ticks in, they do not."""
+    cfg = EstimatorConfig(M, sample_period_s=DT_S)
+    settle = round(E.WEIGH_SETTLE_S / DT_S)
+    s = _sensed()
+    _, base = estimator_step(cfg, estimator_init(cfg), s, Q, 0.0, False)
+    moving = base.motion._replace(qd=(0.1, -0.15, 0.2), qdd=(0.5, -0.7, 0.9))
+    for carried, same in ((settle - 1, False), (settle, True)):
+        st = base._replace(motion=moving, carried_ticks=carried, payload_kg=800.0)
+        a, _ = estimator_step(cfg, st, s, Q, 0.0, True, contents_kg=3000.0)
+        b, _ = estimator_step(cfg, st, s, Q, 0.0, True, contents_kg=math.nan)  # the weighed payload throughout
+        assert (a.wrench == b.wrench) is same, carried
+
+
+def test_with_seal_friction_the_rows_take_the_observers_rates():
+    """With a friction law the step subtracts F(L̇) at the observers' joint rates: from a moving
+    state the estimate differs from the frictionless one (and nothing raises)."""
+    fr = (CylinderFriction(coulomb_n=3e3, viscous_n_s_per_m=1e4),) * 3
+    s = _sensed()
+    plain = EstimatorConfig(M, sample_period_s=DT_S)
+    rough = EstimatorConfig(M, sample_period_s=DT_S, friction=fr)
+    _, st = estimator_step(plain, estimator_init(plain), s, Q, 0.0, False)
+    st = st._replace(motion=st.motion._replace(qd=(0.1, -0.15, 0.2)))
+    a, _ = estimator_step(plain, st, s, Q, 0.0, False)
+    b, _ = estimator_step(rough, st, s, Q, 0.0, False)
+    assert all(math.isfinite(v) for v in b.wrench) and a.wrench != b.wrench
+
+
+def test_each_back_end_is_the_one_named():
+    """``backend="filterpy"`` is filterpy's predict and update on the rows (exactly); the scalar
+    back end keeps P exactly symmetric (its six unique entries), with one, two or three rows."""
+    from filterpy.kalman import predict, update
+
+    pattern = [T3, (False, True, True), (False, False, True)]
+    for backend in ("filterpy", "scalar"):
+        cfg = EstimatorConfig(M, sample_period_s=DT_S, backend=backend, dynamics=False)
+        es = estimator_init(cfg)
+        for k in range(9):
+            s = _sensed(k, seed=k)
+            valid = pattern[k % 3]
+            s = s._replace(ram_force_n=tuple(f if v else math.nan for f, v in zip(s.ram_force_n, valid)))
+            e, new = estimator_step(cfg, es, s, Q, 0.4, False)
+            P = np.array(e.covariance)
+            if backend == "scalar":
+                assert (P == P.T).all(), k
+            else:
+                hs, zs, rs, _, _ = E._rows(cfg, s.ram_force_n, cfg.pose_terms(*Q), 0.4, (0.0, 0.0, 0.0),
+                                           es.motion.qd, cfg._dyn_sq)
+                x0, P0 = predict(np.array(es.x), np.array(es.P).reshape(3, 3), np.eye(3), np.diag(cfg._q_diag))
+                x1, P1 = update(x0, P0, np.array(zs), np.diag(rs), np.array(hs))
+                assert e.wrench == tuple(x1.tolist()) and new.P == tuple(P1.ravel().tolist()), k
+            es = new
