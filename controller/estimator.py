@@ -506,12 +506,15 @@ def _step_filterpy(x, P, qd, hs, zs, rs):
     return tuple(xa.tolist()), tuple(Pa.ravel().tolist()), nis
 
 
+def _predict_scalar(P: tuple, qd: Triple) -> tuple:
+    # random walk: x stays, P ← P + Q (Q diagonal)
+    p00, p01, p02, _, p11, p12, _, _, p22 = P
+    return (p00 + qd[0], p01, p02, p01, p11 + qd[1], p12, p02, p12, p22 + qd[2])
+
+
 def _step_scalar(x, P, qd, hs, zs, rs):
     x0, x1, x2 = x
-    p00, p01, p02, _, p11, p12, _, _, p22 = P
-    p00 += qd[0]
-    p11 += qd[1]
-    p22 += qd[2]
+    p00, p01, p02, _, p11, p12, _, _, p22 = _predict_scalar(P, qd)
     if not zs:
         return (x0, x1, x2), (p00, p01, p02, p01, p11, p12, p02, p12, p22), math.nan
     nis = 0.0
@@ -648,11 +651,10 @@ def step(
     qd = _predict_q(config)
     kf_step = _step_scalar if config.backend == "scalar" else _step_filterpy
     x, P, nis = kf_step(state.x, state.P, qd, hs, zs, rs)
-    total = x[0] + x[1] + x[2] + P[0] + P[1] + P[2] + P[3] + P[4] + P[5] + P[6] + P[7] + P[8]
     reason = None
-    if not total - total == 0.0:  # a NaN or an inf somewhere
+    if not all(map(math.isfinite, x + P)):
         # guard: keep the prediction, drop the update
-        x, P, _ = _step_scalar(state.x, state.P, qd, [], [], [])
+        x, P = state.x, _predict_scalar(state.P, qd)
         nis, hs, used, pseudo = math.nan, [], [False, False, False], []
         reason = _NON_FINITE
     gd = motion.gated

@@ -453,6 +453,42 @@ def test_the_carry_check_names_a_horizontal_force_or_an_impossible_payload():
         assert (r.where, r.kind) == ("pressures", "implausible") and word in r.detail, r
 
 
+@pytest.mark.parametrize("valid, weighed", [
+    ((True, False, False), True), ((False, True, False), True), ((False, False, True), True),
+    ((False, False, False), False),
+])
+def test_the_carry_is_weighed_while_any_cylinder_is_used(valid, weighed):
+    """The weighing counts a carried tick while the update uses any one cylinder's force (its
+    row constrains F̂ and so the weight); with none it counts nothing and the payload stays."""
+    m = K.default_machine()
+    q = good_poses(m, (0.0, 0.0, 0.0), 1, seed=13)[0]
+    final: list = []
+    ests = run(m, q, lambda k: (0.0, 0.0, 0.0), 30, seed=14, valid_at=lambda k: valid, carrying=True,
+               payload_kg=1500.0, final_state=final)
+    assert ests[-1].used == valid
+    assert final[0].carried_ticks == (30 if weighed else 0)
+    assert bool(ests[-1].payload_kg != 0.0) == weighed
+
+
+def test_the_carry_check_forgets_with_the_payload_time_constant():
+    """Past ``payload_time_constant_s`` of settled carry the mean F̂x is a low-pass of that
+    length, not the mean of the whole carry: a horizontal force of twice the limit that starts
+    after 1 s of a clean carry is named within a few time constants (0.05 s here), where the
+    mean of the whole carry would need as long again; the reason states the mean and the limit
+    in kN."""
+    m = K.default_machine()
+    cfg = EstimatorConfig(m, sample_period_s=DT_S, payload_time_constant_s=0.05)
+    q = good_poses(m, (0.0, 0.0, 0.0), 1, seed=13)[0]
+    limit_n = cfg._carry_fx_n
+    wrench = lambda k: (2.0 * limit_n, 0.0, 0.0) if k >= 100 else (0.0, 0.0, 0.0)
+    final: list = []
+    ests = run(m, q, wrench, 120, seed=14, cfg=cfg, carrying=True, payload_kg=1500.0, final_state=final)
+    said = [k for k, e in enumerate(ests) if e.reason is not None]
+    assert said and 100 <= said[0] <= 110, said[:1]
+    r = ests[-1].reason
+    assert f"mean Fx {final[0].carry_fx_n / 1e3:+.1f} kN" in r.detail and f"(> {limit_n / 1e3:.1f} kN)" in r.detail, r
+
+
 def test_the_weighing_is_the_mean_of_the_carry_against_the_empty_buckets_tare():
     """A zero offset on one cap transducer (100 kPa, 2.3 kN of ram force on the boom) puts a
     bias into F̂. 3 s empty and clear of the soil, 0.5 s loaded (the curl), then a 1 s carry:
