@@ -12,7 +12,7 @@ Kalman filter on the constant-acceleration model driven by white jerk::
     z_k = q_k + v_k,   v_k ~ N(0, r²),   r = σ_L / |dL/dq| at the machine's reference pose
 
 The model is time-invariant, so the filter runs at its steady-state gain K (the discrete
-algebraic Riccati equation, `scipy.linalg.solve_discrete_are`, solved once at start-up); the
+algebraic Riccati equation, `solve_dare`, solved once at start-up); the
 tick is x ← A x + K (z − (A x)₀) on plain floats. A missing angle (NaN) predicts only, for at
 most ``max_predict_s``; after that the joint restarts, at rest, on its next valid angle. The
 steady-state gain is right only for the steady prior covariance, while the prediction's grows
@@ -70,7 +70,6 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
-import scipy.linalg
 
 from kinematics.fused import pose_terms
 from kinematics.geometry import moment_arm_linkage
@@ -196,6 +195,46 @@ def white_jerk_q(dt: float, spectral_density: float) -> np.ndarray:
                      [dt**3 / 6.0, dt**2 / 2.0, dt]]) * spectral_density
 
 
+def solve_dare(a: np.ndarray, c: np.ndarray, q: np.ndarray, r: np.ndarray, max_doublings: int = 64) -> np.ndarray:
+    """The steady prior covariance P of the Kalman filter x⁺ = a x + w, z = c x + v (Q = ``q``,
+    R = ``r``): the filter's discrete algebraic Riccati equation
+    P = a P aᵀ − a P cᵀ (c P cᵀ + r)⁻¹ c P aᵀ + q, what ``scipy.linalg.solve_discrete_are(a.T,
+    c.T, q, r)`` solves, by the structure-preserving doubling algorithm (E. K.-W. Chu, H.-Y. Fan,
+    W.-W. Lin, C.-S. Wang, Int. J. Control 77 (2004) 767–788, the DARE's SDA on the dual
+    (aᵀ, cᵀ)): A₀ = aᵀ, G₀ = cᵀ r⁻¹ c, H₀ = q and, with W = I + G_k H_k,
+
+        A_{k+1} = A_k W⁻¹ A_k,   G_{k+1} = G_k + A_k W⁻¹ G_k A_kᵀ,   H_{k+1} = H_k + A_kᵀ H_k W⁻¹ A_k
+
+    H_k → P quadratically (the error after k doublings goes as ρ^(2^k), ρ the spectral radius
+    of the steady filter's a − K c; W.-W. Lin, S.-F. Xu, SIAM J. Matrix Anal. Appl. 28 (2006)
+    26–39), stopped when a doubling moves no entry by more than ε of the largest.
+
+    Here and not scipy's: numpy alone, so that a dig's start-up does not import scipy.linalg
+    (a third of ``digloop dig``'s imports, `bench/cli.py`); tests/test_motion.py holds the two
+    to each other and the Riccati residual to rounding.
+
+    Raises
+    ------
+    ValueError
+        If it has not converged in ``max_doublings`` (a pair (a, c) that is not detectable).
+    """
+    eye = np.eye(a.shape[0])
+    A, G, H = a.T.copy(), c.T @ np.linalg.solve(r, c), np.array(q, dtype=float)
+    for _ in range(max_doublings):
+        W = eye + G @ H
+        WA, WG = np.linalg.solve(W, A), np.linalg.solve(W, G)
+        H_next = H + A.T @ H @ WA
+        G = G + A @ WG @ A.T
+        A = A @ WA
+        H_next = 0.5 * (H_next + H_next.T)
+        G = 0.5 * (G + G.T)
+        moved = float(np.abs(H_next - H).max())
+        H = H_next
+        if moved <= np.finfo(float).eps * float(np.abs(H).max()):
+            return H
+    raise ValueError(f"the Riccati doubling did not converge in {max_doublings} steps: (a, c) not detectable?")
+
+
 def _steady_gain(dt: float, jerk_density: float, bias_densities: tuple[float, ...], sigmas: tuple[float, ...]) -> tuple[float, ...]:
     """Steady-state Kalman gain of one joint's constant-acceleration observer with bias states:
     x = (q, q̇, q̈, b_1 … b_n) with white jerk of ``jerk_density`` and each bias a random walk of
@@ -216,7 +255,7 @@ def _steady_gain(dt: float, jerk_density: float, bias_densities: tuple[float, ..
         Q[3 + j, 3 + j] = d**2 * dt
     R = np.diag([v * v for v in sigmas])
     # prior covariance of the steady state: P = A P Aᵀ − A P Hᵀ (H P Hᵀ + R)⁻¹ H P Aᵀ + Q
-    P = scipy.linalg.solve_discrete_are(A.T, H.T, Q, R)
+    P = solve_dare(A, H, Q, R)
     S = H @ P @ H.T + R
     K = P @ H.T / S[0, 0] if m == 1 else P @ H.T @ np.linalg.inv(S)
     return tuple(float(v) for v in K.T.ravel())
@@ -330,4 +369,4 @@ def step(
     return new, new
 
 
-__all__ = ["MotionConfig", "MotionState", "init", "step", "white_jerk_q"]
+__all__ = ["MotionConfig", "MotionState", "init", "solve_dare", "step", "white_jerk_q"]

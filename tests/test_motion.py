@@ -216,3 +216,50 @@ def test_white_jerk_q_is_filterpys_bit_for_bit():
             want = Q_continuous_white_noise(dim=3, dt=dt, spectral_density=density)
             got = white_jerk_q(dt, density)
             assert got.dtype == want.dtype and got.tobytes() == want.tobytes()
+
+
+def _riccati_residual(a, c, q, r, p):
+    """max |a P aᵀ − a P cᵀ (c P cᵀ + r)⁻¹ c P aᵀ + q − P| relative to max |P|."""
+    s = c @ p @ c.T + r
+    return float(np.abs(a @ p @ a.T - a @ p @ c.T @ np.linalg.solve(s, c @ p @ a.T) + q - p).max() / np.abs(p).max())
+
+
+def test_the_riccati_doubling_is_scipys_dare():
+    """`solve_dare` (numpy's doubling) against ``scipy.linalg.solve_discrete_are`` on the
+    observers' own systems of the default machine (3, 4 and 5 states, 1 ms and 10 ms) and on
+    seeded random detectable systems: agree to 1e-9 of each entry (the observers' systems are
+    ill-conditioned: two LAPACK kernels' solutions differ by ≈ 1e-10, tests/test_recorded_ticks.py)
+    and leave a Riccati residual of rounding; a pair that is not detectable is an error."""
+    import pytest
+    import scipy.linalg
+
+    from controller import motion
+
+    systems = []
+    original = motion.solve_dare
+
+    def record(a, c, q, r):
+        systems.append((a, c, q, r))
+        return original(a, c, q, r)
+
+    motion.solve_dare = record
+    try:
+        for dt in (0.001, 0.01):
+            MotionConfig(K.default_machine(), sample_period_s=dt)
+    finally:
+        motion.solve_dare = original
+    assert sorted({s[0].shape[0] for s in systems}) == [3, 4, 5]
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        n, m = int(rng.integers(2, 6)), int(rng.integers(1, 3))
+        a = rng.normal(size=(n, n)) / math.sqrt(n)
+        c = rng.normal(size=(m, n))
+        g = rng.normal(size=(n, n))
+        systems.append((a, c, g @ g.T + 1e-3 * np.eye(n), np.diag(rng.uniform(0.1, 2.0, m))))
+    for a, c, q, r in systems:
+        want = scipy.linalg.solve_discrete_are(a.T, c.T, q, r)
+        got = motion.solve_dare(a, c, q, r)
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12 * float(np.abs(want).max()))
+        assert _riccati_residual(a, c, q, r, got) < 1e-12
+    with pytest.raises(ValueError, match="did not converge"):
+        motion.solve_dare(np.eye(2), np.zeros((1, 2)), np.eye(2), np.eye(1))

@@ -25,8 +25,8 @@ replay so):
   FMA dispatch. That ulp is amplified by the pose chain's conditioning (κ ≤ 1e2: ram length →
   angle → tool point, the four-bar) and summed by the servo integrators and observers over at
   most N = 2000 ticks: N·κ·ε = 2000 · 100 · 2.2e-16 ≈ 4.4e-11 → ``SCALAR_REL = 1e-10``;
-* the joint observers' gains come from `scipy.linalg.solve_discrete_are` and the servo's from
-  python-control, both through LAPACK, whose kernels (per CPU and BLAS build) round in other
+* the joint observers' gains come from `controller.motion.solve_dare` (numpy's LAPACK solves)
+  and the servo's from python-control, both through LAPACK, whose kernels (per CPU and BLAS build) round in other
   orders. The Riccati equation is ill-conditioned enough that the observer gains of two OpenBLAS
   kernels of this very machine differ by 7.6e-11 (3.5e5 ε: `OPENBLAS_CORETYPE=Prescott` against
   the native one), so a design is taken to agree to u = 2e-9 across machines not seen here
@@ -54,9 +54,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import scipy.linalg
 
 import kinematics as K
+from controller import motion
 from controller.loop import ControllerConfig, controller_init, step
 from controller.types import Measurement
 
@@ -156,9 +156,9 @@ def test_the_tick_reproduces_the_recorded_run(recorded, config, run):
 
 
 def _perturbed_dare(rel: float, seed: int = 0):
-    """`scipy.linalg.solve_discrete_are` with its solution moved elementwise by a seeded relative
+    """`controller.motion.solve_dare` with its solution moved elementwise by a seeded relative
     amount in [−rel, rel] (symmetrically, as a covariance stays)."""
-    original = scipy.linalg.solve_discrete_are
+    original = motion.solve_dare
     rng = np.random.default_rng(seed)
 
     def solve(*args, **kwargs):
@@ -177,7 +177,7 @@ def _servo_with_kp(config: ControllerConfig, factor: float) -> ControllerConfig:
 def test_design_rounding_passes(recorded, monkeypatch):
     """The servo gains moved by 4 ε and the Riccati solution by up to 1e-10 elementwise, as
     another LAPACK moves them: every run still replays."""
-    monkeypatch.setattr(scipy.linalg, "solve_discrete_are", _perturbed_dare(1e-10))
+    monkeypatch.setattr(motion, "solve_dare", _perturbed_dare(1e-10))
     moved = _servo_with_kp(ControllerConfig.build(K.default_machine(), 0.01), 1.0 + 4 * EPS)
     for run in RUNS:
         got, text_diffs = replay(moved, recorded[run])
@@ -191,7 +191,7 @@ def test_a_changed_gain_fails(recorded, config, monkeypatch):
     r = recorded["positioning"]
     got, _ = replay(_servo_with_kp(config, 1.0 + 1e-6), r)
     assert any(line.startswith("valve") for line in differences(got, r))
-    monkeypatch.setattr(scipy.linalg, "solve_discrete_are", _perturbed_dare(1e-6))
+    monkeypatch.setattr(motion, "solve_dare", _perturbed_dare(1e-6))
     got, _ = replay(ControllerConfig.build(K.default_machine(), 0.01), r)
     assert any(line.startswith("wrench") for line in differences(got, r))
 
