@@ -5,6 +5,7 @@ weighing of carried loads after a calibration."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 from digloop.experiment import run_dig
 from sim.imu import ImuSettings
@@ -12,6 +13,16 @@ from sim.scenario import load_scenario
 from sim.sensors import Fault
 
 SEED = 2
+
+
+@functools.cache
+def _clean(name: str = "loam_mismatch"):
+    """The clean dig of scenario ``name`` at SEED (several tests compare against it; run once
+    per worker): its summary and the ``implausible`` reasons it said."""
+    said: list[str] = []
+    s = run_dig(dataclasses.replace(load_scenario(name), seed=SEED),
+                on_tick=lambda info, plant: said.extend(str(r) for r in info.sensing_reasons if r.kind == "implausible"))
+    return s, tuple(said)
 
 
 def _no_imu(sc):
@@ -37,7 +48,7 @@ def test_an_imu_dropout_mid_dig_degrades_without_a_stop():
     assert s.finished and not s.stopped and s.stop_reasons == ()
     # 3 s of 10 ms ticks, from the first read that carries a dropped sample
     assert len(flagged) == 300 and 3.0 <= flagged[0] <= 3.02 and flagged[-1] <= 6.02
-    with_imu = run_dig(sc)
+    with_imu, _ = _clean()
     without = run_dig(_no_imu(sc))
     assert with_imu.estimator_rms_error_frac < s.estimator_rms_error_frac < without.estimator_rms_error_frac
     assert with_imu.estimator_rms_error_frac < 0.7 * without.estimator_rms_error_frac
@@ -87,7 +98,7 @@ def test_a_gyro_spike_within_range_is_refused_and_reported():
         seen.update(str(r) for r in info.sensing_reasons if r.kind == "implausible")
 
     s = run_dig(dataclasses.replace(sc, faults=(spike,)), on_tick=on_tick)
-    clean = run_dig(sc)
+    clean, _ = _clean()
     assert s.finished and not s.stopped
     assert any(r.startswith("stick.imu: implausible") for r in seen), seen
     assert s.estimator_rms_error_frac < 1.3 * clean.estimator_rms_error_frac
@@ -111,10 +122,8 @@ def test_imu_checks_say_nothing_on_a_clean_dig():
     """No parity or gyro-bias reason on clean digs of the three IMU scenarios (the parity
     residual's low-pass stays below 0.5 m/s², the bias estimates below 0.01 rad/s there)."""
     for name in ("loam_mismatch", "stiff_clay_mismatch"):
-        sc = dataclasses.replace(load_scenario(name), seed=SEED)
-        said = []
-        s = run_dig(sc, on_tick=lambda info, plant: said.extend(str(r) for r in info.sensing_reasons if r.kind == "implausible"))
-        assert not s.stopped and said == [], (name, said[:3])
+        s, said = _clean(name)
+        assert not s.stopped and said == (), (name, said[:3])
 
 
 def test_an_accelerometer_drifting_within_the_gates_fails_the_parity_check():
@@ -130,7 +139,7 @@ def test_an_accelerometer_drifting_within_the_gates_fails_the_parity_check():
     assert set(first) == {"stick.imu"}, first
     t, text = first["stick.imu"]
     assert 0.924 < t < 0.924 + 0.5 and "along its radius" in text
-    clean = run_dig(dataclasses.replace(load_scenario("loam_mismatch"), seed=SEED))
+    clean, _ = _clean()
     assert s.estimator_rms_error_frac < 1.7 * clean.estimator_rms_error_frac
 
 
