@@ -16,7 +16,10 @@
 
 Each command runs ``--repeat`` times (default 5) as a subprocess of this interpreter
 (``python -m digloop``, ``--quiet``), interleaved so that a busy neighbour slows all of them
-alike; the figure is the median. Target: ``dig_wall_s`` ≤ 2 s. The last line is one JSON
+alike; the figure is the median. The commands run as on a user's machine, where Python keeps
+the compiled bytecode of the project's modules (``__pycache__``) from the first run on: without
+``PYTHONDONTWRITEBYTECODE`` (some containers set it, and then every run compiles the sources
+again), after one untimed run of ``digloop dig`` that writes the caches. Target: ``dig_wall_s`` ≤ 2 s. The last line is one JSON
 object of the figures.
 """
 
@@ -35,14 +38,15 @@ sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != os.path.dirna
 
 REPEAT = 5
 DIGLOOP = [sys.executable, "-m", "digloop"]
+# the environment of the timed commands: this one's, without PYTHONDONTWRITEBYTECODE
+USER_ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
 
 
 def wall_s(argv: list[str], env: dict[str, str] | None = None) -> float:
     """Seconds from starting ``argv`` to its exit (it must succeed; its output is discarded);
-    ``env``: variables set for it on top of this process's."""
+    ``env``: variables set for it on top of `USER_ENV`."""
     t = time.perf_counter()
-    subprocess.run(argv, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                   env=None if env is None else {**os.environ, **env})
+    subprocess.run(argv, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**USER_ENV, **(env or {})})
     return time.perf_counter() - t
 
 
@@ -56,6 +60,7 @@ def measure(repeat: int) -> dict[str, float]:
     """The medians of ``repeat`` interleaved runs of each command, and their ratios."""
     times: dict[str, list[float]] = {k: [] for k in ("baseline_python_numpy_wall_s", "dig_wall_s", "dig_cold_wall_s",
                                                        "main_job_wall_s")}
+    wall_s([*DIGLOOP, "dig", "--quiet"])  # writes the bytecode caches (and the design cache), untimed
     for _ in range(repeat):
         times["baseline_python_numpy_wall_s"].append(wall_s([sys.executable, "-c", "import numpy"]))
         times["dig_wall_s"].append(wall_s([*DIGLOOP, "dig", "--quiet"]))
