@@ -165,11 +165,13 @@ def test_near_wall_is_held_from_inside(base):
     the wall (measured 11.9 mm short of it; with the old 0.1 s look-ahead on the commanded
     velocity 146 mm past, with none 201 mm).
 
-    This holds for this seed on the 1 ms plant, not for every dig: the look-ahead takes the
-    tool's speed as it is when the valve closes, and a stick still accelerating under the flow
-    in flight goes on faster (seed 5, 1 ms: 1.4 → 1.9 m/s after the cut, 69 mm past; seed 1 on
-    the 2 ms plant, whose soil noise is drawn once a step and so differs: 13.8 mm past).
-    docs/reliability.md lists it among what the checks cannot yet hold."""
+    This holds for this seed on the 1 ms plant, not for every dig: the commanded prediction
+    sums the joints' contributions at their nominal speeds, and on seed 5 (1 ms) the bucket's
+    outward curl stalls in the soil while the freed stick runs faster than its command's
+    nominal speed (1.33 m/s when the fence acts against −1.1 predicted, 1.9 after: 69 mm past;
+    seed 1 on the 2 ms plant, whose soil noise is drawn once a step and so differs: 13.8 mm
+    past). docs/reliability.md lists it among what the checks cannot yet hold, and the bound
+    that would."""
     wall = 5.5
     ticks, _ = _run(_safety(base, wall_x_min_m=wall), duration_s=6.0, step_s=0.001)
     acted = _fence(ticks, "wall")
