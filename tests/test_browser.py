@@ -1,26 +1,34 @@
 """The recording as a user sees it: the bundled Rerun web viewer in headless Chromium.
 
-A short loam dig is saved with `viz.save_rrd`, served with ``rerun FILE --serve-web`` and shot
-once the viewer has drawn it. The WASM bundle compiles slowly under the software rasterizer
-(20–25 s on one host, more than 25 s on another under load: /work/shared/reference/dependencies.md),
-so the test waits for the thing itself: it polls screenshots until the 2-D side view holds the
+A short loam dig is saved with `viz.save_rrd`, opened in the web viewer that ``rerun
+--serve-web`` serves (the recording itself over HTTP from the test, `_serve_folder`) and shot
+once the viewer has drawn it. Not ``rerun FILE --serve-web``: with a file to serve the
+executable keeps one core busy the whole time (24.8 CPU-s in 25 s with no browser connected,
+measured on rerun 0.41.0), which doubled this test's CPU and slowed the tests beside it; without
+one it idles. The viewer's WASM bundle (43 MB) starts slowly under the software rasterizer
+(20–25 s on one host, 1–3 min on a slower one with the other core busy), so the test waits for
+the thing itself: it polls screenshots until the 2-D side view holds the
 arm's yellow and the plots the P estimate's blue (drawn pixels, not a blank view or the loading
 screen), with a generous deadline (`DEADLINE_S`), and asserts on the last shot.
 
 Skipped without Chromium (``/usr/bin/chromium``), playwright, Pillow or the ``rerun``
-executable. Slow (≈ 35 s).
+executable. Slow: the viewer draws after 35 s to 3 min of a software-rendered page, by load.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import io
 import os
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
+import urllib.parse
+from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Callable
 
@@ -54,6 +62,24 @@ def _until(ready: Callable[[], object], deadline: float, what: str):
         if time.monotonic() > deadline:
             raise AssertionError(f"{what}: not within the deadline")
         time.sleep(POLL_S)
+
+
+class _CorsHandler(SimpleHTTPRequestHandler):
+    """Static files, readable from another origin (the viewer's page is on rerun's port)."""
+
+    def end_headers(self) -> None:
+        self.send_header("Access-Control-Allow-Origin", "*")
+        super().end_headers()
+
+    def log_message(self, *args) -> None:
+        pass
+
+
+def _serve_folder(folder: Path) -> ThreadingHTTPServer:
+    """An HTTP server of ``folder`` on a free local port, in a daemon thread (``shutdown()`` it)."""
+    httpd = ThreadingHTTPServer(("127.0.0.1", 0), functools.partial(_CorsHandler, directory=str(folder)))
+    threading.Thread(target=httpd.serve_forever, daemon=True).start()
+    return httpd
 
 
 def _listening(port: int) -> bool:
@@ -101,17 +127,20 @@ def shoot(rrd: Path, png: Path, deadline_s: float = DEADLINE_S, time_frac: float
 
     deadline = time.monotonic() + deadline_s
     web, grpc = _free_port(), _free_port()
+    files = _serve_folder(rrd.parent)
+    url = f"http://127.0.0.1:{files.server_address[1]}/{urllib.parse.quote(rrd.name)}"
     # the `rerun` script runs the viewer binary as its child: a session of their own, ended together
-    server = subprocess.Popen([str(RERUN), str(rrd), "--serve-web", "--web-viewer-port", str(web), "--port", str(grpc)],
+    # (--port: its gRPC server, unused here, on a free port rather than the default one)
+    server = subprocess.Popen([str(RERUN), "--serve-web", "--web-viewer-port", str(web), "--port", str(grpc)],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
-        _until(lambda: server.poll() is not None or (_listening(web) and _listening(grpc)), deadline, "rerun --serve-web")
+        _until(lambda: server.poll() is not None or _listening(web), deadline, "rerun --serve-web")
         assert server.poll() is None, "rerun --serve-web exited"
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=str(CHROMIUM), args=LAUNCH_ARGS)
             try:
                 page = browser.new_page(viewport=VIEWPORT)
-                page.goto(f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}%2Fproxy&renderer=webgl")
+                page.goto(f"http://127.0.0.1:{web}/?url={urllib.parse.quote(url, safe='')}&renderer=webgl")
                 last = [_grab(page)]
 
                 def shown(before: np.ndarray | None = None) -> bool:
@@ -133,6 +162,7 @@ def shoot(rrd: Path, png: Path, deadline_s: float = DEADLINE_S, time_frac: float
             finally:
                 browser.close()
     finally:
+        files.shutdown()
         try:
             os.killpg(server.pid, signal.SIGTERM)
         except ProcessLookupError:
