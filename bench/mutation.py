@@ -2,7 +2,7 @@
 
     pip install ".[bench]"
     python bench/mutation.py [--module safety|sensing|estimator|residuals|envelope_logic|loop ...] [--jobs N]
-                             [--keep DIR] [--survivors-file PATH]
+                             [--keep DIR] [--survivors-file PATH] [--rescore DIR]
 
 mutmut changes one operator, constant or argument at a time in the code under test (a
 *mutant*: ``x <= lo`` → ``x < lo``, ``0.5`` → ``1.5``, ``return v`` → ``return None``) and runs
@@ -57,7 +57,9 @@ Printed: the table, the surviving mutants per module (name, function and the cha
 bench's wall time, and as the last line one JSON object: ``mutation_score_<module>`` (a
 fraction, null for a module not run), ``mutants`` and ``survivors`` (survived + no tests,
 equivalents left out, over the modules run) and ``bench_s``. ``--keep DIR`` keeps the copy;
-``cd DIR && mutmut browse`` then shows every mutant.
+``cd DIR && mutmut browse`` then shows every mutant, and ``--rescore DIR`` scores that run again,
+without running anything, against the equivalents listed now (read the survivors, list the
+ones no test can tell apart with their reasons, rescore).
 """
 
 from __future__ import annotations
@@ -76,6 +78,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 EQUIVALENT_FILE = Path(__file__).resolve().parent / "mutation_equivalent.toml"
+# what a kept run's copy records of the run (for --rescore)
+RUN_FILE = "bench-mutation-run.json"
 
 # module key → (file, mutmut mutant-name globs; mutmut names a mutant
 # ``<module>.x_<function>__mutmut_<n>``, methods ``<module>.xǁ<Class>ǁ<method>__mutmut_<n>``)
@@ -380,11 +384,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="mutmut's --max-children (default: the CPU count)")
     ap.add_argument("--keep", type=Path, metavar="DIR", help="make the copy in DIR (new or empty) and keep it, for `mutmut browse`")
     ap.add_argument("--survivors-file", type=Path, metavar="PATH", help="write the surviving mutants with their diffs here")
+    ap.add_argument("--rescore", type=Path, metavar="DIR",
+                    help="no run: score the run kept in DIR (--keep) again, against the equivalents listed now")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     modules = [m for m in MODULES if m in (args.module or MODULES)]
     equivalent = load_equivalent(EQUIVALENT_FILE)
 
+    if args.rescore is not None:
+        return rescore(args.rescore.resolve(), modules, equivalent, args.survivors_file)
     if args.keep is not None:
         work = args.keep.resolve()
         if work.exists() and any(work.iterdir()):
@@ -400,6 +408,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"copied {n} files of {ROOT} to {work}; modules: {', '.join(modules)}; jobs: {args.jobs}")
         print(f"left out of the mutation run: {', '.join(SLOW_TESTS)}")
         run_mutmut(work, globs, args.jobs, work / "mutmut-run.log")
+        bench_s = time.perf_counter() - t0
+        (work / RUN_FILE).write_text(json.dumps({"modules": modules, "jobs": args.jobs, "bench_s": bench_s}), encoding="utf-8")
         status = results(work)
         table = tally(status, modules, equivalent)
         shown = {n for t in table.values() for c in ("survived", "no_tests", "equivalent") for n in t["by"][c]}
@@ -407,7 +417,29 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if tmp is not None:
             tmp.cleanup()
-    bench_s = time.perf_counter() - t0
+    report(table, status, diff, modules, equivalent, args.jobs, bench_s, args.survivors_file)
+    if args.keep is not None:
+        print(f"copy kept: {work} (cd there and run `mutmut browse`; `--rescore {work}` scores it again)")
+    return 0
+
+
+def rescore(work: Path, modules: list[str], equivalent: dict[str, str], survivors_file: Path | None) -> int:
+    """Score the run kept in ``work`` again (its mutmut results, the equivalents listed now)."""
+    try:
+        run = json.loads((work / RUN_FILE).read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:
+        raise SystemExit(f"--rescore {work}: not a run kept by this bench ({RUN_FILE}: {e})") from None
+    modules = [m for m in modules if m in run["modules"]]
+    status = results(work)
+    table = tally(status, modules, equivalent)
+    shown = {n for t in table.values() for c in ("survived", "no_tests", "equivalent") for n in t["by"][c]}
+    report(table, status, diffs(work, sorted(shown)), modules, equivalent, run["jobs"], run["bench_s"], survivors_file)
+    return 0
+
+
+def report(table: dict, status: dict[str, str], diff: dict[str, str], modules: list[str], equivalent: dict[str, str],
+           jobs: int, bench_s: float, survivors_file: Path | None) -> None:
+    """Print the table, the survivors and equivalents, and the JSON line (last)."""
 
     # -- the table
     head = f"{'module':<10}" + "".join(f"{c:>12}" for c in _COLUMNS) + f"{'score':>8}"
@@ -441,14 +473,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\nequivalent mutants ({len(eq)}, left out of the scores):")
     for n in sorted(eq, key=_natural):
         print(f"  {n}  {function_of(n)}: {one_line(diff[n])}\n      why: {equivalent[n]}")
-    if args.survivors_file is not None:
-        args.survivors_file.write_text("\n".join(lines_out), encoding="utf-8")
-        print(f"survivors with diffs: {args.survivors_file}")
-    if args.keep is not None:
-        print(f"copy kept: {work} (cd there and run `mutmut browse`)")
+    if survivors_file is not None:
+        survivors_file.write_text("\n".join(lines_out), encoding="utf-8")
+        print(f"survivors with diffs: {survivors_file}")
 
     total = sum(t["row"]["mutants"] for t in table.values())
-    print(f"\nbench wall time {bench_s:.0f} s for {total} mutants ({bench_s / max(total, 1):.2f} s per mutant, {args.jobs} jobs)")
+    print(f"\nbench wall time {bench_s:.0f} s for {total} mutants ({bench_s / max(total, 1):.2f} s per mutant, {jobs} jobs)")
     out: dict[str, float | int | None] = {}
     for mod in MODULES:
         s = table[mod]["row"]["score"] if mod in table else None
@@ -457,7 +487,6 @@ def main(argv: list[str] | None = None) -> int:
     out["survivors"] = sum(t["row"]["survived"] + t["row"]["no_tests"] for t in table.values())
     out["bench_s"] = round(bench_s, 1)
     print(json.dumps(out))
-    return 0
 
 
 if __name__ == "__main__":
