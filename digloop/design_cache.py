@@ -4,8 +4,10 @@ Before its first tick a dig designs the servo loops (`controller.servo.design_se
 python-control, and its import of matplotlib) and works out the machine's working range (the
 dig plan scales with its reach at ground, `kinematics.working_range`) and its rated bucket
 force (what the summary's estimator error is a fraction of, `kinematics.max_tool_force`),
-both bounded searches with scipy.optimize. None of it changes from dig to dig, so `servo_gains`
-and `machine_figures` keep each result in one JSON file in the user's cache folder
+both bounded searches with scipy.optimize, and chooses the default dig plan (`dig_plan`: its
+drag angle and curl on their grids, validating the path for each). None of it changes from dig
+to dig, so `servo_gains`, `machine_figures` and `dig_plan` keep each result in one JSON file in
+the user's cache folder
 (``$XDG_CACHE_HOME/digloop/designs.json``, else ``~/.cache/digloop/``) and return the stored
 one, bit-identical to a fresh computation, while nothing it depends on has changed.
 
@@ -13,7 +15,7 @@ Each entry's key is a SHA-256 over everything the result is a function of: for t
 three `controller.servo.CylinderModel` (so a machine whose cylinders change misses, one whose
 link masses change does not need to), the period, the design's settings and the source of
 `controller.servo`; for the machine figures, the whole machine (`dataclasses.asdict`) and the
-sources of `kinematics`; for both, the versions of python-control, numpy and scipy, the
+sources of `kinematics`; for the plan, those and the source of `controller.trajectory`; for all, the versions of python-control, numpy and scipy, the
 processor's architecture and the settings that change how numpy, OpenBLAS and libm compute on
 it (`_NUMERIC_ENV`: a hit is the result this computer would compute, to the bit; another CPU of
 the same architecture sharing the cache folder may differ from it in the last bits). Floats are
@@ -27,6 +29,7 @@ cannot be written is left as it is: the cache never fails a run.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import os
@@ -83,7 +86,9 @@ def _hexed(v):
     return v
 
 
+@functools.cache
 def _versions() -> dict[str, str]:
+    # once per process: each lookup scans the installed distributions (≈ 40 ms)
     from importlib.metadata import PackageNotFoundError, version
 
     out = {}
@@ -216,16 +221,61 @@ def machine_figures(machine: K.Machine, path: str | Path | None = None) -> Machi
     return _cached(machine_key(machine), path, decode, compute, encode)
 
 
+#: `DigPlan` fields that `dig_plan` stores (the rest are the machine's, or derived)
+_PLAN_FIELDS = ("start_x_m", "start_y_m", "start_phi_rad", "entry_x_m", "depth_m", "drag_length_m", "drag_phi_rad",
+                "penetrate_angle_rad", "clearance_m", "curl_rad", "curl_lift_m", "lift_height_m", "speed_mps",
+                "accel_time_s", "depth_offset_max_m", "raise_max_m", "deepen_max_m")
+
+
+def dig_plan(machine: K.Machine, path: str | Path | None = None):
+    """The default dig plan of ``machine`` (`controller.trajectory.DigPlan.for_machine` with
+    the kept working range), from the cache at ``path`` (default `cache_file`) when it holds it,
+    else computed and stored there. The plan's choices (drag angle and curl on their grids, the
+    adjustment range) validate the path a few dozen times; a kept plan is validated once, when
+    it is built again from its stored fields (the machine's pose limits and linkage are the
+    machine's). Keyed by the whole machine and the sources of `controller.trajectory` and
+    `kinematics`."""
+    from controller import trajectory
+    from controller.trajectory import DigPlan
+
+    def decode(entry: dict):
+        fields = entry["plan"]
+        if not isinstance(fields, dict) or set(fields) != set(_PLAN_FIELDS):
+            raise ValueError("plan: its fields")
+        return DigPlan(machine.linkage, machine.q_ref, machine.q_min, machine.q_max, machine.ground_y_m,
+                       **{k: None if v is None else float.fromhex(v) for k, v in fields.items()})
+
+    def compute():
+        return DigPlan.for_machine(machine, working_range=machine_figures(machine, path).working_range)
+
+    def encode(plan) -> dict:
+        return {"plan": {k: _hexed(getattr(plan, k)) for k in _PLAN_FIELDS}}
+
+    sources = [Path(trajectory.__file__), *sorted(Path(K.__file__).parent.glob("*.py"))]
+    key = _key("plan", {"machine": _hexed(dataclasses.asdict(machine))}, *sources)
+    return _cached(key, path, decode, compute, encode)
+
+
 def controller_config(machine: K.Machine, control_period_s: float, **build):
     """`controller.loop.ControllerConfig.build` (``machine``, ``control_period_s``, ``**build``)
-    with the kept servo design (`servo_gains`) and the kept working range the dig plan scales
-    with (`machine_figures`): what digloop's digs, campaigns and envelope learning run."""
+    with the kept servo design (`servo_gains`) and the kept default plan (`dig_plan`; with plan
+    fields in ``build``, the plan built from them with the kept working range the plan scales
+    with, `machine_figures`): what digloop's digs, campaigns and envelope learning run."""
     from controller.loop import ControllerConfig
 
     if "plan" not in build:
-        build.setdefault("working_range", machine_figures(machine).working_range)
+        plan_fields = set(build) - _BUILD_OPTIONS
+        if plan_fields:
+            build.setdefault("working_range", machine_figures(machine).working_range)
+        else:
+            build["plan"] = dig_plan(machine)
     return ControllerConfig.build(machine, control_period_s, servo=servo_gains(machine, control_period_s), **build)
 
 
+# ControllerConfig.build's own options (the rest of its keywords are plan fields)
+_BUILD_OPTIONS = frozenset({"floor_y_m", "estimator_backend", "estimator_dynamics", "envelope",
+                            "max_pressure_rate_pa_per_s", "calibration", "servo"})
+
+
 __all__ = ["FILE_NAME", "FORMAT", "MAX_ENTRIES", "MAX_FILE_BYTES", "VERSION", "MachineFigures", "cache_file",
-           "controller_config", "design_key", "machine_figures", "machine_key", "servo_gains"]
+           "controller_config", "design_key", "dig_plan", "machine_figures", "machine_key", "servo_gains"]

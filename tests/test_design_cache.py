@@ -163,6 +163,31 @@ def test_controller_config_is_the_fresh_build(cache):
     assert made == ["machine", "servo"] and a == b == ControllerConfig.build(m, PERIOD_S)
 
 
+def test_the_kept_dig_plan_is_the_fresh_plan(cache, monkeypatch):
+    """For every shipped machine the kept default plan equals `DigPlan.for_machine`'s, every
+    field (the derived ones too, rebuilt from the stored fields); a hit chooses nothing again
+    (no `for_machine`), and a changed machine misses."""
+    from controller.trajectory import DigPlan
+
+    chosen: list[str] = []
+    for_machine = DigPlan.for_machine.__func__
+
+    def counted(cls, m, **kw):
+        chosen.append(m.name)
+        return for_machine(cls, m, **kw)
+
+    monkeypatch.setattr(DigPlan, "for_machine", classmethod(counted))
+    for name in K.shipped_machine_names():
+        m = K.shipped_machine(name)
+        fresh = for_machine(DigPlan, m)
+        first, kept = design_cache.dig_plan(m), design_cache.dig_plan(m)
+        for f in dataclasses.fields(DigPlan):
+            assert getattr(first, f.name) == getattr(kept, f.name) == getattr(fresh, f.name), (name, f.name)
+    assert chosen == [K.shipped_machine(n).name for n in K.shipped_machine_names()]
+    design_cache.dig_plan(dataclasses.replace(K.default_machine(), ground_y_m=K.default_machine().ground_y_m + 0.01))
+    assert len(chosen) == len(K.shipped_machine_names()) + 1
+
+
 def test_build_refuses_a_servo_of_another_period():
     from controller.loop import ControllerConfig
 
