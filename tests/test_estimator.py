@@ -451,6 +451,8 @@ def test_the_carry_check_names_a_horizontal_force_or_an_impossible_payload():
         assert said and said[0] >= settle, (word, said[:1])
         r = ests[-1].reason
         assert (r.where, r.kind) == ("pressures", "implausible") and word in r.detail, r
+        assert r.detail.endswith(" kg: a transducer's offset or drift" if word == "weighed payload"
+                                 else " kN): a transducer's offset or drift"), r.detail
 
 
 @pytest.mark.parametrize("valid, weighed", [
@@ -468,6 +470,22 @@ def test_the_carry_is_weighed_while_any_cylinder_is_used(valid, weighed):
     assert ests[-1].used == valid
     assert final[0].carried_ticks == (30 if weighed else 0)
     assert bool(ests[-1].payload_kg != 0.0) == weighed
+
+
+@pytest.mark.parametrize("valid, counted", [
+    ((True, False, False), True), ((False, True, False), True), ((False, False, True), True),
+    ((False, False, False), False),
+])
+def test_the_tare_counts_while_any_cylinder_is_used(valid, counted):
+    """The empty bucket's tare takes a tick (after the settling time) while the update uses any
+    one cylinder's force; with none it takes nothing."""
+    m = K.default_machine()
+    cfg = EstimatorConfig(m, sample_period_s=DT_S)
+    q = good_poses(m, (0.0, 0.0, 0.0), 1, seed=13)[0]
+    final: list = []
+    run(m, q, lambda k: (0.0, 0.0, 0.0), cfg._settle_ticks + 20, seed=14, cfg=cfg, valid_at=lambda k: valid,
+        empty=True, final_state=final)
+    assert final[0].tare_ticks == (20 if counted else 0)
 
 
 def test_the_carry_check_forgets_with_the_payload_time_constant():
