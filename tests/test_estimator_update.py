@@ -316,3 +316,14 @@ def test_a_non_finite_update_keeps_the_prediction_and_says_so():
     qf, _, qm = cfg._q_diag
     assert st.P == tuple(p + q for p, q in zip(prior.P, (qf, 0.0, 0.0, 0.0, qf, 0.0, 0.0, 0.0, qm)))
     assert e.used == (False, False, False) and e.nis_dof == 0 and math.isnan(e.nis) and e.pseudo == ()
+
+
+def test_without_a_path_tangent_the_digging_force_is_taken_along_x():
+    """A NaN path tangent (no plan yet, or none known) leaves the wrench estimate as it is and
+    resolves the digging force against the +x direction: P and γ are `digging_force` of the
+    estimated wrench at tangent 0."""
+    from kinematics.statics import digging_force
+
+    cfg = EstimatorConfig(M, sample_period_s=DT_S)
+    e, _ = estimator_step(cfg, estimator_init(cfg), _sensed(), Q, math.nan, False)
+    assert (e.digging_force_n, e.digging_angle_rad) == digging_force(e.wrench, 0.0)
