@@ -31,6 +31,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
+import inspect
 import json
 import os
 from collections.abc import Callable
@@ -264,17 +265,14 @@ def controller_config(machine: K.Machine, control_period_s: float, **build):
     from controller.loop import ControllerConfig
 
     if "plan" not in build:
-        plan_fields = set(build) - _BUILD_OPTIONS
-        if plan_fields:
+        # ControllerConfig.build's named parameters; the rest of its keywords are plan fields
+        options = {n for n, v in inspect.signature(ControllerConfig.build).parameters.items() if v.kind is not v.VAR_KEYWORD}
+        if set(build) - options:
             build.setdefault("working_range", machine_figures(machine).working_range)
         else:
             build["plan"] = dig_plan(machine)
     return ControllerConfig.build(machine, control_period_s, servo=servo_gains(machine, control_period_s), **build)
 
-
-# ControllerConfig.build's own options (the rest of its keywords are plan fields)
-_BUILD_OPTIONS = frozenset({"floor_y_m", "estimator_backend", "estimator_dynamics", "envelope",
-                            "max_pressure_rate_pa_per_s", "calibration", "servo"})
 
 
 __all__ = ["FILE_NAME", "FORMAT", "MAX_ENTRIES", "MAX_FILE_BYTES", "VERSION", "MachineFigures", "cache_file",
