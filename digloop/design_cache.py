@@ -274,6 +274,5 @@ def controller_config(machine: K.Machine, control_period_s: float, **build):
     return ControllerConfig.build(machine, control_period_s, servo=servo_gains(machine, control_period_s), **build)
 
 
-
 __all__ = ["FILE_NAME", "FORMAT", "MAX_ENTRIES", "MAX_FILE_BYTES", "VERSION", "MachineFigures", "cache_file",
            "controller_config", "design_key", "dig_plan", "machine_figures", "machine_key", "servo_gains"]
