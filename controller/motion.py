@@ -210,7 +210,7 @@ def solve_dare(a: np.ndarray, c: np.ndarray, q: np.ndarray, r: np.ndarray, max_d
     26–39), stopped when a doubling moves no entry by more than ε of the largest.
 
     Here and not scipy's: numpy alone, so that a dig's start-up does not import scipy.linalg
-    (a third of ``digloop dig``'s imports, `bench/cli.py`); tests/test_motion.py holds the two
+    (about half of ``digloop dig``'s import time, `bench/cli.py`); tests/test_motion.py holds the two
     to each other and the Riccati residual to rounding.
 
     Raises
