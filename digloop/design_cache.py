@@ -17,8 +17,9 @@ link masses change does not need to), the period, the design's settings and the 
 `controller.servo`; for the machine figures, the whole machine (`dataclasses.asdict`) and the
 sources of `kinematics`; for the plan, those and the source of `controller.trajectory`; for
 all, the versions of python-control, numpy and scipy, the processor's architecture and the
-settings that change how numpy, OpenBLAS and libm compute on it (`_NUMERIC_ENV`: a hit is the result this computer would compute, to the bit; another CPU of
-the same architecture sharing the cache folder may differ from it in the last bits). Floats are
+settings that change how numpy, OpenBLAS and libm compute on it (`_NUMERIC_ENV`: a hit is the
+result this computer would compute, to the bit; another CPU of the same architecture sharing
+the cache folder may differ from it in the last bits). Floats are
 stored as ``float.hex`` (exact, and ±inf where a margin is unbounded). The file is JSON, never
 pickle; it is written atomically (`envelope.store.atomic_write`), holds at most `MAX_ENTRIES`
 entries (the oldest go first) and is read only up to `MAX_FILE_BYTES`. A cache that cannot be
