@@ -101,8 +101,15 @@ def drawn(img: np.ndarray) -> dict[str, int]:
     return {
         "arm": int(_near(left, ARM_RGB).sum()),
         "p_est": int(_near(right, P_EST_RGB).sum()),
-        "colours": len(np.unique(body.reshape(-1, 3) // 16, axis=0)),
+        "colours": _colours(body),
     }
+
+
+def _colours(img: np.ndarray) -> int:
+    """Distinct colours at 4 bits a channel: each pixel packed into one 12-bit number and counted
+    (``np.unique(..., axis=0)`` on the rows gives the same and took 5 s a 1600×1000 shot)."""
+    q = img[..., :3].astype(np.int32) // 16
+    return int(np.count_nonzero(np.bincount((q[..., 0] * 256 + q[..., 1] * 16 + q[..., 2]).ravel(), minlength=4096)))
 
 
 def is_drawn(img: np.ndarray) -> bool:
