@@ -238,8 +238,8 @@ def main() -> None:
         }
 
     def logic(e: E.Envelope, plan=cfg.plan) -> EnvelopeLogicConfig:
-        return EnvelopeLogicConfig.for_envelope(e, plan, cfg.control_period_s, lo=args.band_lo, hi=args.band_hi,
-                                                widen_bins=args.widen_bins, relief_pa=m.working_pressure_pa, **reaction)
+        return dataclasses.replace(cfg, plan=plan).with_envelope(
+            e, lo=args.band_lo, hi=args.band_hi, widen_bins=args.widen_bins, **reaction).envelope
 
     nominal = nominal_study(m, cfg, learned, ids, args.nominal, sizes, logic, args.noise_scale, tol) if args.nominal > 0 else {}
     if args.refine_runs > 0:

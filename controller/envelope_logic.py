@@ -28,7 +28,18 @@ progress s, or the sample number for a sample-indexed envelope):
   it stuck, and the low force there says nothing: the below side is off until then;
 * **inside**: a deepened cut is held (a low ground lasts); a raised cut, once the path is
   ``hold_ds`` past the stall, relaxes back to the plan's depth at ``relax_rate_mps`` (an
-  obstacle ends).
+  obstacle ends) — or, with a `WinBack`, past it (below);
+* **winning the volume back** (`WinBack`; this goes beyond Hemami's band, which only says when
+  the force is out of its limits): a raised cut and a back-off cost volume, and returning to
+  the plan's depth does not win it back. After a back-off, once the path is ``hold_ds`` past
+  the stall, the contents estimate of the cut so far (`controller.fill`, its bank volume V)
+  is compared with what the nominal plan has swept by the same progress, V₀(s): the bite has
+  lost ΔV = V₀(s) − V (less what the nominal bite would overfill the bucket by). Spread over
+  the cut still ahead, of length ℓ and the bucket's width w, a cut deeper by d = ΔV / (w ℓ)
+  sweeps it back. The offset moves towards that d (up to the plan's depth at
+  ``relax_rate_mps``, deeper at ``depth_rate_mps``), within [0, ``deepen_max_m``]: the plan's
+  validated range. As the deeper cut takes the volume back,
+  ΔV and with it d fall; a nominal dig (no back-off) never wins anything back.
 
 margin = ``margin_frac`` × the band's width at that point + ``margin_n`` (by default the
 estimate's noise alone: the tolerance edges carry the learning runs' uncertainty, and a margin
@@ -43,8 +54,8 @@ has the last word: the logic only moves the setpoint.
 the highest sensed cap pressure above a fraction of relief, with no lower edge.
 
 One block of the tick, in the shape of the others: ``init(config) -> state``,
-``step(config, state, s, p_n, digging, cutting, depth_offset_m, speed_scale, p_cap_pa) ->
-(EnvelopeDecision, state)``; plain floats, O(1). The setpoint modifiers themselves are the
+``step(config, state, s, p_n, digging, cutting, depth_offset_m, speed_scale, p_cap_pa, bank_m3)
+-> (EnvelopeDecision, state)``; plain floats, O(1). The setpoint modifiers themselves are the
 tick's state (`ControllerState.depth_offset_m`, ``speed_scale``): the logic takes them in and
 hands back the next ones.
 """
@@ -57,8 +68,10 @@ from typing import NamedTuple
 
 from envelope import BandLookup, Envelope
 
+from . import fill as _fill
 from ._checks import positive
-from .trajectory import DigPlan
+from .fill import FillConfig
+from .trajectory import PHASES, DigPlan, sample
 from .types import Reason
 
 _new = tuple.__new__
@@ -74,6 +87,80 @@ ABOVE, RESUME, BELOW, INSIDE = "above", "resume", "below", "inside"
 #: shallower than the plan's, and such a cut stays inside a min band (bench/envelope_experiment.py,
 #: low_ground with ``--band-lo min``).
 BAND_LO, BAND_HI = "lower", "upper"
+
+
+@dataclass(frozen=True, slots=True)
+class WinBack:
+    """What the nominal plan sweeps, to win back the volume an obstacle cost (module docstring,
+    "winning the volume back"; frozen, built once with `for_plan`).
+
+    Parameters
+    ----------
+    bank_m3 : tuple of float
+        The bank volume the nominal plan has swept by progress s = i ``ds`` (the contents model
+        `controller.fill` along the plan's tool path), m³, from s = 0 to the end of the curl.
+    ds : float
+        Progress between two entries of ``bank_m3``.
+    overfill_m3 : float
+        How much more bank volume the whole nominal bite sweeps than the bucket holds, m³ (≥ 0):
+        a loss up to this costs no fill.
+    width_m : float
+        The cut's width (the bucket's), m.
+    cut_end_s : float
+        Progress at the end of the drag: the cut ahead ends there.
+    length_m : float
+        The nominal path's length, m (progress × this is metres of path).
+    """
+
+    bank_m3: tuple[float, ...]
+    ds: float
+    overfill_m3: float
+    width_m: float
+    cut_end_s: float
+    length_m: float
+
+    def __post_init__(self) -> None:
+        if len(self.bank_m3) < 2 or not all(math.isfinite(v) and v >= 0.0 for v in self.bank_m3):
+            raise ValueError(f"bank_m3: must be ≥ 2 finite volumes ≥ 0, got {len(self.bank_m3)}")
+        for name in ("ds", "width_m", "cut_end_s", "length_m"):
+            positive(name, getattr(self, name))
+        positive("overfill_m3", self.overfill_m3, strict=False)
+
+    @classmethod
+    def for_plan(cls, plan: DigPlan, fill: FillConfig, n: int = 600) -> WinBack:
+        """The nominal sweep of ``plan`` with the contents model ``fill`` (the tick's), sampled
+        at ``n`` points of progress up to the end of the curl."""
+        curl_end = plan.s_ends[PHASES.index("curl")]
+        ds = curl_end / (n - 1)
+        state, bank = _fill.init(fill), []
+        for i in range(n):
+            sp = sample(plan, i * ds)
+            got, state = _fill.step(fill, state, sp.x_m, sp.y_m)  # no force: every move cuts
+            bank.append(got.bank_m3)
+        return cls(tuple(bank), ds, max(0.0, bank[-1] - fill.max_bank_m3), fill.width_m,
+                   plan.s_ends[PHASES.index("drag")], plan.length_m)
+
+    def depth_m(self, s: float, bank_m3: float) -> float:
+        """The deeper cut, m (≥ 0; not bounded here), that wins back the volume lost by progress
+        ``s``, the contents estimate having swept ``bank_m3`` (NaN: unknown, 0)."""
+        x = s / self.ds
+        i = int(x) if x > 0.0 else 0
+        last = len(self.bank_m3) - 1
+        if i >= last:
+            nominal = self.bank_m3[last]
+        else:
+            a = self.bank_m3[i]
+            nominal = a + (x - i) * (self.bank_m3[i + 1] - a) if x > 0.0 else a
+        lost = nominal - bank_m3 - self.overfill_m3
+        if not lost > 0.0:  # NaN too
+            return 0.0
+        ahead = (self.cut_end_s - s) * self.length_m
+        return lost / (self.width_m * (ahead if ahead > _AHEAD_MIN_M else _AHEAD_MIN_M))
+
+
+# the cut ahead is taken as at least this long (m): at the end of the drag the deeper cut the
+# loss asks for grows without bound, and the offset's bound and rate take over
+_AHEAD_MIN_M = 0.05
 
 
 @dataclass(frozen=True, slots=True)
@@ -133,6 +220,9 @@ class EnvelopeLogicConfig:
     relief_frac : float
         The above side also answers the highest sensed cap pressure above this fraction of
         ``relief_pa``, in (0, 1].
+    win_back : WinBack or None
+        After a back-off, deepen to win back the volume it cost (module docstring); None: a
+        raised cut only relaxes back to the plan's depth.
     """
 
     band: BandLookup
@@ -157,6 +247,7 @@ class EnvelopeLogicConfig:
     on_cap_pressure: bool = False
     relief_pa: float = math.inf
     relief_frac: float = 0.9
+    win_back: WinBack | None = None
     # derived once: the per-tick steps
     _depth_step: float = field(init=False, repr=False, compare=False, default=0.0)
     _relax_step: float = field(init=False, repr=False, compare=False, default=0.0)
@@ -191,7 +282,8 @@ class EnvelopeLogicConfig:
     @classmethod
     def for_envelope(
         cls, env: Envelope, plan: DigPlan, control_period_s: float, lo: str = BAND_LO, hi: str = BAND_HI,
-        back_off_m: float = 0.15, hold_m: float = 0.4, widen_bins: int = 0, relief_pa: float = math.inf, **kw: float,
+        back_off_m: float = 0.15, hold_m: float = 0.4, widen_bins: int = 0, relief_pa: float = math.inf,
+        fill: FillConfig | None = None, **kw: float,
     ) -> EnvelopeLogicConfig:
         """The logic for envelope ``env`` and dig ``plan``: its P band between statistics ``lo``
         and ``hi``.
@@ -218,12 +310,18 @@ class EnvelopeLogicConfig:
         relief_pa : float
             The machine's relief pressure, Pa (its ``working_pressure_pa``): the above side
             also answers a cap pressure near it (module docstring). inf: the band alone.
+        fill : controller.fill.FillConfig or None
+            The tick's contents model: with it the logic wins back the volume a back-off cost
+            (`WinBack.for_plan`); None: it does not.
         **kw
             Any other field.
         """
         positive("hold_m", hold_m, strict=False)
+        if fill is not None:
+            kw = {"win_back": WinBack.for_plan(plan, fill), **kw}
+        band = BandLookup(env.n_bins, env.lookup("P", lo, hi).lo, env.lookup("P", lo, hi, widen_bins).hi)
         return cls(
-            BandLookup(env.n_bins, env.lookup("P", lo, hi).lo, env.lookup("P", lo, hi, widen_bins).hi), env.index, env.n_ref, control_period_s, plan.raise_max_m, plan.deepen_max_m,
+            band, env.index, env.n_ref, control_period_s, plan.raise_max_m, plan.deepen_max_m,
             _back_off_ds(plan, back_off_m), plan.s_ends[0], _drag_ds(plan, hold_m), relief_pa=relief_pa, **kw,
         )
 
@@ -283,7 +381,8 @@ class EnvelopeLogicState(NamedTuple):
     sample number of a sample-indexed band), the progress a back-off runs back to
     (``back_to_s``) and the depth offset it raises the cut to (``raise_to_m``), the progress
     below which the below side is off (``resume_s``: where the last back-off began, plus the
-    hold), and the ticks the back-off in progress has taken (``back_ticks``)."""
+    hold), the ticks the back-off in progress has taken (``back_ticks``), and whether the dig
+    has backed off at all (``backed_off``: from then on the volume may need winning back)."""
 
     side: int = 0
     pending: int = 0
@@ -293,6 +392,7 @@ class EnvelopeLogicState(NamedTuple):
     raise_to_m: float = 0.0
     resume_s: float = 0.0
     back_ticks: int = 0
+    backed_off: bool = False
 
 
 class EnvelopeDecision(NamedTuple):
@@ -317,6 +417,7 @@ def init(config: EnvelopeLogicConfig) -> EnvelopeLogicState:
 def step(
     config: EnvelopeLogicConfig, state: EnvelopeLogicState, s: float, p_n: float, digging: bool,
     cutting: bool, depth_offset_m: float, speed_scale: float, p_cap_pa: float = math.nan,
+    bank_m3: float = math.nan,
 ) -> tuple[EnvelopeDecision, EnvelopeLogicState]:
     """One tick of the envelope logic (see the module docstring).
 
@@ -338,6 +439,9 @@ def step(
         The plan's depth offset (m) and speed scale this tick.
     p_cap_pa : float
         The highest sensed cap-side pressure, Pa (NaN: unknown; the band alone decides).
+    bank_m3 : float
+        The contents estimate's bank volume swept so far, m³ (`controller.fill`; NaN: unknown,
+        nothing is won back).
 
     Returns
     -------
@@ -363,7 +467,7 @@ def step(
             why = "" if s <= back_to else f" (timed out short of s = {back_to:.3f})"
             events = (Reason("envelope", RESUME, f"backed off to s = {s:.3f}{why}, depth offset {depth:+.3f} m"),)
         return _new(EnvelopeDecision, (depth, speed, lo, hi, events)), _new(
-            EnvelopeLogicState, (side, 0, 0, ticks, back_to, raise_to, resume, back_ticks))
+            EnvelopeLogicState, (side, 0, 0, ticks, back_to, raise_to, resume, back_ticks, True))
     if speed < 1.0:
         speed = speed + config._speed_step
         speed = 1.0 if speed > 1.0 else speed
@@ -400,15 +504,27 @@ def step(
                     events = (Reason("envelope", INSIDE, f"P = {p_n / 1e3:.1f} kN back over {lo / 1e3:.1f} kN at s = {s:.3f}"),)
         else:
             pending, beyond = 0, 0
+    backed = state.backed_off or side > 0
     if cutting:
         if side < 0:
             depth = depth + config._depth_step
             depth = config.deepen_max_m if depth > config.deepen_max_m else depth
-        elif depth < 0.0 and s >= resume:  # past the obstacle: the raised cut relaxes to the plan's
-            depth = depth + config._relax_step
-            depth = 0.0 if depth > 0.0 else depth
-    new = _new(EnvelopeLogicState, (side, pending, beyond, ticks, back_to, raise_to, resume, 0))
+        elif s >= resume and (depth < 0.0 or (backed and config.win_back is not None)):
+            # past the obstacle: the raised cut relaxes to the plan's depth, or to the deeper cut
+            # that wins back what the obstacle cost
+            to = 0.0 if config.win_back is None else config.win_back.depth_m(s, bank_m3)
+            to = config.deepen_max_m if to > config.deepen_max_m else to
+            # up to the plan's depth at the relax rate, deeper at the deepening rate
+            step = config._relax_step if depth < 0.0 else config._depth_step
+            if depth < to:
+                depth = depth + step
+                depth = to if depth > to else depth
+            elif depth > to:
+                depth = depth - config._depth_step
+                depth = to if depth < to else depth
+    new = _new(EnvelopeLogicState, (side, pending, beyond, ticks, back_to, raise_to, resume, 0, backed))
     return _new(EnvelopeDecision, (depth, speed, lo, hi, events)), new
 
 
-__all__ = ["ABOVE", "BAND_HI", "BAND_LO", "BELOW", "INSIDE", "RESUME", "EnvelopeDecision", "EnvelopeLogicConfig", "EnvelopeLogicState", "init", "step"]
+__all__ = ["ABOVE", "BAND_HI", "BAND_LO", "BELOW", "INSIDE", "RESUME", "EnvelopeDecision", "EnvelopeLogicConfig", "EnvelopeLogicState",
+           "WinBack", "init", "step"]

@@ -58,6 +58,7 @@ follow.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -176,7 +177,7 @@ class ControllerConfig:
         # frozen stream is stopped by the watchdog (with its reason), not by the NaNs of
         # invalidated samples a tick earlier
         stale_periods = max(0, round(safety.watchdog_s / control_period_s))
-        return cls(
+        cfg = cls(
             machine=m,
             control_period_s=control_period_s,
             plan=plan,
@@ -191,9 +192,17 @@ class ControllerConfig:
             ),
             servo=design_servo(cylinder_models(m), control_period_s) if servo is None else servo,
             safety=safety,
-            envelope=None if envelope is None else EnvelopeLogicConfig.for_envelope(
-                envelope, plan, control_period_s, relief_pa=m.working_pressure_pa),
         )
+        return cfg if envelope is None else cfg.with_envelope(envelope)
+
+    def with_envelope(self, envelope: Envelope, **logic_fields) -> ControllerConfig:
+        """This controller with the envelope logic on ``envelope``
+        (`controller.envelope_logic.EnvelopeLogicConfig.for_envelope` for this plan and
+        period, the machine's relief pressure and this config's contents model, which lets the
+        logic win back the volume an obstacle cost); ``logic_fields`` are passed on."""
+        logic = EnvelopeLogicConfig.for_envelope(envelope, self.plan, self.control_period_s, **{
+            "relief_pa": self.machine.working_pressure_pa, "fill": self.fill, **logic_fields})
+        return dataclasses.replace(self, envelope=logic)
 
 
 #: `_default_plan`'s memo: (machine, plan fields) → plan, at most `_PLANS_MAX`, the oldest out first
@@ -429,11 +438,11 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
     # -- the bucket's contents from the cut so far, then the force estimate
     # (the bucket starts the dig empty: positioning cuts nothing on purpose)
     tool = (terms.x_m, terms.y_m) if terms is not None else _NAN2
-    fill_state, contents_kg = state.fill, math.nan
+    fill_state, contents_kg, bank_m3 = state.fill, math.nan, math.nan
     if mode != "position":
         xe = state.estimator.x  # the last tick's estimate: what the edge felt on its way here
         contents, fill_state = _fill.step(config.fill, state.fill, tool[0], tool[1], (xe[0], xe[1]))
-        contents_kg = contents.payload_kg
+        contents_kg, bank_m3 = contents.payload_kg, contents.bank_m3
     estimate, est_state = _estimator.step(
         config.estimator, state.estimator, sensed, q, tangent, phase in _CARRY_PHASES or mode == "done", terms,
         contents_kg, phase == "approach",
@@ -468,7 +477,7 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
         # the threshold rule's signal is that pressure itself
         signal = p_cap if logic.on_cap_pressure else estimate.digging_force_n
         decision, env_state = _envelope_logic.step(
-            logic, state.envelope, s, signal, mode == "dig", phase in _CUT_PHASES, depth, speed, p_cap
+            logic, state.envelope, s, signal, mode == "dig", phase in _CUT_PHASES, depth, speed, p_cap, bank_m3
         )
         depth, speed, events = decision.depth_offset_m, decision.speed_scale, decision.events
         band = _NAN2 if logic.on_cap_pressure else (decision.lo_n, decision.hi_n)

@@ -15,7 +15,6 @@ from pathlib import Path
 import numpy as np
 
 import kinematics as K
-from controller.envelope_logic import EnvelopeLogicConfig
 from controller.loop import Controller, ControllerConfig, TickInfo
 from envelope import Envelope
 from envelope import load as load_envelope
@@ -108,8 +107,7 @@ def run_dig(
         env_label = f"{envelope.meta.soil} ({len(envelope.meta.runs)} runs)"
     if envelope is not None:
         base = config if config is not None else controller_config(m, sc.control_period_s)
-        cfg = dataclasses.replace(base, envelope=EnvelopeLogicConfig.for_envelope(
-            envelope, base.plan, base.control_period_s, relief_pa=m.working_pressure_pa))
+        cfg = base.with_envelope(envelope)
     else:
         cfg = config if config is not None else controller_config(m, sc.control_period_s)
     if cfg.machine != m or cfg.control_period_s != sc.control_period_s:

@@ -34,15 +34,16 @@ def _cfg(lo: str = "min", **kw) -> L.EnvelopeLogicConfig:
     return L.EnvelopeLogicConfig(look, "progress", 1.0, DT, RAISE_MAX, DEEPEN_MAX, **kw)
 
 
-def _drive(cfg, forces, s=0.5, digging=True, cutting=True, state=None, start=(0.0, 1.0), ds=None):
+def _drive(cfg, forces, s=0.5, digging=True, cutting=True, state=None, start=(0.0, 1.0), ds=None, bank=math.nan):
     """The decisions of ``forces`` tick by tick, each tick's modifiers fed to the next (as the
     tick's state carries them); ``start`` the modifiers before the first. ``ds``: progress per
-    tick at speed scale 1 (the path moves by ds × speed scale; None: s stays)."""
+    tick at speed scale 1 (the path moves by ds × speed scale; None: s stays). ``bank``: the
+    contents estimate's bank volume, m³, every tick."""
     state = L.init(cfg) if state is None else state
     depth, speed = start
     out = []
     for p in forces:
-        d, state = L.step(cfg, state, s, p, digging, cutting, depth, speed)
+        d, state = L.step(cfg, state, s, p, digging, cutting, depth, speed, math.nan, bank)
         depth, speed = d.depth_offset_m, d.speed_scale
         if ds is not None:
             s += ds * speed
@@ -142,6 +143,100 @@ def test_past_the_obstacle_a_raised_cut_relaxes_to_the_plan():
     assert out[0].depth_offset_m == pytest.approx(-0.099) and out[-1].depth_offset_m == 0.0
     deep, _ = _drive(cfg, [40e3] * 3, s=0.6, state=st, start=(0.1, 1.0))  # a deepened cut is kept
     assert [d.depth_offset_m for d in deep] == [0.1] * 3
+
+
+# a nominal sweep of 1 m³ per unit of progress, over a cut ending at s = 0.8, 1 m wide, on a
+# 10 m path: at s = 0.5 the cut ahead is 3 m long, and a loss of 0.3 m³ asks for 0.1 m deeper
+_WIN = L.WinBack(tuple(np.linspace(0.0, 1.0, 101)), 0.01, 0.0, 1.0, 0.8, 10.0)
+
+
+def _won(**kw) -> L.EnvelopeLogicConfig:
+    return _cfg(win_back=_WIN, relax_rate_mps=0.1, depth_rate_mps=0.2, **kw)
+
+
+def test_past_the_obstacle_the_cut_deepens_until_the_lost_volume_is_won_back():
+    cfg = _won()
+    st = L.init(cfg)._replace(resume_s=0.45, backed_off=True)
+    assert _WIN.depth_m(0.5, 0.5 - 0.3) == pytest.approx(0.1)
+    out, _ = _drive(cfg, [40e3] * 150, s=0.5, state=st, start=(-0.05, 1.0), bank=0.5 - 0.3)
+    depths = [d.depth_offset_m for d in out]
+    assert depths[0] == pytest.approx(-0.049)  # up to the plan's depth at the relax rate, 1 mm a tick
+    assert depths[40] - depths[39] == pytest.approx(0.001) and depths[70] - depths[69] == pytest.approx(0.002)  # then 2 mm
+    assert depths[-1] == pytest.approx(0.1) and max(depths) == depths[-1]  # the deeper cut, no further
+    assert _kinds(out) == []
+
+
+def test_a_volume_won_back_lets_the_cut_return_to_the_plan_s_depth():
+    cfg = _won()
+    st = L.init(cfg)._replace(resume_s=0.45, backed_off=True)
+    out, _ = _drive(cfg, [40e3] * 60, s=0.5, state=st, start=(0.1, 1.0), bank=0.5)  # nothing lost (any more)
+    assert out[0].depth_offset_m == pytest.approx(0.098) and out[-1].depth_offset_m == 0.0
+    over, _ = _drive(cfg, [40e3] * 3, s=0.5, state=st, start=(0.0, 1.0), bank=0.9)  # more than nominal
+    assert [d.depth_offset_m for d in over] == [0.0] * 3
+
+
+def test_a_loss_the_range_cannot_win_back_deepens_to_its_bound():
+    cfg = _won()
+    st = L.init(cfg)._replace(resume_s=0.45, backed_off=True)
+    out, _ = _drive(cfg, [40e3] * 200, s=0.79, state=st, start=(0.0, 1.0), bank=0.0)
+    assert out[-1].depth_offset_m == DEEPEN_MAX
+
+
+def test_nothing_is_won_back_without_a_back_off_before_the_hold_or_without_the_contents():
+    cfg = _won()
+    st = L.init(cfg)._replace(resume_s=0.45, backed_off=True)
+    nominal, _ = _drive(cfg, [40e3] * 20, s=0.5, bank=0.0)  # a dig that never backed off
+    held, _ = _drive(cfg, [40e3] * 20, s=0.44, state=st, start=(-0.05, 1.0), bank=0.0)  # still in its own trench
+    unknown, _ = _drive(cfg, [40e3] * 80, s=0.5, state=st, start=(-0.05, 1.0))  # NaN contents: back to the plan
+    assert [d.depth_offset_m for d in nominal] == [0.0] * 20
+    assert [d.depth_offset_m for d in held] == [-0.05] * 20
+    assert unknown[-1].depth_offset_m == 0.0
+    no_win, _ = _drive(_cfg(relax_rate_mps=0.1), [40e3] * 80, s=0.5, state=st, start=(-0.05, 1.0), bank=0.0)
+    assert no_win[-1].depth_offset_m == 0.0  # without a WinBack the raised cut only relaxes
+
+
+def test_a_back_off_marks_the_dig_as_backed_off():
+    cfg = _won(persist_ticks=1)
+    _, st = _drive(cfg, [40e3] * 3)
+    assert not st.backed_off
+    _, st = _drive(cfg, [ABOVE], state=st)
+    assert st.backed_off
+    _, st = _drive(cfg, [40e3] * 300, state=st, ds=0.001)  # resumed and on
+    assert st.side == 0 and st.backed_off
+
+
+def test_the_nominal_sweep_is_the_plan_s_bite():
+    """The sweep at the end of the drag is the bite's cross-section: the drag's depth D times
+    its length plus the penetration's triangle D² / (2 tan α), times the width, within the
+    profile's cells (taken whole: at most a cell more at either end, 2 c D w)."""
+    from controller.fill import FillConfig
+
+    import kinematics as K
+
+    m = K.default_machine()
+    plan = _plan()
+    fill = FillConfig.for_plan(plan, m)
+    win = L.WinBack.for_plan(plan, fill)
+    d = plan.depth_m
+    bite = m.bucket_width_m * (d * plan.drag_length_m + d * d / (2.0 * math.tan(plan.penetrate_angle_rad)))
+    swept = np.interp(plan.s_ends[2], np.arange(len(win.bank_m3)) * win.ds, win.bank_m3)
+    assert abs(swept - bite) <= 2 * fill.cell_m * d * m.bucket_width_m
+    # an empty bucket at the end of the drag: the whole sweep lost, over the shortest cut ahead
+    assert win.depth_m(plan.s_ends[2], 0.0) == pytest.approx((swept - win.overfill_m3) / (win.width_m * L._AHEAD_MIN_M))
+    assert win.bank_m3[0] == 0.0 and all(b >= a for a, b in zip(win.bank_m3, win.bank_m3[1:]))
+    assert win.overfill_m3 == max(0.0, win.bank_m3[-1] - fill.max_bank_m3)
+    assert L.EnvelopeLogicConfig.for_envelope(_band(), plan, DT, fill=fill).win_back == win
+    assert L.EnvelopeLogicConfig.for_envelope(_band(), plan, DT).win_back is None
+
+
+@pytest.mark.parametrize(("kw", "field"), [
+    ({"bank_m3": (0.0,)}, "bank_m3"), ({"bank_m3": (0.0, math.nan)}, "bank_m3"), ({"ds": 0.0}, "ds"),
+    ({"overfill_m3": -1.0}, "overfill_m3"), ({"width_m": 0.0}, "width_m"), ({"cut_end_s": 0.0}, "cut_end_s"),
+    ({"length_m": math.inf}, "length_m"),
+])
+def test_win_back_errors_name_the_field(kw, field):
+    with pytest.raises(ValueError, match=f"^{field}:"):
+        dataclasses.replace(_WIN, **kw)
 
 
 def test_below_the_band_deepens_until_the_force_is_back_over_the_lower_edge():
