@@ -346,6 +346,12 @@ def _loop_gains(model: CylinderModel, ts: float, kp: float, ti: float, alpha: fl
     )
 
 
+#: `design_servo`'s memo: (τ, T_d, control period, design settings) → the loop (frozen), at most
+#: `_DESIGNED_MAX`; a loop is a pure function of these (`design_loop`)
+_DESIGNED: dict[tuple, LoopGains] = {}
+_DESIGNED_MAX = 32
+
+
 def design_servo(models: Sequence[CylinderModel], control_period_s: float, **kw: float) -> ServoGains:
     """Design the three loops at the control period (offline / start-up; imports python-control).
 
@@ -361,17 +367,20 @@ def design_servo(models: Sequence[CylinderModel], control_period_s: float, **kw:
     import dataclasses
     import warnings
 
-    # the loop shape depends only on τ and T_d (v_max is divided out): design each pair once
-    done: dict[tuple[float, float], LoopGains] = {}
+    # the loop shape depends only on τ and T_d (v_max is divided out): design each pair once,
+    # and once a process (a test session or a campaign builds many controllers of one machine)
+    settings = tuple(sorted(kw.items()))
     loops = []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # margin's 'frd' fallback notice
         for mdl in models:
-            key = (mdl.lag_s, mdl.delay_s)
-            if key not in done:
-                done[key] = design_loop(mdl, control_period_s, **kw)
+            key = (mdl.lag_s, mdl.delay_s, control_period_s, settings)
+            if key not in _DESIGNED:
+                if len(_DESIGNED) >= _DESIGNED_MAX:
+                    del _DESIGNED[next(iter(_DESIGNED))]  # the oldest out first
+                _DESIGNED[key] = design_loop(mdl, control_period_s, **kw)
             loops.append(dataclasses.replace(
-                done[key], name=mdl.name, v_max_extend_mps=mdl.v_max_extend_mps,
+                _DESIGNED[key], name=mdl.name, v_max_extend_mps=mdl.v_max_extend_mps,
                 v_max_retract_mps=mdl.v_max_retract_mps, dead_band=mdl.dead_band,
             ))
     return ServoGains(control_period_s, tuple(loops))  # type: ignore[arg-type]
