@@ -20,8 +20,11 @@ progress s, or the sample number for a sample-indexed envelope):
   stands would pull the blade up through the face it is stuck in, and slowing down alone
   changes nothing (the soil's resistance does not fall with speed); backed off, the bucket
   rises in its own trench, which is free. A back-off that cannot reach its end ends after
-  ``back_timeout_s``. A repeated stall raises the cut a step further, down to
-  −``raise_max_m``;
+  ``back_timeout_s``, and the path then resumes from where the bucket is, if that is ahead
+  (`EnvelopeDecision.timed_out`; a bucket that slid over an obstacle as the back-off began
+  hangs behind it, and running the path back would only pull it into the obstacle's far
+  side; the cap-pressure trigger then waits until that pull has let go, the pressure under
+  it). A repeated stall raises the cut a step further, down to −``raise_max_m``;
 * **below**: P < lo − margin for ``below_persist_ticks`` ticks — deepen (the offset rises at
   ``depth_rate_mps``) until P has been back over lo for ``below_persist_ticks`` ticks. After a
   back-off the bucket is in its own trench until the path is ``hold_ds`` past the point where
@@ -47,7 +50,8 @@ in proportion to their width would count it twice); the band edges themselves ar
 thresholds (hysteresis). The offset stays within [−``raise_max_m``, ``deepen_max_m``], the range
 the plan validated as reachable (`controller.trajectory.DigPlan`). Each decision is an event, a
 `Reason` (``where`` = ``"envelope"``, ``kind`` = ``"above"`` (back off and raise), ``"resume"``
-(forwards again), ``"below"`` (deepen), ``"inside"`` (deepening released)). The supervisor still
+(forwards again), ``"below"`` (deepen), ``"inside"`` (deepening released); and the tick's
+``"follow"``, the path moved on to the bucket after a timed-out back-off). The supervisor still
 has the last word: the logic only moves the setpoint.
 
 `EnvelopeLogicConfig.threshold_rule` is the same reaction on another trigger, for comparison:
@@ -78,6 +82,8 @@ _new = tuple.__new__
 
 # kinds of the logic's events (`Reason.kind`)
 ABOVE, RESUME, BELOW, INSIDE = "above", "resume", "below", "inside"
+#: the tick's event when a timed-out back-off's path goes on to where the bucket is (`controller.loop`)
+FOLLOW = "follow"
 
 #: The band's default edges (`EnvelopeLogicConfig.for_envelope`): the envelope's tolerance
 #: bounds (`envelope.band`, "The edges"): above, of the runs' highest force at each point, where
@@ -382,7 +388,9 @@ class EnvelopeLogicState(NamedTuple):
     (``back_to_s``) and the depth offset it raises the cut to (``raise_to_m``), the progress
     below which the below side is off (``resume_s``: where the last back-off began, plus the
     hold), the ticks the back-off in progress has taken (``back_ticks``), and whether the dig
-    has backed off at all (``backed_off``: from then on the volume may need winning back)."""
+    has backed off at all (``backed_off``: from then on the volume may need winning back), and
+    whether the cap-pressure trigger is armed (``relief_armed``: off after `follow` until the
+    pressure has fallen under it)."""
 
     side: int = 0
     pending: int = 0
@@ -393,17 +401,21 @@ class EnvelopeLogicState(NamedTuple):
     resume_s: float = 0.0
     back_ticks: int = 0
     backed_off: bool = False
+    relief_armed: bool = True
 
 
 class EnvelopeDecision(NamedTuple):
     """What the logic decided this tick: the setpoint modifiers for the next tick, the band at
-    the current position (N; NaN outside the dig), and the events (`Reason`)."""
+    the current position (N; NaN outside the dig), the events (`Reason`), and whether a
+    back-off timed out this tick (``timed_out``: the path could not run back, and the tick
+    resumes it from where the bucket is, `controller.trajectory.progress_at`)."""
 
     depth_offset_m: float
     speed_scale: float
     lo_n: float
     hi_n: float
     events: tuple[Reason, ...]
+    timed_out: bool = False
 
 
 _NONE = EnvelopeLogicState()
@@ -449,7 +461,7 @@ def step(
     state : EnvelopeLogicState
     """
     if not digging:
-        return _new(EnvelopeDecision, (depth_offset_m, speed_scale, math.nan, math.nan, ())), state
+        return _new(EnvelopeDecision, (depth_offset_m, speed_scale, math.nan, math.nan, (), False)), state
     ticks = state.ticks + 1
     # the band at this position (constant beyond the last bin: `envelope.BandLookup.at`)
     lo, hi = config.band.at(s if config.index == "progress" else state.ticks / config.n_ref)
@@ -462,18 +474,22 @@ def step(
         depth = depth - config._depth_step
         depth = raise_to if depth < raise_to else depth
         back_ticks = state.back_ticks + 1
+        timed_out = False
         if s <= back_to or back_ticks >= config._back_timeout_ticks:
-            side, speed = 0, 0.0
-            why = "" if s <= back_to else f" (timed out short of s = {back_to:.3f})"
+            side, speed, timed_out = 0, 0.0, s > back_to
+            why = f" (timed out short of s = {back_to:.3f})" if timed_out else ""
             events = (Reason("envelope", RESUME, f"backed off to s = {s:.3f}{why}, depth offset {depth:+.3f} m"),)
-        return _new(EnvelopeDecision, (depth, speed, lo, hi, events)), _new(
-            EnvelopeLogicState, (side, 0, 0, ticks, back_to, raise_to, resume, back_ticks, True))
+        return _new(EnvelopeDecision, (depth, speed, lo, hi, events, timed_out)), _new(
+            EnvelopeLogicState, (side, 0, 0, ticks, back_to, raise_to, resume, back_ticks, True, state.relief_armed))
     if speed < 1.0:
         speed = speed + config._speed_step
         speed = 1.0 if speed > 1.0 else speed
+    # after `follow` the cap-pressure trigger waits for the pressure to fall under it first:
+    # one that has not fallen since is the pull of the back-off on the obstacle's far side
+    armed = state.relief_armed or not p_cap_pa > config._relief_trigger_pa
     if cutting and p_n == p_n and lo == lo:
         margin = config.margin_frac * (hi - lo) + config.margin_n
-        if p_n > hi + margin or p_cap_pa > config._relief_trigger_pa:
+        if p_n > hi + margin or (armed and p_cap_pa > config._relief_trigger_pa):
             want = 1
         elif side < 0:
             want = 0 if p_n >= lo else -1
@@ -522,9 +538,23 @@ def step(
             elif depth > to:
                 depth = depth - config._depth_step
                 depth = to if depth < to else depth
-    new = _new(EnvelopeLogicState, (side, pending, beyond, ticks, back_to, raise_to, resume, 0, backed))
-    return _new(EnvelopeDecision, (depth, speed, lo, hi, events)), new
+    new = _new(EnvelopeLogicState, (side, pending, beyond, ticks, back_to, raise_to, resume, 0, backed, armed))
+    return _new(EnvelopeDecision, (depth, speed, lo, hi, events, False)), new
 
 
-__all__ = ["ABOVE", "BAND_HI", "BAND_LO", "BELOW", "INSIDE", "RESUME", "EnvelopeDecision", "EnvelopeLogicConfig", "EnvelopeLogicState",
-           "WinBack", "init", "step"]
+def follow(config: EnvelopeLogicConfig, state: EnvelopeLogicState, s_from: float, s_to: float,
+           depth_offset_m: float) -> tuple[float, EnvelopeLogicState, Reason]:
+    """After a timed-out back-off, the bucket found ahead of the path (at ``s_to``, from
+    ``s_from``; `controller.trajectory.progress_at`): it slid over the obstacle as the
+    back-off began and hangs behind it. The obstacle is behind the bucket: a raised cut is
+    dropped (the offset back to the plan's depth; a deepened one is kept), and the below side
+    and the winning back start from here. Returns the next depth offset, the state and the
+    event (``"follow"``). ``config`` for the shape every block shares."""
+    depth = 0.0 if depth_offset_m < 0.0 else depth_offset_m
+    why = Reason("envelope", FOLLOW, f"the bucket is ahead of the path: on from s = {s_from:.3f} to {s_to:.3f}, "
+                                     f"depth offset {depth:+.3f} m")
+    return depth, state._replace(resume_s=s_to, backed_off=True, relief_armed=False), why
+
+
+__all__ = ["ABOVE", "BAND_HI", "BAND_LO", "BELOW", "FOLLOW", "INSIDE", "RESUME", "EnvelopeDecision", "EnvelopeLogicConfig", "EnvelopeLogicState",
+           "WinBack", "follow", "init", "step"]

@@ -81,7 +81,7 @@ from .residuals import ResidualConfig, ResidualState
 from .safety import SafetyConfig, SafetyState
 from .sensing import MAX_PRESSURE_RATE_PA_PER_S, SensingConfig, SensingState
 from .servo import ServoGains, ServoState
-from .trajectory import DigPlan, Setpoint, advance, sample
+from .trajectory import DigPlan, Setpoint, advance, progress_at, sample
 from .types import IMU_NAMES, Command, Measurement, Reason
 
 # builds a NamedTuple from a tuple without its generated __new__ (half the cost on the tick path)
@@ -481,6 +481,11 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
         )
         depth, speed, events = decision.depth_offset_m, decision.speed_scale, decision.events
         band = _NAN2 if logic.on_cap_pressure else (decision.lo_n, decision.hi_n)
+        if decision.timed_out:  # the path could not run back: on from where the bucket is, if ahead
+            ahead = progress_at(config.plan, s, depth, tool[0], tool[1])
+            if ahead > s:
+                depth, env_state, why = _envelope_logic.follow(logic, env_state, s, ahead, depth)
+                events, s = events + (why,), ahead
     if safety_state.stopped:
         # a safe stop commits nothing of the plan (module docstring)
         mode, s, pos_t, pos_from, sp = state.mode, state.s, state.position_t_s, state.position_from_m, state.setpoint

@@ -545,6 +545,37 @@ def sample(
     return _flagged(_raw_sample(plan, s, 0.0, speed_scale))
 
 
+def progress_at(plan: DigPlan, s: float, depth_offset_m: float, x_m: float, y_m: float) -> float:
+    """The progress of the point nearest ``(x_m, y_m)`` on the path segment that ``s`` lies in,
+    if that is at or ahead of ``s``; ``s`` otherwise. Never raises.
+
+    Only for a phase whose tool point runs a straight segment (the bucket angle held: the
+    penetrate and the drag), where progress is linear along the segment; elsewhere, and for a
+    NaN input, ``s`` itself. Where the bucket has gone on ahead of the path (over an obstacle
+    while the path was held back), the path can resume from where the bucket is.
+    """
+    if not (s == s and x_m - x_m == 0.0 and y_m - y_m == 0.0 and depth_offset_m - depth_offset_m == 0.0):
+        return s
+    i, _ = _phase_at(plan, s)
+    nodes = plan._nodes0 if depth_offset_m == 0.0 else _nodes(plan, plan.depth_m + depth_offset_m)
+    na, nb = nodes[i], nodes[i + 1]
+    if na[2] != nb[2]:  # the bucket turns: the tool point's path is not a segment
+        return s
+    a3 = plan.linkage.a3
+    ox, oy = a3 * math.cos(na[2]), a3 * math.sin(na[2])
+    x0, y0 = na[0] + ox, na[1] + oy
+    dx, dy = nb[0] - na[0], nb[1] - na[1]
+    ll = dx * dx + dy * dy
+    if not ll > 0.0:
+        return s
+    u = ((x_m - x0) * dx + (y_m - y0) * dy) / ll
+    u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
+    ends = plan.s_ends
+    s0 = ends[i - 1] if i else 0.0
+    got = s0 + u * (ends[i] - s0)
+    return got if got > s else s
+
+
 def _flagged(sp: Setpoint) -> Setpoint:
     return Setpoint(
         sp.s, sp.phase, sp.x_m, sp.y_m, sp.phi_rad, sp.tangent_rad, sp.path_speed_mps, sp.xd_mps,
@@ -683,4 +714,4 @@ def _check_reachable(p: DigPlan, depth_offset_m: float, phases: tuple[int, ...] 
                 )
 
 
-__all__ = ["PHASES", "DigPlan", "PlanError", "Setpoint", "advance", "duration_s", "sample"]
+__all__ = ["PHASES", "DigPlan", "PlanError", "Setpoint", "advance", "duration_s", "progress_at", "sample"]

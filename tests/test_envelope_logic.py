@@ -115,6 +115,44 @@ def test_a_back_off_the_arm_cannot_follow_ends_after_its_timeout():
     assert texts(back[49].events)[0].startswith("envelope: resume (backed off to s = 0.490 (timed out short of s = 0.400)")
 
 
+def test_only_a_back_off_that_times_out_says_so():
+    cfg = _cfg(persist_ticks=1, back_timeout_s=0.5)
+    out, st = _drive(cfg, [ABOVE], s=0.5)
+    start = (out[0].depth_offset_m, out[0].speed_scale)
+    stuck, _ = _drive(cfg, [0.0] * 50, s=0.49, state=st, start=start)
+    assert [d.timed_out for d in stuck] == [False] * 49 + [True]
+    reached, _ = _drive(cfg, [40e3] * 200, s=0.5, state=st, start=start, ds=0.005)  # back at s = 0.4 in 20 ticks
+    assert _kinds(reached) == ["resume"] and not any(d.timed_out for d in reached)
+
+
+def test_following_the_bucket_drops_a_raise_and_waits_for_the_pull_to_let_go():
+    """After a timed-out back-off the bucket was found ahead (`follow`): a raised cut goes back
+    to the plan's depth (a deepened one stays), the below side and the winning back start
+    there, and the cap-pressure trigger ignores the pressure the back-off's pull left until it
+    has fallen under the trigger; a new rise then backs off again."""
+    cfg = _won(persist_ticks=2, relief_pa=35e6)
+    st = L.init(cfg)._replace(resume_s=0.6, backed_off=True)
+    depth, st, why = L.follow(cfg, st, 0.40, 0.45, -0.2)
+    assert depth == 0.0 and st.resume_s == 0.45 and st.backed_off and not st.relief_armed
+    assert texts((why,))[0].startswith("envelope: follow (the bucket is ahead of the path: on from s = 0.400 to 0.450")
+    assert L.follow(cfg, st, 0.40, 0.45, 0.1)[0] == 0.1
+
+    def drive(pressures, state, s=0.46):
+        out = []
+        for p_cap in pressures:
+            d, state = L.step(cfg, state, s, 40e3, True, True, 0.0, 1.0, p_cap, 0.5)
+            out.append(d)
+        return out, state
+
+    high, low = 0.95 * 35e6, 0.5 * 35e6
+    held, st2 = drive([high] * 20, st)
+    assert _kinds(held) == [] and not st2.relief_armed
+    again, st3 = drive([low] + [high] * 2, st2)
+    assert _kinds(again) == ["above"] and st3.relief_armed
+    fresh, _ = drive([high] * 2, L.init(cfg))  # armed from the start
+    assert _kinds(fresh) == ["above"]
+
+
 def test_a_back_off_raises_at_most_to_the_bound_and_runs_back_no_further_than_back_min_s():
     cfg = _cfg(persist_ticks=1, raise_step_m=0.2, depth_rate_mps=100.0)
     out, st = _drive(cfg, [ABOVE], s=0.15, start=(-0.1, 1.0))

@@ -254,3 +254,44 @@ def test_a_negative_speed_scale_runs_the_path_backwards_between_the_ramps(plan):
     for _ in range(100):
         s = advance(plan, s, dt, 0.0, -1.0)
     assert s == ramp_s  # stops at the start ramp's end
+
+
+# ---- progress_at: where the bucket is on the path's straight cutting phases
+
+
+@pytest.mark.parametrize("depth", [0.0, -0.1, 0.15])
+def test_progress_at_a_point_of_the_path_ahead_is_that_point_s_progress(depth):
+    """On the penetrate and the drag (the bucket angle held, the tool point on a segment), a
+    point of the path at s' ahead of s gives s' back, and so does that point moved off the path
+    at right angles to it."""
+    from controller.trajectory import progress_at
+
+    p = DigPlan.for_machine(K.default_machine())
+    rng = np.random.default_rng(7)
+    for phase in (1, 2):
+        s0, s1 = p.s_ends[phase - 1], p.s_ends[phase]
+        for _ in range(20):
+            s, ahead = np.sort(rng.uniform(s0, s1, 2))
+            sp = sample(p, float(ahead), depth)
+            assert sp.phase == PHASES[phase]
+            assert progress_at(p, float(s), depth, sp.x_m, sp.y_m) == pytest.approx(ahead, abs=1e-9)
+            nx, ny = -math.sin(sp.tangent_rad), math.cos(sp.tangent_rad)  # the path's normal
+            off = progress_at(p, float(s), depth, sp.x_m + 0.2 * nx, sp.y_m + 0.2 * ny)
+            assert off == pytest.approx(ahead, abs=1e-9)
+
+
+def test_progress_at_never_goes_back_past_the_phase_or_off_a_turning_bucket():
+    from controller.trajectory import progress_at
+
+    p = DigPlan.for_machine(K.default_machine())
+    s_drag = 0.5 * (p.s_ends[1] + p.s_ends[2])
+    behind = sample(p, s_drag - 0.05)
+    assert progress_at(p, s_drag, 0.0, behind.x_m, behind.y_m) == s_drag  # behind: s itself
+    far = sample(p, p.s_ends[3])  # in the curl, beyond the drag's end: the drag's end
+    assert progress_at(p, s_drag, 0.0, far.x_m - 5.0, p.ground_y_m - p.depth_m) == pytest.approx(p.s_ends[2])
+    s_curl = 0.5 * (p.s_ends[2] + p.s_ends[3])
+    ahead = sample(p, s_curl + 0.05)
+    assert progress_at(p, s_curl, 0.0, ahead.x_m, ahead.y_m) == s_curl  # the bucket turns: not a segment
+    for bad in ((math.nan, 0.0), (0.0, math.inf)):
+        assert progress_at(p, s_drag, 0.0, *bad) == s_drag
+    assert progress_at(p, s_drag, math.nan, behind.x_m, behind.y_m) == s_drag
