@@ -36,13 +36,23 @@ def _same_logs(a_dir, b_dir, seeds):
                 assert x.to_pylist() == y.to_pylist(), (seed, name)
 
 
-@pytest.fixture
+@pytest.fixture(scope="module")
 def cluster():
-    """A local Ray cluster (2 CPUs) started by the test, shut down after it (the campaign
-    connects to it rather than starting its own)."""
+    """A local Ray cluster (2 CPUs) started for this module's tests that use it and shut down
+    after them (a campaign connects to it rather than starting its own; one cluster and its
+    workers serve both). The test of a dying worker needs a cluster of its own and runs last
+    (`no_cluster`)."""
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
     yield
     ray.shutdown()
+
+
+@pytest.fixture
+def no_cluster():
+    """No Ray cluster in this process: the shared one (`cluster`) shut down if this process
+    started it, so that a campaign starts one of its own."""
+    if ray.is_initialized():
+        ray.shutdown()
 
 
 @pytest.fixture(scope="module")
@@ -66,24 +76,7 @@ def test_ray_gives_the_process_pools_campaign(cluster, short, tmp_path):
     _same_logs(tmp_path / "pool", tmp_path / "ray", SEEDS)
 
 
-def test_a_worker_that_dies_is_retried_and_its_run_kept_once(short, tmp_path, monkeypatch):
-    """The fault-injection hook kills the first task's worker process (``os._exit``); Ray runs
-    the task again: every seed comes back once, with the summary the process pool gives. The
-    campaign starts its own cluster, after the hook is set, so that its workers inherit it."""
-    assert not ray.is_initialized()
-    sc, m = short
-    marker = tmp_path / "killed"
-    monkeypatch.setenv(CHAOS_ENV, str(marker))
-    ticks = []
-    got = run_campaign(sc, m, SEEDS[:2], out_dir=tmp_path / "ray", jobs=2, engine="ray", progress=ticks.append)
-    assert marker.exists()  # a worker did die
-    assert [s.seed for s in got] == list(SEEDS[:2]) and ticks == [1, 1]
-    monkeypatch.delenv(CHAOS_ENV)
-    pool = run_campaign(sc, m, SEEDS[:2], out_dir=tmp_path / "pool", jobs=1)
-    assert (tmp_path / "pool" / "summary.json").read_bytes() == (tmp_path / "ray" / "summary.json").read_bytes()
-
-
-def test_the_cli_runs_a_campaign_on_ray_and_refuses_bad_options(tmp_path, capsys):
+def test_the_cli_runs_a_campaign_on_ray_and_refuses_bad_options(cluster, tmp_path, capsys):
     from digloop.cli import main
 
     assert main(["dig", "--runs", "2", "--engine", "ray", "--jobs", "2", "--out", str(tmp_path / "c"), "--quiet"]) == 0
@@ -98,3 +91,20 @@ def test_the_cli_runs_a_campaign_on_ray_and_refuses_bad_options(tmp_path, capsys
         assert e.value.code == 2
         err = capsys.readouterr().err.strip()
         assert words in err and "\n" not in err
+
+
+def test_a_worker_that_dies_is_retried_and_its_run_kept_once(no_cluster, short, tmp_path, monkeypatch):
+    """The fault-injection hook kills the first task's worker process (``os._exit``); Ray runs
+    the task again: every seed comes back once, with the summary the process pool gives. The
+    campaign starts its own cluster, after the hook is set, so that its workers inherit it."""
+    assert not ray.is_initialized()
+    sc, m = short
+    marker = tmp_path / "killed"
+    monkeypatch.setenv(CHAOS_ENV, str(marker))
+    ticks = []
+    got = run_campaign(sc, m, SEEDS[:2], out_dir=tmp_path / "ray", jobs=2, engine="ray", progress=ticks.append)
+    assert marker.exists()  # a worker did die
+    assert [s.seed for s in got] == list(SEEDS[:2]) and ticks == [1, 1]
+    monkeypatch.delenv(CHAOS_ENV)
+    pool = run_campaign(sc, m, SEEDS[:2], out_dir=tmp_path / "pool", jobs=1)
+    assert (tmp_path / "pool" / "summary.json").read_bytes() == (tmp_path / "ray" / "summary.json").read_bytes()
