@@ -470,17 +470,7 @@ def step(
     depth, speed = depth_offset_m, speed_scale
     events: tuple[Reason, ...] = ()
     if side > 0:
-        # backing off: back along the path, the cut rising to raise_to, until back_to
-        depth = depth - config._depth_step
-        depth = raise_to if depth < raise_to else depth
-        back_ticks = state.back_ticks + 1
-        timed_out = False
-        if s <= back_to or back_ticks >= config._back_timeout_ticks:
-            side, speed, timed_out = 0, 0.0, s > back_to
-            why = f" (timed out short of s = {back_to:.3f})" if timed_out else ""
-            events = (Reason("envelope", RESUME, f"backed off to s = {s:.3f}{why}, depth offset {depth:+.3f} m"),)
-        return _new(EnvelopeDecision, (depth, speed, lo, hi, events, timed_out)), _new(
-            EnvelopeLogicState, (side, 0, 0, ticks, back_to, raise_to, resume, back_ticks, True, state.relief_armed))
+        return _backing(config, state, s, lo, hi, depth, speed, ticks)
     if speed < 1.0:
         speed = speed + config._speed_step
         speed = 1.0 if speed > 1.0 else speed
@@ -522,24 +512,49 @@ def step(
             pending, beyond = 0, 0
     backed = state.backed_off or side > 0
     if cutting:
-        if side < 0:
-            depth = depth + config._depth_step
-            depth = config.deepen_max_m if depth > config.deepen_max_m else depth
-        elif s >= resume and (depth < 0.0 or (backed and config.win_back is not None)):
-            # past the obstacle: the raised cut relaxes to the plan's depth, or to the deeper cut
-            # that wins back what the obstacle cost
-            to = 0.0 if config.win_back is None else config.win_back.depth_m(s, bank_m3)
-            to = config.deepen_max_m if to > config.deepen_max_m else to
-            # up to the plan's depth at the relax rate, deeper at the deepening rate
-            step = config._relax_step if depth < 0.0 else config._depth_step
-            if depth < to:
-                depth = depth + step
-                depth = to if depth > to else depth
-            elif depth > to:
-                depth = depth - config._depth_step
-                depth = to if depth < to else depth
+        depth = _cut_depth(config, side, s, resume, backed, depth, bank_m3)
     new = _new(EnvelopeLogicState, (side, pending, beyond, ticks, back_to, raise_to, resume, 0, backed, armed))
     return _new(EnvelopeDecision, (depth, speed, lo, hi, events, False)), new
+
+
+def _backing(config: EnvelopeLogicConfig, state: EnvelopeLogicState, s: float, lo: float, hi: float,
+             depth: float, speed: float, ticks: int) -> tuple[EnvelopeDecision, EnvelopeLogicState]:
+    """A tick of a back-off: back along the path, the cut rising to ``raise_to_m``, until
+    ``back_to_s`` or the timeout."""
+    raise_to, back_to = state.raise_to_m, state.back_to_s
+    depth = depth - config._depth_step
+    depth = raise_to if depth < raise_to else depth
+    back_ticks = state.back_ticks + 1
+    side, timed_out, events = 1, False, ()
+    if s <= back_to or back_ticks >= config._back_timeout_ticks:
+        side, speed, timed_out = 0, 0.0, s > back_to
+        why = f" (timed out short of s = {back_to:.3f})" if timed_out else ""
+        events = (Reason("envelope", RESUME, f"backed off to s = {s:.3f}{why}, depth offset {depth:+.3f} m"),)
+    return _new(EnvelopeDecision, (depth, speed, lo, hi, events, timed_out)), _new(EnvelopeLogicState, (
+        side, 0, 0, ticks, back_to, raise_to, state.resume_s, back_ticks, True, state.relief_armed))
+
+
+def _cut_depth(config: EnvelopeLogicConfig, side: int, s: float, resume: float, backed: bool, depth: float,
+               bank_m3: float) -> float:
+    """The depth offset after a tick of the cut that is not a back-off: deepening (``side`` < 0);
+    past the obstacle (``resume``), a raised cut relaxing to the plan's depth, or after a
+    back-off (``backed``) moving to the deeper cut that wins back what it cost; else held."""
+    if side < 0:
+        depth = depth + config._depth_step
+        return config.deepen_max_m if depth > config.deepen_max_m else depth
+    if not (s >= resume and (depth < 0.0 or (backed and config.win_back is not None))):
+        return depth
+    to = 0.0 if config.win_back is None else config.win_back.depth_m(s, bank_m3)
+    to = config.deepen_max_m if to > config.deepen_max_m else to
+    # up to the plan's depth at the relax rate, deeper at the deepening rate
+    step = config._relax_step if depth < 0.0 else config._depth_step
+    if depth < to:
+        depth = depth + step
+        return to if depth > to else depth
+    if depth > to:
+        depth = depth - config._depth_step
+        return to if depth < to else depth
+    return depth
 
 
 def follow(config: EnvelopeLogicConfig, state: EnvelopeLogicState, s_from: float, s_to: float,
