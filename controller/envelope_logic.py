@@ -66,6 +66,7 @@ hands back the next ones.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -162,6 +163,13 @@ class WinBack:
             return 0.0
         ahead = (self.cut_end_s - s) * self.length_m
         return lost / (self.width_m * (ahead if ahead > _AHEAD_MIN_M else _AHEAD_MIN_M))
+
+
+@functools.lru_cache(maxsize=16)
+def _win_back(plan: DigPlan, fill: FillConfig) -> WinBack:
+    """`WinBack.for_plan`, kept per process (27 ms on the default plan): a campaign with an
+    envelope builds the logic for every dig (`digloop.experiment.run_dig`) on one plan."""
+    return WinBack.for_plan(plan, fill)
 
 
 # the cut ahead is taken as at least this long (m): at the end of the drag the deeper cut the
@@ -324,7 +332,7 @@ class EnvelopeLogicConfig:
         """
         positive("hold_m", hold_m, strict=False)
         if fill is not None:
-            kw = {"win_back": WinBack.for_plan(plan, fill), **kw}
+            kw = {"win_back": _win_back(plan, fill), **kw}
         band = BandLookup(env.n_bins, env.lookup("P", lo, hi).lo, env.lookup("P", lo, hi, widen_bins).hi)
         return cls(
             band, env.index, env.n_ref, control_period_s, plan.raise_max_m, plan.deepen_max_m,
