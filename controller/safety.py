@@ -17,8 +17,10 @@
    under the limits;
 4. e-fence: where the tool point is at or beyond the floor (y ≤ floor) or a wall (x ≤ wall_min
    or x ≥ wall_max), or will be within ``lookahead_s`` at the commanded velocity J·q̇_pred or at
-   the measured one J·q̇ (whichever gets there first), each valve whose own contribution drives
-   the tool further through is zeroed; motion back out is allowed. The measured velocity counts
+   the measured one J·q̇ (whichever gets there first; of each, only the joints' contributions
+   J[:, i]·q̇_i that drive through the fence count, since one driving back out may stall), each
+   valve whose own contribution drives the tool further through is zeroed; motion back out is
+   allowed. The measured velocity counts
    because a closed valve does not stop the ram at once: the flow already on its way passes for
    the valve's transport delay T_d and then decays with its lag τ, so the tool travels
    ∫ v(t) dt = v·(T_d + τ) after the cut — 0.2 m at the drag's 1.1 m/s. `SafetyConfig.for_machine`
@@ -361,13 +363,15 @@ def step(
     p0, p1, p2 = qd_pred
     xd = (j00 * p0, j01 * p1, j02 * p2)
     yd = (j10 * p0, j11 * p1, j12 * p2)
-    xd_sum, yd_sum = xd[0] + xd[1] + xd[2], yd[0] + yd[1] + yd[2]
-    # the measured tool velocity J·q̇: where the tool goes anyway while the valves close
-    xm = j00 * w0 + j01 * w1 + j02 * w2
-    ym = j10 * w0 + j11 * w1 + j12 * w2
-    x_lo = xm if xm < xd_sum else xd_sum
-    x_hi = xm if xm > xd_sum else xd_sum
-    floor_hit = y + la * (ym if ym < yd_sum else yd_sum) <= config.floor_y_m
+    # the measured contributions J[:, i]·q̇_i: where the tool goes anyway while the valves close
+    xm = (j00 * w0, j01 * w1, j02 * w2)
+    ym = (j10 * w0, j11 * w1, j12 * w2)
+    # Towards each fence only the contributions that drive through it count: one that drives
+    # back out may stop at any moment (a bucket stalling in the soil), and the others then
+    # carry the tool on at their own speed.
+    x_lo = _through(xd, xm, -1.0)
+    x_hi = _through(xd, xm, 1.0)
+    floor_hit = y + la * _through(yd, ym, -1.0) <= config.floor_y_m
     wall_min_hit = x + la * x_lo <= config.wall_x_min_m
     wall_max_hit = x + la * x_hi >= config.wall_x_max_m
     if floor_hit or wall_min_hit or wall_max_hit:
@@ -385,6 +389,18 @@ def step(
                     reasons.append(Reason(NAMES[i], kind, where, f"{NAMES[i]}: {kind} ({where}): motion through it stopped"))
                     v[i] = 0.0
     return _new(Supervised, ((v[0], v[1], v[2]), tuple(reasons) if reasons else ())), st
+
+
+def _through(cmd: tuple[float, float, float], meas: tuple[float, float, float], sign: float) -> float:
+    """The tool speed towards a fence (``sign`` −1: towards lower x or y, +1: higher) that the
+    joints driving that way give, commanded or measured, whichever is faster that way."""
+    c = m = 0.0
+    for i in range(3):
+        if cmd[i] * sign > 0.0:
+            c += cmd[i]
+        if meas[i] * sign > 0.0:
+            m += meas[i]
+    return c if c * sign > m * sign else m
 
 
 __all__ = ["JOINT_SPEED_FRAC", "NAMES", "STROKE_MARGIN_FRAC", "SafetyConfig", "SafetyState", "Supervised", "init", "reset", "step"]

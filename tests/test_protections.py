@@ -151,7 +151,8 @@ FENCE_TOL_M = 0.011
 def test_floor_is_held_from_inside(base):
     """A floor at y = −0.2 m, above the plan's drag at −0.295 m: the supervisor must act, and
     does before contact (look-ahead); the true tool point never goes below the floor by more
-    than one tick's travel (measured: 17 mm clear; with no look-ahead 113 mm through)."""
+    than one tick's travel (measured: 181 mm clear, 17 mm while the prediction also summed the
+    contributions driving back up; with no look-ahead 113 mm through)."""
     floor = -0.2
     ticks, _ = _run(_safety(base, floor_y_m=floor), duration_s=6.0)
     acted = _fence(ticks, "floor")
@@ -161,28 +162,24 @@ def test_floor_is_held_from_inside(base):
 
 def test_near_wall_is_held_from_inside(base):
     """A wall at x = 5.5 m across the drag (which runs to 4.87 m) at 1.1 m/s: the look-ahead by the
-    valves' stopping time acts before contact and the tool stays within one tick's travel of
-    the wall (measured 11.9 mm short of it; with the old 0.1 s look-ahead on the commanded
-    velocity 146 mm past, with none 201 mm).
-
-    This holds for this seed on the 1 ms plant, not for every dig: the commanded prediction
-    sums the joints' contributions at their nominal speeds, and on seed 5 (1 ms) the bucket's
-    outward curl stalls in the soil while the freed stick runs faster than its command's
-    nominal speed (1.33 m/s when the fence acts against −1.1 predicted, 1.9 after: 69 mm past;
-    seed 1 on the 2 ms plant, whose soil noise is drawn once a step and so differs: 13.8 mm
-    past). docs/reliability.md lists it among what the checks cannot yet hold, and the bound
-    that would."""
+    valves' stopping time acts before contact and the tool stays clear of the wall, on the
+    seeds that went through it while the prediction summed every joint's contribution (seeds 1
+    and 6: 63–74 and 16–17 mm past at 1 and 2 ms; the bucket's outward curl stalled in the soil
+    and the stick, freed, carried the tool on). Counting only the contributions that drive
+    through the wall, seeds 1–8 stop 57–195 mm short at either step."""
     wall = 5.5
-    ticks, _ = _run(_safety(base, wall_x_min_m=wall), duration_s=6.0, step_s=0.001)
-    acted = _fence(ticks, "wall")
-    assert acted and acted[0][1].tool_pose[0] > wall
-    assert min(gt.tool_pose[0] for _, gt in ticks) >= wall - FENCE_TOL_M
+    for seed in (1, 6):
+        ticks, _ = _run(_safety(base, wall_x_min_m=wall), duration_s=6.0, seed=seed)
+        acted = _fence(ticks, "wall")
+        assert acted and acted[0][1].tool_pose[0] > wall
+        assert min(gt.tool_pose[0] for _, gt in ticks) >= wall - FENCE_TOL_M, seed
 
 
 def test_far_wall_is_held_from_inside(base, m):
     """The machine starts curled in (tool at x = 5.8 m) and positioning carries the tool out to
     the plan's start at x = 7.19 m, through a far wall at 6.8 m: the supervisor stops it short
-    (measured 52 mm; with no look-ahead 42 mm through)."""
+    (measured 137 mm, 52 mm while the prediction also summed the contributions driving back;
+    with no look-ahead 42 mm through)."""
     wall = 6.8
     ticks, _ = _run(_safety(base, wall_x_max_m=wall), q0=K.inverse(m, 5.8, 1.5, -1.6), duration_s=6.0)
     acted = _fence(ticks, "wall")

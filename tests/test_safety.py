@@ -361,12 +361,18 @@ def _reference(cfg, m, u, q, qd, lengths, tool):
     jac = np.asarray(K.jacobian(m, q))[:2]  # d(x, y)/dq
     contrib = jac * qd_pred  # column i: joint i's share of the tool velocity
     x, y = tool
-    meas = jac @ qd
-    pred = contrib.sum(axis=1)
+    meas = jac * qd
+
+    def through(row: int, sign: float) -> float:
+        """Towards the fence: the sum of the contributions that drive through it, commanded or
+        measured, whichever is faster."""
+        c, w = contrib[row], meas[row]
+        return sign * max(np.sum(c[c * sign > 0]) * sign, np.sum(w[w * sign > 0]) * sign)
+
     crossed = (
-        (y + la * min(pred[1], meas[1]) <= cfg.floor_y_m, contrib[1], -1.0),
-        (x + la * min(pred[0], meas[0]) <= cfg.wall_x_min_m, contrib[0], -1.0),
-        (x + la * max(pred[0], meas[0]) >= cfg.wall_x_max_m, contrib[0], 1.0),
+        (y + la * through(1, -1.0) <= cfg.floor_y_m, contrib[1], -1.0),
+        (x + la * through(0, -1.0) <= cfg.wall_x_min_m, contrib[0], -1.0),
+        (x + la * through(0, 1.0) >= cfg.wall_x_max_m, contrib[0], 1.0),
     )
     for hit, comp, outward in crossed:
         if hit:
