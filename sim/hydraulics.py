@@ -60,6 +60,13 @@ from kinematics.machine import REF_20T_PUMP_FLOW_M3_S as REF_PUMP_FLOW_M3_S
 FED_FLOW_FRAC = 1e-4
 
 
+#: A ram counts as at relief (`Hydraulics.at_relief`) within this fraction of its force limit:
+#: 0.5 % (0.17 MPa at 34.3 MPa), smaller than a relief valve's pressure override (a valve at
+#: full flow sits some per cent above its cracking pressure), larger than the round-off-scale
+#: jitter of a force held on its limit.
+RELIEF_BAND_FRAC = 0.005
+
+
 class HydraulicsError(ValueError):
     """Invalid hydraulic parameters; the message names the field."""
 
@@ -468,6 +475,19 @@ class Hydraulics:
         return (s[0], s[1], s[2])
 
     @property
+    def at_relief(self) -> tuple[int, int, int]:
+        """Per function: +1 where the delivered force is within `RELIEF_BAND_FRAC` of its upper
+        limit, −1 of its lower, else 0 (last step) — the relief valve open.
+
+        Not `saturated`: at a stall the predicted force sits on the limit and the solver's
+        flag flips with round-off-sized changes of the ram velocity, so a time counted from it
+        is a count of coin flips that moves with the step; the force itself converges.
+        """
+        f, hi, lo, band = self.force_n, self._hi, self._lo, RELIEF_BAND_FRAC
+        return tuple(1 if f[i] >= hi[i] - band * abs(hi[i]) else (-1 if f[i] <= lo[i] + band * abs(lo[i]) else 0)
+                     for i in range(3))  # type: ignore[return-value]
+
+    @property
     def limits_n(self) -> tuple[tuple[float, float], ...]:
         """The (lower, upper) force limits in effect over the last step, N."""
         return tuple((self._lo[i], self._hi[i]) for i in range(3))
@@ -486,6 +506,7 @@ __all__ = [
     "Hydraulics",
     "HydraulicsError",
     "REF_CAP_AREA_M2",
+    "RELIEF_BAND_FRAC",
     "REF_PUMP_FLOW_M3_S",
     "chamber_pressures",
     "flow_demand",

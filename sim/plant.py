@@ -144,7 +144,8 @@ class GroundTruth:
     v_ref_m_s : tuple of 3 float
         The hydraulic reference velocities.
     at_relief : tuple of 3 int
-        +1 / −1 where a ram is at its upper / lower relief limit, else 0.
+        +1 / −1 where a ram's force is at its upper / lower relief limit, else 0
+        (`sim.hydraulics.Hydraulics.at_relief`).
     fill_frac, payload_kg, heap_m3, bucket_loose_m3 : float
         Bucket contents (loose volume / heaped capacity), their mass, the spoil heaped ahead
         of the lip (loose m³) and the loose volume in the bucket.
@@ -707,7 +708,7 @@ class SimMachine:
             tool_velocity_m_s=(g.j00 * qd[0] + g.j01 * qd[1] + g.j02 * qd[2], g.j10 * qd[0] + g.j11 * qd[1] + g.j12 * qd[2]),
             valve=self.hydraulics.u,
             v_ref_m_s=tuple(self.hydraulics.v_ref),  # type: ignore[arg-type]
-            at_relief=self.hydraulics.saturated,
+            at_relief=self.hydraulics.at_relief,
             fill_frac=fill.fill_frac,
             payload_kg=self._payload,
             heap_m3=fill.heap_m3,

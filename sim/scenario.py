@@ -36,7 +36,7 @@ Schema 1 (all values SI; ``#`` marks the default of an optional key)::
     spatial_cov = 0.2            # spatially correlated strength multiplier along x, COV, ≥ 0
     spatial_correlation_m = 2.0  # its correlation length, > 0
     noise_cov = 0.15             # time-correlated shear-failure multiplier, COV, ≥ 0
-    noise_tau_s = 0.2            # its correlation time, > 0
+    noise_tau_s = 0.2            # its correlation time, >= 0.01
     rocks_per_m = 0.1            # Poisson rate of rocks along x, ≥ 0
 
     [[soil.zones]]               # optional, any number: ground that varies within a dig
@@ -170,6 +170,7 @@ from kinematics.machine import TextFileError, read_text_file
 from sim.mismatch import BODY_NAMES, FRICTION_NAMES, BodyDeviation, PlantMismatch
 from sim.imu import ImuMount, ImuSettings, check_imu_faults
 from sim.sensors import Fault, SensorSettings
+from sim.soil import NOISE_TAU_MIN_S
 
 SCHEMA_VERSION = 1
 SOIL_CLASS_NAMES = (
@@ -333,6 +334,9 @@ class SoilVariability:
             x = _check_number(f.name, value)
             _check_bound(f.name, x, **({"gt": 0.0} if f.name in positive else {"ge": 0.0}))
             object.__setattr__(self, f.name, x)
+        if self.noise_tau_s is not None and not self.noise_tau_s >= NOISE_TAU_MIN_S:
+            raise ValueError(f"noise_tau_s: must be >= {NOISE_TAU_MIN_S} s (ten periods of the soil "
+                             f"noise's grid), got {self.noise_tau_s!r}")
         if self.tan_friction_cov is not None and not self.tan_friction_cov < 1.0 / 3.0:
             raise ValueError(f"tan_friction_cov: must be < 1/3 (tan φ is clipped at 3σ), "
                              f"got {self.tan_friction_cov!r}")

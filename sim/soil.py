@@ -34,6 +34,8 @@ from kinematics.statics import G_ACC
 
 __all__ = [
     "GRAVITY_M_S2",
+    "NOISE_GRID_S",
+    "NOISE_TAU_MIN_S",
     "SoilClass",
     "SOIL_CLASSES",
     "soil_class",
@@ -55,6 +57,15 @@ __all__ = [
 GRAVITY_M_S2 = G_ACC
 
 _DEG = math.pi / 180.0
+
+#: Time grid of the soil's time noise, s. The Ornstein–Uhlenbeck multiplier is drawn at
+#: t_k = k · NOISE_GRID_S (one normal per grid point, exact OU steps) and is linear in between,
+#: so a run sees the same noise path at any plant step (a step of 2 ms reads every second grid
+#: point, one of 0.25 ms interpolates); with the step drawing one normal per step the path was a
+#: different draw at each step size. 1 ms ≪ τ (0.2 s): the grid resolves the process.
+NOISE_GRID_S = 0.001
+#: Shortest correlation time the grid resolves, s (ten grid periods).
+NOISE_TAU_MIN_S = 10.0 * NOISE_GRID_S
 
 # β search interval of the reference ("a grid over 5–85°").
 _BETA_MIN_RAD = 5.0 * _DEG
@@ -415,7 +426,8 @@ class SoilParams:
     noise_cov : float
         COV of the lognormal time-correlated shear-failure multiplier.
     noise_tau_s : float
-        Correlation time τ of that multiplier (Ornstein–Uhlenbeck), s.
+        Correlation time τ of that multiplier (Ornstein–Uhlenbeck, sampled on the
+        `NOISE_GRID_S` grid), s; at least `NOISE_TAU_MIN_S`.
     rock_density_per_m : float
         Poisson rate of rocks per metre of x, 1/m (depths spread over ``rock_max_depth_m``).
     rock_max_depth_m : float
@@ -474,6 +486,8 @@ class SoilParams:
         for f in non_negative:
             v = getattr(self, f)
             _require(math.isfinite(v) and v >= 0.0, f, "must be finite and >= 0", v)
+        _require(self.noise_tau_s >= NOISE_TAU_MIN_S, "noise_tau_s",
+                 f"must be >= {NOISE_TAU_MIN_S} s (ten periods of the noise's grid)", self.noise_tau_s)
         _require(self.tan_friction_cov < 1.0 / 3.0, "tan_friction_cov",
                  "must be < 1/3 (tan phi clipped at 3 sigma must stay > 0)",
                  self.tan_friction_cov)
@@ -956,13 +970,13 @@ class SoilModel:
     """
 
     __slots__ = (
-        "realization", "_noise_rng", "_normals", "_normal_i", "_xi", "_noise_m", "_t_s",
-        "_dt_cache", "_a_cache", "_b_cache", "_alive", "_held", "_inv_release", "_events", "_rock_x", "_rock_y",
+        "realization", "_noise_rng", "_normals", "_normal_i", "_xi", "_xi_prev", "_noise_k", "_noise_u",
+        "_noise_m", "_t_s", "_noise_a", "_noise_b", "_inv_grid", "_alive", "_held", "_inv_release", "_events", "_rock_x", "_rock_y",
         "_rock_r", "_rock_fb", "_rock_r_max", "_field", "_field_last", "_field_x0",
         "_field_inv_dx", "_table", "_n_rake", "_rake0", "_inv_drake", "_inv_dmix",
         "_rake_min", "_rake_max", "_gamma_g", "_c", "_ca", "_delta", "_tan_delta", "_k0",
         "_side_len2", "_edge_k", "_edge_t", "_content_k", "_content_inv_ramp", "_q_per_m3",
-        "_width", "_cal", "_inv_v0", "_noise_s", "_noise_half_s2", "_noise_tau",
+        "_width", "_cal", "_inv_v0", "_noise_s", "_noise_half_s2",
         "_stiffness", "_last", "_last_mix_cell", "_zones", "_zone_x_lo", "_zone_x_hi",
     )
 
@@ -1006,7 +1020,10 @@ class SoilModel:
         self._inv_v0 = 1.0 / p.regularisation_speed_m_s
         self._noise_s = _lognormal_sigma(p.noise_cov)
         self._noise_half_s2 = 0.5 * self._noise_s * self._noise_s
-        self._noise_tau = p.noise_tau_s
+        # the noise lives on a fixed time grid (NOISE_GRID_S), whatever the plant's step
+        self._inv_grid = 1.0 / NOISE_GRID_S
+        self._noise_a = math.exp(-NOISE_GRID_S / p.noise_tau_s)
+        self._noise_b = math.sqrt(1.0 - self._noise_a * self._noise_a)
         self._stiffness = p.rock_stiffness_n_m
         self._inv_release = 1.0 / p.rock_release_m
         self._rock_x = [rk.x_m for rk in r.rocks]
@@ -1048,13 +1065,12 @@ class SoilModel:
         self._noise_rng = _streams(self.realization.seed)[3]
         self._normals = self._noise_rng.standard_normal(self._NORMAL_BLOCK).tolist()
         # OU started from its stationary distribution N(0, 1).
-        self._xi = self._normals[0]
+        self._xi = self._xi_prev = self._normals[0]
         self._normal_i = 1
+        self._noise_k = 0  # the grid point ξ_k = _xi, ξ_{k−1} = _xi_prev
+        self._noise_u = 0.0  # model time in grid periods
         self._noise_m = math.exp(self._noise_s * self._xi - self._noise_half_s2)
         self._t_s = 0.0
-        self._dt_cache = -1.0
-        self._a_cache = 1.0
-        self._b_cache = 0.0
         self._alive = [True] * len(self._rock_x)
         # the share of its break force a rock that has broken loose still resists with (1.0
         # while it holds)
@@ -1095,7 +1111,7 @@ class SoilModel:
                heap_m3: float, dt_s: float) -> tuple[float, float, float]:
         """Soil wrench on the bucket for one simulator step (the plant's hot path).
 
-        Advances the time noise by ``dt_s`` (exact OU discretisation), checks rock contacts
+        Advances the time noise by ``dt_s`` (on its grid, `NOISE_GRID_S`), checks rock contacts
         (may dislodge a rock and record an event), and evaluates the cutting resistance.
 
         Geometry. e = (cos φ, sin φ) is the direction bucket joint → tool point (φ =
@@ -1159,19 +1175,32 @@ class SoilModel:
             (Fx_n, Fy_n, Mz_nm): force on the bucket, N, and moment about the tool point,
             N·m — always 0 because every component is lumped at the tool point.
         """
-        # --- time noise: exact OU step, ξ' = a ξ + √(1−a²) ε with a = exp(−dt/τ)
+        # --- time noise: ξ on the grid t_k = k·NOISE_GRID_S (exact OU steps, ξ_k = a ξ_{k−1}
+        # + √(1−a²) ε_k, one normal per grid point), linear between grid points: the same path
+        # at any plant step
         if dt_s > 0.0:
-            if dt_s != self._dt_cache:
-                self._dt_cache = dt_s
-                self._a_cache = math.exp(-dt_s / self._noise_tau)
-                self._b_cache = math.sqrt(1.0 - self._a_cache * self._a_cache)
-            i = self._normal_i
-            if i >= self._NORMAL_BLOCK:
-                self._normals = self._noise_rng.standard_normal(self._NORMAL_BLOCK).tolist()
-                i = 0
-            self._xi = self._a_cache * self._xi + self._b_cache * self._normals[i]
-            self._normal_i = i + 1
-            self._noise_m = math.exp(self._noise_s * self._xi - self._noise_half_s2)
+            u = self._noise_u + dt_s * self._inv_grid
+            self._noise_u = u
+            k = self._noise_k
+            if k < u:
+                xi = self._xi
+                i = self._normal_i
+                while k < u:
+                    if i >= self._NORMAL_BLOCK:
+                        self._normals = self._noise_rng.standard_normal(self._NORMAL_BLOCK).tolist()
+                        i = 0
+                    self._xi_prev = xi
+                    xi = self._noise_a * xi + self._noise_b * self._normals[i]
+                    i += 1
+                    k += 1
+                self._xi = xi
+                self._normal_i = i
+                self._noise_k = k
+            if u == k:
+                xi = self._xi
+            else:
+                xi = self._xi_prev + (u - (k - 1)) * (self._xi - self._xi_prev)
+            self._noise_m = math.exp(self._noise_s * xi - self._noise_half_s2)
             self._t_s += dt_s
 
         fx = 0.0

@@ -322,7 +322,7 @@ def test_fill_follows_swept_volume_and_saturates():
     sm = SimMachine(load_scenario("loam"), q0=q0)
     fill = sm.fill
     area0 = sm.terrain.area_m2()
-    rec = [gt for _, gt in run_script(sm, script, 10.0, every=10, record=True)]
+    rec = [gt for _, gt in run_script(sm, script, 10.0, every=round(0.01 / sm.dt_s), record=True)]
     fills = np.array([g.fill_frac for g in rec])
     swept = np.array([g.swept_bank_m3 for g in rec])
     cap = m.bucket_capacity_m3
@@ -364,7 +364,7 @@ def _record(seed: int):
 def test_same_seed_identical_run_different_seed_different_soil():
     a = _record(11)
     b = _record(11)
-    assert len(a) == 2000  # 2 s of 1 ms steps
+    assert len(a) == round(2.0 / SimMachine("loam").dt_s)  # 2 s, every step
     for (ma, ga), (mb, gb) in zip(a, b):
         assert ma == mb
         assert ga == gb

@@ -78,24 +78,25 @@ def test_without_plant_the_plant_is_the_machine_file():
     assert sm.ground_truth().friction_n == ZERO
 
 
-# The state after 2.5 s of `open_loop_dig` in the shipped loam (command every 5 steps), as the
-# plant computed it before ``[plant]`` existed (recorded with that code; the new code was bit-equal):
-# q, q̇, p_cap, p_rod, soil wrench, fill.
+# The state after 2.5 s of `open_loop_dig` in the shipped loam (a command every 5 ms), as the
+# plant computed it before ``[plant]`` existed (recorded with that code; the new code was
+# bit-equal), re-recorded when the soil's time noise moved to its own time grid
+# (`sim.soil.NOISE_GRID_S`): q, q̇, p_cap, p_rod, soil wrench, fill.
 BEFORE_PLANT = (
-    (0.28457943565824645, -1.3691154160785568, -1.0481489320974424),
-    (0.03582357630931973, -0.1725334937011036, 0.15169784597192268),
-    (11539454.860410746, 11744955.525692381, 14982152.981619189),
+    (0.2852661043912, -1.3665362471401075, -1.0451856261603358),
+    (0.035682451189322034, -0.19622080535004294, 0.08455616876489656),
+    (10997363.602937218, 13161904.628223516, 16110437.71053005),
     (700000.0, 700000.0, 700000.0),
-    (52159.195368119166, -14025.99261765715, 0.0),
-    0.2619329109706548,
+    (54482.65435886837, -15457.487832798455, 0.0),
+    0.24950537870795647,
 )
 
 
 def test_without_plant_the_run_is_the_one_before_plant_existed():
     q0, script = open_loop_dig(K.default_machine())
     sm = SimMachine("loam", q0=q0)
-    gt = truths(sm, script, 2.5, every=5)[-1]
-    assert gt.step == 2500
+    gt = truths(sm, script, 2.5, every=round(0.005 / sm.dt_s))[-1]
+    assert gt.step == round(2.5 / sm.dt_s)
     got = (gt.q, gt.qd, gt.p_cap_pa, gt.p_rod_pa, gt.soil_wrench, gt.fill_frac)
     for what, a, e in zip(("q", "qd", "p_cap", "p_rod", "soil", "fill"), got, BEFORE_PLANT):
         assert_close(a, e, rtol=1e-12, atol=1e-12, what=what)
@@ -115,8 +116,8 @@ def test_an_empty_or_all_zero_plant_section_changes_nothing_bit_for_bit(tmp_path
         sm = SimMachine(sc)
         q0, script = open_loop_dig(sm.machine)
         sm = SimMachine(sc, q0=q0)
-        runs.append([(gt, sm.read()) for gt in truths(sm, script, 2.5, every=5)])
-    assert len(runs[0]) == 500
+        runs.append([(gt, sm.read()) for gt in truths(sm, script, 2.5, every=round(0.005 / sm.dt_s))])
+    assert len(runs[0]) == 500  # 2.5 s, every 5 ms
     # repr: the shortest round-trip form of every float, so equal text is equal bits (NaN included)
     assert repr(runs[0]) == repr(runs[1]) == repr(runs[2])
     assert max(abs(f) for gt, _ in runs[0] for f in gt.soil_wrench[:2]) > 10e3, "the bucket cut the soil"

@@ -10,6 +10,8 @@ from hypothesis import strategies as st
 
 from sim.soil import (
     GRAVITY_M_S2,
+    NOISE_GRID_S,
+    NOISE_TAU_MIN_S,
     SOIL_CLASSES,
     Rock,
     SoilModel,
@@ -410,6 +412,38 @@ def test_time_noise_is_ou_with_tau_and_cov(dt_s):
     rho = float(np.mean(z[:-lag] * z[lag:]) / np.mean(z * z))
     assert_close(rho, math.exp(-1.0), atol=0.06)
     assert_close(model.time_s, 400.0, rtol=1e-9)
+
+
+def _noise_path(dts) -> list[float]:
+    """The noise multiplier after each call with the time steps ``dts`` (above ground)."""
+    model = SoilModel.realize("loam", SoilParams(), 21, 0.0, 1.0, WIDTH_M, CAPACITY_M3)
+    out = []
+    for dt in dts:
+        model.wrench(0.5, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, dt)
+        out.append(model.noise_multiplier)
+    return out
+
+
+def test_time_noise_is_one_path_whatever_the_step():
+    """The noise lives on its own grid (`NOISE_GRID_S`): 2 ms steps read every second grid point
+    of the 1 ms path bit for bit, 0.5 ms steps read it at the grid points and lie between their
+    neighbours in between, and an irregular skip lands on the same path."""
+    g = NOISE_GRID_S
+    fine = _noise_path([g] * 400)
+    assert _noise_path([2 * g] * 200) == fine[1::2]
+    half = _noise_path([g / 2] * 800)
+    assert half[1::2] == fine
+    for k in range(1, 399):
+        lo, hi = sorted((fine[k - 1], fine[k]))
+        assert lo * (1 - 1e-12) <= half[2 * k] <= hi * (1 + 1e-12)
+    skipped = _noise_path([g] * 10 + [37 * g] + [g] * 3)
+    assert_close(skipped[10], fine[46], rtol=1e-9)  # 37 ms in one call: grid point 47
+    assert_close(skipped[-1], fine[49], rtol=1e-9)
+
+
+def test_time_noise_tau_must_be_resolved_by_its_grid():
+    with pytest.raises(ValueError, match="noise_tau_s"):
+        SoilParams(noise_tau_s=0.5 * NOISE_TAU_MIN_S)
 
 
 def test_zero_dt_leaves_noise_unchanged():
