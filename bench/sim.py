@@ -10,9 +10,9 @@ lift; the bucket fills to its heaped capacity. The same run is repeated with the
 switched off (same commands: the arm then swings through the ground unresisted), and on the
 mismatched plant of ``loam_mismatch`` (deviated masses, seal friction, link IMUs). The
 controller's 100 Hz is emulated by writing the command and reading the measurement every
-control period. ``rtf_2ms`` and ``rtf_mismatch_2ms`` are the loam and mismatch runs at a 2 ms
-plant step (the sensors still at 1 kHz), timed in the same run: what a 2 ms default would give
-(docs/simulator.md says why the default stays 1 ms); ``step_speedup`` = rtf_2ms / rtf.
+control period. ``rtf`` and ``rtf_mismatch`` are at the scenarios' step (2 ms; the sensors at
+1 kHz); ``rtf_1ms`` and ``rtf_mismatch_1ms`` are the same runs at the 1 ms step the plant had
+before, timed in the same run (docs/simulator.md on the step); ``step_speedup`` = rtf / rtf_1ms.
 
 Contact spectrum: for every shipped digging scenario (`DIG_SCENARIOS`) and seeds 1..N
 (default 10), a closed-loop dig on the scenario's step, the true soil wrench on the bucket
@@ -96,8 +96,8 @@ def main(argv: list[str] | None = None) -> int:
     wall, sm = best_of(args.repeat, True)
     wall_ns, sm_ns = best_of(args.repeat, False)
     wall_mm, sm_mm = best_of(args.repeat, True, "loam_mismatch")
-    wall_2, _ = best_of(args.repeat, True, "loam", 0.002)
-    wall_mm2, _ = best_of(args.repeat, True, "loam_mismatch", 0.002)
+    wall_1, _ = best_of(args.repeat, True, "loam", 0.001)
+    wall_mm1, _ = best_of(args.repeat, True, "loam_mismatch", 0.001)
     gt = sm.ground_truth()
     print(f"scripted {DURATION_S:.0f} s dig, default machine, loam, {sm.dt_s * 1e3:.0f} ms step, "
           f"sensors every {sm.scenario.sensors.sample_period_s * 1e3:g} ms, best of {args.repeat}")
@@ -108,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
           f"({wall_ns / sm_ns.steps * 1e6:.1f} µs/step)")
     print(f"  loam_mismatch (masses, seal friction, IMUs): {wall_mm:6.3f} s wall  → {DURATION_S / wall_mm:6.1f}× real "
           f"time ({wall_mm / sm_mm.steps * 1e6:.1f} µs/step)")
-    print(f"  at a 2 ms step: loam {DURATION_S / wall_2:6.1f}×, loam_mismatch {DURATION_S / wall_mm2:6.1f}× real time")
+    print(f"  at a 1 ms step: loam {DURATION_S / wall_1:6.1f}×, loam_mismatch {DURATION_S / wall_mm1:6.1f}× real time")
     if args.profile:
         prof = cProfile.Profile()
         prof.enable()
@@ -126,8 +126,8 @@ def main(argv: list[str] | None = None) -> int:
         if fracs[k] > worst:
             worst, worst_at = fracs[k], f"{name} seed {k + 1}"
     print(json.dumps({"rtf": round(DURATION_S / wall, 2), "rtf_no_soil": round(DURATION_S / wall_ns, 2),
-                      "rtf_mismatch": round(DURATION_S / wall_mm, 2), "rtf_2ms": round(DURATION_S / wall_2, 2),
-                      "rtf_mismatch_2ms": round(DURATION_S / wall_mm2, 2), "step_speedup": round(wall / wall_2, 2),
+                      "rtf_mismatch": round(DURATION_S / wall_mm, 2), "rtf_1ms": round(DURATION_S / wall_1, 2),
+                      "rtf_mismatch_1ms": round(DURATION_S / wall_mm1, 2), "step_speedup": round(wall_1 / wall, 2),
                       "soil_force_above_50hz_frac_max": round(worst, 4), "soil_force_above_50hz_worst": worst_at}))
     return 0
 

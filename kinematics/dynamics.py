@@ -25,7 +25,7 @@ diagonal) and X_ij = Σ_k m_k ρ_ik × ρ_jk (scalar cross product, antisymmetri
 D and X depend on the relative angles q2, q3 only, so neither M nor C does on q1. Their
 formulas live in one plain-float kernel, `inertia_dx`, fed with cos/sin of q2, q3, q2 + q3 (a
 tick has them already); `inertia_terms` maps them to M and C q̇ for `mass_matrix`,
-`bias_torques` and the plant's step (`sim.arm`, every 1 ms), and `inertial_torques` (the force
+`bias_torques` and the plant's step (`sim.arm`, every 2 ms by default), and `inertial_torques` (the force
 estimator, every tick) forms Sᵀ (D ω̇ + h) from them in one pass.
 """
 

@@ -21,7 +21,7 @@ flow–pressure coefficient (seal friction proper, on L̇ itself, is the scenari
 moving steadily at v_ref carries no viscous force (its pressures are the static ones) and a
 valve at rest holds the load without sag. c_h = 2 ζ √(K_h m_eff), m_eff = M_ii / r_i² at the
 reference pose (the single-joint mass reflected to the rod). The arm takes the damping
-implicitly (`sim.arm`), so the pair integrates stably at 1 ms (and at 2 ms: docs/simulator.md).
+implicitly (`sim.arm`), so the pair integrates stably at 1 and 2 ms (docs/simulator.md).
 
 Relief: the force is limited so that neither chamber exceeds its relief pressure:
 ``f ∈ [p_back A_cap − p_rod,max A_rod, p_cap,max A_cap − p_back A_rod]``. A chamber fed by

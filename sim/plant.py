@@ -5,7 +5,7 @@
 next plant step). `ground_truth` returns the simulator's true state as a frozen record for
 tests and visualisation; a controller never calls it.
 
-One plant step (``step_s``, default 1 ms; docs/simulator.md on the step), in this order:
+One plant step (``step_s``, default 2 ms; docs/simulator.md on the step), in this order:
 
 1. hydraulics: valve delay and flow lag → v_ref; the linear force law f = f0 − c L̇ of each
    ram for this step, with the rams at relief (predicted from the current velocities) at
@@ -19,7 +19,7 @@ One plant step (``step_s``, default 1 ms; docs/simulator.md on the step), in thi
    resistance (`sim.soil.SoilModel.wrench`, depth measured against
    `Terrain.surface_at_lip_y`, the ground on the side the lip heads to, a play operator of
    the tip's x travel, `sim.terrain.lip_heading`). The soil's velocity-regularised part,
-   which is stiff at a 1 ms step (≈ F / 1 cm/s near standstill), enters the arm implicitly
+   which is stiff at a millisecond step (≈ F / 1 cm/s near standstill), enters the arm implicitly
    as a tool-point damping K = α I + β R₉₀ fitted so that −K v = the soil force at the
    current tip velocity v; the rock contact force (a spring) is explicit. The reported soil
    wrench is the one the arm actually received, −K v⁺ + rock;

@@ -15,8 +15,8 @@ Schema 1 (all values SI; ``#`` marks the default of an optional key)::
                                  # to a machine TOML, relative to this file; must exist
     seed = 1                     # required, integer ≥ 0
     duration_s = 12.0            # required, > 0, ≤ MAX_DURATION_S
-    step_s = 0.001               # 0.001; plant step, > 0, ≤ duration_s (docs/simulator.md
-                                 # on the step: 2 ms converges on loam, not on a stalled rock)
+    step_s = 0.002               # 0.002; plant step, > 0, ≤ duration_s (docs/simulator.md
+                                 # on the step: the convergence study behind 2 ms)
     control_period_s = 0.01      # 0.01; controller period, a whole multiple of step_s
 
     [soil]                       # required
@@ -634,7 +634,7 @@ class Scenario:
     soil: SoilSpec
     terrain: TerrainSpec
     description: str = ""
-    step_s: float = 0.001
+    step_s: float = 0.002
     control_period_s: float = 0.01
     sensors: SensorSettings = SensorSettings()
     faults: tuple[Fault, ...] = ()
@@ -1021,7 +1021,7 @@ def _read_scenario(data: Mapping[str, Any], base_dir: Path, source: Path | None)
     machine = _resolve_machine(top.string("machine", "default"), base_dir)
     seed = top.integer("seed")
     duration_s = top.number("duration_s")
-    step_s = top.number("step_s", 0.001)
+    step_s = top.number("step_s", 0.002)
     control_period_s = top.number("control_period_s", 0.01)
     soil = _read_soil(top.table("soil", required=True))
     terrain = _read_terrain(top.table("terrain", required=True))

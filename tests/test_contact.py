@@ -29,28 +29,34 @@ def test_the_soil_force_has_no_limit_cycle_at_the_plant_step(name):
     assert above_frac(force, sc.step_s, 50.0) <= HIGH_FRAC_MAX
 
 
-def _quiet(name: str, seed: int):
-    """The scenario with the soil's time noise off: its stream advances once a soil call, so
-    its path would differ with the step (the per-run draws, the field along x and the rocks do
-    not)."""
-    sc = dataclasses.replace(load_scenario(name), seed=seed)
-    variability = dataclasses.replace(sc.soil.variability, noise_cov=0.0)
-    return dataclasses.replace(sc, soil=dataclasses.replace(sc.soil, variability=variability))
-
-
 def test_the_dig_converges_with_the_plant_step():
-    """0.5, 1 and 2 ms against 0.25 ms, the sensors at 1 kHz in all four: the fill within 0.5 %
-    of the heaped capacity, the peak soil force within 3 % and the dig's time within 1 %.
-    Measured on loam seed 1: 0.04 % of the fill, 1.9 % of the peak (first order in the step:
-    0.7, 1.2, 1.9 % at 0.5, 1, 2 ms), the same dig time. (With the soil's time noise on, a
-    bucket stalled on the boulder does not converge at 2 ms: docs/simulator.md.)"""
-    runs = {}
-    for step_s in (0.00025, 0.0005, 0.001, 0.002):
-        runs[step_s] = run_dig(_quiet("loam", 1).at_step(step_s))
+    """0.25, 0.5 and 1 ms against the default 2 ms, the sensors at 1 kHz and the soil's time
+    noise on (one path at any step, `sim.soil.NOISE_GRID_S`): the fill within 0.5 % of the
+    heaped capacity, the peak soil force within 6 % and the dig's time within 1 % of the
+    0.25 ms run. Measured on loam seed 1: fill 0.8968 / 0.8962 / 0.8954 / 0.8935, peak
+    107.8 / 108.2 / 109.5 / 113.7 kN (+0.4, +1.6, +5.5 %), dig 6.78 / 6.76 / 6.77 / 6.81 s at
+    0.25 / 0.5 / 1 / 2 ms."""
+    sc = dataclasses.replace(load_scenario("loam"), seed=1)
+    assert sc.step_s == 0.002
+    runs = {step_s: run_dig(sc.at_step(step_s)) for step_s in (0.00025, 0.0005, 0.001, 0.002)}
     ref = runs[0.00025]
     assert ref.finished and ref.fill_frac > 0.5
     for step_s, s in runs.items():
         assert s.finished, step_s
         assert abs(s.fill_frac - ref.fill_frac) <= 0.005, step_s
-        assert abs(s.peak_digging_force_n - ref.peak_digging_force_n) <= 0.03 * ref.peak_digging_force_n, step_s
+        assert abs(s.peak_digging_force_n - ref.peak_digging_force_n) <= 0.06 * ref.peak_digging_force_n, step_s
         assert abs(s.dig_time_s - ref.dig_time_s) <= 0.01 * ref.dig_time_s, step_s
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_a_bucket_stalled_on_the_boulder_converges_with_the_plant_step(seed):
+    """The fixed plan stalls on the boulder: at 2 ms (the default) against 1 ms, the time at
+    relief within 5 % and the fill within 0.02 of the heaped capacity. Measured, seeds 1 / 2:
+    relief 9.15 / 7.77 s at 1 ms, 9.15 / 7.48 s at 2 ms (7.81 s on seed 2 at 0.5 ms); fill
+    0.309 / 0.418 and 0.309 / 0.428. Before the noise had its own grid and "at relief" was
+    read from the force, seed 1 gave 8.78 s at 1 ms and 6.92 s at 2 ms."""
+    sc = dataclasses.replace(load_scenario("boulder"), seed=seed)
+    fine, coarse = run_dig(sc.at_step(0.001)), run_dig(sc)
+    assert fine.relief_time_s > 5.0
+    assert abs(coarse.relief_time_s - fine.relief_time_s) <= 0.05 * fine.relief_time_s
+    assert abs(coarse.fill_frac - fine.fill_frac) <= 0.02

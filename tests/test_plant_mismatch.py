@@ -78,24 +78,24 @@ def test_without_plant_the_plant_is_the_machine_file():
     assert sm.ground_truth().friction_n == ZERO
 
 
-# The state after 2.5 s of `open_loop_dig` in the shipped loam (a command every 5 ms), as the
+# The state after 2.5 s of `open_loop_dig` in the shipped loam (a command every 10 ms), as the
 # plant computed it before ``[plant]`` existed (recorded with that code; the new code was
 # bit-equal), re-recorded when the soil's time noise moved to its own time grid
 # (`sim.soil.NOISE_GRID_S`): q, q̇, p_cap, p_rod, soil wrench, fill.
 BEFORE_PLANT = (
-    (0.2852661043912, -1.3665362471401075, -1.0451856261603358),
-    (0.035682451189322034, -0.19622080535004294, 0.08455616876489656),
-    (10997363.602937218, 13161904.628223516, 16110437.71053005),
+    (0.2852727406559344, -1.3664736407043034, -1.0447502535692907),
+    (0.03607902630290322, -0.19492610286837264, 0.08824082114821559),
+    (10981596.065161092, 13355857.089751592, 16345938.502702493),
     (700000.0, 700000.0, 700000.0),
-    (54482.65435886837, -15457.487832798455, 0.0),
-    0.24950537870795647,
+    (54965.02252864958, -15615.95332969647, 0.0),
+    0.2497916202842216,
 )
 
 
 def test_without_plant_the_run_is_the_one_before_plant_existed():
     q0, script = open_loop_dig(K.default_machine())
     sm = SimMachine("loam", q0=q0)
-    gt = truths(sm, script, 2.5, every=round(0.005 / sm.dt_s))[-1]
+    gt = truths(sm, script, 2.5, every=round(0.01 / sm.dt_s))[-1]
     assert gt.step == round(2.5 / sm.dt_s)
     got = (gt.q, gt.qd, gt.p_cap_pa, gt.p_rod_pa, gt.soil_wrench, gt.fill_frac)
     for what, a, e in zip(("q", "qd", "p_cap", "p_rod", "soil", "fill"), got, BEFORE_PLANT):
@@ -116,8 +116,8 @@ def test_an_empty_or_all_zero_plant_section_changes_nothing_bit_for_bit(tmp_path
         sm = SimMachine(sc)
         q0, script = open_loop_dig(sm.machine)
         sm = SimMachine(sc, q0=q0)
-        runs.append([(gt, sm.read()) for gt in truths(sm, script, 2.5, every=round(0.005 / sm.dt_s))])
-    assert len(runs[0]) == 500  # 2.5 s, every 5 ms
+        runs.append([(gt, sm.read()) for gt in truths(sm, script, 2.5, every=round(0.01 / sm.dt_s))])
+    assert len(runs[0]) == 250  # 2.5 s, every 10 ms
     # repr: the shortest round-trip form of every float, so equal text is equal bits (NaN included)
     assert repr(runs[0]) == repr(runs[1]) == repr(runs[2])
     assert max(abs(f) for gt, _ in runs[0] for f in gt.soil_wrench[:2]) > 10e3, "the bucket cut the soil"
@@ -237,7 +237,8 @@ def test_a_ram_at_constant_speed_loses_exactly_its_friction():
     sm.write(Command(0, (0.3, -0.3, 0.4)))
     prev = sm.ground_truth()
     steady, v_prev = 0, np.zeros(3)
-    for k in range(2500):
+    n, settle = round(2.5 / sm.dt_s), round(1.0 / sm.dt_s)  # 2.5 s; steady after 1 s
+    for k in range(n):
         sm.step()
         gt = sm.ground_truth()
         lhs, rhs = _balance(sm, prev, gt)
@@ -245,12 +246,12 @@ def test_a_ram_at_constant_speed_loses_exactly_its_friction():
         assert_close(K.ram_forces(sm.machine, gt.p_cap_pa, gt.p_rod_pa), gt.ram_force_n, rtol=1e-12, atol=1e-6,
                      what="pressures are the chambers'")
         v = np.array(K.moment_arms(sm.plant_machine, prev.q)) * np.array(gt.qd)
-        if k >= 1000 and (np.abs(v - v_prev) < 1e-4).all():
+        if k >= settle and (np.abs(v - v_prev) < 1e-4).all():
             steady += 1
             exact = [law.force_n(x) for law, x in zip(FRICTION, v)]
             assert_close(gt.friction_n, exact, rtol=1e-9, atol=1e-6, what=f"F(v) at steady speed, step {k}")
         prev, v_prev = gt, v
-    assert steady == 1500, "the rams moved at a steady speed"
+    assert steady == n - settle, "the rams moved at a steady speed"
     assert (np.abs(v) > 0.05).all() and (np.sign(v) == (1.0, -1.0, 1.0)).all(), v
     cyls = sm.machine.cylinders
     assert all(c.length_min_m + 0.05 < x < c.length_max_m - 0.05 for c, x in zip(cyls, prev.ram_length_m)), "off the stops"

@@ -198,9 +198,9 @@ flat = -0.25
     s = load_scenario(_write(tmp_path, text))
     assert s.machine == "default" and s.description == ""
     assert s.duration_s == 3.0 and isinstance(s.duration_s, float)
-    assert s.step_s == 0.001 and s.control_period_s == 0.01
+    assert s.step_s == 0.002 and s.control_period_s == 0.01
     assert s.sensors == SensorSettings()
-    assert s.sample_every_steps == 1 and s.samples_per_step == 1
+    assert s.sample_every_steps == 1 and s.samples_per_step == 2
     assert s.faults == () and s.probes == ()
     assert s.soil.enabled is True
     assert s.terrain == TerrainSpec.flat(-0.25)
