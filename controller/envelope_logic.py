@@ -20,7 +20,8 @@ progress s, or the sample number for a sample-indexed envelope):
   stands would pull the blade up through the face it is stuck in, and slowing down alone
   changes nothing (the soil's resistance does not fall with speed); backed off, the bucket
   rises in its own trench, which is free. A back-off that cannot reach its end ends after
-  ``back_timeout_s``, and the path then resumes from where the bucket is, if that is ahead
+  ``back_timeout_s``, or as soon as the bucket has slid on: gone forwards along the path by
+  more than ``back_off_ds`` since the back-off began. The path then resumes from where the bucket is, if that is ahead
   (`EnvelopeDecision.timed_out`; a bucket that slid over an obstacle as the back-off began
   hangs behind it, and running the path back would only pull it into the obstacle's far
   side; the cap-pressure trigger then waits until that pull has let go, the pressure under
@@ -398,7 +399,8 @@ class EnvelopeLogicState(NamedTuple):
     hold), the ticks the back-off in progress has taken (``back_ticks``), and whether the dig
     has backed off at all (``backed_off``: from then on the volume may need winning back), and
     whether the cap-pressure trigger is armed (``relief_armed``: off after `follow` until the
-    pressure has fallen under it)."""
+    pressure has fallen under it), and where along the path the bucket was on the back-off's
+    first tick (``bucket_from_s``; NaN: not backing off, or not known yet)."""
 
     side: int = 0
     pending: int = 0
@@ -410,6 +412,7 @@ class EnvelopeLogicState(NamedTuple):
     back_ticks: int = 0
     backed_off: bool = False
     relief_armed: bool = True
+    bucket_from_s: float = math.nan
 
 
 class EnvelopeDecision(NamedTuple):
@@ -437,7 +440,7 @@ def init(config: EnvelopeLogicConfig) -> EnvelopeLogicState:
 def step(
     config: EnvelopeLogicConfig, state: EnvelopeLogicState, s: float, p_n: float, digging: bool,
     cutting: bool, depth_offset_m: float, speed_scale: float, p_cap_pa: float = math.nan,
-    bank_m3: float = math.nan,
+    bank_m3: float = math.nan, bucket_s: float = math.nan,
 ) -> tuple[EnvelopeDecision, EnvelopeLogicState]:
     """One tick of the envelope logic (see the module docstring).
 
@@ -462,6 +465,10 @@ def step(
     bank_m3 : float
         The contents estimate's bank volume swept so far, m³ (`controller.fill`; NaN: unknown,
         nothing is won back).
+    bucket_s : float
+        During a back-off, the progress of the path point nearest the bucket
+        (`controller.trajectory.progress_at`; NaN: unknown): a back-off ends when the bucket
+        has slid on along the path by more than ``back_off_ds`` since it began.
 
     Returns
     -------
@@ -478,7 +485,7 @@ def step(
     depth, speed = depth_offset_m, speed_scale
     events: tuple[Reason, ...] = ()
     if side > 0:
-        return _backing(config, state, s, lo, hi, depth, speed, ticks)
+        return _backing(config, state, s, lo, hi, depth, speed, ticks, bucket_s)
     if speed < 1.0:
         speed = speed + config._speed_step
         speed = 1.0 if speed > 1.0 else speed
@@ -521,25 +528,33 @@ def step(
     backed = state.backed_off or side > 0
     if cutting:
         depth = _cut_depth(config, side, s, resume, backed, depth, bank_m3)
-    new = _new(EnvelopeLogicState, (side, pending, beyond, ticks, back_to, raise_to, resume, 0, backed, armed))
+    new = _new(EnvelopeLogicState, (side, pending, beyond, ticks, back_to, raise_to, resume, 0, backed, armed, math.nan))
     return _new(EnvelopeDecision, (depth, speed, lo, hi, events, False)), new
 
 
 def _backing(config: EnvelopeLogicConfig, state: EnvelopeLogicState, s: float, lo: float, hi: float,
-             depth: float, speed: float, ticks: int) -> tuple[EnvelopeDecision, EnvelopeLogicState]:
+             depth: float, speed: float, ticks: int, bucket_s: float) -> tuple[EnvelopeDecision, EnvelopeLogicState]:
     """A tick of a back-off: back along the path, the cut rising to ``raise_to_m``, until
-    ``back_to_s`` or the timeout."""
+    ``back_to_s``, the timeout, or a slide: the bucket has gone forwards along the path by more
+    than ``back_off_ds`` since the back-off's first tick (``bucket_s`` against
+    ``bucket_from_s``) — it slid over the obstacle while the path ran back, and running on
+    back would pull it into the obstacle's far side. A bucket held where it stuck (stiff
+    ground) does not slide."""
     raise_to, back_to = state.raise_to_m, state.back_to_s
     depth = depth - config._depth_step
     depth = raise_to if depth < raise_to else depth
     back_ticks = state.back_ticks + 1
+    from_s = state.bucket_from_s if state.bucket_from_s == state.bucket_from_s else bucket_s
+    slid = bucket_s > from_s + config.back_off_ds
     side, timed_out, events = 1, False, ()
-    if s <= back_to or back_ticks >= config._back_timeout_ticks:
+    if s <= back_to or slid or back_ticks >= config._back_timeout_ticks:
         side, speed, timed_out = 0, 0.0, s > back_to
-        why = f" (timed out short of s = {back_to:.3f})" if timed_out else ""
+        why = ""
+        if timed_out:
+            why = f" (slid on to s = {bucket_s:.3f}, short of s = {back_to:.3f})" if slid else f" (timed out short of s = {back_to:.3f})"
         events = (Reason("envelope", RESUME, f"backed off to s = {s:.3f}{why}, depth offset {depth:+.3f} m"),)
     return _new(EnvelopeDecision, (depth, speed, lo, hi, events, timed_out)), _new(EnvelopeLogicState, (
-        side, 0, 0, ticks, back_to, raise_to, state.resume_s, back_ticks, True, state.relief_armed))
+        side, 0, 0, ticks, back_to, raise_to, state.resume_s, back_ticks, True, state.relief_armed, from_s))
 
 
 def _cut_depth(config: EnvelopeLogicConfig, side: int, s: float, resume: float, backed: bool, depth: float,

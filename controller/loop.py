@@ -476,8 +476,10 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
         p_cap = a if a >= b and a >= c else (b if b >= c else c)  # the highest sensed cap pressure
         # the threshold rule's signal is that pressure itself
         signal = p_cap if logic.on_cap_pressure else estimate.digging_force_n
+        # while it backs off: where the bucket is along the path (a block is a stuck path with the bucket ahead)
+        bucket_s = progress_at(config.plan, s, depth, tool[0], tool[1]) if state.envelope.side > 0 else math.nan
         decision, env_state = _envelope_logic.step(
-            logic, state.envelope, s, signal, mode == "dig", phase in _CUT_PHASES, depth, speed, p_cap, bank_m3
+            logic, state.envelope, s, signal, mode == "dig", phase in _CUT_PHASES, depth, speed, p_cap, bank_m3, bucket_s
         )
         depth, speed, events = decision.depth_offset_m, decision.speed_scale, decision.events
         band = _NAN2 if logic.on_cap_pressure else (decision.lo_n, decision.hi_n)

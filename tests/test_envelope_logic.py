@@ -125,6 +125,32 @@ def test_only_a_back_off_that_times_out_says_so():
     assert _kinds(reached) == ["resume"] and not any(d.timed_out for d in reached)
 
 
+def test_a_back_off_ends_when_the_bucket_slides_on_and_not_while_it_is_held():
+    """The path held at s = 0.49 while backing off: a bucket that slides on along the path by
+    more than back_off_ds (0.1) since the back-off's first tick ends it at once, timed out (the
+    tick then follows it); one that stays where it stuck, or moves on by less, or is not known
+    (NaN), waits for the timeout."""
+    cfg = _cfg(persist_ticks=1, back_timeout_s=0.5)
+    out, st = _drive(cfg, [ABOVE], s=0.5)
+    assert math.isnan(st.bucket_from_s)
+
+    def back(bucket):
+        state, got = st, []
+        for b in bucket:
+            d, state = L.step(cfg, state, 0.49, 0.0, True, True, out[0].depth_offset_m, out[0].speed_scale, math.nan,
+                              math.nan, b)
+            got.append(d)
+        return got, state
+
+    slid, st2 = back([0.50, 0.52, 0.56, 0.60, 0.61, 0.62])
+    assert [d.timed_out for d in slid] == [False] * 4 + [True, False] and st2.side == 0
+    assert texts(slid[4].events)[0].startswith("envelope: resume (backed off to s = 0.490 (slid on to s = 0.610, short of s = 0.400)")
+    for bucket in ([0.50] * 50, [0.50 + 0.001 * k for k in range(50)], [math.nan] * 50):
+        held, _ = back(bucket)
+        assert [d.timed_out for d in held] == [False] * 49 + [True]
+        assert "timed out short of" in texts(held[49].events)[0]
+
+
 def test_following_the_bucket_drops_a_raise_and_waits_for_the_pull_to_let_go():
     """After a timed-out back-off the bucket was found ahead (`follow`): a raised cut goes back
     to the plan's depth (a deepened one stays), the below side and the winning back start
