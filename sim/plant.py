@@ -353,15 +353,18 @@ class SimMachine:
                 machine.bucket_width_m, machine.bucket_capacity_m3, ground_y_m=self.terrain.surface_y,
                 rocks=None if rocks is None else tuple(rocks),
                 extra_rocks=scenario_rocks(scenario, self.terrain.surface_y) if rocks is None else (),
-                zones=scenario_zones(scenario),
+                zones=scenario_zones(scenario), chord_m=machine.linkage.a3,
             )
             soil_cls = self.soil.realization.soil
-        # x-intervals where a rock can touch the tip (|x − x_rock| < r): outside them the rock
-        # force is exactly 0 and the soil's breakdown need not be read
+        # x-intervals of the tool point where a rock can touch the bucket's chord (tool point →
+        # bucket joint, `SoilModel`: |x − x_rock| < r + a3): outside them the rock force is
+        # exactly 0 and the soil's breakdown need not be read
         rocks = self.soil.realization.rocks if self.soil is not None else ()
-        self._rock_spans = tuple((rk.x_m - rk.radius_m, rk.x_m + rk.radius_m) for rk in rocks)
-        # above this height the tip touches neither ground nor rock: the soil model is not
-        # called (its time noise is advanced by the skipped time at the next call)
+        chord = machine.linkage.a3
+        self._chord_m = chord
+        self._rock_spans = tuple((rk.x_m - rk.radius_m - chord, rk.x_m + rk.radius_m + chord) for rk in rocks)
+        # above this height the chord's lowest point touches neither ground nor rock: the soil
+        # model is not called (its time noise is advanced by the skipped time at the next call)
         self._soil_y_max = max([self._ground_max_m] + [rk.y_m + rk.radius_m for rk in rocks]) + CLEAR_OF_GROUND_M
         self.fill = BucketFill.for_soil(machine.bucket_capacity_m3, soil_cls)
         self._width = machine.bucket_width_m
@@ -483,9 +486,9 @@ class SimMachine:
         vx = j00 * qd1 + j01 * qd2 + j02 * qd3
         vy = j10 * qd1 + j11 * qd2 + j12 * qd3
         soil = self.soil
-        rx = ry = 0.0
+        rx = ry = rmz = 0.0
         if soil is not None:
-            if y < self._soil_y_max:
+            if (y if y < y - self._chord_m * math.sin(phi) else y - self._chord_m * math.sin(phi)) < self._soil_y_max:
                 dts = self._soil_dt_pending + dt
                 self._soil_dt_pending = 0.0
                 fill = self.fill
@@ -493,11 +496,12 @@ class SimMachine:
                 for lo, hi in self._rock_spans:
                     if lo <= x <= hi:
                         bd = soil.breakdown()
-                        rx, ry = bd.rock_fx_n, bd.rock_fy_n
+                        rx, ry, rmz = bd.rock_fx_n, bd.rock_fy_n, bd.rock_mz_nm
                         wx -= rx
                         wy -= ry
                         fx += rx
                         fy += ry
+                        mz += rmz
                         break
                 v2 = vx * vx + vy * vy
                 if v2 > 0.0 and (wx != 0.0 or wy != 0.0):
@@ -553,9 +557,9 @@ class SimMachine:
             if kxx != 0.0 or kxy != 0.0:
                 vxn = j00 * nqd1 + j01 * nqd2 + j02 * nqd3
                 vyn = j10 * nqd1 + j11 * nqd2 + j12 * nqd3
-                self._soil_w = (rx - kxx * vxn - kxy * vyn, ry - kyx * vxn - kyy * vyn, 0.0)
+                self._soil_w = (rx - kxx * vxn - kxy * vyn, ry - kyx * vxn - kyy * vyn, rmz)
             else:
-                self._soil_w = (rx, ry, 0.0)
+                self._soil_w = (rx, ry, rmz)
 
         self._q_prev = self._q
         self._q = (nq1, nq2, nq3)

@@ -937,6 +937,9 @@ class WrenchBreakdown:
     zone : int or None
         Index of the :class:`SoilZone` whose soil acted (into
         :attr:`SoilRealization.zones`), None for the main soil (or no soil force).
+    rock_mz_nm : float
+        Moment of the rock contact forces about the tool point, N·m (a rock touching the
+        bucket's chord behind the tool point).
     """
 
     depth_m: float
@@ -954,6 +957,7 @@ class WrenchBreakdown:
     rock_fx_n: float
     rock_fy_n: float
     zone: int | None = None
+    rock_mz_nm: float = 0.0
 
 
 class SoilModel:
@@ -967,6 +971,9 @@ class SoilModel:
     ----------
     realization : SoilRealization
         The draws (see :meth:`realize`).
+    chord_m : float
+        Length of the bucket's chord, tool point → bucket joint (the machine's ``a3``), m, along
+        which rocks touch the bucket; 0: the tool point alone.
     """
 
     __slots__ = (
@@ -977,13 +984,16 @@ class SoilModel:
         "_rake_min", "_rake_max", "_gamma_g", "_c", "_ca", "_delta", "_tan_delta", "_k0",
         "_side_len2", "_edge_k", "_edge_t", "_content_k", "_content_inv_ramp", "_q_per_m3",
         "_width", "_cal", "_inv_v0", "_noise_s", "_noise_half_s2",
-        "_stiffness", "_last", "_last_mix_cell", "_zones", "_zone_x_lo", "_zone_x_hi",
+        "_stiffness", "_last", "_last_mix_cell", "_zones", "_zone_x_lo", "_zone_x_hi", "_chord",
     )
 
     _NORMAL_BLOCK = 4096
 
-    def __init__(self, realization: SoilRealization) -> None:
+    def __init__(self, realization: SoilRealization, chord_m: float = 0.0) -> None:
+        if not (math.isfinite(chord_m) and chord_m >= 0.0):
+            raise ValueError(f"chord_m: must be finite and >= 0, got {chord_m!r}")
         self.realization = realization
+        self._chord = float(chord_m)
         r, p, s = realization, realization.params, realization.soil
         g = GRAVITY_M_S2
         # Hot-path constants as plain floats/lists (attribute + list access beats numpy
@@ -1053,11 +1063,11 @@ class SoilModel:
                 ground_y_m: float | Callable[[float], float] = 0.0,
                 rocks: tuple[Rock, ...] | list[Rock] | None = None,
                 extra_rocks: tuple[Rock, ...] | list[Rock] = (),
-                zones: tuple[SoilZone, ...] | list[SoilZone] = ()) -> SoilModel:
+                zones: tuple[SoilZone, ...] | list[SoilZone] = (), chord_m: float = 0.0) -> SoilModel:
         """Draw a :class:`SoilRealization` (same arguments as :meth:`SoilRealization.draw`)
-        and wrap it in a fresh model."""
+        and wrap it in a fresh model; ``chord_m`` as for the model."""
         return cls(SoilRealization.draw(soil, params, seed, x_min_m, x_max_m, width_m,
-                                        capacity_m3, ground_y_m, rocks, extra_rocks, zones))
+                                        capacity_m3, ground_y_m, rocks, extra_rocks, zones), chord_m)
 
     def reset(self) -> None:
         """Restore the initial state: noise stream from its seed, all rocks back, no events,
@@ -1143,9 +1153,14 @@ class SoilModel:
         speed the soil force is exactly 0 and it never pushes the bucket along its motion.
         Above ground (d = 0) the soil part is exactly 0.
 
-        Rocks: a rock whose circle contains the tip pushes it out radially with
-        stiffness × penetration (opposing motion into the rock; a rock hit on its top pushes
-        the bucket up and over it). When that force exceeds the rock's break force the rock
+        Rocks: the bucket meets a rock along its chord, the segment from the tool point back
+        to the bucket joint (``chord_m``, the machine's a3; the bucket's bottom and back lie
+        just outside it, so the chord is the outline a little short): a rock whose circle
+        contains a point of the chord pushes the chord's point nearest its centre out
+        radially with stiffness × penetration (opposing motion into the rock; a rock hit on its
+        top pushes the bucket up and over it, and the bucket rides it until its heel is past,
+        instead of its body passing through). A contact behind the tool point adds its moment
+        about the tool point, Mz. When that force exceeds the rock's break force the rock
         breaks loose (an event recorded): from then on its force is capped at the break force
         and falls linearly with the tip's travel in contact, to zero after
         ``rock_release_m``, when the rock is removed. A rock stronger
@@ -1173,7 +1188,7 @@ class SoilModel:
         -------
         tuple of float
             (Fx_n, Fy_n, Mz_nm): force on the bucket, N, and moment about the tool point,
-            N·m — always 0 because every component is lumped at the tool point.
+            N·m — the soil's terms are lumped at the tool point, so Mz is the rocks' alone.
         """
         # --- time noise: ξ on the grid t_k = k·NOISE_GRID_S (exact OU steps, ξ_k = a ξ_{k−1}
         # + √(1−a²) ε_k, one normal per grid point), linear between grid points: the same path
@@ -1207,16 +1222,26 @@ class SoilModel:
         fy = 0.0
         rock_fx = 0.0
         rock_fy = 0.0
-        # --- rocks: only those whose x lies within the largest radius of the tip
+        rock_mz = 0.0
+        # --- rocks against the bucket's chord, tool point → bucket joint (length chord_m; 0: the
+        # tool point alone): only those whose x lies within the largest radius of it
         speed = math.hypot(tip_vx_m_s, tip_vy_m_s)
         if self._rock_x:
             r_max = self._rock_r_max
-            j = bisect.bisect_left(self._rock_x, tip_x_m - r_max)
-            j_end = bisect.bisect_right(self._rock_x, tip_x_m + r_max)
+            chord = self._chord
+            ex = math.cos(bucket_angle_rad)
+            ey = math.sin(bucket_angle_rad)
+            heel_x = tip_x_m - chord * ex
+            x_lo, x_hi = (tip_x_m, heel_x) if tip_x_m <= heel_x else (heel_x, tip_x_m)
+            j = bisect.bisect_left(self._rock_x, x_lo - r_max)
+            j_end = bisect.bisect_right(self._rock_x, x_hi + r_max)
             while j < j_end:
                 if self._alive[j]:
-                    ddx = tip_x_m - self._rock_x[j]
-                    ddy = tip_y_m - self._rock_y[j]
+                    # the chord's point nearest the rock's centre: tip − t e, t in [0, chord]
+                    t = (tip_x_m - self._rock_x[j]) * ex + (tip_y_m - self._rock_y[j]) * ey
+                    t = 0.0 if t < 0.0 else (chord if t > chord else t)
+                    ddx = tip_x_m - t * ex - self._rock_x[j]
+                    ddy = tip_y_m - t * ey - self._rock_y[j]
                     dist = math.hypot(ddx, ddy)
                     pen = self._rock_r[j] - dist
                     if pen > 0.0:
@@ -1236,10 +1261,13 @@ class SoilModel:
                             f = held * (f if f < fb else fb)
                         if f > 0.0:
                             if dist > 0.0:
-                                rock_fx += f * ddx / dist
-                                rock_fy += f * ddy / dist
-                            else:  # tip exactly at the centre: push straight up
-                                rock_fy += f
+                                gx, gy = f * ddx / dist, f * ddy / dist
+                            else:  # the chord through the centre: push straight up
+                                gx, gy = 0.0, f
+                            rock_fx += gx
+                            rock_fy += gy
+                            # its moment about the tool point: (−t e) × g
+                            rock_mz -= t * (ex * gy - ey * gx)
                 j += 1
             fx = rock_fx
             fy = rock_fy
@@ -1248,8 +1276,8 @@ class SoilModel:
         if d <= 0.0 or speed <= 0.0:
             # Above ground nothing but rocks; at standstill the regularised soil force is 0.
             self._last = (max(d, 0.0), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0,
-                          self._noise_m, rock_fx, rock_fy, None)
-            return (fx, fy, 0.0)
+                          self._noise_m, rock_fx, rock_fy, None, rock_mz)
+            return (fx, fy, rock_mz)
 
         # --- soil constants at the tip: the main soil's, or the winning zone's
         gamma_g = self._gamma_g
@@ -1357,8 +1385,8 @@ class SoilModel:
         fx -= tang * ux + norm * nx
         fy -= tang * uy + norm * ny
         self._last = (d, rho, q, fee_f, h_fee, v_fee, side, edge, content, scale, m_x,
-                      self._noise_m, rock_fx, rock_fy, zone_i)
-        return (fx, fy, 0.0)
+                      self._noise_m, rock_fx, rock_fy, zone_i, rock_mz)
+        return (fx, fy, rock_mz)
 
 
 def blade_force(soil: SoilClass | str, width_m: float, depth_m: float, rake_rad: float, travel_m: float,

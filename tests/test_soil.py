@@ -510,6 +510,37 @@ def test_rock_above_the_cut_acts_even_above_ground():
     assert_close(fy, -QUIET.rock_stiffness_n_m * 0.05, rtol=1e-9)  # pushes tip down
 
 
+def test_a_rock_meets_the_bucket_along_its_chord_with_the_moment_of_where_it_touches():
+    """A rock under the chord (tool point → bucket joint) 0.6 m behind the tool point, 10 mm
+    into it: with the chord it pushes out along the normal from the chord's nearest point, by
+    stiffness × penetration, with the moment (q − tip) × F about the tool point; the tip alone
+    (chord 0, the default) does not touch it. Where the tip is the nearest point the chord
+    changes nothing, bit for bit."""
+    tip_x, tip_y, phi = 4.0, 0.0, 150.0 * DEG  # joint → tip pointing up-left: the chord runs down-right
+    e = (math.cos(phi), math.sin(phi))
+    q = (tip_x - 0.6 * e[0], tip_y - 0.6 * e[1])  # the chord's point 0.6 m behind the tool point
+    n = (e[1], -e[0])  # the chord's normal on the rock's side
+    r = 0.1
+    rock = Rock(x_m=q[0] - (r - 0.01) * n[0], y_m=q[1] - (r - 0.01) * n[1], radius_m=r, break_force_n=1e9)
+    chorded = SoilModel(_model("loam", rocks=[rock]).realization, chord_m=1.47)
+    fx, fy, mz = chorded.wrench(tip_x, tip_y, 0.0, 0.0, phi, -1.0, 0.0, 0.0, DT_S)  # surface below: no soil
+    f = QUIET.rock_stiffness_n_m * 0.01
+    assert_close((fx, fy), (f * n[0], f * n[1]), rtol=1e-6)
+    assert_close(mz, (q[0] - tip_x) * fy - (q[1] - tip_y) * fx, rtol=1e-9)
+    assert abs(mz) > 0.5 * f * 0.6
+    bd = chorded.breakdown()
+    assert (bd.rock_fx_n, bd.rock_fy_n, bd.rock_mz_nm) == (fx, fy, mz)
+    assert _model("loam", rocks=[rock]).wrench(tip_x, tip_y, 0.0, 0.0, phi, -1.0, 0.0, 0.0, DT_S) == (0.0, 0.0, 0.0)
+    # a rock ahead of the tip: the tip is the chord's nearest point
+    ahead = Rock(x_m=tip_x + 0.09 * e[0], y_m=tip_y + 0.09 * e[1], radius_m=r, break_force_n=1e9)
+    tip_only = _model("loam", rocks=[ahead]).wrench(tip_x, tip_y, 0.0, 0.0, phi, -1.0, 0.0, 0.0, DT_S)
+    assert math.hypot(tip_only[0], tip_only[1]) > 0.5 * f
+    assert SoilModel(_model("loam", rocks=[ahead]).realization, chord_m=1.47).wrench(
+        tip_x, tip_y, 0.0, 0.0, phi, -1.0, 0.0, 0.0, DT_S) == tip_only
+    with pytest.raises(ValueError, match="chord_m"):
+        SoilModel(chorded.realization, chord_m=-1.0)
+
+
 def test_poisson_rocks_placement():
     params = SoilParams(rock_density_per_m=2.0)
     counts = []
