@@ -86,6 +86,23 @@ class CylinderFriction:
         dlevel = peak * e * (-2.0 * v / (vs * vs)) if peak else 0.0
         return dlevel * th + level * (1.0 - th * th) / ve + self.viscous_n_s_per_m
 
+    def linearised(self, v: float) -> tuple[float, float]:
+        """``(a, k)`` with F(u) ≈ a + k u about ``v`` (k = F'(v), a = F(v) − k v; N, N·s/m):
+        `force_n` and `slope_n_s_per_m` in one evaluation of the exponential and the tanh, the
+        same floating-point operations (the plant's implicit step calls it every step)."""
+        vs, ve, b = self.stribeck_m_s, self.smooth_m_s, self.viscous_n_s_per_m
+        peak = self.stiction_n - self.coulomb_n
+        if peak:
+            e = math.exp(-(v / vs) ** 2)
+            level = self.coulomb_n + peak * e
+            dlevel = peak * e * (-2.0 * v / (vs * vs))
+        else:
+            level = self.coulomb_n + 0.0
+            dlevel = 0.0
+        th = math.tanh(v / ve)
+        k = dlevel * th + level * (1.0 - th * th) / ve + b
+        return level * th + b * v - k * v, k
+
 
 NO_FRICTION = CylinderFriction()
 

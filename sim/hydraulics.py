@@ -375,14 +375,16 @@ class Hydraulics:
         alpha = self._alpha
         qbar, vref, fs, c, f0, cd, sat = self._qbar, self.v_ref, self._fs, self._c, self._f0, self._cd, self._sat
         hi, lo, eps = self._hi, self._lo, self._q_eps
+        inv_ac, inv_ar = self._inv_ac, self._inv_ar
+        hi_work, hi_hold, lo_work, lo_hold = self._hi_work, self._hi_hold, self._lo_work, self._lo_hold
         ld = (ldot1, ldot2, ldot3)
         for i in range(3):
             qi = qbar[i] + alpha * (qd[i] - qbar[i])
             qbar[i] = qi
-            v = qi * self._inv_ac[i] if qi >= 0.0 else qi * self._inv_ar[i]
+            v = qi * inv_ac[i] if qi >= 0.0 else qi * inv_ar[i]
             vref[i] = v
-            h = self._hi_work[i] if qi > eps[i] else self._hi_hold[i]
-            lw = self._lo_work[i] if qi < -eps[i] else self._lo_hold[i]
+            h = hi_work[i] if qi > eps[i] else hi_hold[i]
+            lw = lo_work[i] if qi < -eps[i] else lo_hold[i]
             hi[i] = h
             lo[i] = lw
             fp = fs[i] + c[i] * (v - ld[i])

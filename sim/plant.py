@@ -211,15 +211,14 @@ def _friction_linearisation(laws: Sequence[CylinderFriction]):
     """``lin(v1, v2, v3) -> (a1, a2, a3, k1, k2, k3)``: the seal friction of each ram linearised
     about its extension rate v_i (m/s), F_i(v) ≈ a_i + k_i v with k_i = F_i'(v_i) and
     a_i = F_i(v_i) − k_i v_i (N, N·s/m); a law without friction contributes zeros."""
-    zero = (lambda v: 0.0)
-    force = [zero if law.is_zero else law.force_n for law in laws]
-    slope = [zero if law.is_zero else law.slope_n_s_per_m for law in laws]
-    f1, f2, f3 = force
-    s1, s2, s3 = slope
+    zero = (lambda v: (0.0, 0.0))
+    l1, l2, l3 = (zero if law.is_zero else law.linearised for law in laws)
 
     def lin(v1: float, v2: float, v3: float) -> tuple[float, float, float, float, float, float]:
-        k1, k2, k3 = s1(v1), s2(v2), s3(v3)
-        return f1(v1) - k1 * v1, f2(v2) - k2 * v2, f3(v3) - k3 * v3, k1, k2, k3
+        a1, k1 = l1(v1)
+        a2, k2 = l2(v2)
+        a3, k3 = l3(v3)
+        return a1, a2, a3, k1, k2, k3
 
     return lin
 

@@ -268,6 +268,20 @@ def test_the_friction_law_dissipates(v, k):
     assert law.force_n(v) * v >= 0.0
 
 
+@settings(max_examples=examples(200))
+@given(v=st.floats(-2.0, 2.0, allow_nan=False), k=st.integers(0, 2), peak=st.booleans())
+def test_the_linearised_law_is_the_law_and_its_slope(v, k, peak):
+    """`CylinderFriction.linearised` (the plant's implicit step) is `force_n` and
+    `slope_n_s_per_m` evaluated once: the same operations, so equal to the last bit; with and
+    without a Stribeck peak."""
+    law = load_scenario("loam_mismatch").plant.friction[k]
+    if not peak:
+        law = dataclasses.replace(law, stiction_n=law.coulomb_n)
+    a, slope = law.linearised(v)
+    assert slope == law.slope_n_s_per_m(v)
+    assert a == law.force_n(v) - law.slope_n_s_per_m(v) * v
+
+
 def test_friction_dissipates_through_a_dig():
     """Through an open-loop dig in stiff clay (seconds at relief, every ram stopping and
     reversing), the friction actually applied each step does no positive work on the linkage:
