@@ -78,9 +78,7 @@ from . import fill as _fill
 from ._checks import positive
 from .fill import FillConfig
 from .trajectory import PHASES, DigPlan, sample
-from .types import Reason
-
-_new = tuple.__new__
+from .types import Reason, record
 
 # kinds of the logic's events (`Reason.kind`)
 ABOVE, RESUME, BELOW, INSIDE = "above", "resume", "below", "inside"
@@ -476,7 +474,7 @@ def step(
     state : EnvelopeLogicState
     """
     if not digging:
-        return _new(EnvelopeDecision, (depth_offset_m, speed_scale, math.nan, math.nan, (), False)), state
+        return record(EnvelopeDecision, (depth_offset_m, speed_scale, math.nan, math.nan, (), False)), state
     ticks = state.ticks + 1
     # the band at this position (constant beyond the last bin: `envelope.BandLookup.at`)
     lo, hi = config.band.at(s if config.index == "progress" else state.ticks / config.n_ref)
@@ -528,8 +526,8 @@ def step(
     backed = state.backed_off or side > 0
     if cutting:
         depth = _cut_depth(config, side, s, resume, backed, depth, bank_m3)
-    new = _new(EnvelopeLogicState, (side, pending, beyond, ticks, back_to, raise_to, resume, 0, backed, armed, math.nan))
-    return _new(EnvelopeDecision, (depth, speed, lo, hi, events, False)), new
+    new = record(EnvelopeLogicState, (side, pending, beyond, ticks, back_to, raise_to, resume, 0, backed, armed, math.nan))
+    return record(EnvelopeDecision, (depth, speed, lo, hi, events, False)), new
 
 
 def _backing(config: EnvelopeLogicConfig, state: EnvelopeLogicState, s: float, lo: float, hi: float,
@@ -553,7 +551,7 @@ def _backing(config: EnvelopeLogicConfig, state: EnvelopeLogicState, s: float, l
         if timed_out:
             why = f" (slid on to s = {bucket_s:.3f}, short of s = {back_to:.3f})" if slid else f" (timed out short of s = {back_to:.3f})"
         events = (Reason("envelope", RESUME, f"backed off to s = {s:.3f}{why}, depth offset {depth:+.3f} m"),)
-    return _new(EnvelopeDecision, (depth, speed, lo, hi, events, timed_out)), _new(EnvelopeLogicState, (
+    return record(EnvelopeDecision, (depth, speed, lo, hi, events, timed_out)), record(EnvelopeLogicState, (
         side, 0, 0, ticks, back_to, raise_to, state.resume_s, back_ticks, True, state.relief_armed, from_s))
 
 

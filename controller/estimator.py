@@ -129,10 +129,7 @@ from . import motion as _motion
 from .inertial import imu_accelerations, joint_rates
 from .motion import MotionConfig, MotionState
 from .sensing import SensedSample
-from .types import IMU_NAMES, BoolTriple, Reason, Triple
-
-# builds a NamedTuple from a tuple without its generated __new__ (half the cost on the tick path)
-_new = tuple.__new__
+from .types import IMU_NAMES, BoolTriple, Reason, Triple, record
 
 _BACKENDS = ("filterpy", "scalar")
 _EYE3 = np.eye(3)
@@ -694,7 +691,7 @@ def step(
         tare_ticks += 1
         tare += (x[1] - tare) / tare_ticks
     p_dig, gamma = digging_force(x, tangent_rad if tangent_rad - tangent_rad == 0.0 else 0.0)
-    est = _new(ForceEstimate, (
+    est = record(ForceEstimate, (
         x,
         ((P[0], P[1], P[2]), (P[3], P[4], P[5]), (P[6], P[7], P[8])),
         p_dig,
@@ -707,7 +704,7 @@ def step(
         reason,
         payload_sigma,
     ))
-    return est, _new(EstimatorState, (x, P, payload, state.ticks + 1, motion, carried, payload_sigma, tare, tare_ticks,
+    return est, record(EstimatorState, (x, P, payload, state.ticks + 1, motion, carried, payload_sigma, tare, tare_ticks,
                                       parity, refused, carry_fx))
 
 

@@ -45,7 +45,7 @@ from typing import NamedTuple
 
 from kinematics.statics import G_ACC
 
-_new = tuple.__new__
+from .types import record
 
 # the assumed soil (module docstring): bank density, kg/m³, and swell; `FillConfig`'s defaults
 _DENSITY_KG_M3 = 1800.0
@@ -163,7 +163,7 @@ def step(config: FillConfig, state: FillState, x_m: float, y_m: float,
     bank = state.bank_m3
     heights = state.heights or (config.ground_y_m,) * config.n_cells
     if not (x_m - x_m == 0.0 and y_m - y_m == 0.0):
-        return _new(FillEstimate, (bank, config.density_kg_m3 * min(bank, config.max_bank_m3))), state
+        return record(FillEstimate, (bank, config.density_kg_m3 * min(bank, config.max_bank_m3))), state
     touched = state.touched
     if x0 == x0:
         dx, dy = x_m - x0, y_m - y0
@@ -178,8 +178,8 @@ def step(config: FillConfig, state: FillState, x_m: float, y_m: float,
             touched = True
             heights = _lower_to_onset(config, heights, y_path)
         bank, heights = _sweep(config, heights, bank, x0, x_m, y_path, cutting)
-    new = _new(FillState, (x_m, y_m, heights, bank, touched))
-    return _new(FillEstimate, (bank, config.density_kg_m3 * min(bank, config.max_bank_m3))), new
+    new = record(FillState, (x_m, y_m, heights, bank, touched))
+    return record(FillEstimate, (bank, config.density_kg_m3 * min(bank, config.max_bank_m3))), new
 
 
 def _lower_to_onset(config: FillConfig, heights: tuple[float, ...], y_edge: float) -> tuple[float, ...]:

@@ -76,9 +76,7 @@ from kinematics.geometry import moment_arm_linkage
 from kinematics.machine import Machine
 
 from .inertial import ImuGeometry
-
-# builds a NamedTuple from a tuple without its generated __new__ (half the cost on the tick path)
-_new = tuple.__new__
+from .types import record
 
 Triple = tuple[float, float, float]
 Gain = tuple[float, float, float]
@@ -363,7 +361,7 @@ def step(
                gr[1], ga[1], gd[1])
     c = _joint(q[2], qd[2], qdd[2], gap[2], bias[2], ab[2], q_meas[2], zr[2], za[2], rate_age_s, g[2], rg[2], ag[2], dt, h2, n,
                gr[2], ga[2], gd[2])
-    new = _new(MotionState, ((a[0], b[0], c[0]), (a[1], b[1], c[1]), (a[2], b[2], c[2]), (a[3], b[3], c[3]),
+    new = record(MotionState, ((a[0], b[0], c[0]), (a[1], b[1], c[1]), (a[2], b[2], c[2]), (a[3], b[3], c[3]),
                              (a[4], b[4], c[4]), (a[5], b[5], c[5]), (a[6], b[6], c[6]), (a[7], b[7], c[7]),
                              (a[8], b[8], c[8])))
     return new, new

@@ -70,10 +70,7 @@ from kinematics.machine import Machine
 from .servo import CylinderModel, cylinder_models, nominal_flows
 from ._checks import finite_triple as _finite_triple
 from ._checks import positive as _positive
-from .types import CYLINDER_NAMES, Reason
-
-# builds a NamedTuple from a tuple without its generated __new__ (half the cost on the tick path)
-_new = tuple.__new__
+from .types import CYLINDER_NAMES, Reason, record
 
 Triple = tuple[float, float, float]
 IntTriple = tuple[int, int, int]
@@ -365,7 +362,7 @@ def step(
     a = _joint_step(cfg, jc[0], state, 0, delayed[0], stamp_s, length_m[0], p_cap_pa[0], p_rod_pa[0], warm, p_lim)
     b = _joint_step(cfg, jc[1], state, 1, delayed[1], stamp_s, length_m[1], p_cap_pa[1], p_rod_pa[1], warm, p_lim)
     c = _joint_step(cfg, jc[2], state, 2, delayed[2], stamp_s, length_m[2], p_cap_pa[2], p_rod_pa[2], warm, p_lim)
-    new = _new(ResidualState, (
+    new = record(ResidualState, (
         state.tick + 1,
         line,
         (a[0], b[0], c[0]),

@@ -40,10 +40,7 @@ from kinematics.geometry import fk_jac, moment_arm_linkage
 from kinematics.machine import CYLINDER_NAMES, Linkage, Machine
 
 from .servo import cylinder_models
-from .types import Reason
-
-# builds a NamedTuple from a tuple without its generated __new__ (half the cost on the tick path)
-_new = tuple.__new__
+from .types import Reason, record
 
 NAMES = CYLINDER_NAMES
 Triple = tuple[float, float, float]
@@ -294,7 +291,7 @@ def step(
     t = u0 + u1 + u2 + q0 + q1 + q2 + w0 + w1 + w2 + l0 + l1 + l2 + x + y + stamp_s + now_s
     if not t - t == 0.0:
         return Supervised(_STOP, (_INVALID,)), SafetyState(latched, latch_reasons, last, fresh, True)
-    st = _new(SafetyState, (latched, latch_reasons, last, fresh, False))
+    st = record(SafetyState, (latched, latch_reasons, last, fresh, False))
     # clipped to [−1, 1] (written out: a third of the cost of min/max calls on the tick path)
     v = [-1.0 if u0 < -1.0 else (1.0 if u0 > 1.0 else u0),
          -1.0 if u1 < -1.0 else (1.0 if u1 > 1.0 else u1),
@@ -388,7 +385,7 @@ def step(
                 if v[i] != 0.0 and comp[i] * sign > 0.0:
                     reasons.append(Reason(NAMES[i], kind, where, f"{NAMES[i]}: {kind} ({where}): motion through it stopped"))
                     v[i] = 0.0
-    return _new(Supervised, ((v[0], v[1], v[2]), tuple(reasons) if reasons else ())), st
+    return record(Supervised, ((v[0], v[1], v[2]), tuple(reasons) if reasons else ())), st
 
 
 def _through(cmd: tuple[float, float, float], meas: tuple[float, float, float], sign: float) -> float:

@@ -84,13 +84,10 @@ from typing import NamedTuple
 from kinematics.geometry import joint_angle_linkage
 from kinematics.machine import Machine
 
-from .types import CYLINDER_NAMES, IMU_NAMES, BoolTriple, Measurement, Reason, Triple
+from .types import CYLINDER_NAMES, IMU_NAMES, BoolTriple, Measurement, Reason, Triple, record
 
 _NAN = math.nan
 _NAN3: Triple = (_NAN, _NAN, _NAN)
-# builds a NamedTuple from a tuple without its keyword-handling __new__ (half the cost; the
-# channels are rebuilt nine times a tick)
-_new = tuple.__new__
 _FALSE3: BoolTriple = (False, False, False)
 
 #: ṗ_max of a plausible chamber-pressure change, Pa/s: above the load reversals a digging arm
@@ -339,7 +336,7 @@ def _rate_check(
     (it is not: a fault; the channel follows the new level). ``raw``, ``raw_since_s``,
     ``length_at_raw_m`` are the stuck-check memory to keep in the channel."""
     last, last_t = ch.last, ch.last_stamp_s
-    accepted = _new(_Channel, (value, stamp, raw, raw_since_s, length_at_raw_m, _NAN, False))
+    accepted = record(_Channel, (value, stamp, raw, raw_since_s, length_at_raw_m, _NAN, False))
     if last != last or not stamp > last_t:  # first value, or no time has passed
         return "ok", accepted, _NAN
     # |Δx| ≤ ẋ_max·Δt + noise, Δt since the last accepted value
@@ -349,7 +346,7 @@ def _rate_check(
     if rejected != rejected:  # no jump pending
         if back <= limit:
             return "ok", accepted, limit
-        return "jump", _new(_Channel, (last, last_t, raw, raw_since_s, length_at_raw_m, value, False)), limit
+        return "jump", record(_Channel, (last, last_t, raw, raw_since_s, length_at_raw_m, value, False)), limit
     # the sample after a jump: a glitch if it came back (over two periods the bound alone would
     # also pass a step smaller than twice the one-period bound, so the nearer level decides)
     if back <= limit and back <= abs(value - rejected):
@@ -402,7 +399,7 @@ def _pressure(
     if ch.rejected != ch.rejected and stamp > last_t:
         # fast path of `_rate_check`: no jump pending, and within the bound
         if abs(p - last) <= cfg.max_pressure_rate_pa_per_s * (stamp - last_t) + cfg.pressure_noise_pa:
-            return p, _new(_Channel, (p, stamp, v, raw_since, length_at_raw, _NAN, False)), None
+            return p, record(_Channel, (p, stamp, v, raw_since, length_at_raw, _NAN, False)), None
     verdict, ch, limit = _rate_check(
         ch, p, stamp, cfg.max_pressure_rate_pa_per_s, cfg.pressure_noise_pa, v, raw_since, length_at_raw
     )
@@ -474,7 +471,7 @@ def step(config: SensingConfig, state: SensingState, measurement: Measurement) -
                 abs(x - last) <= config.max_length_rate_m_per_s * (stamp - last_t) + config.length_noise_m
             ):
                 # fast path of `_rate_check`: no jump pending, and within the bound
-                length_ch[i] = _new(_Channel, (x, stamp, lc.raw, lc.raw_since_s, lc.length_at_raw_m, _NAN, False))
+                length_ch[i] = record(_Channel, (x, stamp, lc.raw, lc.raw_since_s, lc.length_at_raw_m, _NAN, False))
                 verdict = "ok"
             else:
                 verdict, length_ch[i], limit = _rate_check(
@@ -542,7 +539,7 @@ def step(config: SensingConfig, state: SensingState, measurement: Measurement) -
         mx, my = measurement.accel_x_m_s2, measurement.accel_y_m_s2
         acc_x = (mx[0] if imu_ok[0] else _NAN, mx[1] if imu_ok[1] else _NAN, mx[2] if imu_ok[2] else _NAN)
         acc_y = (my[0] if imu_ok[0] else _NAN, my[1] if imu_ok[1] else _NAN, my[2] if imu_ok[2] else _NAN)
-    sample = _new(SensedSample, (
+    sample = record(SensedSample, (
         stamp,
         tuple(p_cap),
         tuple(p_rod),
@@ -561,7 +558,7 @@ def step(config: SensingConfig, state: SensingState, measurement: Measurement) -
         acc_x,
         acc_y,
     ))
-    new_state = _new(SensingState, (
+    new_state = record(SensingState, (
         new_stamp,
         repeats,
         tuple(cap_ch),
@@ -651,7 +648,7 @@ def _imu(
         raw_since = now
     if fx != raw_f:
         raw_f_since = now
-    new = _new(_Imu, (True, stamp, since, w, fx, raw_since, raw_f_since))
+    new = record(_Imu, (True, stamp, since, w, fx, raw_since, raw_f_since))
     w_max, f2_max, stale_s, stuck_s = config._imu_limits
     if (w if w >= 0.0 else -w) <= w_max and fx * fx + fy * fy <= f2_max and (
             not seen or (now - since <= stale_s and now - raw_since <= stuck_s and now - raw_f_since <= stuck_s)):

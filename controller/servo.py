@@ -46,8 +46,7 @@ from typing import NamedTuple
 
 from kinematics.machine import REF_20T_CAP_AREA_M2, REF_20T_PUMP_FLOW_M3_S
 
-# builds a NamedTuple from a tuple without its generated __new__ (half the cost on the tick path)
-_new = tuple.__new__
+from .types import record
 
 # Below this |u_eff| the dead-band inverse is a linear ramp through 0 (no chatter at rest);
 # the price is a residual dead zone of about this fraction of v_max.
@@ -418,7 +417,7 @@ def loop_step(g: LoopGains, st: ServoState, l_ref_m: float, ld_ref_mps: float, l
             vmax = g.v_max_extend_mps if v >= 0.0 else g.v_max_retract_mps
             u = v / vmax
         u = 1.0 if u > 1.0 else (-1.0 if u < -1.0 else u)
-    return dead_band_inverse(u, g.dead_band), _new(ServoState, (e, w, integ, g.kp * (w + integ), u))
+    return dead_band_inverse(u, g.dead_band), record(ServoState, (e, w, integ, g.kp * (w + integ), u))
 
 
 def step(

@@ -43,8 +43,7 @@ from kinematics.geometry import fk_jac, ik_linkage, joint_angle_linkage, lengths
 from kinematics.linalg import solve3
 from kinematics.machine import Linkage, Machine
 
-# builds a NamedTuple from a tuple without its generated __new__ (half the cost on the tick path)
-_new = tuple.__new__
+from .types import record
 
 PHASES = ("approach", "penetrate", "drag", "curl", "lift")
 # Joint angles this far beyond the stroke-limited range still count as reachable (round-off).
@@ -500,7 +499,7 @@ def _raw_sample(p: DigPlan, s: float, depth_offset_m: float, speed_scale: float)
     # dL/dt = dL/dq · q̇ (∂L/∂q is diagonal)
     v1, v2, v3 = r1 * qd[0], r2 * qd[1], r3 * qd[2]
     ok = ok and (l1 + l2 + l3 + v1 + v2 + v3) - (l1 + l2 + l3 + v1 + v2 + v3) == 0.0  # all finite
-    return _new(Setpoint, (s, PHASES[i], x, y, phi, tangent, speed, xd, yd, phid, q, qd, (l1, l2, l3), (v1, v2, v3), ok))
+    return record(Setpoint, (s, PHASES[i], x, y, phi, tangent, speed, xd, yd, phid, q, qd, (l1, l2, l3), (v1, v2, v3), ok))
 
 
 def sample(

@@ -261,4 +261,10 @@ class Machine(Protocol):
         ...
 
 
-__all__ = ["CYLINDER_NAMES", "IMU_NAMES", "BoolTriple", "Command", "Machine", "Measurement", "PressureCalibration", "Reason", "Triple"]
+#: ``record(Cls, (f1, f2, …))`` builds the NamedTuple ``Cls`` from a tuple of its fields in
+#: their order, without the generated ``__new__``: a third of the cost of a positional call and a
+#: sixth of a keyword one (the tick builds dozens of records). Write one field per line with its
+#: name beside it; off the tick, build records by keyword.
+record = tuple.__new__
+
+__all__ = ["CYLINDER_NAMES", "IMU_NAMES", "BoolTriple", "Command", "Machine", "Measurement", "PressureCalibration", "Reason", "Triple", "record"]
