@@ -189,8 +189,8 @@ def time_full_tick(cfg, meas, n_min: int = N_TICKS) -> tuple[float, float]:
 BLOCKS = (
     # (figure name, module, function): the blocks `controller.loop.step` calls, by attribute
     ("sensing", "controller.sensing", "step"),
-    ("sample", "controller.loop", "sample"),
-    ("advance", "controller.loop", "advance"),
+    ("sample", "controller.path", "sample"),
+    ("advance", "controller.path", "advance"),
     ("estimator", "controller.estimator", "step"),
     ("servo", "controller.servo", "step"),
     ("residual", "controller.residuals", "step"),

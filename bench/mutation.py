@@ -1,7 +1,7 @@
 """Benchmark: mutation score of the controller's protections (mutmut 3).
 
     pip install ".[bench]"
-    python bench/mutation.py [--module safety|sensing|estimator|residuals|envelope_logic|loop ...] [--jobs N]
+    python bench/mutation.py [--module safety|sensing|estimator|residuals|envelope_logic|loop|path ...] [--jobs N]
                              [--keep DIR] [--survivors-file PATH] [--rescore DIR]
 
 mutmut changes one operator, constant or argument at a time in the code under test (a
@@ -15,8 +15,11 @@ suite would let through. The code measured is what protects the machine:
   gyro-bias and carry checks, the update, the weighing, and the config's validation);
 * ``residuals`` — `controller/residuals.py`, all of it (the stroke-drift residual);
 * ``envelope_logic`` — `controller/envelope_logic.py`, all of it (the reaction to the band);
-* ``loop``      — the fault and mode logic of `controller/loop.py`: ``_faults``, ``step``, ``_phase``
-  and ``_smooth`` (not the config builder, not the `Controller` shell).
+* ``loop``      — the tick's composition in `controller/loop.py`: ``step`` and its stages
+  ``_faults``, ``_sensor_faults``, ``_nis_high``, ``_contents``, ``_adjust``, ``_tick_info`` (not
+  the config builder, not the `Controller` shell);
+* ``path``      — `controller/path.py`, all of it (modes, positioning, progress and its lag
+  limit, the bucket held while backing off).
 
 The working tree is left alone: its tracked and untracked-but-not-ignored files are copied to
 a temporary directory, the mutmut configuration is written into the copy's pyproject.toml,
@@ -91,9 +94,10 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
     "envelope_logic": ("controller/envelope_logic.py", ("controller.envelope_logic.*",)),
     "loop": (
         "controller/loop.py",
-        ("controller.loop.x__faults__mutmut_*", "controller.loop.x_step__mutmut_*", "controller.loop.x__smooth__mutmut_*",
-         "controller.loop.x__phase__mutmut_*"),
+        tuple(f"controller.loop.x_{f}__mutmut_*" for f in (
+            "step", "_faults", "_sensor_faults", "_nis_high", "_contents", "_adjust", "_tick_info")),
     ),
+    "path": ("controller/path.py", ("controller.path.*",)),
 }
 
 # Closed-loop digs, left out of the mutation run. Each simulates seconds of digging (1–2 s a
@@ -333,7 +337,7 @@ def one_line(d: str) -> str:
 
 
 def function_of(name: str) -> str:
-    """``controller.loop.x__smooth__mutmut_3`` → ``_smooth``; methods as ``Class.method``."""
+    """``controller.path.x__smooth__mutmut_3`` → ``_smooth``; methods as ``Class.method``."""
     mangled = name.rpartition(".")[2].partition("__mutmut_")[0]
     if mangled.startswith("xǁ"):
         return mangled[2:].replace("ǁ", ".")

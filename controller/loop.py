@@ -3,39 +3,33 @@
 One pure function composes the blocks in the order of the data flow (ARCHITECTURE.md):
 
     measurement → sensing (volts → Pa → ram forces, checks) → one pose record (tool pose,
-    Jacobian, moment arms, gravity: `kinematics.fused`) → dig progress and setpoint
-    (trajectory) → force estimate (Kalman, with the arm's inertia) → servo (ram-length loops)
-    → valve-velocity residual → safety (last word) → envelope logic (next tick's setpoint
-    modifiers, when an envelope is loaded)
+    Jacobian, moment arms, gravity: `kinematics.fused`) → mode and path (`controller.path`:
+    positioning, progress with its lag limit, setpoint, the bucket held while backing off) →
+    contents (`controller.fill`) → force estimate (Kalman, with the arm's inertia) → servo
+    (ram-length loops) → valve-velocity residual and sensor faults → safety (last word) →
+    envelope logic (next tick's setpoint modifiers, when an envelope is loaded)
 
 No clock, no global RNG, no I/O, no exceptions in normal operation (STYLE.md items 1, 2, 8):
 time is the tick count × the control period, and everything the next tick needs is in the
 returned state. `Controller` is the thin stateful shell over it. States and per-tick records
 are NamedTuples (immutable, like optax's states, and much cheaper to build than frozen
-dataclasses; configurations stay frozen dataclasses, validated once). Every block has the same
-shape, ``init(config) -> state`` and ``step(config, state, ...) -> (output, state)``.
+dataclasses; configurations stay frozen dataclasses, validated once), built by name. Every
+block has the same shape, ``init(config) -> state`` and ``step(config, state, ...) -> (output,
+state)``; `step` reads as that pipeline, each stage one call.
 
 The supervisor's measured joint speeds are the estimator's joint observers (`controller.motion`),
 much quieter than a raw difference of stroke-derived angles.
 
-Path progress waits for the machine: when the largest ram-length tracking error exceeds
-``lag_slow_m`` the progress rate falls linearly, to zero at ``lag_stop_m`` (the setpoint never
-runs away from a bucket stalled in hard soil). A tick whose command the supervisor turns into
-a safe stop (latched or not: a fault, the watchdog, invalid inputs such as an unknown ram
-length) commits nothing of the plan: mode, progress, positioning time, setpoint and the servo
-loops' memory stay as they were, so a machine that stood still resumes where it stopped instead
-of chasing a setpoint that ran on without it.
-
-Modes: ``position`` brings the machine from wherever it stands to the start of the dig plan
-with a smooth ramp in ram-length space (limited ram speed); ``dig`` advances the path
-progress s at the plan's speed; ``done`` holds the end pose.
+A tick whose command the supervisor turns into a safe stop (latched or not: a fault, the
+watchdog, invalid inputs such as an unknown ram length) commits nothing of the plan: the path
+block's state (mode, progress, positioning time, setpoint, held bucket stroke), the envelope
+logic's and the servo loops' memory stay as they were, so a machine that stood still resumes
+where it stopped instead of chasing a setpoint that ran on without it. A fault's stop is
+latched, the watchdog's and invalid inputs' are not.
 
 With an envelope (`controller.envelope_logic`) the dig's depth offset and speed scale are the
-logic's, decided in the cutting phases (penetrate, drag). A negative speed scale is a back-off:
-the path runs backwards, the bucket holds the stroke it had when the back-off began (turning
-it back to the plan's angle against the face would drive the cutting edge into the face), and
-the lag limit leaves the bucket out (it is off the path on purpose). The supervisor's safe stop
-overrides every mode; a fault's stop is latched, the watchdog's and invalid inputs' are not.
+logic's, decided in the cutting phases (penetrate, drag); a negative speed scale is a back-off
+(`controller.path`).
 
 Sensor faults: any pressure or stroke signal that `sensing` reports (missing, wire break,
 short, out of range, stuck, a confirmed spike or step) is a fault that stops the machine
@@ -60,6 +54,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from math import isfinite
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -70,6 +65,7 @@ from envelope import Envelope
 from . import envelope_logic as _envelope_logic
 from . import estimator as _estimator
 from . import fill as _fill
+from . import path as _path
 from . import residuals as _residuals
 from . import safety as _safety
 from . import sensing as _sensing
@@ -77,15 +73,13 @@ from . import servo as _servo
 from .envelope_logic import EnvelopeLogicConfig, EnvelopeLogicState
 from .estimator import EstimatorConfig, EstimatorState, ForceEstimate
 from .fill import FillConfig, FillState
+from .path import PathConfig, PathOutput, PathState
 from .residuals import ResidualConfig, ResidualState
 from .safety import SafetyConfig, SafetyState
-from .sensing import MAX_PRESSURE_RATE_PA_PER_S, SensingConfig, SensingState
+from .sensing import MAX_PRESSURE_RATE_PA_PER_S, SensedSample, SensingConfig, SensingState
 from .servo import ServoGains, ServoState
-from .trajectory import DigPlan, Setpoint, advance, progress_at, sample
-from .types import IMU_NAMES, Command, Measurement, Reason
-
-# builds a NamedTuple from a tuple without its generated __new__ (half the cost on the tick path)
-_new = tuple.__new__
+from .trajectory import DigPlan, Setpoint, progress_at, sample
+from .types import IMU_NAMES, Command, Measurement, Reason, record
 
 Triple = tuple[float, float, float]
 
@@ -117,10 +111,15 @@ class ControllerConfig:
     envelope: EnvelopeLogicConfig | None = None  # None: no envelope, the nominal plan
     fill: FillConfig | None = None  # None: `FillConfig.for_plan` (the contents while digging)
     start_lengths_m: Triple = field(init=False)
+    path: PathConfig = field(init=False)  # the mode and path block's part of the fields above
 
     def __post_init__(self) -> None:
         first = sample(self.plan, 0.0)
         object.__setattr__(self, "start_lengths_m", first.ram_length_m)
+        object.__setattr__(self, "path", PathConfig(
+            plan=self.plan, control_period_s=self.control_period_s, start_lengths_m=first.ram_length_m,
+            position_speed_mps=self.position_speed_mps, position_tolerance_m=self.position_tolerance_m,
+            lag_slow_m=self.lag_slow_m, lag_stop_m=self.lag_stop_m))
         if self.residual is None:
             object.__setattr__(self, "residual", ResidualConfig.for_machine(self.machine, self.control_period_s))
         if self.fill is None:
@@ -232,11 +231,7 @@ class ControllerState(NamedTuple):
     """What one tick hands to the next (immutable)."""
 
     tick: int
-    mode: str  # "position", "dig", "done"
-    s: float  # path progress
-    position_t_s: float  # time spent positioning
-    position_from_m: Triple  # ram lengths where positioning started (NaN before the first tick)
-    setpoint: Setpoint | None
+    path: PathState  # mode, progress, positioning, setpoint, the bucket held while backing off
     sensing: SensingState
     estimator: EstimatorState
     servo: tuple[ServoState, ServoState, ServoState]
@@ -247,7 +242,6 @@ class ControllerState(NamedTuple):
     depth_offset_m: float = 0.0
     speed_scale: float = 1.0
     envelope: EnvelopeLogicState = EnvelopeLogicState()  # the envelope logic's adjustment
-    bucket_hold_m: float = math.nan  # the bucket stroke held while backing off (NaN: not backing off)
     fill: FillState = FillState()  # the cut so far and the bucket's contents (`controller.fill`)
 
 
@@ -278,18 +272,13 @@ class TickInfo(NamedTuple):
     speed_scale: float = 1.0
 
 
-_NAN3: Triple = (math.nan, math.nan, math.nan)
 _NAN2 = (math.nan, math.nan)
 
 
 def controller_init(config: ControllerConfig) -> ControllerState:
     return ControllerState(
         tick=0,
-        mode="position",
-        s=0.0,
-        position_t_s=0.0,
-        position_from_m=_NAN3,
-        setpoint=None,
+        path=_path.init(),
         sensing=_sensing.init(config.sensing),
         estimator=_estimator.init(config.estimator),
         servo=_servo.init(config.servo),
@@ -298,15 +287,6 @@ def controller_init(config: ControllerConfig) -> ControllerState:
         residual=_residuals.init(config.residual),
         valve_prev=(0.0, 0.0, 0.0),
     )
-
-
-def _smooth(u: float) -> tuple[float, float]:
-    """Raised-cosine ramp 0 → 1 over u ∈ [0, 1] and its derivative."""
-    if u >= 1.0:
-        return 1.0, 0.0
-    if u <= 0.0:
-        return 0.0, 0.0
-    return 0.5 - 0.5 * math.cos(math.pi * u), 0.5 * math.pi * math.sin(math.pi * u)
 
 
 # fault kinds the tick raises (the supervisor's ``stop_faults`` latch them)
@@ -340,206 +320,160 @@ def _faults(reasons: tuple[Reason, ...], nis_high: int, config: ControllerConfig
     return tuple(out)
 
 
-def _phase(mode: str, sp: Setpoint | None) -> str:
-    """The phase a tick reports: the mode, or the plan's phase while digging."""
-    if mode == "dig" and sp is not None:
-        return sp.phase
-    return mode
+class _Adjustment(NamedTuple):
+    """The envelope logic's outcome of a tick: the next tick's setpoint modifiers and what the
+    tick reports of it."""
+
+    depth_offset_m: float
+    speed_scale: float
+    band_n: tuple[float, float]  # (lo, hi) at s, N (NaN: no envelope, or the threshold rule)
+    events: tuple[Reason, ...]
 
 
-def step(config: ControllerConfig, state: ControllerState, measurement: Measurement) -> tuple[Command, ControllerState, TickInfo]:
-    """One control tick (see the module docstring).
-
-    Parameters
-    ----------
-    config : ControllerConfig
-    state : ControllerState
-        From `controller_init` or the previous tick.
-    measurement : Measurement
-        As `Measurement.checked` leaves it (plain floats and bools; NaN where missing) — the
-        simulator's are built that way; a real machine's adapter builds them with ``checked``.
-
-    Returns
-    -------
-    command : Command
-    state : ControllerState
-    info : TickInfo
-
-    Nothing is caught here: on such a measurement no block raises, and a bug in a block
-    propagates (the tests must see it).
-    """
-    dt = config.control_period_s
-    now = state.tick * dt
-    sensed, sensing_state = _sensing.step(config.sensing, state.sensing, measurement)
-    q = sensed.q_rad
-    lengths = sensed.length_m
-    # one pose record for the estimator and the supervisor (tool pose, J, moment arms, gravity)
-    q0, q1, q2 = q
-    terms = config.estimator.pose_terms(q0, q1, q2) if (q0 - q0 == 0.0 and q1 - q1 == 0.0 and q2 - q2 == 0.0) else None
-
-    # -- where the tool should be
-    mode, s, pos_t, pos_from = state.mode, state.s, state.position_t_s, state.position_from_m
-    hold = state.bucket_hold_m
-    sp = state.setpoint
+def _contents(config: ControllerConfig, state: ControllerState, mode: str,
+              tool: tuple[float, float]) -> tuple[float, float, FillState]:
+    """``(payload_kg, bank_m3, fill state)``: the bucket's contents from the cut so far (NaN
+    while positioning: the bucket starts the dig empty, positioning cuts nothing on purpose)."""
     if mode == "position":
-        if pos_from[0] != pos_from[0]:
-            pos_from = lengths
-        travel = max(abs(a - b) for a, b in zip(config.start_lengths_m, pos_from)) if all(v == v for v in pos_from) else 0.0
-        duration = max(travel / config.position_speed_mps, dt)
-        pos_t += dt
-        u, du = _smooth(pos_t / duration)
-        l_ref = tuple(a + (b - a) * u for a, b in zip(pos_from, config.start_lengths_m))
-        ld_ref = tuple((b - a) * du / duration for a, b in zip(pos_from, config.start_lengths_m))
-        err = max(abs(r - v) for r, v in zip(config.start_lengths_m, lengths)) if all(v == v for v in lengths) else math.inf
-        if u >= 1.0 and err <= config.position_tolerance_m:
-            mode = "dig"
-        phase = "position"
-        tangent = 0.0
-    else:
-        rate = 0.0  # path speed scale of the progress made this tick
-        # backing off (the envelope logic reversed the path): the bucket holds the stroke it had
-        # when the back-off began; turning it back to the plan's angle against the face would
-        # drive the cutting edge into the face
-        backing = mode == "dig" and state.speed_scale < 0.0
-        if backing:
-            if hold != hold:
-                hold = lengths[2]
-        else:
-            hold = math.nan
-        if mode == "dig":
-            # the path waits for a machine that lags behind it (stalled in hard soil, flow
-            # limited): progress slows linearly between the two ram-error limits (a tick with a
-            # ram length unknown is a safe stop, which commits no progress: see below)
-            lag = 0.0
-            l0, l1, l2 = lengths
-            if sp is not None and l0 - l0 == 0.0 and l1 - l1 == 0.0 and l2 - l2 == 0.0:
-                r0, r1, r2 = sp.ram_length_m
-                e0, e1, e2 = abs(r0 - l0), abs(r1 - l1), abs(r2 - l2)
-                if backing:  # the bucket is held off the path on purpose
-                    e2 = 0.0
-                lag = e0 if e0 >= e1 and e0 >= e2 else (e1 if e1 >= e2 else e2)
-            e0, e1 = config.lag_slow_m, config.lag_stop_m
-            pace = 1.0 if lag <= e0 else (0.0 if lag >= e1 else (e1 - lag) / (e1 - e0))
-            rate = state.speed_scale * pace
-            s = advance(config.plan, s, dt, state.depth_offset_m, rate)
-            if s >= 1.0:
-                mode, rate = "done", 0.0
-        # the feed-forward ram rates are those of the progress actually made: a path held back by
-        # the lag limit asks for no motion beyond what the feedback closes
-        sp = sample(config.plan, s, state.depth_offset_m, rate, last=sp)
-        l_ref = sp.ram_length_m
-        ld_ref = sp.ram_rate_mps if mode == "dig" else (0.0, 0.0, 0.0)
-        if backing and hold == hold:
-            l_ref = (l_ref[0], l_ref[1], hold)
-            ld_ref = (ld_ref[0], ld_ref[1], 0.0)
-        phase = _phase(mode, sp)
-        tangent = sp.tangent_rad
+        return math.nan, math.nan, state.fill
+    xe = state.estimator.x  # the last tick's estimate: what the edge felt on its way here
+    contents, fill_state = _fill.step(config.fill, state.fill, tool[0], tool[1], (xe[0], xe[1]))
+    return contents.payload_kg, contents.bank_m3, fill_state
 
-    # -- the bucket's contents from the cut so far, then the force estimate
-    # (the bucket starts the dig empty: positioning cuts nothing on purpose)
-    tool = (terms.x_m, terms.y_m) if terms is not None else _NAN2
-    fill_state, contents_kg, bank_m3 = state.fill, math.nan, math.nan
-    if mode != "position":
-        xe = state.estimator.x  # the last tick's estimate: what the edge felt on its way here
-        contents, fill_state = _fill.step(config.fill, state.fill, tool[0], tool[1], (xe[0], xe[1]))
-        contents_kg, bank_m3 = contents.payload_kg, contents.bank_m3
-    estimate, est_state = _estimator.step(
-        config.estimator, state.estimator, sensed, q, tangent, phase in _CARRY_PHASES or mode == "done", terms,
-        contents_kg, phase == "approach",
-    )
+
+def _nis_high(estimate: ForceEstimate, count: int) -> int:
+    """Ticks in a row with the normalised innovation squared above its 99.9 % χ² bound."""
     dof = estimate.nis_dof
     bound = _CHI2_999[dof if dof < 3 else 3] if dof > 0 else math.inf
-    nis_high = state.nis_high + 1 if (estimate.nis == estimate.nis and estimate.nis > bound) else 0
+    return count + 1 if (estimate.nis == estimate.nis and estimate.nis > bound) else 0
 
-    # -- servo, then the supervisor has the last word
-    u_servo, servo_state = _servo.step(config.servo, state.servo, l_ref, ld_ref, lengths)
-    # measured joint speeds for the supervisor: the estimator's joint observers (controller.motion)
-    q_rates = est_state.motion.qd
-    # a stroke sensor that disagrees with what the valves did (drift): the residual
+
+def _sensor_faults(config: ControllerConfig, state: ControllerState, sensed: SensedSample, estimate: ForceEstimate,
+                   nis_high: int) -> tuple[tuple[Reason, ...], tuple[str, ...], ResidualState]:
+    """``(reasons, faults, residual state)``: the sensor checks' reasons, the valve-velocity
+    residual's (a stroke sensor that disagrees with what the valves did: drift) and an IMU the
+    estimator's observers refuse, and the fault kinds they make (`_faults`)."""
     res_reasons, res_state = _residuals.step(
-        config.residual, state.residual, state.valve_prev, sensed.stamp_s, lengths, sensed.p_cap_pa, sensed.p_rod_pa
-    )
+        config.residual, state.residual, state.valve_prev, sensed.stamp_s, sensed.length_m, sensed.p_cap_pa,
+        sensed.p_rod_pa)
     reasons = sensed.reasons + res_reasons if res_reasons else sensed.reasons
     er = estimate.reason
     if er is not None and er.kind == "implausible":  # an IMU the observers refuse (an IMU fault)
         reasons = reasons + (er,)
     faults = _faults(reasons, nis_high, config) if reasons or nis_high >= config.nis_ticks else ()
+    return reasons, faults, res_state
+
+
+def _adjust(config: ControllerConfig, state: ControllerState, path: PathState, phase: str, sensed: SensedSample,
+            estimate: ForceEstimate, tool: tuple[float, float],
+            bank_m3: float) -> tuple[_Adjustment, EnvelopeLogicState, PathState]:
+    """The envelope logic moves the next tick's setpoint when the force leaves the band
+    (`controller.envelope_logic`); a back-off that timed out with the bucket ahead of the path
+    moves the path on to it (`envelope_logic.follow`). Without an envelope nothing changes."""
+    depth, speed = state.depth_offset_m, state.speed_scale
+    logic = config.envelope
+    if logic is None:
+        return record(_Adjustment, (depth, speed, _NAN2, ())), state.envelope, path
+    s = path.s
+    a, b, c = sensed.p_cap_pa
+    p_cap = a if a >= b and a >= c else (b if b >= c else c)  # the highest sensed cap pressure
+    # the threshold rule's signal is that pressure itself
+    signal = p_cap if logic.on_cap_pressure else estimate.digging_force_n
+    # while it backs off: where the bucket is along the path (a block is a stuck path with the bucket ahead)
+    bucket_s = progress_at(config.plan, s, depth, tool[0], tool[1]) if state.envelope.side > 0 else math.nan
+    decision, env_state = _envelope_logic.step(
+        logic, state.envelope, s, signal, path.mode == "dig", phase in _CUT_PHASES, depth, speed, p_cap, bank_m3,
+        bucket_s)
+    depth, events = decision.depth_offset_m, decision.events
+    band = _NAN2 if logic.on_cap_pressure else (decision.lo_n, decision.hi_n)
+    if decision.timed_out:  # the path could not run back: on from where the bucket is, if ahead
+        ahead = progress_at(config.plan, s, depth, tool[0], tool[1])
+        if ahead > s:
+            depth, env_state, why = _envelope_logic.follow(logic, env_state, s, ahead, depth)
+            events, path = events + (why,), path._replace(s=ahead)
+    return record(_Adjustment, (depth, decision.speed_scale, band, events)), env_state, path
+
+
+def _tick_info(tick: int, now: float, path: PathState, phase: str, ref: PathOutput, sensed: SensedSample,
+               estimate: ForceEstimate, u_servo: Triple, supervised, reasons: tuple[Reason, ...],
+               faults: tuple[str, ...], res_state: ResidualState, adjust: _Adjustment) -> TickInfo:
+    """The tick's record, from the stages' outputs."""
+    return record(TickInfo, (
+        tick,  # tick
+        now,  # time_s
+        path.mode,  # mode
+        phase,  # phase
+        path.s,  # s
+        path.setpoint,  # setpoint
+        ref.ram_length_m,  # ram_length_ref_m
+        sensed.length_m,  # ram_length_m
+        sensed.q_rad,  # q_rad
+        estimate,  # estimate
+        u_servo,  # valve_servo
+        supervised.valves,  # valve
+        reasons,  # sensing_reasons
+        supervised.reasons,  # safety_reasons
+        faults,  # faults
+        res_state.residual_mps,  # residual_mps
+        adjust.band_n,  # band_n
+        adjust.events,  # envelope_events
+        sensed.p_cap_pa,  # p_cap_pa
+        sensed.p_rod_pa,  # p_rod_pa
+        adjust.depth_offset_m,  # depth_offset_m
+        adjust.speed_scale,  # speed_scale
+    ))
+
+
+def step(config: ControllerConfig, state: ControllerState, measurement: Measurement) -> tuple[Command, ControllerState, TickInfo]:
+    """One control tick: the blocks in the order of the data flow (the module docstring).
+
+    ``measurement`` as `Measurement.checked` leaves it (plain floats and bools; NaN where
+    missing), ``state`` from `controller_init` or the previous tick. Returns the command, the
+    state for the next tick and the tick's record. Nothing is caught here: on such a measurement
+    no block raises, and a bug in a block propagates (the tests must see it).
+    """
+    now = state.tick * config.control_period_s
+    sensed, sensing_state = _sensing.step(config.sensing, state.sensing, measurement)
+    q, lengths = sensed.q_rad, sensed.length_m
+    # one pose record for the estimator and the supervisor (tool pose, J, moment arms, gravity)
+    terms = config.estimator.pose_terms(*q) if isfinite(q[0]) and isfinite(q[1]) and isfinite(q[2]) else None
+    tool = (terms.x_m, terms.y_m) if terms is not None else _NAN2
+    ref, path = _path.step(config.path, state.path, lengths, state.depth_offset_m, state.speed_scale)
+    mode, phase = path.mode, ref.phase
+    payload_kg, bank_m3, fill_state = _contents(config, state, mode, tool)
+    estimate, est_state = _estimator.step(
+        config.estimator, state.estimator, sensed, q, ref.tangent_rad, phase in _CARRY_PHASES or mode == "done", terms,
+        payload_kg, phase == "approach")
+    nis_high = _nis_high(estimate, state.nis_high)
+    u_servo, servo_state = _servo.step(config.servo, state.servo, ref.ram_length_m, ref.ram_rate_mps, lengths)
+    reasons, faults, res_state = _sensor_faults(config, state, sensed, estimate, nis_high)
+    # the supervisor has the last word; its joint speeds are the estimator's joint observers
     supervised, safety_state = _safety.step(
-        config.safety, state.safety, u_servo, q, q_rates, lengths, tool, sensed.stamp_s, now, faults, terms
-    )
+        config.safety, state.safety, u_servo, q, est_state.motion.qd, lengths, tool, sensed.stamp_s, now, faults, terms)
+    adjust, env_state, path = _adjust(config, state, path, phase, sensed, estimate, tool, bank_m3)
+    if safety_state.stopped:  # a safe stop commits nothing of the plan (module docstring)
+        path, servo_state, env_state = state.path, state.servo, state.envelope
+        adjust = adjust._replace(depth_offset_m=state.depth_offset_m, speed_scale=state.speed_scale)
+        phase = _path.phase_of(path.mode, path.setpoint)
     valves = supervised.valves
-    # -- the envelope logic moves next tick's setpoint when the force leaves the band
-    env_state, depth, speed, band, events = state.envelope, state.depth_offset_m, state.speed_scale, _NAN2, ()
-    if config.envelope is not None:
-        logic = config.envelope
-        a, b, c = sensed.p_cap_pa
-        p_cap = a if a >= b and a >= c else (b if b >= c else c)  # the highest sensed cap pressure
-        # the threshold rule's signal is that pressure itself
-        signal = p_cap if logic.on_cap_pressure else estimate.digging_force_n
-        # while it backs off: where the bucket is along the path (a block is a stuck path with the bucket ahead)
-        bucket_s = progress_at(config.plan, s, depth, tool[0], tool[1]) if state.envelope.side > 0 else math.nan
-        decision, env_state = _envelope_logic.step(
-            logic, state.envelope, s, signal, mode == "dig", phase in _CUT_PHASES, depth, speed, p_cap, bank_m3, bucket_s
-        )
-        depth, speed, events = decision.depth_offset_m, decision.speed_scale, decision.events
-        band = _NAN2 if logic.on_cap_pressure else (decision.lo_n, decision.hi_n)
-        if decision.timed_out:  # the path could not run back: on from where the bucket is, if ahead
-            ahead = progress_at(config.plan, s, depth, tool[0], tool[1])
-            if ahead > s:
-                depth, env_state, why = _envelope_logic.follow(logic, env_state, s, ahead, depth)
-                events, s = events + (why,), ahead
-    if safety_state.stopped:
-        # a safe stop commits nothing of the plan (module docstring)
-        mode, s, pos_t, pos_from, sp = state.mode, state.s, state.position_t_s, state.position_from_m, state.setpoint
-        servo_state = state.servo
-        phase = _phase(mode, sp)
-        env_state, depth, speed, hold = state.envelope, state.depth_offset_m, state.speed_scale, state.bucket_hold_m
-    cmd = Command(state.tick, valves)
-    new_state = _new(ControllerState, (
-        state.tick + 1,
-        mode,
-        s,
-        pos_t,
-        pos_from,
-        sp,
-        sensing_state,
-        est_state,
-        servo_state,
-        safety_state,
-        nis_high,
-        res_state,
-        valves,
-        depth,
-        speed,
-        env_state,
-        hold,
-        fill_state,
+    new_state = record(ControllerState, (
+        state.tick + 1,  # tick
+        path,  # path
+        sensing_state,  # sensing
+        est_state,  # estimator
+        servo_state,  # servo
+        safety_state,  # safety
+        nis_high,  # nis_high
+        res_state,  # residual
+        valves,  # valve_prev
+        adjust.depth_offset_m,  # depth_offset_m
+        adjust.speed_scale,  # speed_scale
+        env_state,  # envelope
+        fill_state,  # fill
     ))
-    info = _new(TickInfo, (
-        state.tick,
-        now,
-        mode,
-        phase,
-        s,
-        sp,
-        l_ref,  # type: ignore[arg-type]
-        lengths,
-        q,
-        estimate,
-        u_servo,
-        valves,
-        reasons,
-        supervised.reasons,
-        faults,
-        res_state.residual_mps,
-        band,
-        events,
-        sensed.p_cap_pa,
-        sensed.p_rod_pa,
-        depth,
-        speed,
-    ))
-    return cmd, new_state, info
+    info = _tick_info(state.tick, now, path, phase, ref, sensed, estimate, u_servo, supervised, reasons, faults,
+                      res_state, adjust)
+    return Command(state.tick, valves), new_state, info
 
 
 class Controller:
@@ -564,7 +498,7 @@ class Controller:
 
     @property
     def done(self) -> bool:
-        return self.state.mode == "done"
+        return self.state.path.mode == "done"
 
     @property
     def stopped(self) -> bool:

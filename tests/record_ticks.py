@@ -77,7 +77,7 @@ def tick_record(cmd, info, state) -> dict:
         "valve_servo": info.valve_servo, "residual_mps": info.residual_mps,
         "faults": "\n".join(info.faults), "safety_reasons": "\n".join(map(str, info.safety_reasons)),
         "sensing_reasons": "\n".join(map(str, info.sensing_reasons)),
-        "position": (state.position_t_s, *state.position_from_m), "nis_high": state.nis_high,
+        "position": (state.path.position_t_s, *state.path.position_from_m), "nis_high": state.nis_high,
         "safety": (state.safety.latched, state.safety.stopped, state.safety.last_stamp_s, state.safety.fresh_at_s),
         "latch_reasons": "\n".join(state.safety.latch_reasons), "depth_speed": (state.depth_offset_m, state.speed_scale),
     }

@@ -430,7 +430,7 @@ def test_the_tick_with_an_envelope_keeps_the_nominal_plan_inside_the_band():
         assert ca == cb and ib.envelope_events == ()
         plant.write(ca)
         plant.advance(plant.scenario.control_every_steps)
-    assert b.mode == "dig" and not math.isnan(ib.band_n[0])
+    assert b.path.mode == "dig" and not math.isnan(ib.band_n[0])
 
 
 def test_a_boulder_dig_with_an_envelope_finishes():
@@ -500,7 +500,7 @@ def test_backing_off_the_tick_runs_the_path_back_with_the_bucket_held():
     # backwards (held while the arm lags the reversed path by more than the lag limit)
     assert all(b.s <= a.s for a, b in zip(backing, backing[1:])) and backing[-1].s < backing[0].s - 0.01
     held = backing[0].ram_length_ref_m[2]
-    assert all(i.ram_length_ref_m[2] == held for i in backing) and st.bucket_hold_m == held
+    assert all(i.ram_length_ref_m[2] == held for i in backing) and st.path.bucket_hold_m == held
     assert all(i.phase in ("penetrate", "drag") for i in backing)
 
 

@@ -175,18 +175,18 @@ def test_a_safe_stop_commits_no_progress(config, recorded):
     state = controller_init(config)
     for m in meas[:300]:
         _, state, _ = step(config, state, m)
-    assert state.mode == "dig" and state.s > 0.0
+    assert state.path.mode == "dig" and state.path.s > 0.0
     frozen = meas[299]
     held = []
     for k in range(1, 15):
         _, state, info = step(config, state, dataclasses.replace(frozen, tick=frozen.tick + k))
         if info.safety_reasons:
-            held.append((state.mode, state.s, state.setpoint, state.servo, state.position_t_s))
+            held.append((state.path, state.servo))
     assert len(held) >= 5 and len(set(held)) == 1
-    s_stop = state.s
+    s_stop = state.path.s
     for m in meas[300:320]:
         _, state, _ = step(config, state, m)
-    assert state.s > s_stop and not state.safety.stopped
+    assert state.path.s > s_stop and not state.safety.stopped
 
 
 def test_a_latched_stop_holds_the_plan_with_healthy_measurements_after(config, recorded):
@@ -195,11 +195,11 @@ def test_a_latched_stop_holds_the_plan_with_healthy_measurements_after(config, r
     for m in meas[:300]:
         _, state, _ = step(config, state, m)
     _, state, _ = step(config, state, _set(meas[300], "cap_v", 0, 0.05))
-    s_stop, sp_stop = state.s, state.setpoint
+    s_stop, sp_stop = state.path.s, state.path.setpoint
     for m in meas[301:330]:
         cmd, state, _ = step(config, state, m)
         assert cmd.valve == (0.0, 0.0, 0.0)
-    assert state.safety.latched and state.s == s_stop and state.setpoint == sp_stop
+    assert state.safety.latched and state.path.s == s_stop and state.path.setpoint == sp_stop
 
 
 def test_a_jump_does_not_hide_another_signals_fault(config, recorded):
@@ -224,12 +224,12 @@ def test_depth_offset_and_speed_scale_carry_from_tick_to_tick(config, recorded):
     base = controller_init(config)
     for m in meas[:250]:
         _, base, _ = step(config, base, m)
-    assert base.mode == "dig"
+    assert base.path.mode == "dig"
     deeper = base._replace(depth_offset_m=0.05, speed_scale=0.5)
     _, s1, i1 = step(config, deeper, meas[250])
     _, s0, i0 = step(config, base, meas[250])
     assert (s1.depth_offset_m, s1.speed_scale) == (0.05, 0.5)
-    assert s1.s - base.s == pytest.approx(0.5 * (s0.s - base.s), rel=0.05)
+    assert s1.path.s - base.path.s == pytest.approx(0.5 * (s0.path.s - base.path.s), rel=0.05)
     assert i0.phase == i1.phase == "drag"
     assert i1.setpoint.y_m == pytest.approx(i0.setpoint.y_m - 0.05, abs=2e-3)
 
@@ -241,7 +241,7 @@ def test_an_unreachable_setpoint_holds_the_last_one(config, recorded):
     state = controller_init(config)
     for m in meas[:250]:
         _, state, _ = step(config, state, m)
-    last = state.setpoint
+    last = state.path.setpoint
     _, state, info = step(config, state._replace(depth_offset_m=50.0), meas[250])
     assert not info.setpoint.ik_ok
     assert (info.setpoint.x_m, info.setpoint.y_m, info.setpoint.ram_length_m) == (last.x_m, last.y_m, last.ram_length_m)
@@ -255,24 +255,24 @@ def test_each_rams_lag_holds_the_path(config, recorded, joint):
     state = controller_init(config)
     for m in meas[:250]:
         _, state, _ = step(config, state, m)
-    assert state.mode == "dig"
-    sp = state.setpoint
+    assert state.path.mode == "dig"
+    sp = state.path.setpoint
     lengths = list(meas[250].length_m)
 
     def lagging(by):
         # the last setpoint where the rams are, but one of them ``by`` ahead of it
         ref = list(lengths)
         ref[joint] += by
-        return state._replace(setpoint=sp._replace(ram_length_m=tuple(ref)))
+        return state._replace(path=state.path._replace(setpoint=sp._replace(ram_length_m=tuple(ref))))
 
     _, on_track, _ = step(config, lagging(0.0), meas[250])
-    assert on_track.s > state.s
+    assert on_track.path.s > state.path.s
 
     _, held, _ = step(config, lagging(config.lag_stop_m + 1e-3), meas[250])
-    assert held.s == state.s
+    assert held.path.s == state.path.s
     half = 0.5 * (config.lag_slow_m + config.lag_stop_m)
     _, slow, _ = step(config, lagging(-half), meas[250])
-    assert slow.s - state.s == pytest.approx(0.5 * (on_track.s - state.s), rel=0.02)
+    assert slow.path.s - state.path.s == pytest.approx(0.5 * (on_track.path.s - state.path.s), rel=0.02)
 
 
 def test_the_fences_see_the_tool_where_it_is(config, recorded):
@@ -320,12 +320,12 @@ def test_a_stop_reports_the_phase_it_held(config, recorded):
     nan3 = (math.nan,) * 3
     state = controller_init(config)
     _, _, info = step(config, state, dataclasses.replace(meas[0], length_m=nan3))
-    assert state.mode == "position" and info.safety_reasons and info.phase == "position" and info.mode == "position"
+    assert state.path.mode == "position" and info.safety_reasons and info.phase == "position" and info.mode == "position"
     for m in meas[:250]:
         _, state, info = step(config, state, m)
     _, _, stopped = step(config, state, dataclasses.replace(meas[250], length_m=nan3))
-    assert stopped.safety_reasons and stopped.phase == state.setpoint.phase == info.phase
-    done = state._replace(mode="done", s=1.0)
+    assert stopped.safety_reasons and stopped.phase == state.path.setpoint.phase == info.phase
+    done = state._replace(path=state.path._replace(mode="done", s=1.0))
     _, _, fin = step(config, done, dataclasses.replace(meas[250], length_m=nan3))
     assert fin.safety_reasons and fin.mode == "done" and fin.phase == "done"
 
