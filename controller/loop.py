@@ -289,11 +289,12 @@ def controller_init(config: ControllerConfig) -> ControllerState:
     )
 
 
-# fault kinds the tick raises (the supervisor's ``stop_faults`` latch them)
+# the fault kinds the tick raises (`controller.types.FAULT_KINDS`; the supervisor's
+# ``stop_faults`` latch the first three; an IMU's is not a stop: the joint-rate observers fall
+# back to the strokes)
 PRESSURE_SENSOR = "pressure_sensor"
 LENGTH_SENSOR = "length_sensor"
 ESTIMATOR_DIVERGED = "estimator_diverged"
-#: a link IMU failed a check: the joint-rate observers fall back to the strokes; not a stop
 IMU_SENSOR = "imu_sensor"
 _LENGTH_SIGNALS = frozenset(f"{n}.length" for n in CYLINDER_NAMES)
 _IMU_SIGNALS = frozenset(f"{n}.imu" for n in IMU_NAMES)

@@ -318,13 +318,15 @@ def step(
             hi = lmax[i] - ram_lengths[i]
             cmd = vi * v_ext[i]
             if hi - la * (ld if ld > cmd else cmd) <= margin[i]:
-                reasons.append(Reason(NAMES[i], "stroke end margin", f"{hi * 1e3:.1f} mm to length_max"))
+                reasons.append(Reason(NAMES[i], "stroke_end_margin", f"{hi * 1e3:.1f} mm to length_max",
+                                      f"{NAMES[i]}: stroke end margin ({hi * 1e3:.1f} mm to length_max)"))
                 v[i] = 0.0
         else:
             lo = ram_lengths[i] - lmin[i]
             cmd = vi * v_ret[i]
             if lo + la * (ld if ld < cmd else cmd) <= margin[i]:
-                reasons.append(Reason(NAMES[i], "stroke end margin", f"{lo * 1e3:.1f} mm to length_min"))
+                reasons.append(Reason(NAMES[i], "stroke_end_margin", f"{lo * 1e3:.1f} mm to length_min",
+                                      f"{NAMES[i]}: stroke end margin ({lo * 1e3:.1f} mm to length_min)"))
                 v[i] = 0.0
     # --- joint speeds: predicted from the command, and measured where the command drives it
     qd_pred = [0.0, 0.0, 0.0]
@@ -351,7 +353,7 @@ def step(
     if factor < 1.0:
         lim = qd_lim[worst]
         reasons.append(Reason(
-            NAMES[worst], "joint speed limit", f"{lim:.3f} rad/s",
+            NAMES[worst], "joint_speed_limit", f"{lim:.3f} rad/s",
             f"{NAMES[worst]}: joint speed limit ({lim:.3f} rad/s), commands scaled by {factor:.3f}",
         ))
         v = [v[0] * factor, v[1] * factor, v[2] * factor]
@@ -372,18 +374,18 @@ def step(
     wall_min_hit = x + la * x_lo <= config.wall_x_min_m
     wall_max_hit = x + la * x_hi >= config.wall_x_max_m
     if floor_hit or wall_min_hit or wall_max_hit:
-        # (crossed within the look-ahead, kind, where, velocity components, outward sign)
+        # (crossed within the look-ahead, kind, its words, where, velocity components, outward sign)
         fences = (
-            (floor_hit, "e-fence floor", f"y = {y:.3f} m, floor {config.floor_y_m:.3f} m", yd, -1.0),
-            (wall_min_hit, "e-fence wall", f"x = {x:.3f} m, wall {config.wall_x_min_m:.3f} m", xd, -1.0),
-            (wall_max_hit, "e-fence wall", f"x = {x:.3f} m, wall {config.wall_x_max_m:.3f} m", xd, 1.0),
+            (floor_hit, "e_fence_floor", "e-fence floor", f"y = {y:.3f} m, floor {config.floor_y_m:.3f} m", yd, -1.0),
+            (wall_min_hit, "e_fence_wall", "e-fence wall", f"x = {x:.3f} m, wall {config.wall_x_min_m:.3f} m", xd, -1.0),
+            (wall_max_hit, "e_fence_wall", "e-fence wall", f"x = {x:.3f} m, wall {config.wall_x_max_m:.3f} m", xd, 1.0),
         )
-        for hit, kind, where, comp, sign in fences:
+        for hit, kind, words, where, comp, sign in fences:
             if not hit:
                 continue
             for i in range(3):
                 if v[i] != 0.0 and comp[i] * sign > 0.0:
-                    reasons.append(Reason(NAMES[i], kind, where, f"{NAMES[i]}: {kind} ({where}): motion through it stopped"))
+                    reasons.append(Reason(NAMES[i], kind, where, f"{NAMES[i]}: {words} ({where}): motion through it stopped"))
                     v[i] = 0.0
     return record(Supervised, ((v[0], v[1], v[2]), tuple(reasons) if reasons else ())), st
 

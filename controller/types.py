@@ -23,7 +23,9 @@ axes (gravity included: a sensor at rest reads +9.81 m/s² along the world's up)
 the sample was taken; an IMU that is not fitted is NaN with its valid flag False.
 
 `Reason` is the record every block uses to say why it did something (sensing, residual,
-estimator, supervisor): decisions read its ``kind``, people read its ``str``.
+estimator, supervisor, envelope logic): decisions read its ``kind``, one word from
+`REASON_KINDS`, people read its ``str``. The tick turns the sensor reasons into the fault kinds
+of `FAULT_KINDS` (`controller.loop`), which the supervisor latches.
 """
 
 from __future__ import annotations
@@ -229,8 +231,8 @@ class Reason(NamedTuple):
         The signal or part, e.g. ``"bucket.cap"``, ``"all"`` (the whole sample), ``"stick"``
         (a cylinder), ``"supervisor"``.
     kind : str
-        What happened, one word a decision can read: ``"wire_break"``, ``"jump"``,
-        ``"watchdog"``, ``"e_fence"`` …
+        What happened, one word a decision can read, from `REASON_KINDS`: ``"wire_break"``,
+        ``"jump"``, ``"watchdog"``, ``"e_fence_floor"`` …
     detail : str
         The figures behind it, e.g. ``"0.05 V < 0.20 V"``.
     text : str
@@ -261,10 +263,61 @@ class Machine(Protocol):
         ...
 
 
+#: Every ``Reason.kind`` a block of the tick emits, with its meaning: one word (letters and
+#: underscores) that a decision can compare. ``where`` says which signal or part: a transducer
+#: ``"<cylinder>.<cap|rod>"``, a stroke ``"<cylinder>.length"``, an IMU ``"<body>.imu"``, the whole
+#: sample ``"all"``, a cylinder or joint by name, ``"pressures"``, ``"estimator"``, ``"supervisor"``,
+#: ``"safe stop"``, ``"envelope"``.
+REASON_KINDS: dict[str, str] = {
+    # the sensor checks (controller.sensing), per signal
+    "missing": "no value: not valid, NaN or infinite, or a repeated sample",
+    "wire_break": "transducer voltage below its live-zero band",
+    "short": "transducer voltage above its span",
+    "out_of_range": "a value the part cannot have (a pressure below vacuum or above relief, a stroke off its cylinder, an IMU beyond its range)",
+    "stuck": "an output bit-identical for longer than a live signal can be",
+    "jump": "a change faster than the physics allows: held back one sample, not yet a fault",
+    "spike": "the value came back after a jump: a fault",
+    "step": "the value stayed after a jump, with nothing to corroborate it: a fault",
+    "load_step": "a step the other chambers moved with: a real load change, not a fault",
+    "stale": "the sample's time stamp does not advance",
+    "not_assemblable": "ram lengths with which the linkage cannot close",
+    # the valve-velocity residual (controller.residuals)
+    "drift": "a stroke that disagrees with what the valves did",
+    # the force estimator (controller.estimator)
+    "implausible": "measurements the estimator's checks refuse (an IMU's parity or gyro bias, the carry's horizontal force or weight)",
+    "non_finite": "an update that would leave NaN or infinity in the filter: dropped, the prediction kept",
+    # the supervisor (controller.safety)
+    "invalid_input": "NaN or infinite input: a safe stop",
+    "watchdog": "no fresh sample within the watchdog time: a safe stop",
+    "fault": "a latched safe stop for a fault of FAULT_KINDS",
+    "clipped": "a valve command clipped to [-1, 1]",
+    "stroke_end_margin": "a ram within its margin of a stroke end: motion towards it stopped",
+    "joint_speed_limit": "a joint's predicted speed over its limit: the commands scaled down",
+    "e_fence_floor": "the tool would cross the virtual floor within the look-ahead: the joints driving through it stopped",
+    "e_fence_wall": "the tool would cross a virtual wall within the look-ahead: the joints driving through it stopped",
+    # the envelope logic (controller.envelope_logic)
+    "above": "the force rose over the band's upper edge: backing off, the cut raised",
+    "resume": "a back-off ended: on along the path",
+    "below": "the force fell under the band's lower edge: the cut deepened",
+    "inside": "the force is back inside the band",
+    "follow": "a back-off timed out with the bucket ahead of the path: the path moves on to it",
+}
+
+#: The fault kinds: the first four the tick makes of its reasons (`controller.loop`), the last a
+#: machine's adapter raises. The supervisor latches a safe stop for those in its ``stop_faults``
+#: (all but ``imu_sensor``, which degrades the estimate to the strokes' rates).
+FAULT_KINDS: dict[str, str] = {
+    "pressure_sensor": "a chamber-pressure transducer failed a check (or the carry check refused the pressures)",
+    "length_sensor": "a stroke sensor failed a check, or drifts against the valves",
+    "estimator_diverged": "the estimator's normalised innovation stayed above its 99.9 % bound",
+    "imu_sensor": "a link IMU failed a check: the joint rates fall back to the strokes",
+    "operator_stop": "the operator's stop, for a machine's adapter to raise (none does yet)",
+}
+
 #: ``record(Cls, (f1, f2, …))`` builds the NamedTuple ``Cls`` from a tuple of its fields in
 #: their order, without the generated ``__new__``: a third of the cost of a positional call and a
 #: sixth of a keyword one (the tick builds dozens of records). Write one field per line with its
 #: name beside it; off the tick, build records by keyword.
 record = tuple.__new__
 
-__all__ = ["CYLINDER_NAMES", "IMU_NAMES", "BoolTriple", "Command", "Machine", "Measurement", "PressureCalibration", "Reason", "Triple", "record"]
+__all__ = ["CYLINDER_NAMES", "IMU_NAMES", "BoolTriple", "Command", "Machine", "Measurement", "PressureCalibration", "Reason", "Triple", "record", "REASON_KINDS", "FAULT_KINDS"]

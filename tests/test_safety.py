@@ -12,6 +12,7 @@ import kinematics as K
 from controller.safety import JOINT_SPEED_FRAC, NAMES, STROKE_MARGIN_FRAC, SafetyConfig, SafetyState, reset
 from controller.safety import step as supervise
 from controller.servo import nominal_flows
+from controller.types import REASON_KINDS
 from kinematics.geometry import fk_jac, moment_arm_linkage
 from conftest import MACHINES, assert_close, texts
 
@@ -413,6 +414,7 @@ def test_supervisor_agrees_with_the_reference_on_random_inputs(m):
             (got, reasons), st = supervise(cfg, SafetyState(), u, q, qd, tuple(lengths), (x, y), 1.0, 1.0, (), record)
             assert not st.stopped
             assert_close(got, want, rtol=1e-9, atol=1e-12, what=f"q={q} u={u} qd={qd} L={lengths}")
+            assert all(r.kind in REASON_KINDS for r in reasons), reasons
         wall_key = "wall_min" if cfg.wall_x_min_m > -math.inf else "wall_max"
         for key, word in (("stroke", "stroke end"), ("speed", "joint speed"), ("floor", "e-fence floor"), (wall_key, "e-fence wall")):
             if any(word in str(r) for r in reasons):
@@ -644,19 +646,19 @@ def test_every_intervention_is_a_typed_reason(m):
     lengths = list(K.ram_lengths(m, m.q_ref))
     lengths[0] = m.cylinders[0].length_max_m - 0.0155
     _, _, r = _call(cfg, m, (0.1, 0.0, 0.0), lengths=tuple(lengths))
-    assert fields(r) == [("boom", "stroke end margin", "15.5 mm to length_max")]
+    assert fields(r) == [("boom", "stroke_end_margin", "15.5 mm to length_max")]
     lengths[0] = m.cylinders[0].length_min_m + 0.0155
     _, _, r = _call(cfg, m, (-0.1, 0.0, 0.0), lengths=tuple(lengths))
-    assert fields(r) == [("boom", "stroke end margin", "15.5 mm to length_min")]
+    assert fields(r) == [("boom", "stroke_end_margin", "15.5 mm to length_min")]
     slow = SafetyConfig.for_machine(m, lookahead_s=0.0, joint_speed_max_radps=(0.01, 10.0, 10.0))
     _, _, r = _call(slow, m, (0.5, 0.0, 0.0))
-    assert fields(r) == [("boom", "joint speed limit", "0.010 rad/s")]
+    assert fields(r) == [("boom", "joint_speed_limit", "0.010 rad/s")]
     assert re.fullmatch(r"boom: joint speed limit \(0\.010 rad/s\), commands scaled by 0\.\d{3}", str(r[0])), str(r[0])
     x, y = fk_jac(m.linkage, *m.q_ref)[:2]
     for kw, u, kind, detail in (
-        ({"floor_y_m": y + 0.5}, (-0.3, 0.0, 0.0), "e-fence floor", f"y = {y:.3f} m, floor {y + 0.5:.3f} m"),
-        ({"wall_x_min_m": x + 0.5}, None, "e-fence wall", f"x = {x:.3f} m, wall {x + 0.5:.3f} m"),
-        ({"wall_x_max_m": x - 0.5}, None, "e-fence wall", f"x = {x:.3f} m, wall {x - 0.5:.3f} m"),
+        ({"floor_y_m": y + 0.5}, (-0.3, 0.0, 0.0), "e_fence_floor", f"y = {y:.3f} m, floor {y + 0.5:.3f} m"),
+        ({"wall_x_min_m": x + 0.5}, None, "e_fence_wall", f"x = {x:.3f} m, wall {x + 0.5:.3f} m"),
+        ({"wall_x_max_m": x - 0.5}, None, "e_fence_wall", f"x = {x:.3f} m, wall {x - 0.5:.3f} m"),
     ):
         fenced = SafetyConfig.for_machine(m, lookahead_s=0.0, **kw)
         said = [fields(_call(fenced, m, uu)[2]) for uu in ((u,) if u else ((0.3, 0.0, 0.0), (-0.3, 0.0, 0.0)))]

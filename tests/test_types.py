@@ -191,3 +191,64 @@ def test_checked_cleans_the_imu_fields_like_the_others():
     assert c.imu_stamp_s == (0.0, 0.0, 0.0) and c.imu_valid == (True, False, True)
     nothing = Measurement.checked(object())
     assert nothing.imu_valid == (False, False, False)
+
+
+def _reason_kinds_in_source() -> dict[str, set[str]]:
+    """The kinds every ``Reason(where, kind, …)`` call in controller/ passes, by module: string
+    literals, and module-level names bound to strings (the envelope logic's ``ABOVE`` …); a kind
+    computed at the call (safety's fence loop) is taken from the string constants of the tuple
+    it iterates, which end in ``_floor`` / ``_wall`` here."""
+    import ast
+    from pathlib import Path
+
+    out: dict[str, set[str]] = {}
+    for path in sorted((Path(__file__).resolve().parents[1] / "controller").glob("*.py")):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        consts: dict[str, str] = {}
+        for node in tree.body:  # NAME = "…" and A, B = "…", "…" at module level
+            if isinstance(node, ast.Assign):
+                for tgt in node.targets:
+                    names = tgt.elts if isinstance(tgt, ast.Tuple) else [tgt]
+                    vals = node.value.elts if isinstance(node.value, ast.Tuple) else [node.value]
+                    for n, v in zip(names, vals):
+                        if isinstance(n, ast.Name) and isinstance(v, ast.Constant) and isinstance(v.value, str):
+                            consts[n.id] = v.value
+        kinds = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Call) and getattr(node.func, "id", None) == "Reason" and len(node.args) >= 2:
+                k = node.args[1]
+                if isinstance(k, ast.Constant):
+                    kinds.add(k.value)
+                elif isinstance(k, ast.Name) and k.id in consts:
+                    kinds.add(consts[k.id])
+            if isinstance(node, ast.Constant) and isinstance(node.value, str) and node.value.startswith("e_fence_"):
+                kinds.add(node.value)
+        if kinds:
+            out[path.name] = kinds
+    return out
+
+
+def test_every_reason_kind_is_one_word_in_the_table():
+    """Each kind a block emits is listed in `REASON_KINDS` (one table, with its meaning), and
+    every listed kind, and every fault kind, is one word a decision can compare."""
+    import re
+
+    from controller.types import FAULT_KINDS, REASON_KINDS
+
+    word = re.compile(r"[a-z]+(_[a-z]+)*")
+    assert all(word.fullmatch(k) for k in (*REASON_KINDS, *FAULT_KINDS)), [k for k in (*REASON_KINDS, *FAULT_KINDS) if not word.fullmatch(k)]
+    found = _reason_kinds_in_source()
+    assert {"sensing.py", "safety.py", "estimator.py", "residuals.py", "envelope_logic.py"} <= set(found), found
+    emitted = set().union(*found.values())
+    assert emitted - set(REASON_KINDS) == set(), {m: k - set(REASON_KINDS) for m, k in found.items()}
+    assert set(REASON_KINDS) - emitted == set(), "listed but never emitted"
+
+
+def test_the_tick_and_the_supervisor_speak_the_fault_kinds_of_the_table():
+    from controller import loop
+    from controller.safety import SafetyConfig
+    from controller.types import FAULT_KINDS
+
+    raised = {loop.PRESSURE_SENSOR, loop.LENGTH_SENSOR, loop.ESTIMATOR_DIVERGED, loop.IMU_SENSOR}
+    assert raised | set(SafetyConfig.__dataclass_fields__["stop_faults"].default) == set(FAULT_KINDS)
+    assert loop.IMU_SENSOR not in SafetyConfig.__dataclass_fields__["stop_faults"].default
