@@ -30,6 +30,7 @@ nav:
   - Link IMUs: imus.md
   - Force envelope: envelope.md
   - Simulator: simulator.md
+  - Sources: sources.md
   - Architecture: architecture.md
   - API reference:
       - Overview: reference/index.md

@@ -1,6 +1,6 @@
 """Kalman filter of the wrench on the bucket from validated ram forces.
 
-Model (random walk; the caller owns the state, STYLE.md item 2)::
+Model (random walk; the caller owns the state: docs/architecture.md, the shape of a block)::
 
     x = F_ext = (Fx, Fy, Mz)            N, N, N·m, the wrench the soil applies to the bucket
     x_{k+1} = x_k + w_k,   w_k ~ N(0, Q),  Q = diag(q_F², q_F², q_M²)·Δt

@@ -4,7 +4,7 @@ The force estimator takes the arm's inertia out of the pressure balance (`contro
 and the bucket's contents are part of that inertia: a loam bucket ends its drag with ≈ 1.7 t in
 it, moving with the bucket's accelerations. Weighing (the estimator's payload, while the bucket
 is carried) comes too late for the dig, so during the dig the contents are estimated from the
-cut, as the simulator's fill model makes them (``reference/soil-and-hydraulics.md``, "Terrain
+cut, as the simulator's fill model makes them (``docs/sources.md``, "Terrain
 and fill"): the ground is a 1-D profile of nodes every ``cell_m``, flat at the plan's ground level to
 begin with (the controller knows no better); each tick the edge moves from (x, y) to
 (x⁺, y⁺), every node whose cell the move overlaps and that stands above y_path = min(y, y⁺)
@@ -31,7 +31,7 @@ more than ``onset_depth_m`` below the plan's ground, the ground is lower than th
 every node still at the plan's level is lowered to it. A NaN force (no estimate) counts the
 cut, as with no force given.
 
-Shape (STYLE.md items 2, 7, 17)::
+Shape (docs/architecture.md, the shape of a block)::
 
     state = init(config)
     estimate, state = step(config, state, x_m, y_m, force_n)

@@ -1,6 +1,6 @@
 """The control tick: ``step(config, state, measurement) -> (command, state, info)``.
 
-One pure function composes the blocks in the order of the data flow (ARCHITECTURE.md):
+One pure function composes the blocks in the order of the data flow (docs/architecture.md):
 
     measurement → sensing (volts → Pa → ram forces, checks) → one pose record (tool pose,
     Jacobian, moment arms, gravity: `kinematics.fused`) → mode and path (`controller.path`:
@@ -9,7 +9,7 @@ One pure function composes the blocks in the order of the data flow (ARCHITECTUR
     (ram-length loops) → valve-velocity residual and sensor faults → safety (last word) →
     envelope logic (next tick's setpoint modifiers, when an envelope is loaded)
 
-No clock, no global RNG, no I/O, no exceptions in normal operation (STYLE.md items 1, 2, 8):
+No clock, no global RNG, no I/O, no exceptions in normal operation (docs/architecture.md, the shape of a block):
 time is the tick count × the control period, and everything the next tick needs is in the
 returned state. `Controller` is the thin stateful shell over it. States and per-tick records
 are NamedTuples (immutable, like optax's states, and much cheaper to build than frozen

@@ -1,7 +1,7 @@
 """Sensor validation and conversion: `Measurement` → pressures, ram forces and joint angles.
 
-One pure step per control tick, in the shape every block of the tick has (STYLE.md items 2, 7,
-12, 17)::
+One pure step per control tick, in the shape every block of the tick has (docs/architecture.md,
+the shape of a block; on plain floats, as the layers say of hot paths)::
 
     state = init(config)
     sample, state = step(config, state, measurement)
@@ -516,7 +516,7 @@ def step(config: SensingConfig, state: SensingState, measurement: Measurement) -
     if reasons:
         _load_steps(config, state, measurement, reasons, p_cap, p_rod, cap_ch, rod_ch)
 
-    # f = n·(p_cap·A_cap − p_rod·A_rod)  (ARCHITECTURE.md; NaN propagates)
+    # f = n·(p_cap·A_cap − p_rod·A_rod)  (docs/architecture.md; NaN propagates)
     f = (
         p_cap[0] * cyl[0][2] - p_rod[0] * cyl[0][3],
         p_cap[1] * cyl[1][2] - p_rod[1] * cyl[1][3],

@@ -1,6 +1,6 @@
 """The message contract between a machine (simulated or real) and the controller.
 
-These are the only types the simulator and the controller share (``ARCHITECTURE.md``): a
+These are the only types the simulator and the controller share (``docs/architecture.md``): a
 `Measurement` comes out of `Machine.read`, a `Command` goes into `Machine.write`. They are built
 and read every 1 ms tick, so they are plain frozen dataclasses over tuples of floats, with no
 numpy and no validation in their plain constructors. Each is checked once where it crosses the

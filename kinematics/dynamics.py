@@ -1,6 +1,6 @@
 """Rigid-body inertia of the front linkage: M(q) and C(q, q̇) q̇ of the planar 3-link chain.
 
-Equation of motion (Lagrange), joint angles q of the D-H chain (``ARCHITECTURE.md``):
+Equation of motion (Lagrange), joint angles q of the D-H chain (``docs/architecture.md``):
 
     M(q) q̈ + C(q, q̇) q̇ + g(q) = diag(∂L/∂q) f + Jᵀ F_ext
 

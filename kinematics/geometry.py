@@ -1,6 +1,6 @@
 """Linkage geometry: forward and inverse kinematics, Jacobian, ram length ↔ joint angle.
 
-Scalar hot paths use plain floats and ``math`` (STYLE.md item 12); the vectorised twins for
+Scalar hot paths use plain floats and ``math`` (docs/architecture.md, the layers); the vectorised twins for
 offline logs are in ``batch.py``. The ``*_linkage`` functions take the derived `Linkage`
 constants and return NaN where the linkage cannot be assembled, never raising; the public
 functions taking a `Machine` validate and raise `KinematicsError`.
@@ -66,7 +66,7 @@ def forward(m: Machine, q: Sequence[float]) -> Pose:
         The machine; only ``m.linkage`` is read (boom-joint position x0, y0 and D-H link
         lengths a1–a3, m).
     q : sequence of 3 float
-        Joint angles, rad (boom, stick, bucket; D-H convention of ARCHITECTURE.md).
+        Joint angles, rad (boom, stick, bucket; D-H convention of docs/architecture.md).
 
     Returns
     -------
@@ -318,7 +318,7 @@ def moment_arms(m: Machine, q: Sequence[float]) -> tuple[float, float, float]:
 
 @dataclass(frozen=True, slots=True)
 class PinPositions:
-    """Global positions of every pin, m, at one pose (names as in machine-schema.md)."""
+    """Global positions of every pin, m, at one pose (names as in docs/machines.md)."""
 
     boom_joint: tuple[float, float]
     boom_cyl_base: tuple[float, float]

@@ -1,6 +1,6 @@
 """2×2 and 3×3 linear solves on plain floats (Cramer's rule), for the tick and plant paths.
 
-At this size numpy's per-call overhead is many times the arithmetic (STYLE.md item 12), so the
+At this size numpy's per-call overhead is many times the arithmetic (docs/architecture.md, the layers), so the
 small systems of the statics, the trajectory and the plant's end stops are solved here, entry by
 entry. The matrix is passed row by row. An exactly singular (or NaN) determinant gives NaN
 solutions rather than an exception, so a caller in the tick degrades instead of raising.

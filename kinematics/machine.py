@@ -1,10 +1,10 @@
 """Machine model: schema-1 TOML → frozen `Machine`, validated once at the boundary.
 
 A machine is described by the pin coordinates of its front linkage in one reference pose
-(``machine-schema.md``). Everything the algorithms need is derived here, once:
+(``docs/machines.md``). Everything the algorithms need is derived here, once:
 
 * D-H lengths ``a1..a3`` and the joint angles of the reference pose ``q_ref`` (Hemami eq. 4–7,
-  with the D-H chain of ``ARCHITECTURE.md``);
+  with the D-H chain of ``docs/architecture.md``);
 * body-local pin coordinates in the D-H frames (boom frame: origin boom joint, x towards the
   stick joint; stick frame: origin stick joint, x towards the bucket joint; bucket frame: origin
   bucket joint, x towards the tool point);
@@ -75,7 +75,7 @@ PIN_NAMES = (
 CYLINDER_NAMES = ("boom", "stick", "bucket")
 
 # The 20-t reference machine's hydraulics (Caterpillar 320 technical specifications, the
-# shipped default machine; reference/soil-and-hydraulics.md): two pumps of 214.5 L/min, and the
+# shipped default machine; docs/sources.md): two pumps of 214.5 L/min, and the
 # total piston area of its cylinders, boom 2 × Ø120, stick Ø140, bucket Ø120 mm. The simulator's
 # pumps and the controller's nominal valve flows scale from these by a machine's piston area.
 REF_20T_PUMP_FLOW_M3_S = 2.0 * 214.5e-3 / 60.0
@@ -244,7 +244,7 @@ class Body:
 
 @dataclass(frozen=True, slots=True)
 class Pins:
-    """Global pin coordinates [m] in the reference pose (names as in ``machine-schema.md``)."""
+    """Global pin coordinates [m] in the reference pose (names as in ``docs/machines.md``)."""
 
     boom_joint: Vec
     boom_cyl_base: Vec
@@ -622,7 +622,7 @@ def _derive_linkage(p: Pins) -> tuple[Linkage, tuple[float, float, float]]:
     th1 = math.atan2(D[1] - O[1], D[0] - O[0])
     th2 = math.atan2(H[1] - D[1], H[0] - D[0])
     th3 = math.atan2(T[1] - H[1], T[0] - H[0])
-    # D-H joint angles of the reference pose (ARCHITECTURE.md; Hemami eq. 5–7)
+    # D-H joint angles of the reference pose (docs/architecture.md; Hemami eq. 5–7)
     q1 = th1
     q2 = math.remainder(th2 - th1, 2.0 * math.pi)
     q3 = math.remainder(th3 - th2, 2.0 * math.pi)
@@ -744,7 +744,7 @@ def _joint_ranges(src: str, lk: Linkage, q_ref, cyls) -> tuple[tuple[float, ...]
 
 
 def load_machine(path: str | Path) -> Machine:
-    """Read a schema-1 machine TOML file (``machine-schema.md``).
+    """Read a schema-1 machine TOML file (``docs/machines.md``).
 
     Raises
     ------

@@ -8,7 +8,7 @@ decreasing) in the x-forward, y-up plane. The working cylinder may reach the wor
 pressure, every other cylinder may hold up to the holding pressure; cylinders in tension carry
 the load on the rod annulus, in compression on the cap. The rated force is the largest force
 for which no cylinder exceeds its limit, and the rating names the cylinder that decides
-(`../shared/reference/soil-and-hydraulics.md`).
+(`docs/sources.md`).
 
 Maxima over the working range: the bucket force is searched over all three joints (its own
 cylinder's limit depends on q3 only, the holding cylinders' on the pose). The stick force is

@@ -1,6 +1,6 @@
 """Statics: pressures → ram forces → joint torques → the wrench on the bucket, and back.
 
-Conventions (ARCHITECTURE.md): ram force f > 0 pushes the cylinder out; the wrench
+Conventions (docs/architecture.md): ram force f > 0 pushes the cylinder out; the wrench
 F = (Fx, Fy, Mz) is what the soil applies to the bucket at the tool point. Power balance gives
 
     τ = (∂L/∂q)ᵀ f = g(q) − Jᵀ F                                   (Hemami eq. 26–29)
@@ -29,7 +29,7 @@ Wrench = tuple[float, float, float]
 def ram_forces(m: Machine, p_cap: Sequence[float], p_rod: Sequence[float] | None = None) -> tuple[float, float, float]:
     """Ram forces (boom, stick, bucket), N, from chamber pressures, Pa (gauge).
 
-    f = n·(p_cap·A_cap − p_rod·A_rod) (ARCHITECTURE.md). ``p_rod=None`` means the rod sides are
+    f = n·(p_cap·A_cap − p_rod·A_rod) (docs/architecture.md). ``p_rod=None`` means the rod sides are
     not measured and taken at tank pressure (0 gauge). A NaN pressure gives a NaN force: that
     cylinder's force is unknown, and the estimators leave it out.
     """

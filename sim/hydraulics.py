@@ -1,7 +1,7 @@
 """Valve-controlled hydraulic cylinders: normalised valve command → ram force.
 
 At digging speeds a valve-controlled cylinder behaves like a velocity servo
-(``reference/soil-and-hydraulics.md``, "Hydraulics"). Per function i, per plant step:
+(``docs/sources.md``, "Hydraulics"). Per function i, per plant step:
 
     u ∈ [−1, 1] → dead band:     s = sign(u) (|u| − d) / (1 − d) for |u| > d, else 0   (d = 10 %)
               → flow demand:    Q_i = s_i Q_max,i

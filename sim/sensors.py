@@ -1,7 +1,7 @@
 """Sensor models and fault injection: true chamber pressures and ram lengths → `Measurement`.
 
 Each cylinder has a cap-side and a rod-side ratiometric pressure transducer and a stroke sensor
-(``reference/soil-and-hydraulics.md``, "Sensors"). One sample of a pressure channel is
+(``docs/sources.md``, "Sensors"). One sample of a pressure channel is
 
     y_k = a y_{k−1} + w₀ p_{k−1} + w₁ p_k                      first-order lag τ ẏ = p − y,
     a = exp(−Δt/τ),  w₁ = 1 − τ(1 − a)/Δt,  w₀ = 1 − a − w₁     exact for p linear over Δt

@@ -3,7 +3,7 @@
 Three layers:
 
 * :class:`SoilClass` and :data:`SOIL_CLASSES` — the default soil table of
-  ``reference/soil-and-hydraulics.md`` (bulk density, cohesion, friction angles, adhesion,
+  ``docs/sources.md`` (bulk density, cohesion, friction angles, adhesion,
   swell).
 * :func:`fee` / :func:`fee_at_beta` — Reece's Fundamental Earthmoving Equation with McKyes'
   factors (Reece 1964; McKyes 1985, *Soil Cutting and Tillage*), exactly as the reference
@@ -15,7 +15,7 @@ Three layers:
   floats and :mod:`math`; everything that needs numpy (the FEE minimisation over β, the
   random fields) is precomputed in :meth:`SoilRealization.draw`.
 
-Conventions (``ARCHITECTURE.md``): SI units, x forward (towards the bucket), y up, angles
+Conventions (``docs/architecture.md``): SI units, x forward (towards the bucket), y up, angles
 counter-clockwise positive. The wrench ``(Fx, Fy, Mz)`` is what the soil applies **to the
 bucket**, at the tool point (cutting edge).
 """
@@ -142,7 +142,7 @@ def _soil(name: str, rho: float, c_kpa: float, phi_deg: float, delta_deg: float,
                      swell)
 
 
-#: Default soil classes, ``reference/soil-and-hydraulics.md`` table (bulk density kg/m³,
+#: Default soil classes, ``docs/sources.md`` table (bulk density kg/m³,
 #: c kPa, φ°, δ°, c_a kPa, swell). Dense sand's cohesion is the middle of the 0–3 kPa range.
 SOIL_CLASSES: dict[str, SoilClass] = {
     s.name: s
@@ -381,7 +381,7 @@ class SoilParams:
     and the stochastic layers at their means, a 0.3 m deep horizontal drag at 0.5 m/s with
     ρ = 45° and a half-full bucket meets ≈ 31 kN in loam (Zelenin: 32–64 kN for that cut in
     medium soil) and ≈ 127 kN in stiff clay, ≈ 159 kN at 0.4 m — beyond the ≈ 100–150 kN a
-    20-t machine delivers, so such a cut stalls it (``reference/soil-and-hydraulics.md``).
+    20-t machine delivers, so such a cut stalls it (``docs/sources.md``).
 
     Attributes
     ----------

@@ -1,7 +1,7 @@
 """1-D terrain height profile and bucket fill for the plant simulator.
 
 The ground is a height profile h(x) on a uniform grid (≈ 2.5 cm cells,
-``reference/soil-and-hydraulics.md``). Each node stands for one cell of width ``cell_m``
+``docs/sources.md``). Each node stands for one cell of width ``cell_m``
 centred on it, so the bank volume of a strip is ``w Σ h_i · cell_m`` (rectangle rule) and a
 cut removes exactly what it lowers. Between nodes :meth:`Terrain.surface_y` interpolates
 linearly.
@@ -10,7 +10,7 @@ A :class:`Terrain` is the mutable state of one run: it owns a numpy array and lo
 place (``copy()`` for an independent one). :class:`BucketFill` tracks what the bucket holds
 and the spoil heaped ahead of its lip.
 
-Conventions (``ARCHITECTURE.md``): SI units, x forward (towards the bucket), y up.
+Conventions (``docs/architecture.md``): SI units, x forward (towards the bucket), y up.
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ import kinematics as K
 from conftest import assert_close, seeded_poses
 
 # Caterpillar 320 (reach boom 5.7 m, R2.9 stick, 1.19 m³ HD bucket), published technical
-# specifications, as quoted in shared/reference/soil-and-hydraulics.md.
+# specifications, as quoted in docs/sources.md.
 CAT_320 = {
     "digging_depth_m": 6.71,
     "reach_at_ground_m": 9.85,
