@@ -252,3 +252,25 @@ def test_the_tick_and_the_supervisor_speak_the_fault_kinds_of_the_table():
     raised = {loop.PRESSURE_SENSOR, loop.LENGTH_SENSOR, loop.ESTIMATOR_DIVERGED, loop.IMU_SENSOR}
     assert raised | set(SafetyConfig.__dataclass_fields__["stop_faults"].default) == set(FAULT_KINDS)
     assert loop.IMU_SENSOR not in SafetyConfig.__dataclass_fields__["stop_faults"].default
+
+
+def test_positional_records_name_their_fields_in_order():
+    """Where the tick builds a NamedTuple positionally (`controller.types.record`, one field per
+    line with its name as a comment), the comments are the record's fields in their order: a
+    field added, dropped or moved in the class fails here, not silently in a replay."""
+    import importlib
+    import re
+    from pathlib import Path
+
+    block = re.compile(r"record\((\w+), \(\n((?:[^\n]*\n)*?)\s*\)\)")
+    slot = re.compile(r".*,\s*#\s*(\w+)\s*$")
+    checked = 0
+    for path in sorted((Path(__file__).resolve().parents[1] / "controller").glob("*.py")):
+        mod = importlib.import_module(f"controller.{path.stem}")
+        for name, body in block.findall(path.read_text(encoding="utf-8")):
+            names = [m.group(1) for m in map(slot.match, body.splitlines()) if m]
+            if not names:
+                continue  # a short record on one line
+            assert tuple(names) == getattr(mod, name)._fields, (path.name, name, names)
+            checked += 1
+    assert checked >= 3  # the tick's state and record, the path block's state
