@@ -112,6 +112,7 @@ Two update back ends, selected by ``EstimatorConfig.backend``:
 from __future__ import annotations
 
 import math
+from math import isfinite
 import numbers
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -129,7 +130,7 @@ from . import motion as _motion
 from .inertial import imu_accelerations, joint_rates
 from .motion import MotionConfig, MotionState
 from .sensing import SensedSample
-from .types import IMU_NAMES, BoolTriple, Reason, Triple, record
+from .types import IMU_NAMES, BoolTriple, Reason, Triple, finite3, record
 
 _BACKENDS = ("filterpy", "scalar")
 _EYE3 = np.eye(3)
@@ -464,7 +465,7 @@ def _rows(
     pseudo.append("Mz=0")
     if n == 1:
         ang = tangent_rad
-        if ang - ang == 0.0:  # finite
+        if isfinite(ang):
             # the force on the bucket is opposite to the digging force at γ from the tangent
             a = ang + config.digging_angle_rad + math.pi
             ux, uy = math.cos(a), math.sin(a)
@@ -584,7 +585,7 @@ def step(
     state at the predicted prior and says so in ``estimate.reason``.
     """
     q0, q1, q2 = q
-    finite = q0 - q0 == 0.0 and q1 - q1 == 0.0 and q2 - q2 == 0.0
+    finite = finite3(q0, q1, q2)
     if finite and terms is None:
         terms = config.pose_terms(q0, q1, q2)
     w = sensed_sample.imu_rate_rad_s
@@ -690,7 +691,7 @@ def step(
     if empty is True and (used[0] or used[1] or used[2]) and state.ticks >= config._settle_ticks:
         tare_ticks += 1
         tare += (x[1] - tare) / tare_ticks
-    p_dig, gamma = digging_force(x, tangent_rad if tangent_rad - tangent_rad == 0.0 else 0.0)
+    p_dig, gamma = digging_force(x, tangent_rad if isfinite(tangent_rad) else 0.0)
     est = record(ForceEstimate, (
         x,
         ((P[0], P[1], P[2]), (P[3], P[4], P[5]), (P[6], P[7], P[8])),

@@ -40,6 +40,7 @@ Shape (docs/architecture.md, the shape of a block)::
 from __future__ import annotations
 
 import math
+from math import isfinite
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -162,7 +163,7 @@ def step(config: FillConfig, state: FillState, x_m: float, y_m: float,
     x0, y0 = state.x_m, state.y_m
     bank = state.bank_m3
     heights = state.heights or (config.ground_y_m,) * config.n_cells
-    if not (x_m - x_m == 0.0 and y_m - y_m == 0.0):
+    if not (isfinite(x_m) and isfinite(y_m)):
         return record(FillEstimate, (bank, config.density_kg_m3 * min(bank, config.max_bank_m3))), state
     touched = state.touched
     if x0 == x0:
@@ -170,7 +171,7 @@ def step(config: FillConfig, state: FillState, x_m: float, y_m: float,
         run = math.hypot(dx, dy)
         fx, fy = force_n
         # R = −F̂·v̂ against the threshold; unknown (a NaN force, no move): taken as cutting
-        known = run > 0.0 and fx - fx == 0.0 and fy - fy == 0.0
+        known = run > 0.0 and isfinite(fx) and isfinite(fy)
         resisting = known and -(fx * dx + fy * dy) > config.contact_force_n * run
         cutting = resisting or not known
         y_path = y0 if y0 < y_m else y_m

@@ -54,7 +54,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from math import isfinite
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -79,7 +78,7 @@ from .safety import SafetyConfig, SafetyState
 from .sensing import MAX_PRESSURE_RATE_PA_PER_S, SensedSample, SensingConfig, SensingState
 from .servo import ServoGains, ServoState
 from .trajectory import DigPlan, Setpoint, progress_at, sample
-from .types import IMU_NAMES, Command, Measurement, Reason, record
+from .types import IMU_NAMES, Command, Measurement, Reason, finite3, record
 
 Triple = tuple[float, float, float]
 
@@ -437,7 +436,7 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
     sensed, sensing_state = _sensing.step(config.sensing, state.sensing, measurement)
     q, lengths = sensed.q_rad, sensed.length_m
     # one pose record for the estimator and the supervisor (tool pose, J, moment arms, gravity)
-    terms = config.estimator.pose_terms(*q) if isfinite(q[0]) and isfinite(q[1]) and isfinite(q[2]) else None
+    terms = config.estimator.pose_terms(*q) if finite3(*q) else None
     tool = (terms.x_m, terms.y_m) if terms is not None else _NAN2
     ref, path = _path.step(config.path, state.path, lengths, state.depth_offset_m, state.speed_scale)
     mode, phase = path.mode, ref.phase

@@ -66,6 +66,7 @@ estimate at rest.
 from __future__ import annotations
 
 import math
+from math import isfinite
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -287,18 +288,18 @@ def _joint(
     numbers this tick and pass their gates (the angle z, the gyro's rate zr, the accelerometers'
     q̈ za; the rate and acceleration only with the angle); (q, q̇, q̈, gap, b_r, rate used, b_a,
     acceleration used, ticks the rate has been refused)."""
-    finite = z - z == 0.0  # False for NaN and ±inf
+    finite = isfinite(z)
     if q != q:  # not started (or restarted): take the first valid angle, at rest
         return (z, 0.0, 0.0, 0, b, False, ba, False, 0) if finite else (q, 0.0, 0.0, 0, b, False, ba, False, 0)
     q = q + dt * qd + h2 * qdd
     qd = qd + dt * qdd
     if finite:
         y = z - q
-        if zr - zr == 0.0:
+        if isfinite(zr):
             # the IMU sampled ``age`` earlier: the rate carried forward by the predicted q̈
             yr = zr + qdd * age - qd - b
             if -gate_r <= yr <= gate_r:
-                if za - za == 0.0:
+                if isfinite(za):
                     ya = za - qdd - ba
                     if -gate_a <= ya <= gate_a:
                         k = again

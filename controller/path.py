@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from .trajectory import DigPlan, Setpoint, advance, sample
-from .types import record
+from .types import finite3, record
 
 Triple = tuple[float, float, float]
 
@@ -137,7 +137,7 @@ def _pace(config: PathConfig, sp: Setpoint | None, lengths: Triple, backing: boo
     length unknown is a safe stop, which commits no progress (`controller.loop`)."""
     lag = 0.0
     l0, l1, l2 = lengths
-    if sp is not None and l0 - l0 == 0.0 and l1 - l1 == 0.0 and l2 - l2 == 0.0:
+    if sp is not None and finite3(l0, l1, l2):
         r0, r1, r2 = sp.ram_length_m
         e0, e1, e2 = abs(r0 - l0), abs(r1 - l1), abs(r2 - l2)
         if backing:  # the bucket is held off the path on purpose

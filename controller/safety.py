@@ -32,6 +32,7 @@ Plain floats; nothing raises on plain-float inputs.
 from __future__ import annotations
 
 import math
+from math import isfinite
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -289,7 +290,7 @@ def step(
     l0, l1, l2 = ram_lengths
     x, y = tool_xy
     t = u0 + u1 + u2 + q0 + q1 + q2 + w0 + w1 + w2 + l0 + l1 + l2 + x + y + stamp_s + now_s
-    if not t - t == 0.0:
+    if not isfinite(t):
         return Supervised(_STOP, (_INVALID,)), SafetyState(latched, latch_reasons, last, fresh, True)
     st = record(SafetyState, (latched, latch_reasons, last, fresh, False))
     # clipped to [−1, 1] (written out: a third of the cost of min/max calls on the tick path)

@@ -78,6 +78,7 @@ nothing here raises. Values on the tick path are plain floats.
 from __future__ import annotations
 
 import math
+from math import isfinite
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -360,7 +361,7 @@ def _pressure(
 ) -> tuple[float, _Channel, Reason | None]:
     """One pressure signal → (Pa or NaN, new channel, reason or None); ``cal`` is
     (v_wire_break, v_short, v_zero, full_scale_pa, v_full − v_zero) of its transducer."""
-    if valid is not True or not v - v == 0.0:  # missing, NaN or ±inf
+    if valid is not True or not isfinite(v):  # missing, NaN or ±inf
         return _NAN, ch, Reason(name, "missing", repr(v))
     lo, hi, v_zero, full_scale, span = cal
     if not fresh:
@@ -454,7 +455,7 @@ def step(config: SensingConfig, state: SensingState, measurement: Measurement) -
     for i in range(3):
         name = _LENGTH_NAMES[i]
         x = len_m[i]
-        if len_valid[i] is not True or not x - x == 0.0:  # missing, NaN or ±inf
+        if len_valid[i] is not True or not isfinite(x):  # missing, NaN or ±inf
             reasons.append(Reason(name, "missing", repr(x)))
             continue
         lo, hi = cyl[i][0], cyl[i][1]
@@ -635,7 +636,7 @@ def _imu(
     """Check one IMU's sample: ``(stamp, rate or NaN, channel)``, appending a reason when a
     fitted IMU (one that has been valid before) fails a check (module docstring); a failed IMU
     is out whole (NaN rate, and its specific force with it)."""
-    if valid is not True or not (w - w == 0.0 and fx - fx == 0.0 and fy - fy == 0.0 and t - t == 0.0):
+    if valid is not True or not (isfinite(w) and isfinite(fx) and isfinite(fy) and isfinite(t)):
         if ch[0]:
             reasons.append(Reason(name, "missing", f"{w!r} rad/s"))
         return t, _NAN, ch

@@ -40,6 +40,7 @@ output is saturated in the direction it would grow), then the dead-band inverse.
 from __future__ import annotations
 
 import math
+from math import isfinite
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -400,7 +401,7 @@ def dead_band_inverse(u_eff: float, dead_band: float) -> float:
 def loop_step(g: LoopGains, st: ServoState, l_ref_m: float, ld_ref_mps: float, l_meas_m: float) -> tuple[float, ServoState]:
     """One cylinder: spool command in [−1, 1] and the new state; never raises (NaN → 0, state kept)."""
     e = l_ref_m - l_meas_m
-    if not (e - e == 0.0 and ld_ref_mps - ld_ref_mps == 0.0):  # NaN or ±inf
+    if not (isfinite(e) and isfinite(ld_ref_mps)):  # NaN or ±inf
         return 0.0, st
     # lead, Tustin: w[k] = b0 e[k] + b1 e[k−1] − a1 w[k−1]
     w = g.b0 * e + g.b1 * st.e1 - g.a1 * st.w1

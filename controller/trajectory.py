@@ -43,7 +43,7 @@ from kinematics.geometry import fk_jac, ik_linkage, joint_angle_linkage, lengths
 from kinematics.linalg import solve3
 from kinematics.machine import Linkage, Machine
 
-from .types import record
+from .types import finite3, record
 
 PHASES = ("approach", "penetrate", "drag", "curl", "lift")
 # Joint angles this far beyond the stroke-limited range still count as reachable (round-off).
@@ -553,7 +553,7 @@ def progress_at(plan: DigPlan, s: float, depth_offset_m: float, x_m: float, y_m:
     NaN input, ``s`` itself. Where the bucket has gone on ahead of the path (over an obstacle
     while the path was held back), the path can resume from where the bucket is.
     """
-    if not (s == s and x_m - x_m == 0.0 and y_m - y_m == 0.0 and depth_offset_m - depth_offset_m == 0.0):
+    if not (s == s and finite3(x_m, y_m, depth_offset_m)):
         return s
     i, _ = _phase_at(plan, s)
     nodes = plan._nodes0 if depth_offset_m == 0.0 else _nodes(plan, plan.depth_m + depth_offset_m)

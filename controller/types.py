@@ -31,6 +31,7 @@ of `FAULT_KINDS` (`controller.loop`), which the supervisor latches.
 from __future__ import annotations
 
 import math
+from math import isfinite
 import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -314,10 +315,15 @@ FAULT_KINDS: dict[str, str] = {
     "operator_stop": "the operator's stop, for a machine's adapter to raise (none does yet)",
 }
 
+def finite3(a: float, b: float, c: float) -> bool:
+    """All three are finite (none NaN or ±inf): the tick's test of a triple."""
+    return isfinite(a) and isfinite(b) and isfinite(c)
+
+
 #: ``record(Cls, (f1, f2, …))`` builds the NamedTuple ``Cls`` from a tuple of its fields in
 #: their order, without the generated ``__new__``: a third of the cost of a positional call and a
 #: sixth of a keyword one (the tick builds dozens of records). Write one field per line with its
 #: name beside it; off the tick, build records by keyword.
 record = tuple.__new__
 
-__all__ = ["CYLINDER_NAMES", "IMU_NAMES", "BoolTriple", "Command", "Machine", "Measurement", "PressureCalibration", "Reason", "Triple", "record", "REASON_KINDS", "FAULT_KINDS"]
+__all__ = ["CYLINDER_NAMES", "IMU_NAMES", "BoolTriple", "Command", "Machine", "Measurement", "PressureCalibration", "Reason", "Triple", "record", "finite3", "REASON_KINDS", "FAULT_KINDS"]

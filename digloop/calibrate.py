@@ -9,7 +9,7 @@ inertia, and each cylinder's seal friction. ``digloop dig --calibration CALIB`` 
 Model
 -----
 In free motion (no soil, ``F_ext = 0``) the arm's equation of motion (`kinematics.dynamics`,
-`kinematics.statics`, the convention of ``ARCHITECTURE.md``) reads, per joint i,
+`kinematics.statics`, the convention of ``docs/architecture.md``) reads, per joint i,
 
     (M(q) q̈ + C(q, q̇) q̇ + g(q))_i = r_i (f_i − δ_i − F_i(L̇_i)),   r_i = dL_i/dq_i
 
@@ -957,7 +957,7 @@ def run_excitation(scenario="free_motion", machine: K.Machine | None = None, see
         meas = plant.read()
         sensed, sst = _sensing.step(sensing_cfg, sst, meas)
         q, lengths = sensed.q_rad, sensed.length_m
-        finite = all(v - v == 0.0 for v in q)
+        finite = all(map(math.isfinite, q))
         terms = est_cfg.pose_terms(*q) if finite else None
         l_ref, ld_ref = design.reference(now)
         estimate, est = _estimator.step(est_cfg, est, sensed, q, 0.0, False, terms)
