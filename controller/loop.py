@@ -72,7 +72,7 @@ from . import servo as _servo
 from .envelope_logic import EnvelopeLogicConfig, EnvelopeLogicState
 from .estimator import EstimatorConfig, EstimatorState, ForceEstimate
 from .fill import FillConfig, FillState
-from .path import PathConfig, PathOutput, PathState
+from .path import PathConfig, PathOutput, PathState, Reference
 from .residuals import ResidualConfig, ResidualState
 from .safety import SafetyConfig, SafetyState
 from .sensing import MAX_PRESSURE_RATE_PA_PER_S, SensedSample, SensingConfig, SensingState
@@ -109,6 +109,7 @@ class ControllerConfig:
     residual: ResidualConfig | None = None  # None: `ResidualConfig.for_machine` at the control period
     envelope: EnvelopeLogicConfig | None = None  # None: no envelope, the nominal plan
     fill: FillConfig | None = None  # None: `FillConfig.for_plan` (the contents while digging)
+    reference: Reference | None = None  # followed instead of the plan (`controller.path`; the excitation)
     start_lengths_m: Triple = field(init=False)
     path: PathConfig = field(init=False)  # the mode and path block's part of the fields above
 
@@ -118,7 +119,7 @@ class ControllerConfig:
         object.__setattr__(self, "path", PathConfig(
             plan=self.plan, control_period_s=self.control_period_s, start_lengths_m=first.ram_length_m,
             position_speed_mps=self.position_speed_mps, position_tolerance_m=self.position_tolerance_m,
-            lag_slow_m=self.lag_slow_m, lag_stop_m=self.lag_stop_m))
+            lag_slow_m=self.lag_slow_m, lag_stop_m=self.lag_stop_m, reference=self.reference))
         if self.residual is None:
             object.__setattr__(self, "residual", ResidualConfig.for_machine(self.machine, self.control_period_s))
         if self.fill is None:
@@ -333,8 +334,9 @@ class _Adjustment(NamedTuple):
 def _contents(config: ControllerConfig, state: ControllerState, mode: str,
               tool: tuple[float, float]) -> tuple[float, float, FillState]:
     """``(payload_kg, bank_m3, fill state)``: the bucket's contents from the cut so far (NaN
-    while positioning: the bucket starts the dig empty, positioning cuts nothing on purpose)."""
-    if mode == "position":
+    while positioning: the bucket starts the dig empty, positioning cuts nothing on purpose;
+    and in free motion, following a reference)."""
+    if mode == "position" or mode == "excite":
         return math.nan, math.nan, state.fill
     xe = state.estimator.x  # the last tick's estimate: what the edge felt on its way here
     contents, fill_state = _fill.step(config.fill, state.fill, tool[0], tool[1], (xe[0], xe[1]))
@@ -438,7 +440,7 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
     # one pose record for the estimator and the supervisor (tool pose, J, moment arms, gravity)
     terms = config.estimator.pose_terms(*q) if finite3(*q) else None
     tool = (terms.x_m, terms.y_m) if terms is not None else _NAN2
-    ref, path = _path.step(config.path, state.path, lengths, state.depth_offset_m, state.speed_scale)
+    ref, path = _path.step(config.path, state.path, lengths, state.depth_offset_m, state.speed_scale, now)
     mode, phase = path.mode, ref.phase
     payload_kg, bank_m3, fill_state = _contents(config, state, mode, tool)
     estimate, est_state = _estimator.step(

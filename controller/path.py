@@ -19,13 +19,17 @@ Backing off (a negative speed scale: the envelope logic runs the path backwards)
 holds the stroke it had when the back-off began, since turning it back to the plan's angle
 against the face would drive the cutting edge into the face, and the lag limit leaves the bucket
 out (it is off the path on purpose).
+
+With a ``reference`` (a `Reference`: ram lengths and rates against time, the free-motion
+excitation of `digloop.calibrate`) the block follows it instead of the plan, from the first tick
+and without positioning: mode and phase ``excite``, s the fraction of its duration.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 from .trajectory import DigPlan, Setpoint, advance, sample
 from .types import finite3, record
@@ -34,6 +38,15 @@ Triple = tuple[float, float, float]
 
 _NAN3: Triple = (math.nan, math.nan, math.nan)
 _ZERO3: Triple = (0.0, 0.0, 0.0)
+
+
+class Reference(Protocol):
+    """Ram-length references against time, followed instead of a dig plan."""
+
+    duration_s: float
+
+    def reference(self, t_s: float) -> tuple[Triple, Triple]:
+        """Ram lengths L, m, and their rates L̇, m/s, at ``t_s``."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -52,6 +65,8 @@ class PathConfig:
         Ram-length error that ends positioning, m.
     lag_slow_m, lag_stop_m : float
         Ram-length tracking errors at which path progress starts to slow, and waits, m.
+    reference : Reference or None
+        Followed instead of the plan (module docstring); None digs the plan.
     """
 
     plan: DigPlan
@@ -61,12 +76,13 @@ class PathConfig:
     position_tolerance_m: float
     lag_slow_m: float
     lag_stop_m: float
+    reference: Reference | None = None
 
 
 class PathState(NamedTuple):
     """What the path block hands to the next tick."""
 
-    mode: str = "position"  # "position", "dig", "done"
+    mode: str = "position"  # "position", "dig", "done"; "excite" following a reference
     s: float = 0.0  # path progress
     position_t_s: float = 0.0  # time spent positioning
     position_from_m: Triple = _NAN3  # ram lengths where positioning started (NaN before the first tick)
@@ -104,13 +120,21 @@ def _smooth(u: float) -> tuple[float, float]:
 
 
 def step(config: PathConfig, state: PathState, lengths: Triple, depth_offset_m: float,
-         speed_scale: float) -> tuple[PathOutput, PathState]:
+         speed_scale: float, now_s: float) -> tuple[PathOutput, PathState]:
     """One tick of the mode and path (the module docstring): ``lengths`` are the measured ram
     lengths (NaN where unknown), ``depth_offset_m`` and ``speed_scale`` the envelope logic's
-    setpoint modifiers from the last tick."""
+    setpoint modifiers from the last tick, ``now_s`` the tick's time (a reference's clock)."""
+    if config.reference is not None:
+        return _reference(config.reference, state, now_s)
     if state.mode == "position":
         return _position(config, state, lengths)
     return _follow(config, state, lengths, depth_offset_m, speed_scale)
+
+
+def _reference(ref: Reference, state: PathState, now_s: float) -> tuple[PathOutput, PathState]:
+    """The reference's ram lengths and rates at ``now_s``."""
+    l_ref, ld_ref = ref.reference(now_s)
+    return record(PathOutput, ("excite", l_ref, ld_ref, 0.0)), state._replace(mode="excite", s=now_s / ref.duration_s)
 
 
 def _position(config: PathConfig, state: PathState, lengths: Triple) -> tuple[PathOutput, PathState]:
@@ -179,4 +203,4 @@ def _follow(config: PathConfig, state: PathState, lengths: Triple, depth: float,
     ))
 
 
-__all__ = ["PathConfig", "PathOutput", "PathState", "init", "phase_of", "step"]
+__all__ = ["PathConfig", "PathOutput", "PathState", "Reference", "init", "phase_of", "step"]

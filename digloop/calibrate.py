@@ -163,9 +163,10 @@ both in its force estimator only (`controller.loop.ControllerConfig.build`'s ``c
 
 Excitation
 ----------
-`run_excitation` drives the simulator with the controller's own blocks — sensing, the servo
-loops of `controller.servo`, the supervisor (no virtual floor: the soil is off) and, for the
-record, the force estimator — along multi-sine ram-length references: per cylinder a sweep of
+`run_excitation` drives the simulator with the controller's tick itself (`controller.loop.step`,
+with its sensor checks, servo loops, residual, force estimator, fault rule and supervisor; no
+virtual floor: the soil is off), whose path block follows the design instead of a dig plan
+(`controller.path`, ``reference``), along multi-sine ram-length references: per cylinder a sweep of
 one period over the run (±28 % of the stroke about its middle: the range) plus three faster
 sines at harmonics no other cylinder uses (accelerations, and speeds in both directions at many
 levels), with random phases from the seed, all within 15–85 % of each stroke and the peak ram
@@ -913,21 +914,13 @@ def run_excitation(scenario="free_motion", machine: K.Machine | None = None, see
     sim.scenario.ScenarioError
         If the scenario does not load.
     """
-    from controller import estimator as _estimator
-    from controller import safety as _safety
-    from controller import sensing as _sensing
-    from controller import servo as _servo
-    from controller.estimator import EstimatorConfig
-    from controller.loop import LENGTH_SENSOR, PRESSURE_SENSOR, TickInfo
-    from controller.safety import SafetyConfig
-    from controller.sensing import SensingConfig
-    from controller.types import Command
+    from controller.loop import ControllerConfig, controller_init, step
     from sim.plant import SimMachine
     from sim.scenario import Scenario, load_scenario
 
+    from .design_cache import servo_gains
     from .experiment import scenario_machine
     from .runlog import RunLogRecorder
-    from .design_cache import servo_gains
 
     wall0 = time.perf_counter()
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
@@ -937,10 +930,10 @@ def run_excitation(scenario="free_motion", machine: K.Machine | None = None, see
     m = machine if machine is not None else scenario_machine(sc)
     period = sc.sensors.sample_period_s if control_period_s is None else control_period_s
     design = excitation_design(m, duration_s, sc.seed)
-    safety_cfg = SafetyConfig.for_machine(m)  # no floor: the soil is off, the bucket may pass the ground
-    sensing_cfg = SensingConfig(m, control_period_s=period, stale_periods=max(0, round(safety_cfg.watchdog_s / period)))
-    est_cfg = EstimatorConfig(m, sample_period_s=period)
-    gains = servo_gains(m, period)
+    # the tick itself, following the design instead of a dig plan (controller.path), with no
+    # floor: the soil is off and the bucket may pass the ground
+    cfg = dataclasses.replace(ControllerConfig.build(m, period, floor_y_m=-math.inf, servo=servo_gains(m, period)),
+                              reference=design)
     l0, _ = design.reference(0.0)
     q0 = tuple(_q_at_length(m, i, l0[i])[i] for i in range(3))
     plant = SimMachine(sc, m, q0=q0)
@@ -950,39 +943,17 @@ def run_excitation(scenario="free_motion", machine: K.Machine | None = None, see
     ticks = max(1, round(duration_s / period))
     per_second = max(1, round(1.0 / period))
     rec = RunLogRecorder(terrain_every=ticks)
-    sst, est, srv, saf = _sensing.init(sensing_cfg), _estimator.init(est_cfg), _servo.init(gains), _safety.init(safety_cfg)
-    length_signals = {f"{j}.length" for j in JOINTS}
+    state = controller_init(cfg)
     for k in range(ticks):
-        now = k * period
-        meas = plant.read()
-        sensed, sst = _sensing.step(sensing_cfg, sst, meas)
-        q, lengths = sensed.q_rad, sensed.length_m
-        finite = all(map(math.isfinite, q))
-        terms = est_cfg.pose_terms(*q) if finite else None
-        l_ref, ld_ref = design.reference(now)
-        estimate, est = _estimator.step(est_cfg, est, sensed, q, 0.0, False, terms)
-        u_servo, srv = _servo.step(gains, srv, l_ref, ld_ref, lengths)
-        faults: list[str] = []
-        for r in sensed.reasons:
-            if r.kind == "jump" or r.where == "all":
-                continue
-            kind = LENGTH_SENSOR if r.where in length_signals else PRESSURE_SENSOR
-            if kind not in faults:
-                faults.append(kind)
-        tool = (terms.x_m, terms.y_m) if terms is not None else (math.nan, math.nan)
-        sup, saf = _safety.step(safety_cfg, saf, u_servo, q, est.motion.qd, lengths, tool, sensed.stamp_s, now,
-                                tuple(faults), terms)
-        cmd = Command(k, sup.valves)
-        info = TickInfo(k, now, "excite", "excite", now / duration_s, None, l_ref, lengths, q, estimate, u_servo,
-                        sup.valves, sensed.reasons, sup.reasons, tuple(faults), (0.0, 0.0, 0.0), (math.nan, math.nan), (),
-                        sensed.p_cap_pa, sensed.p_rod_pa, 0.0, 1.0)
+        cmd, state, info = step(cfg, state, plant.read())
         plant.write(cmd)
         rec(info, plant)
-        if saf.latched:
+        if state.safety.latched:
             break
         plant.advance(n_sub)
         if progress is not None and (k + 1) % per_second == 0:
             progress(1.0)
+    saf = state.safety
     meta = {"scenario": sc.name, "machine": m.name, "seed": sc.seed}
     table = rec.table(meta)
     # the summary from the record: truth for the range, strokes (20 ms means) for the speeds
