@@ -38,6 +38,7 @@ nav:
       - controller: reference/controller.md
       - envelope: reference/envelope.md
       - sim: reference/sim.md
+      - runlog: reference/runlog.md
       - viz: reference/viz.md
       - digloop: reference/digloop.md
 

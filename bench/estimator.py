@@ -71,7 +71,7 @@ import kinematics as K  # noqa: E402
 from controller.loop import ControllerConfig  # noqa: E402
 from digloop.calibrate import calibrate_log, rigid_body_parameters, run_excitation  # noqa: E402
 from digloop.experiment import _DIG_PHASES, _load_on_bucket, run_dig  # noqa: E402
-from digloop.runlog import write_run_log  # noqa: E402
+from runlog import write_run_log  # noqa: E402
 from sim.imu import ImuSettings  # noqa: E402
 from sim.plant import SimMachine  # noqa: E402
 from sim.scenario import Probe, TerrainSpec, load_scenario  # noqa: E402

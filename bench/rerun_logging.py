@@ -37,7 +37,7 @@ import viz  # noqa: E402
 from controller.loop import ControllerConfig  # noqa: E402
 from digloop.campaign import run_campaign  # noqa: E402
 from digloop.experiment import run_dig, scenario_machine  # noqa: E402
-from digloop.runlog import RunLogRecorder  # noqa: E402
+from runlog import RunLogRecorder  # noqa: E402
 from sim.scenario import load_scenario  # noqa: E402
 
 DURATION_S = 20.0

@@ -172,7 +172,7 @@ sines at harmonics no other cylinder uses (accelerations, and speeds in both dir
 levels), with random phases from the seed, all within 15–85 % of each stroke and the peak ram
 speed within half the valve's (`EXCITE_SPEED_FRAC`). The references start from rest (a 3 s
 raised-cosine fade-in). The loop runs at the sensors' sample period (1 ms: every sample is
-recorded). The run is recorded as a standard run log (`digloop.runlog`, every column; ``mode``
+recorded). The run is recorded as a standard run log (`runlog`, every column; ``mode``
 and ``phase`` are ``"excite"``, ``s`` the fraction of the run done) whose metadata has
 ``run = "excitation"``, the references' design (``excitation``) and the run's summary
 (``excitation_summary``).
@@ -712,7 +712,7 @@ EXCITE_DURATION_S = 40.0
 EXCITE_MIN_DURATION_S = 20.0
 #: the longest, s: the run log is built in memory (≈ 6 MB per simulated second at the 1 ms
 #: sample period: ≈ 1.8 GB) and 0.3 M rows stay well inside what the readers take
-#: (`digloop.runlog.MAX_ROWS`, `digloop.offline.MAX_LOG_ROWS`)
+#: (`runlog.MAX_ROWS`, `digloop.offline.MAX_LOG_ROWS`)
 EXCITE_MAX_DURATION_S = 300.0
 #: peak planned ram speed, as a fraction of the valve's extending speed at full opening
 EXCITE_SPEED_FRAC = 0.5
@@ -904,7 +904,7 @@ def run_excitation(scenario="free_motion", machine: K.Machine | None = None, see
     Returns
     -------
     table : pyarrow.Table
-        The run log (`digloop.runlog`), ``run = "excitation"`` in its metadata.
+        The run log (`runlog`), ``run = "excitation"`` in its metadata.
     summary : ExcitationSummary
 
     Raises
@@ -920,7 +920,7 @@ def run_excitation(scenario="free_motion", machine: K.Machine | None = None, see
 
     from .design_cache import servo_gains
     from .experiment import scenario_machine
-    from .runlog import RunLogRecorder
+    from runlog import RunLogRecorder
 
     wall0 = time.perf_counter()
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
@@ -1349,7 +1349,7 @@ def calibration_from_fit(fit: Fit, machine: K.Machine, log: str, date: str | Non
 
 def read_free_motion_log(path: str | Path, machine: K.Machine):
     """The time, strokes and pressures (Pa) of a log for `fit_arrays` (`digloop.offline.read_log`:
-    CSV or Parquet, Pa or V columns). A run log (`digloop.runlog`) must be of ``machine`` and
+    CSV or Parquet, Pa or V columns). A run log (`runlog`) must be of ``machine`` and
     not of a dig (the soil loads the bucket there).
 
     Returns
@@ -1365,7 +1365,7 @@ def read_free_motion_log(path: str | Path, machine: K.Machine):
         (naming file, column and row).
     """
     from . import offline
-    from .runlog import table_meta
+    from runlog import table_meta
 
     path = Path(path)
     if not path.is_file():
@@ -1490,8 +1490,8 @@ def cmd_excite(args: argparse.Namespace) -> int:
     from sim.scenario import ScenarioError, load_scenario
 
     from ._args import fail, out_file_error
-    from .jsonout import dumps
-    from .runlog import write_run_log
+    from runlog.jsonout import dumps
+    from runlog import write_run_log
 
     out = Path(args.out)
     if (e := out_file_error(args.out)) is not None:
@@ -1528,7 +1528,7 @@ def _log_machine_source(log: str) -> str | None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from .runlog import table_meta
+    from runlog import table_meta
 
     try:
         return table_meta(pq.read_schema(log).empty_table()).get("machine_source")
@@ -1547,7 +1547,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     """
     from . import offline
     from ._args import fail, out_file_error
-    from .jsonout import dumps
+    from runlog.jsonout import dumps
 
     out = Path(args.out)
     if (e := out_file_error(args.out)) is not None:

@@ -1,7 +1,7 @@
 """Campaigns: many closed-loop digs of one scenario, seeds S, S + 1, …, in a process pool.
 
 `run_campaign` runs the digs (optionally with a force envelope), writes a run log per dig
-(`digloop.runlog`, ``run_{seed:04d}.parquet``) and ``summary.json`` into the output folder,
+(`runlog`, ``run_{seed:04d}.parquet``) and ``summary.json`` into the output folder,
 and returns the summaries in seed order. The controller configuration is built once, not per
 dig, with the servo design and the working range kept between runs (`digloop.design_cache`).
 The runs are independent and seeded, so the results do not depend on the number of processes.
@@ -52,7 +52,7 @@ from envelope.store import atomic_write
 from sim.scenario import Scenario
 
 from .experiment import DigSummary, run_dig
-from .jsonout import dumps, strict_json
+from runlog.jsonout import dumps, strict_json
 from .design_cache import controller_config
 
 FORMAT = "digloop-campaign"
@@ -93,7 +93,7 @@ def dig_one(job: _Job, seed: int, table: bool = False):
     if job.out_dir is None:  # no log kept: no recorder, and no pyarrow to import
         s = run_dig(sc, job.machine, None, config=job.config)
         return (s, None) if table else s
-    from .runlog import RunLogRecorder, write_run_log
+    from runlog import RunLogRecorder, write_run_log
 
     rec = RunLogRecorder()
     s = run_dig(sc, job.machine, None, on_tick=rec, config=job.config)
@@ -247,7 +247,7 @@ def run_refining(
     from envelope import EnvelopeLearner, save
 
     from .envelopes import run_from_log
-    from .runlog import read_run_log
+    from runlog import read_run_log
 
     out = Path(out_dir)
     label = str(envelope_path)

@@ -46,7 +46,7 @@ from typing import NamedTuple, NoReturn, Sequence
 import kinematics as K
 from digloop._args import UsageError, add_out, fail, integer, number, out_file_error, recording
 from digloop._args import seed as _seed_arg
-from digloop.jsonout import dumps
+from runlog.jsonout import dumps
 
 
 class _Parser(argparse.ArgumentParser):
@@ -148,7 +148,7 @@ def _print_files(args, out: Path | None, rrd: Path | None, first_log: str) -> No
         print(f"force estimator calibrated with {args.calibration}")
     if out is not None:
         print(f"run logs and summary.json in {out}/; read a run log in Python with: "
-              f"from digloop.runlog import read_run_log; table, meta = read_run_log({str(out / first_log)!r})")
+              f"from runlog import read_run_log; table, meta = read_run_log({str(out / first_log)!r})")
     if rrd is not None:
         print(f"recording: {rrd} — open it with: rerun {rrd}")
 
@@ -351,7 +351,7 @@ _positive = integer(1, MAX_RUNS)
 
 def cmd_envelope_learn(args: argparse.Namespace) -> int:
     import envelope
-    from digloop.runlog import RunLogError
+    from runlog import RunLogError
     from sim.scenario import ScenarioError
 
     out = Path(args.out)
@@ -480,7 +480,7 @@ def _run_logs(paths: Sequence[str]) -> tuple[list[Path], list[str]]:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from digloop.runlog import RunLogError
+    from runlog import RunLogError
     from viz import ReplayError, replay
 
     rrd = Path(args.out)

@@ -125,13 +125,13 @@ def learn_from_digs(
 
 
 def run_from_log(table) -> Run:
-    """The envelope channels of a recorded run (a `digloop.runlog` table): its dig-mode ticks,
+    """The envelope channels of a recorded run (a `runlog` table): its dig-mode ticks,
     the same values `RunRecorder` takes while the run goes (tested equal).
 
     Parameters
     ----------
     table : pyarrow.Table
-        A run log (`digloop.runlog.read_run_log`).
+        A run log (`runlog.read_run_log`).
     """
     mode = np.asarray(table.column("mode").to_pylist(), dtype=object)
     dig = mode == "dig"
@@ -144,7 +144,7 @@ def run_from_log(table) -> Run:
 
 def learn_from_logs(paths: list[str | Path], n_bins: int = 50, index: str = "progress",
                     tolerance: Tolerance = DEFAULT_TOLERANCE) -> Envelope:
-    """The envelope of recorded runs (`digloop.runlog` files), one run per file.
+    """The envelope of recorded runs (`runlog` files), one run per file.
 
     Parameters
     ----------
@@ -158,7 +158,7 @@ def learn_from_logs(paths: list[str | Path], n_bins: int = 50, index: str = "pro
     tolerance : envelope.Tolerance
         What the band's edges bound.
     """
-    from .runlog import RunLogError, read_run_log
+    from runlog import RunLogError, read_run_log
 
     if not paths:
         raise RunLogError("logs: no run logs given")

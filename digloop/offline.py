@@ -604,7 +604,7 @@ def cmd_estimate(args: argparse.Namespace, machine: K.Machine | None = None, cal
         The calibration file ``machine`` comes from, for the report.
     """
     from ._args import fail
-    from .jsonout import dumps
+    from runlog.jsonout import dumps
 
     try:
         m = K.find_machine(args.machine) if machine is None else machine

@@ -13,7 +13,7 @@ What travels:
   task;
 * per run: the seed out; its `DigSummary` and, where logs are kept, its run log as an Arrow
   table (≈ 1 MB per 10 s dig, zero-copy through the object store) back. The driver writes the
-  log with the one writer (`digloop.runlog.write_run_log`), so the files are byte for byte the
+  log with the one writer (`runlog.write_run_log`), so the files are byte for byte the
   process pool's: determinism is per run (each dig is seeded by its own seed), not per worker.
 
 Failures: a task whose worker dies (killed, out of memory, the node lost) is run again by Ray,
@@ -75,7 +75,7 @@ def run_on_ray(job, seeds: Sequence[int], dig: Callable, log_path: Callable, pro
     None)`` (`digloop.campaign.dig_one`); the driver writes each table to ``log_path(seed)`` as
     it arrives."""
     ray = _ray()
-    from .runlog import write_run_log
+    from runlog import write_run_log
 
     started = False
     if not ray.is_initialized():

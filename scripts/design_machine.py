@@ -5,7 +5,7 @@ named parameters (D-H lengths, cylinder attachment offsets in the D-H body frame
 lengths, cylinder retracted lengths and strokes), and ``scripts/fit_machine.py`` tunes those
 parameters so the computed working range and ISO tool forces match a spec sheet.
 
-Frames (``ARCHITECTURE.md``): boom frame at the boom joint O, x towards the stick joint D;
+Frames (``docs/architecture.md``): boom frame at the boom joint O, x towards the stick joint D;
 stick frame at D, x towards the bucket joint H; bucket frame at H, x towards the tool point T.
 In each frame +y is the *top* side of the body (the side the stick cylinder, bucket cylinder
 and four-bar sit on). The boom cylinder base A is given relative to O in the global frame.

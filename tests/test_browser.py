@@ -192,7 +192,7 @@ def shot(tmp_path_factory) -> np.ndarray:
     import kinematics as K
     import viz
     from digloop.experiment import run_dig
-    from digloop.runlog import RunLogRecorder
+    from runlog import RunLogRecorder
     from sim.scenario import load_scenario
 
     tmp = tmp_path_factory.mktemp("browser")

@@ -23,7 +23,7 @@ from controller.loop import ControllerConfig
 from controller.sensing import SensedSample
 from digloop import calibrate as C
 from digloop.cli import main
-from digloop.runlog import read_run_log, write_run_log
+from runlog import read_run_log, write_run_log
 from kinematics.dynamics import Inertia, inertial_torques, mass_matrix
 from kinematics.machine import PIN_NAMES, with_mass_model
 from sim.plant import SimMachine

@@ -14,7 +14,7 @@ import pyarrow.parquet as pq
 import pytest
 
 import kinematics as K
-from digloop import runlog
+from runlog import log as runlog
 from digloop.cli import main
 
 

@@ -217,19 +217,19 @@ def test_rate_estimate_and_envelope_show_print_strict_json(tmp_path):
 
 
 def test_excite_prints_strict_json(monkeypatch, tmp_path):
-    import digloop.runlog
+    import runlog
     from digloop import calibrate as C
 
     nan3 = (math.nan,) * 3
     summary = C.ExcitationSummary("free_motion", "m", 5, 20.0, False, (), nan3, (0.5,) * 3, nan3, 1.0)
     monkeypatch.setattr(C, "run_excitation", lambda *a, **k: (None, summary))
-    monkeypatch.setattr(digloop.runlog, "write_run_log", lambda table, path: None)
+    monkeypatch.setattr(runlog, "write_run_log", lambda table, path: None)
     code, out, _ = _run(["excite", "--duration", "20", "-o", str(tmp_path / "e.parquet"), "--json"])
     assert code == 0 and _strict(out)["tracking_rms_m"] == [None, None, None]
 
 
 def test_strict_json_nulls_what_json_cannot_hold():
-    from digloop.jsonout import dumps, strict_json
+    from runlog.jsonout import dumps, strict_json
 
     assert strict_json({"a": (math.nan, math.inf, -math.inf, 1.5), "p": Path("x/y")}) == {"a": [None, None, None, 1.5], "p": "x/y"}
     import numpy as np

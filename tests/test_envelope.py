@@ -314,7 +314,7 @@ def test_an_interrupted_save_leaves_the_previous_file(env, tmp_path, monkeypatch
 
 
 def test_the_envelope_is_pure(monkeypatch):
-    """envelope/ imports nothing of the controller, the simulator or the tools (ARCHITECTURE.md)."""
+    """envelope/ imports nothing of the controller, the simulator or the tools (docs/architecture.md)."""
     from test_imports import GRAPH
 
     bad = sorted(f"{n} imports {d}" for n, deps in GRAPH.items() if n.startswith("envelope") for d in deps

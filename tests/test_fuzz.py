@@ -40,7 +40,8 @@ import envelope as E
 import kinematics as K
 from conftest import examples
 from digloop import calibrate as C
-from digloop import offline, runlog
+from digloop import offline
+from runlog import log as runlog
 from envelope import store
 from sim import scenario as S
 
@@ -329,7 +330,7 @@ def test_an_endless_file_is_refused(load, error):
 def test_a_parquet_log_that_declares_too_many_rows_is_refused(tmp_path):
     """A column of nulls compresses to nothing: 10⁷ rows are a few kB on disk and would be
     ≥ 1 GB in memory as a log's 13 columns. The row count in the metadata is checked before
-    anything is read, by `digloop.offline.read_log` and by `digloop.runlog.read_run_log`."""
+    anything is read, by `digloop.offline.read_log` and by `runlog.read_run_log`."""
     import time
 
     n = 10_000_000

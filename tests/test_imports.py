@@ -1,4 +1,4 @@
-"""The package structure: no import cycles anywhere, and the layers of ARCHITECTURE.md
+"""The package structure: no import cycles anywhere, and the layers of docs/architecture.md
 (kinematics at the bottom; the controller never sees the simulator; the simulator speaks only
 the message types of the controller). Imports inside ``if TYPE_CHECKING:`` are annotations
 only and do not count."""
@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("kinematics", "controller", "sim", "digloop", "envelope", "viz")
+PACKAGES = ("kinematics", "controller", "sim", "digloop", "envelope", "runlog", "viz")
 
 
 def _modules() -> dict[str, Path]:
@@ -94,10 +94,12 @@ def test_a_cycle_is_detected(monkeypatch):
 
 
 @pytest.mark.parametrize(("layer", "forbidden"), [
-    ("kinematics", ("controller", "sim", "digloop", "envelope", "viz")),
-    ("envelope", ("kinematics", "controller", "sim", "digloop", "viz")),
-    ("controller", ("sim", "digloop", "viz")),
-    ("sim", ("digloop", "viz")),
+    ("kinematics", ("controller", "sim", "digloop", "envelope", "runlog", "viz")),
+    ("envelope", ("kinematics", "controller", "sim", "digloop", "runlog", "viz")),
+    ("controller", ("sim", "digloop", "runlog", "viz")),
+    ("sim", ("digloop", "runlog", "viz")),
+    ("runlog", ("sim", "digloop", "viz")),  # the library below the application
+    ("viz", ("digloop",)),  # the viewer reads run logs through runlog, never the application
 ])
 def test_layers(layer, forbidden):
     bad = sorted(

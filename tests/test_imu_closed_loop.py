@@ -64,7 +64,7 @@ def test_carried_loads_are_weighed_within_one_percent_of_the_rated_payload(tmp_p
     import kinematics as K
     from controller.loop import ControllerConfig
     from digloop.calibrate import calibrate_log, run_excitation
-    from digloop.runlog import write_run_log
+    from runlog import write_run_log
 
     m = K.default_machine()
     table, _ = run_excitation("free_motion", m, seed=1, duration_s=20.0)

@@ -124,10 +124,10 @@ def test_a_writer_killed_after_the_rename_leaves_the_new_file(tmp_path):
 
 def test_a_campaign_killed_while_it_writes_keeps_every_finished_log(tmp_path):
     """``digloop dig --runs 4 --jobs 1`` killed with SIGKILL once its second run log exists:
-    every ``run_*.parquet`` in the output reads whole (`digloop.runlog.read_run_log`), nothing
+    every ``run_*.parquet`` in the output reads whole (`runlog.read_run_log`), nothing
     else but hidden temporaries is there, and ``summary.json`` (written at the end) is absent
     rather than partial."""
-    from digloop.runlog import read_run_log
+    from runlog import read_run_log
 
     out = tmp_path / "runs"
     proc = subprocess.Popen([sys.executable, "-m", "digloop", "dig", "--runs", "4", "--jobs", "1", "--out", str(out),

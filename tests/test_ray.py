@@ -15,7 +15,7 @@ import pytest
 ray = pytest.importorskip("ray")
 
 import kinematics as K  # noqa: E402
-from digloop import runlog  # noqa: E402
+from runlog import log as runlog  # noqa: E402
 from digloop.campaign import log_name, run_campaign  # noqa: E402
 from digloop.ray_engine import CHAOS_ENV  # noqa: E402
 from sim.scenario import load_scenario  # noqa: E402

@@ -30,7 +30,7 @@ from conftest import assert_close
 from controller.loop import ControllerConfig
 from digloop.envelopes import run_from_log
 from digloop.experiment import run_dig
-from digloop.runlog import RunLogRecorder, write_run_log
+from runlog import RunLogRecorder, write_run_log
 from envelope import EnvelopeLearner
 from sim.scenario import load_scenario
 from viz import layout as vbp
@@ -443,4 +443,4 @@ def test_viz_is_an_observer_only():
             if isinstance(node, (ast.Import, ast.ImportFrom)):
                 names = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""]
                 assert not any(n.split(".")[0] in ("controller", "sim") for n in names), f"{f.name} imports {names}"
-                assert all(n == "digloop.runlog" for n in names if n.split(".")[0] == "digloop"), f"{f.name} imports {names}"
+                assert all(n == "runlog" for n in names if n.split(".")[0] == "digloop"), f"{f.name} imports {names}"

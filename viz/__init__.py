@@ -3,7 +3,7 @@
 * `blueprint` — the default layout (one function): the machine's side view with the terrain,
   the cut, the bucket fill and the force arrows; P estimate vs truth with the envelope's
   edges, pressures, ram forces, tracking error, fill; the events as a text log.
-* `log_run` — one finished run (a `digloop.runlog` table) into a recording, in bulk
+* `log_run` — one finished run (a `runlog` table) into a recording, in bulk
   (``send_columns``), under its own entity subtree.
 * `save_rrd` — finished runs into one ``.rrd`` file (deterministic ids, atomic write).
 * `replay` — run-log files into one ``.rrd`` (the CLI's ``digloop replay``).

@@ -6,7 +6,7 @@ relative to it. Time is one timeline, ``sim_time`` (a duration, s, from the run 
 
 ``side`` — the 2-D side view's origin. Its child ``side/site`` carries a static
 ``Transform3D(scale=(1, −1, 1))``: Rerun's 2-D views draw y down, the machine frame has y up
-(ARCHITECTURE.md: x forward, y up, m), so everything under ``site`` is logged in machine
+(docs/architecture.md: x forward, y up, m), so everything under ``site`` is logged in machine
 coordinates and the view shows it the right way up.
 
 ==============================  ==============================================================

@@ -1,4 +1,4 @@
-"""A run logged to Rerun as it goes: an ``on_tick(info, plant)`` like `digloop.runlog.RunLogRecorder`.
+"""A run logged to Rerun as it goes: an ``on_tick(info, plant)`` like `runlog.RunLogRecorder`.
 
 Each tick becomes the one-row columns a run log has; every ``batch`` ticks they go out with the
 same ``send_columns`` code as a finished run (`viz.log.send_rows`), so the live view and a
@@ -20,7 +20,7 @@ import rerun as rr
 
 import kinematics as K
 
-from digloop.runlog import SCHEMA, tick_row
+from runlog import SCHEMA, tick_row
 
 from .layout import SITE, blueprint
 from .log import SCALES_TEXT, EventTracker, _log_static, _log_terrain_start, _send_events, _send_terrain, send_rows

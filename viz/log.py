@@ -1,6 +1,6 @@
 """Finished runs into Rerun in bulk (``send_columns``), recordings on disk, replays of run logs.
 
-A run log (`digloop.runlog`) is one row per control tick; `log_run` turns its columns into the
+A run log (`runlog`) is one row per control tick; `log_run` turns its columns into the
 entities of `viz.layout` with one ``send_columns`` per entity (not value by value; what a run
 costs: ``bench/rerun_logging.py``). The arm is redrawn for every tick from the joint angles
 (the simulator's true ones where the log has them, else the sensed ones) through
@@ -27,7 +27,7 @@ import pyarrow as pa
 import rerun as rr
 
 import kinematics as K
-from digloop.runlog import read_run_log, table_meta
+from runlog import read_run_log, table_meta
 from kinematics import CYLINDER_NAMES, batch
 
 from .layout import ABOUT, ARROW_M_PER_N, EVENTS, SERIES, SITE, TIMELINE, blueprint
@@ -37,7 +37,7 @@ class ReplayError(ValueError):
     """A recording that cannot be made from what it was given (no logs, an empty run, a log
     without a column the recording needs, a machine that cannot be resolved, a path that cannot
     be written); the message names the file. A run log that cannot be read is
-    `digloop.runlog.RunLogError`."""
+    `runlog.RunLogError`."""
 
 # ---------------------------------------------------------------------------------------------
 # Geometry: every pin at every tick
@@ -367,9 +367,9 @@ def log_run(rec: rr.RecordingStream, table: pa.Table, meta: Mapping, machine: K.
     rec : rerun.RecordingStream
         Where to log (its sinks already set).
     table : pyarrow.Table
-        A run log (`digloop.runlog.SCHEMA`): one row per control tick.
+        A run log (`runlog.SCHEMA`): one row per control tick.
     meta : mapping
-        Its description (`digloop.runlog.read_run_log`): ``terrain_x0_m``, ``terrain_cell_m``,
+        Its description (`runlog.read_run_log`): ``terrain_x0_m``, ``terrain_cell_m``,
         ``scenario``, ``seed``, ``summary`` …
     machine : kinematics.Machine
         The machine that dug (to draw it).
@@ -548,7 +548,7 @@ def save_rrd(path: str | Path, runs: Sequence[tuple[pa.Table, Mapping]], machine
     path : str or pathlib.Path
         The recording to write.
     runs : sequence of (pyarrow.Table, mapping)
-        Run logs and their descriptions, as `digloop.runlog.read_run_log` returns them.
+        Run logs and their descriptions, as `runlog.read_run_log` returns them.
     machine : kinematics.Machine
         The machine of the runs.
     app_id : str
@@ -600,7 +600,7 @@ def machine_of(meta: Mapping, where: str = "run log") -> K.Machine:
 
 
 def replay(log_paths: Sequence[str | Path], rrd_path: str | Path, machine: K.Machine | None = None) -> None:
-    """Run logs (Parquet, `digloop.runlog`) into one ``.rrd``, one subtree per log.
+    """Run logs (Parquet, `runlog`) into one ``.rrd``, one subtree per log.
 
     Parameters
     ----------

@@ -8,7 +8,7 @@ The units are in each field's metadata (``unit``) too. Names:
 ``rocker`` (the link IMUs, NaN where none is fitted); ``meas_`` columns are what the sensors
 delivered (raw volts and strokes, the acquisition's valid flags), the unprefixed ones what the
 controller made of them, ``est_`` the force estimate, ``true_`` the simulator's ground truth.
-The tool-point wrench is what the soil applies to the bucket (ARCHITECTURE.md conventions:
+The tool-point wrench is what the soil applies to the bucket (docs/architecture.md conventions:
 x forward, y up, SI units).
 
 The file's metadata (key ``digloop``, JSON) says what the run was: ``format``
