@@ -260,27 +260,9 @@ def step(
 
     Never raises on plain-float inputs: NaN or ±inf anywhere is a safe stop with its reason.
     """
-    reasons: list[Reason] = []
-    # --- watchdog memory
-    last, fresh = state.last_stamp_s, state.fresh_at_s
-    if stamp_s == stamp_s and stamp_s != last and now_s == now_s:
-        last, fresh = stamp_s, now_s
-    latched, latch_reasons = state.latched, state.latch_reasons
-    # --- latched faults
-    if faults:
-        new = tuple(f for f in faults if f in config.stop_faults and f not in latch_reasons)
-        if new:
-            latched = True
-            latch_reasons = latch_reasons + new
-    if latched:
-        which = ", ".join(latch_reasons)
-        stop = SafetyState(latched, latch_reasons, last, fresh, True)
-        return Supervised(_STOP, (Reason("safe stop (latched)", "fault", which, f"safe stop (latched): fault {which}"),)), stop
-    # --- watchdog
-    if fresh != fresh or now_s - fresh > config.watchdog_s:
-        age = math.inf if fresh != fresh else now_s - fresh
-        detail = f"no fresh measurement for {age * 1e3:.1f} ms > {config.watchdog_s * 1e3:.1f} ms"
-        return Supervised(_STOP, (Reason("safe stop", "watchdog", detail),)), SafetyState(latched, latch_reasons, last, fresh, True)
+    out, st = _latch_and_watchdog(config, state, stamp_s, now_s, faults)
+    if out is not None:
+        return out, st
     # --- invalid inputs: the sum is NaN or ±inf if any term is (t − t is then NaN); the inputs
     # are lengths, angles, rates, valve fractions and times, so a finite sum cannot overflow —
     # a term near 1e308 is garbage and counts as not finite, which stops the machine too
@@ -291,8 +273,8 @@ def step(
     x, y = tool_xy
     t = u0 + u1 + u2 + q0 + q1 + q2 + w0 + w1 + w2 + l0 + l1 + l2 + x + y + stamp_s + now_s
     if not isfinite(t):
-        return Supervised(_STOP, (_INVALID,)), SafetyState(latched, latch_reasons, last, fresh, True)
-    st = record(SafetyState, (latched, latch_reasons, last, fresh, False))
+        return Supervised(_STOP, (_INVALID,)), SafetyState(st.latched, st.latch_reasons, st.last_stamp_s, st.fresh_at_s, True)
+    reasons: list[Reason] = []
     # clipped to [−1, 1] (written out: a third of the cost of min/max calls on the tick path)
     v = [-1.0 if u0 < -1.0 else (1.0 if u0 > 1.0 else u0),
          -1.0 if u1 < -1.0 else (1.0 if u1 > 1.0 else u1),
@@ -302,13 +284,47 @@ def step(
     if terms is None:
         lk = config.linkage
         arms = (moment_arm_linkage(lk, 0, q0), moment_arm_linkage(lk, 1, q1), moment_arm_linkage(lk, 2, q2))
-        j00, j01, j02, j10, j11, j12 = fk_jac(lk, q0, q1, q2)[3:]
+        jac = fk_jac(lk, q0, q1, q2)[3:]
     else:
         arms = (terms.arm1_m, terms.arm2_m, terms.arm3_m)
-        j00, j01, j02, j10, j11, j12 = terms.j00, terms.j01, terms.j02, terms.j10, terms.j11, terms.j12
+        jac = (terms.j00, terms.j01, terms.j02, terms.j10, terms.j11, terms.j12)
+    _stroke_ends(config, v, arms, q_rates, ram_lengths, reasons)
+    v, qd_pred = _joint_speeds(config, v, arms, q_rates, reasons)
+    _e_fence(config, v, qd_pred, jac, q_rates, x, y, reasons)
+    return record(Supervised, ((v[0], v[1], v[2]), tuple(reasons) if reasons else ())), st
+
+
+def _latch_and_watchdog(config: SafetyConfig, state: SafetyState, stamp_s: float, now_s: float,
+                        faults: tuple[str, ...]) -> tuple[Supervised | None, SafetyState]:
+    """The watchdog's memory and the latch: a safe stop (latched fault or stale measurement) and
+    its state, or None and the state to carry on with (not stopped)."""
+    last, fresh = state.last_stamp_s, state.fresh_at_s
+    if stamp_s == stamp_s and stamp_s != last and now_s == now_s:
+        last, fresh = stamp_s, now_s
+    latched, latch_reasons = state.latched, state.latch_reasons
+    if faults:
+        new = tuple(f for f in faults if f in config.stop_faults and f not in latch_reasons)
+        if new:
+            latched = True
+            latch_reasons = latch_reasons + new
+    if latched:
+        which = ", ".join(latch_reasons)
+        stop = SafetyState(latched, latch_reasons, last, fresh, True)
+        return Supervised(_STOP, (Reason("safe stop (latched)", "fault", which, f"safe stop (latched): fault {which}"),)), stop
+    if fresh != fresh or now_s - fresh > config.watchdog_s:
+        age = math.inf if fresh != fresh else now_s - fresh
+        detail = f"no fresh measurement for {age * 1e3:.1f} ms > {config.watchdog_s * 1e3:.1f} ms"
+        return Supervised(_STOP, (Reason("safe stop", "watchdog", detail),)), SafetyState(latched, latch_reasons, last, fresh, True)
+    return None, record(SafetyState, (latched, latch_reasons, last, fresh, False))
+
+
+def _stroke_ends(config: SafetyConfig, v: list[float], arms: Triple, q_rates: Triple, ram_lengths: Triple,
+                 reasons: list[Reason]) -> None:
+    """Zero in ``v`` each valve whose ram would come within its margin of a stroke end within the
+    look-ahead, at the commanded (u·v_max) or the measured (dL/dq·q̇) ram speed, whichever is
+    nearer the end; one reason each, appended to ``reasons``."""
     la = config.lookahead_s
     v_ext, v_ret = config.valve_speed_mps, config.valve_speed_retract_mps
-    # --- stroke ends, looking ahead at the commanded (u·v_max) and the measured (dL/dq·q̇) ram speed
     lmin, lmax, margin = config.length_min_m, config.length_max_m, config.stroke_margin_m
     for i in range(3):
         vi = v[i]
@@ -329,7 +345,14 @@ def step(
                 reasons.append(Reason(NAMES[i], "stroke_end_margin", f"{lo * 1e3:.1f} mm to length_min",
                                       f"{NAMES[i]}: stroke end margin ({lo * 1e3:.1f} mm to length_min)"))
                 v[i] = 0.0
-    # --- joint speeds: predicted from the command, and measured where the command drives it
+
+
+def _joint_speeds(config: SafetyConfig, v: list[float], arms: Triple, q_rates: Triple,
+                  reasons: list[Reason]) -> tuple[list[float], list[float]]:
+    """The valves scaled together so that no joint exceeds its speed limit — predicted from the
+    command, and measured where the command drives that way — and the predicted joint speeds,
+    rad/s; a reason appended if they were scaled."""
+    v_ext, v_ret = config.valve_speed_mps, config.valve_speed_retract_mps
     qd_pred = [0.0, 0.0, 0.0]
     factor, worst = 1.0, -1
     qd_lim = config.joint_speed_max_radps
@@ -359,7 +382,18 @@ def step(
         ))
         v = [v[0] * factor, v[1] * factor, v[2] * factor]
         qd_pred = [qd_pred[0] * factor, qd_pred[1] * factor, qd_pred[2] * factor]
-    # --- e-fence: tool velocity contribution of each joint, J[:, i]·q̇_i (Hemami eq. 8)
+    return v, qd_pred
+
+
+def _e_fence(config: SafetyConfig, v: list[float], qd_pred: list[float], jac: tuple[float, ...], q_rates: Triple,
+             x: float, y: float, reasons: list[Reason]) -> None:
+    """Zero in ``v`` each valve whose joint drives the tool through a fence (floor, walls) within
+    the look-ahead; one reason each, appended to ``reasons``. ``jac``: the Jacobian's position
+    rows (j00, j01, j02, j10, j11, j12)."""
+    la = config.lookahead_s
+    j00, j01, j02, j10, j11, j12 = jac
+    w0, w1, w2 = q_rates
+    # the tool velocity contribution of each joint, J[:, i]·q̇_i (Hemami eq. 8)
     p0, p1, p2 = qd_pred
     xd = (j00 * p0, j01 * p1, j02 * p2)
     yd = (j10 * p0, j11 * p1, j12 * p2)
@@ -374,22 +408,21 @@ def step(
     floor_hit = y + la * _through(yd, ym, -1.0) <= config.floor_y_m
     wall_min_hit = x + la * x_lo <= config.wall_x_min_m
     wall_max_hit = x + la * x_hi >= config.wall_x_max_m
-    if floor_hit or wall_min_hit or wall_max_hit:
-        # (crossed within the look-ahead, kind, its words, where, velocity components, outward sign)
-        fences = (
-            (floor_hit, "e_fence_floor", "e-fence floor", f"y = {y:.3f} m, floor {config.floor_y_m:.3f} m", yd, -1.0),
-            (wall_min_hit, "e_fence_wall", "e-fence wall", f"x = {x:.3f} m, wall {config.wall_x_min_m:.3f} m", xd, -1.0),
-            (wall_max_hit, "e_fence_wall", "e-fence wall", f"x = {x:.3f} m, wall {config.wall_x_max_m:.3f} m", xd, 1.0),
-        )
-        for hit, kind, words, where, comp, sign in fences:
-            if not hit:
-                continue
-            for i in range(3):
-                if v[i] != 0.0 and comp[i] * sign > 0.0:
-                    reasons.append(Reason(NAMES[i], kind, where, f"{NAMES[i]}: {words} ({where}): motion through it stopped"))
-                    v[i] = 0.0
-    return record(Supervised, ((v[0], v[1], v[2]), tuple(reasons) if reasons else ())), st
-
+    if not (floor_hit or wall_min_hit or wall_max_hit):
+        return
+    # (crossed within the look-ahead, kind, its words, where, velocity components, outward sign)
+    fences = (
+        (floor_hit, "e_fence_floor", "e-fence floor", f"y = {y:.3f} m, floor {config.floor_y_m:.3f} m", yd, -1.0),
+        (wall_min_hit, "e_fence_wall", "e-fence wall", f"x = {x:.3f} m, wall {config.wall_x_min_m:.3f} m", xd, -1.0),
+        (wall_max_hit, "e_fence_wall", "e-fence wall", f"x = {x:.3f} m, wall {config.wall_x_max_m:.3f} m", xd, 1.0),
+    )
+    for hit, kind, words, where, comp, sign in fences:
+        if not hit:
+            continue
+        for i in range(3):
+            if v[i] != 0.0 and comp[i] * sign > 0.0:
+                reasons.append(Reason(NAMES[i], kind, where, f"{NAMES[i]}: {words} ({where}): motion through it stopped"))
+                v[i] = 0.0
 
 def _through(cmd: tuple[float, float, float], meas: tuple[float, float, float], sign: float) -> float:
     """The tool speed towards a fence (``sign`` −1: towards lower x or y, +1: higher) that the
