@@ -434,8 +434,6 @@ def step(config: SensingConfig, state: SensingState, measurement: Measurement) -
     Never raises on such a measurement; see the module docstring for the checks and their reasons.
     """
     cyl = config._cyl
-    lk = config.machine.linkage
-    q_ref = config.machine.q_ref
     reasons: list[Reason] = []
     stamp = measurement.stamp_s
     # stale: the stamp does not advance (or goes back, or is not a number)
@@ -446,7 +444,57 @@ def step(config: SensingConfig, state: SensingState, measurement: Measurement) -
         reasons.append(Reason("all", "stale", f"stamp {stamp!r} s not advancing for {repeats} periods > {config.stale_periods}"))
         sample = SensedSample(stamp, _NAN3, _NAN3, _NAN3, _NAN3, _NAN3, _FALSE3, _FALSE3, _FALSE3, _FALSE3, True, tuple(reasons))
         return sample, SensingState(new_stamp, repeats, state.cap, state.rod, state.length, state.imu)
+    lengths, q, length_ch = _strokes(config, state, measurement, fresh, reasons)
+    p_cap, p_rod, cap_ch, rod_ch = _pressures(config, state, measurement, lengths, fresh, reasons)
+    if reasons:
+        _load_steps(config, state, measurement, reasons, p_cap, p_rod, cap_ch, rod_ch)
+    # f = n·(p_cap·A_cap − p_rod·A_rod)  (docs/architecture.md; NaN propagates)
+    f = (
+        p_cap[0] * cyl[0][2] - p_rod[0] * cyl[0][3],
+        p_cap[1] * cyl[1][2] - p_rod[1] * cyl[1][3],
+        p_cap[2] * cyl[2][2] - p_rod[2] * cyl[2][3],
+    )
+    cap_ok = (p_cap[0] == p_cap[0], p_cap[1] == p_cap[1], p_cap[2] == p_cap[2])
+    rod_ok = (p_rod[0] == p_rod[0], p_rod[1] == p_rod[1], p_rod[2] == p_rod[2])
+    imu_state, rates, imu_stamps, imu_ok, acc_x, acc_y = _imus(config, state, measurement, reasons)
+    sample = record(SensedSample, (
+        stamp,  # stamp_s
+        tuple(p_cap),  # p_cap_pa
+        tuple(p_rod),  # p_rod_pa
+        tuple(lengths),  # length_m
+        f,  # ram_force_n
+        tuple(q),  # q_rad
+        cap_ok,  # cap_ok
+        rod_ok,  # rod_ok
+        (q[0] == q[0], q[1] == q[1], q[2] == q[2]),  # length_ok
+        (cap_ok[0] and rod_ok[0], cap_ok[1] and rod_ok[1], cap_ok[2] and rod_ok[2]),  # force_ok
+        False,  # stale
+        tuple(reasons) if reasons else (),  # reasons
+        rates,  # imu_rate_rad_s
+        imu_stamps,  # imu_stamp_s
+        imu_ok,  # imu_ok
+        acc_x,  # imu_accel_x_m_s2
+        acc_y,  # imu_accel_y_m_s2
+    ))
+    new_state = record(SensingState, (
+        new_stamp,  # stamp_s
+        repeats,  # repeats
+        tuple(cap_ch),  # cap
+        tuple(rod_ch),  # rod
+        tuple(length_ch),  # length
+        imu_state,  # imu
+    ))
+    return sample, new_state
 
+
+def _strokes(config: SensingConfig, state: SensingState, measurement: Measurement, fresh: bool,
+             reasons: list[Reason]) -> tuple[list[float], list[float], list[_Channel]]:
+    """The checked ram lengths (m), their joint angles (rad; NaN where refused) and the length
+    channels' new states; a reason appended for each length refused."""
+    cyl = config._cyl
+    lk = config.machine.linkage
+    q_ref = config.machine.q_ref
+    stamp = measurement.stamp_s
     len_m = measurement.length_m
     len_valid = measurement.length_valid
     lengths = [_NAN, _NAN, _NAN]
@@ -494,7 +542,15 @@ def step(config: SensingConfig, state: SensingState, measurement: Measurement) -
             continue
         lengths[i] = x
         q[i] = qi
+    return lengths, q, length_ch
 
+
+def _pressures(config: SensingConfig, state: SensingState, measurement: Measurement, lengths: list[float],
+               fresh: bool, reasons: list[Reason]) -> tuple[list[float], list[float], list[_Channel], list[_Channel]]:
+    """The checked cap and rod pressures (Pa; NaN where refused) and their channels' new states;
+    a reason appended for each refused."""
+    stamp = measurement.stamp_s
+    len_m = measurement.length_m
     cap_v, rod_v = measurement.cap_v, measurement.rod_v
     cap_valid, rod_valid = measurement.cap_valid, measurement.rod_valid
     p_cap = [_NAN, _NAN, _NAN]
@@ -513,62 +569,26 @@ def step(config: SensingConfig, state: SensingState, measurement: Measurement) -
         p_rod[i] = p
         if r is not None:
             reasons.append(r)
+    return p_cap, p_rod, cap_ch, rod_ch
 
-    if reasons:
-        _load_steps(config, state, measurement, reasons, p_cap, p_rod, cap_ch, rod_ch)
 
-    # f = n·(p_cap·A_cap − p_rod·A_rod)  (docs/architecture.md; NaN propagates)
-    f = (
-        p_cap[0] * cyl[0][2] - p_rod[0] * cyl[0][3],
-        p_cap[1] * cyl[1][2] - p_rod[1] * cyl[1][3],
-        p_cap[2] * cyl[2][2] - p_rod[2] * cyl[2][3],
-    )
-    cap_ok = (p_cap[0] == p_cap[0], p_cap[1] == p_cap[1], p_cap[2] == p_cap[2])
-    rod_ok = (p_rod[0] == p_rod[0], p_rod[1] == p_rod[1], p_rod[2] == p_rod[2])
+def _imus(config: SensingConfig, state: SensingState, measurement: Measurement, reasons: list[Reason]):
+    """The link IMUs checked (`_imu`): their states, gyro rates (rad/s), stamps, which are good,
+    and their specific forces x and y (m/s²; NaN where not good) — all NaN until one is seen."""
     imu_state = state.imu
-    rates, imu_ok, imu_stamps, acc_x, acc_y = _NAN3, _FALSE3, _NAN3, _NAN3, _NAN3
     valid = measurement.imu_valid
-    if valid[0] or valid[1] or valid[2] or imu_state[0].seen or imu_state[1].seen or imu_state[2].seen:
-        gw, gx, gy, gt = measurement.gyro_rad_s, measurement.accel_x_m_s2, measurement.accel_y_m_s2, measurement.imu_stamp_s
-        a, ra, sa = _imu(config, imu_state[0], _IMU_NAMES[0], valid[0], gw[0], gx[0], gy[0], gt[0], stamp, reasons)
-        b, rb, sb = _imu(config, imu_state[1], _IMU_NAMES[1], valid[1], gw[1], gx[1], gy[1], gt[1], stamp, reasons)
-        c, rc, sc = _imu(config, imu_state[2], _IMU_NAMES[2], valid[2], gw[2], gx[2], gy[2], gt[2], stamp, reasons)
-        imu_state = (sa, sb, sc)
-        rates = (ra, rb, rc)
-        imu_ok = (ra == ra, rb == rb, rc == rc)
-        imu_stamps = (a, b, c)
-        mx, my = measurement.accel_x_m_s2, measurement.accel_y_m_s2
-        acc_x = (mx[0] if imu_ok[0] else _NAN, mx[1] if imu_ok[1] else _NAN, mx[2] if imu_ok[2] else _NAN)
-        acc_y = (my[0] if imu_ok[0] else _NAN, my[1] if imu_ok[1] else _NAN, my[2] if imu_ok[2] else _NAN)
-    sample = record(SensedSample, (
-        stamp,
-        tuple(p_cap),
-        tuple(p_rod),
-        tuple(lengths),
-        f,
-        tuple(q),
-        cap_ok,
-        rod_ok,
-        (q[0] == q[0], q[1] == q[1], q[2] == q[2]),
-        (cap_ok[0] and rod_ok[0], cap_ok[1] and rod_ok[1], cap_ok[2] and rod_ok[2]),
-        False,
-        tuple(reasons) if reasons else (),
-        rates,
-        imu_stamps,
-        imu_ok,
-        acc_x,
-        acc_y,
-    ))
-    new_state = record(SensingState, (
-        new_stamp,
-        repeats,
-        tuple(cap_ch),
-        tuple(rod_ch),
-        tuple(length_ch),
-        imu_state,
-    ))
-    return sample, new_state
-
+    if not (valid[0] or valid[1] or valid[2] or imu_state[0].seen or imu_state[1].seen or imu_state[2].seen):
+        return imu_state, _NAN3, _NAN3, _FALSE3, _NAN3, _NAN3
+    stamp = measurement.stamp_s
+    gw, gx, gy, gt = measurement.gyro_rad_s, measurement.accel_x_m_s2, measurement.accel_y_m_s2, measurement.imu_stamp_s
+    a, ra, sa = _imu(config, imu_state[0], _IMU_NAMES[0], valid[0], gw[0], gx[0], gy[0], gt[0], stamp, reasons)
+    b, rb, sb = _imu(config, imu_state[1], _IMU_NAMES[1], valid[1], gw[1], gx[1], gy[1], gt[1], stamp, reasons)
+    c, rc, sc = _imu(config, imu_state[2], _IMU_NAMES[2], valid[2], gw[2], gx[2], gy[2], gt[2], stamp, reasons)
+    imu_ok = (ra == ra, rb == rb, rc == rc)
+    mx, my = measurement.accel_x_m_s2, measurement.accel_y_m_s2
+    acc_x = (mx[0] if imu_ok[0] else _NAN, mx[1] if imu_ok[1] else _NAN, mx[2] if imu_ok[2] else _NAN)
+    acc_y = (my[0] if imu_ok[0] else _NAN, my[1] if imu_ok[1] else _NAN, my[2] if imu_ok[2] else _NAN)
+    return (sa, sb, sc), (ra, rb, rc), (a, b, c), imu_ok, acc_x, acc_y
 
 def _load_steps(
     config: SensingConfig, state: SensingState, measurement: Measurement, reasons: list[Reason],
