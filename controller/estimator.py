@@ -588,64 +588,10 @@ def step(
     finite = finite3(q0, q1, q2)
     if finite and terms is None:
         terms = config.pose_terms(q0, q1, q2)
-    w = sensed_sample.imu_rate_rad_s
-    w0, w1, w2 = w
-    parity, refused, imu_reason = state.imu_parity, state.imu_refused, None
-    if finite and (w0 == w0 or w1 == w1 or w2 == w2):
-        # a gyro whose bias estimate has left what any turn-on bias is: its IMU is not used
-        # (its joint then keeps its bias: refused for the rest of the run)
-        b_lim, (b0, b1, b2) = config.gyro_bias_limit_rad_s, state.motion.bias
-        gb = 0 if not -b_lim <= b0 <= b_lim else 1 if not -b_lim <= b1 <= b_lim else 2 if not -b_lim <= b2 <= b_lim else -1
-        fx, fy = sensed_sample.imu_accel_x_m_s2, sensed_sample.imu_accel_y_m_s2
-        if gb >= 0:
-            w = tuple(_NAN if k == gb else w[k] for k in range(3))  # type: ignore[assignment]
-            imu_reason = Reason(f"{IMU_NAMES[gb]}.imu", "implausible",
-                                f"gyro bias estimate {state.motion.bias[gb]:+.3f} rad/s beyond ±{b_lim:g} rad/s")
-        # joint rates and accelerations from the link IMUs (controller.inertial, .motion)
-        rates = joint_rates(terms, w)  # type: ignore[arg-type]
-        acc, rho = imu_accelerations(config.motion.imu, terms, q2, w, fx, fy, rates, state.motion.qdd)  # type: ignore[arg-type]
-        # the parity check: low-passed ρ, refused above the limit until below half of it; a
-        # refused IMU (and the accelerations chained from it) is not used
-        gain, hi, lo = config._parity
-        p0, p1, p2 = parity
-        r0, r1, r2 = rho
-        p0 = p0 + gain * (r0 - p0) if r0 == r0 else p0
-        p1 = p1 + gain * (r1 - p1) if r1 == r1 else p1
-        p2 = p2 + gain * (r2 - p2) if r2 == r2 else p2
-        parity = (p0, p1, p2)
-        f0, f1, f2 = refused
-        f0 = not -(lo if f0 else hi) <= p0 <= (lo if f0 else hi)
-        f1 = not -(lo if f1 else hi) <= p1 <= (lo if f1 else hi)
-        f2 = not -(lo if f2 else hi) <= p2 <= (lo if f2 else hi)
-        refused = (f0, f1, f2)
-        if f0 or f1 or f2:
-            # blamed: the first link of the chain already over half the limit (a link's ρ carries
-            # the error of the accelerations chained into its origin's: a stick IMU's drift
-            # shows on the rocker's too, where the rocker's short radius may show it first)
-            j = 0 if not -lo <= p0 <= lo else (1 if not -lo <= p1 <= lo else 2)
-            acc = tuple(_NAN if k >= j else acc[k] for k in range(3))  # type: ignore[assignment]
-            rates = joint_rates(terms, tuple(_NAN if k == j else w[k] for k in range(3)))  # type: ignore[arg-type]
-            if imu_reason is None:
-                imu_reason = Reason(f"{IMU_NAMES[j]}.imu", "implausible",
-                                    f"specific force {parity[j]:+.2f} m/s² off the rigid body's along its radius"
-                                    f" (> {hi:g} m/s²)")
-        t0, t1, t2 = sensed_sample.imu_stamp_s
-        age = sensed_sample.stamp_s - min(t for t in (t0, t1, t2) if t == t)
-        motion, _ = _motion.step(config.motion, state.motion, q, rates, age if age > 0.0 else 0.0, acc)
-    else:
-        motion, _ = _motion.step(config.motion, state.motion, q)
+    motion, parity, refused, imu_reason = _imu_motion(config, state, sensed_sample, q, finite, terms)
     hs, zs, rs, used, pseudo = _NO_ROWS
-    carried = state.carried_ticks
-    weighed = carried >= config._weighed_ticks or contents_kg != contents_kg
     if finite:
-        inertial = (0.0, 0.0, 0.0)
-        if config.dynamics:
-            mq = motion.q
-            inertial = inertial_torques(config.inertia, mq[1], mq[2], motion.qd, motion.qdd,
-                                        state.payload_kg if weighed else contents_kg)
-        ru = motion.rate_used
-        dyn = config._dyn_imu_sq if (ru[0] and ru[1] and ru[2]) else config._dyn_sq
-        hs, zs, rs, used, pseudo = _rows(config, sensed_sample.ram_force_n, terms, tangent_rad, inertial, motion.qd, dyn)
+        hs, zs, rs, used, pseudo = _balance_rows(config, state, sensed_sample, terms, tangent_rad, motion, contents_kg)
     qd = _predict_q(config)
     kf_step = _step_scalar if config.backend == "scalar" else _step_filterpy
     x, P, nis = kf_step(state.x, state.P, qd, hs, zs, rs)
@@ -655,17 +601,146 @@ def step(
         x, P = state.x, _predict_scalar(state.P, qd)
         nis, hs, used, pseudo = math.nan, [], [False, False, False], []
         reason = _NON_FINITE
-    gd = motion.gated
-    if reason is None and (gd[0] >= GATE_TICKS or gd[1] >= GATE_TICKS or gd[2] >= GATE_TICKS):
-        # the joint's rate is out of its gate: the IMU of that link (the first such joint's: a
-        # later joint's rate is its IMU's less the earlier link's)
-        j = 0 if gd[0] >= GATE_TICKS else (1 if gd[1] >= GATE_TICKS else 2)
-        reason = _IMPLAUSIBLE[j]
     if reason is None:
-        reason = imu_reason
+        reason = _gate_reason(motion.gated) or imu_reason
+    wg = _weigh(config, state, x, P, used[0] or used[1] or used[2], carrying, empty)
+    if reason is None:
+        reason = wg.reason
+    p_dig, gamma = digging_force(x, tangent_rad if isfinite(tangent_rad) else 0.0)
+    est = record(ForceEstimate, (
+        x,  # wrench
+        ((P[0], P[1], P[2]), (P[3], P[4], P[5]), (P[6], P[7], P[8])),  # covariance
+        p_dig,  # digging_force_n
+        gamma,  # digging_angle_rad
+        nis,  # nis
+        len(hs),  # nis_dof
+        (used[0], used[1], used[2]),  # used
+        tuple(pseudo) if pseudo else (),  # pseudo
+        wg.payload_kg,  # payload_kg
+        reason,  # reason
+        wg.payload_sigma_kg,  # payload_sigma_kg
+    ))
+    return est, record(EstimatorState, (
+        x,  # x
+        P,  # P
+        wg.payload_kg,  # payload_kg
+        state.ticks + 1,  # ticks
+        motion,  # motion
+        wg.carried_ticks,  # carried_ticks
+        wg.payload_sigma_kg,  # payload_sigma_kg
+        wg.tare_n,  # tare_n
+        wg.tare_ticks,  # tare_ticks
+        parity,  # imu_parity
+        refused,  # imu_refused
+        wg.carry_fx_n,  # carry_fx_n
+    ))
+
+
+def _gate_reason(gd: tuple[int, int, int]) -> Reason | None:
+    """The IMU of the first joint whose rate has been out of its gate for `GATE_TICKS` (a later
+    joint's rate is its IMU's less the earlier link's), or None."""
+    if gd[0] >= GATE_TICKS or gd[1] >= GATE_TICKS or gd[2] >= GATE_TICKS:
+        return _IMPLAUSIBLE[0 if gd[0] >= GATE_TICKS else (1 if gd[1] >= GATE_TICKS else 2)]
+    return None
+
+
+def _balance_rows(config: EstimatorConfig, state: EstimatorState, sensed_sample: SensedSample, terms: PoseTerms,
+                  tangent_rad: float, motion: MotionState, contents_kg: float):
+    """The update's rows (`_rows`): the rams' forces balanced against gravity and, with
+    ``config.dynamics``, the inertia of the arm and the payload — the weighed one once the carry
+    has been weighed, else the contents estimated from the cut."""
+    inertial = (0.0, 0.0, 0.0)
+    if config.dynamics:
+        weighed = state.carried_ticks >= config._weighed_ticks or contents_kg != contents_kg
+        mq = motion.q
+        inertial = inertial_torques(config.inertia, mq[1], mq[2], motion.qd, motion.qdd,
+                                    state.payload_kg if weighed else contents_kg)
+    ru = motion.rate_used
+    dyn = config._dyn_imu_sq if (ru[0] and ru[1] and ru[2]) else config._dyn_sq
+    return _rows(config, sensed_sample.ram_force_n, terms, tangent_rad, inertial, motion.qd, dyn)
+
+
+def _imu_motion(config: EstimatorConfig, state: EstimatorState, sensed_sample: SensedSample, q: Triple,
+                finite: bool, terms: PoseTerms | None) -> tuple[MotionState, Triple, BoolTriple, Reason | None]:
+    """The joint motion filter's step (`controller.motion`), fed the link IMUs' rates and
+    accelerations (`controller.inertial`) where they are plausible: the motion state, the
+    parity residuals and refusals, and the reason an IMU was left out (or None)."""
+    w = sensed_sample.imu_rate_rad_s
+    w0, w1, w2 = w
+    parity, refused, imu_reason = state.imu_parity, state.imu_refused, None
+    if not (finite and (w0 == w0 or w1 == w1 or w2 == w2)):
+        motion, _ = _motion.step(config.motion, state.motion, q)
+        return motion, parity, refused, imu_reason
+    # a gyro whose bias estimate has left what any turn-on bias is: its IMU is not used
+    # (its joint then keeps its bias: refused for the rest of the run)
+    b_lim, (b0, b1, b2) = config.gyro_bias_limit_rad_s, state.motion.bias
+    gb = 0 if not -b_lim <= b0 <= b_lim else 1 if not -b_lim <= b1 <= b_lim else 2 if not -b_lim <= b2 <= b_lim else -1
+    fx, fy = sensed_sample.imu_accel_x_m_s2, sensed_sample.imu_accel_y_m_s2
+    if gb >= 0:
+        w = tuple(_NAN if k == gb else w[k] for k in range(3))  # type: ignore[assignment]
+        imu_reason = Reason(f"{IMU_NAMES[gb]}.imu", "implausible",
+                            f"gyro bias estimate {state.motion.bias[gb]:+.3f} rad/s beyond ±{b_lim:g} rad/s")
+    # joint rates and accelerations from the link IMUs (controller.inertial, .motion)
+    rates = joint_rates(terms, w)  # type: ignore[arg-type]
+    acc, rho = imu_accelerations(config.motion.imu, terms, q[2], w, fx, fy, rates, state.motion.qdd)  # type: ignore[arg-type]
+    parity, refused = _parity_check(config, parity, refused, rho)
+    f0, f1, f2 = refused
+    if f0 or f1 or f2:
+        # blamed: the first link of the chain already over half the limit (a link's ρ carries
+        # the error of the accelerations chained into its origin's: a stick IMU's drift
+        # shows on the rocker's too, where the rocker's short radius may show it first)
+        _, hi, lo = config._parity
+        p0, p1, _ = parity
+        j = 0 if not -lo <= p0 <= lo else (1 if not -lo <= p1 <= lo else 2)
+        acc = tuple(_NAN if k >= j else acc[k] for k in range(3))  # type: ignore[assignment]
+        rates = joint_rates(terms, tuple(_NAN if k == j else w[k] for k in range(3)))  # type: ignore[arg-type]
+        if imu_reason is None:
+            imu_reason = Reason(f"{IMU_NAMES[j]}.imu", "implausible",
+                                f"specific force {parity[j]:+.2f} m/s² off the rigid body's along its radius"
+                                f" (> {hi:g} m/s²)")
+    t0, t1, t2 = sensed_sample.imu_stamp_s
+    age = sensed_sample.stamp_s - min(t for t in (t0, t1, t2) if t == t)
+    motion, _ = _motion.step(config.motion, state.motion, q, rates, age if age > 0.0 else 0.0, acc)
+    return motion, parity, refused, imu_reason
+
+
+def _parity_check(config: EstimatorConfig, parity: Triple, refused: BoolTriple, rho: Triple) -> tuple[Triple, BoolTriple]:
+    """The IMUs' parity check: ρ low-passed, an IMU refused above the limit until below half of
+    it (a refused IMU, and the accelerations chained from it, is not used)."""
+    gain, hi, lo = config._parity
+    p0, p1, p2 = parity
+    r0, r1, r2 = rho
+    p0 = p0 + gain * (r0 - p0) if r0 == r0 else p0
+    p1 = p1 + gain * (r1 - p1) if r1 == r1 else p1
+    p2 = p2 + gain * (r2 - p2) if r2 == r2 else p2
+    f0, f1, f2 = refused
+    f0 = not -(lo if f0 else hi) <= p0 <= (lo if f0 else hi)
+    f1 = not -(lo if f1 else hi) <= p1 <= (lo if f1 else hi)
+    f2 = not -(lo if f2 else hi) <= p2 <= (lo if f2 else hi)
+    return (p0, p1, p2), (f0, f1, f2)
+
+
+class _Weighing(NamedTuple):
+    """The payload weighing's state after a tick, and its plausibility reason (or None)."""
+
+    payload_kg: float
+    payload_sigma_kg: float
+    carried_ticks: int
+    tare_n: float
+    tare_ticks: int
+    carry_fx_n: float
+    reason: Reason | None
+
+
+def _weigh(config: EstimatorConfig, state: EstimatorState, x: Triple, P: tuple, updated: bool, carrying: bool,
+           empty: bool) -> _Weighing:
+    """The payload weighed while the bucket is carried clear of the soil (with its carry check),
+    and the empty bucket's tare while it is empty; ``updated``: the filter used a row this tick."""
     payload, payload_sigma = state.payload_kg, state.payload_sigma_kg
     tare, tare_ticks, carry_fx = state.tare_n, state.tare_ticks, state.carry_fx_n
-    if carrying is True and (used[0] or used[1] or used[2]):
+    carried = state.carried_ticks
+    reason = None
+    if carrying is True and updated:
         carried += 1
         # carried clear of the soil: F_ext is the payload's weight, Fy = −m g (less the empty
         # bucket's tare); the mean of the carry so far, a low-pass of τ_payload once the carry
@@ -678,7 +753,6 @@ def step(
         settled = carried - config._weighed_ticks
         if settled > 0:
             carry_fx += (x[0] - carry_fx) / (settled if settled < config._memory_ticks else config._memory_ticks)
-        if reason is None and settled > 0:
             m_lo, m_hi = config._payload_range_kg
             if not -config._carry_fx_n <= carry_fx <= config._carry_fx_n:
                 reason = Reason("pressures", "implausible",
@@ -688,25 +762,9 @@ def step(
                 reason = Reason("pressures", "implausible",
                                 f"weighed payload {payload:.0f} kg outside [{m_lo:.0f}, {m_hi:.0f}] kg:"
                                 " a transducer's offset or drift")
-    if empty is True and (used[0] or used[1] or used[2]) and state.ticks >= config._settle_ticks:
+    if empty is True and updated and state.ticks >= config._settle_ticks:
         tare_ticks += 1
         tare += (x[1] - tare) / tare_ticks
-    p_dig, gamma = digging_force(x, tangent_rad if isfinite(tangent_rad) else 0.0)
-    est = record(ForceEstimate, (
-        x,
-        ((P[0], P[1], P[2]), (P[3], P[4], P[5]), (P[6], P[7], P[8])),
-        p_dig,
-        gamma,
-        nis,
-        len(hs),
-        (used[0], used[1], used[2]),
-        tuple(pseudo) if pseudo else (),
-        payload,
-        reason,
-        payload_sigma,
-    ))
-    return est, record(EstimatorState, (x, P, payload, state.ticks + 1, motion, carried, payload_sigma, tare, tare_ticks,
-                                      parity, refused, carry_fx))
-
+    return record(_Weighing, (payload, payload_sigma, carried, tare, tare_ticks, carry_fx, reason))
 
 __all__ = ["EstimatorConfig", "EstimatorState", "ForceEstimate", "init", "step"]
