@@ -498,6 +498,39 @@ class SensorModel:
             Volts clipped to the supply and quantised, lengths at the stroke resolution, with
             the active faults applied. A NaN input gives NaN with valid False.
         """
+        out = self._out
+        self._analogue(time_s, p_cap_pa, p_rod_pa, length_m, out)
+        invalid = self._quantise(out)
+        invalid = self._replace_faults(time_s, out) or invalid
+        if self._stale and self._last is not None:
+            for start_s, end_s in self._stale:
+                if start_s <= time_s < end_s:
+                    last = self._last
+                    return Measurement(tick, last.stamp_s, last.cap_v, last.rod_v, last.length_m,
+                                       last.cap_valid, last.rod_valid, last.length_valid,
+                                       last.gyro_rad_s, last.accel_x_m_s2, last.accel_y_m_s2,
+                                       last.imu_stamp_s, last.imu_valid)
+        if invalid:
+            ok = [x == x for x in out]
+            cap_valid = (ok[0], ok[1], ok[2])
+            rod_valid = (ok[3], ok[4], ok[5])
+            length_valid = (ok[6], ok[7], ok[8])
+        else:
+            cap_valid = rod_valid = length_valid = _ALL_VALID
+        if imu is None:
+            m = Measurement(tick, time_s, (out[0], out[1], out[2]), (out[3], out[4], out[5]),
+                            (out[6], out[7], out[8]), cap_valid, rod_valid, length_valid)
+        else:
+            m = Measurement(tick, time_s, (out[0], out[1], out[2]), (out[3], out[4], out[5]),
+                            (out[6], out[7], out[8]), cap_valid, rod_valid, length_valid, *imu)
+        self._last = m
+        return m
+
+    def _analogue(self, time_s: float, p_cap_pa: Sequence[float], p_rod_pa: Sequence[float],
+                  length_m: Sequence[float], out: list[float]) -> None:
+        """The transducers' analogue outputs into ``out``: the pressures through their lag, with
+        zero offset, gain and noise (volts), the lengths with their noise (m), and the additive
+        faults (spike, drift) active at ``time_s``."""
         p = (p_cap_pa[0], p_cap_pa[1], p_cap_pa[2], p_rod_pa[0], p_rod_pa[1], p_rod_pa[2])
         lag = self._lag_pa
         if lag is None:  # settled on the first input
@@ -520,7 +553,6 @@ class SensorModel:
         self._k = k + _N_CHANNELS
         z = self._noise
 
-        out = self._out
         v_zero, gain, offset, sigma = self._v_zero, self._gain_v_per_pa, self._offset_pa, \
             self._sigma_pa
         for j in range(6):
@@ -539,6 +571,9 @@ class SensorModel:
                 else:  # drift
                     out[s.ch] += s.magnitude * (time_s - s.t0_s)
 
+    def _quantise(self, out: list[float]) -> bool:
+        """The ADC in ``out``: volts clipped to the supply and quantised, lengths at the stroke
+        resolution; True if a channel is NaN."""
         invalid = False
         inv_lsb, lsb, v_max = self._inv_lsb, self._lsb_v, self._v_max
         for j in range(6):
@@ -555,7 +590,12 @@ class SensorModel:
                     invalid = True
                 elif math.isfinite(x):
                     out[j] = round(x * inv_res) * res
+        return invalid
 
+    def _replace_faults(self, time_s: float, out: list[float]) -> bool:
+        """The faults that replace a channel's reading (stuck, wire break, short, dropout) active
+        at ``time_s``, in ``out``; True if one dropped a channel out."""
+        invalid = False
         for s in self._replace:
             if s.start_s <= time_s < s.end_s:
                 kind = s.kind
@@ -574,28 +614,4 @@ class SensorModel:
                 else:  # dropout
                     out[s.ch] = math.nan
                     invalid = True
-
-        if self._stale and self._last is not None:
-            for start_s, end_s in self._stale:
-                if start_s <= time_s < end_s:
-                    last = self._last
-                    return Measurement(tick, last.stamp_s, last.cap_v, last.rod_v, last.length_m,
-                                       last.cap_valid, last.rod_valid, last.length_valid,
-                                       last.gyro_rad_s, last.accel_x_m_s2, last.accel_y_m_s2,
-                                       last.imu_stamp_s, last.imu_valid)
-
-        if invalid:
-            ok = [x == x for x in out]
-            cap_valid = (ok[0], ok[1], ok[2])
-            rod_valid = (ok[3], ok[4], ok[5])
-            length_valid = (ok[6], ok[7], ok[8])
-        else:
-            cap_valid = rod_valid = length_valid = _ALL_VALID
-        if imu is None:
-            m = Measurement(tick, time_s, (out[0], out[1], out[2]), (out[3], out[4], out[5]),
-                            (out[6], out[7], out[8]), cap_valid, rod_valid, length_valid)
-        else:
-            m = Measurement(tick, time_s, (out[0], out[1], out[2]), (out[3], out[4], out[5]),
-                            (out[6], out[7], out[8]), cap_valid, rod_valid, length_valid, *imu)
-        self._last = m
-        return m
+        return invalid
