@@ -115,3 +115,15 @@ def test_the_simulator_sees_only_the_controllers_message_types():
     bad = sorted(f"{n} imports {d}" for n, deps in GRAPH.items() if n.startswith("sim") for d in deps
                  if d.startswith("controller") and d not in ("controller", "controller.types"))
     assert not bad, bad
+
+
+#: The layers of `sim.soil`, lowest first: each module imports only those before it.
+SOIL_LAYERS = ("sim.soil.table", "sim.soil.earthmoving", "sim.soil.realisation", "sim.soil.wrench",
+               "sim.soil.blade")
+
+
+def test_the_soil_package_is_layered():
+    assert {m for m in MODULES if m.startswith("sim.soil.")} == set(SOIL_LAYERS)
+    bad = sorted(f"{name} imports {dep}" for k, name in enumerate(SOIL_LAYERS)
+                 for dep in GRAPH[name] if dep.startswith("sim.") and dep not in SOIL_LAYERS[:k])
+    assert not bad, bad

@@ -1,5 +1,5 @@
 """A scenario's ``[soil]`` overrides reach the simulated soil of a run (sim/scenario.py →
-sim/plant.py → sim/soil.py), written as a user would: a scenario file beside the shipped loam."""
+sim/plant.py → sim/soil/), written as a user would: a scenario file beside the shipped loam."""
 
 from __future__ import annotations
 

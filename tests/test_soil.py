@@ -1,4 +1,4 @@
-"""Tests of the soil classes, the FEE and the per-step soil wrench (sim/soil.py)."""
+"""Tests of the soil classes, the FEE and the per-step soil wrench (sim/soil/)."""
 
 import dataclasses
 import math
