@@ -40,7 +40,7 @@ sized for: payload = heaped volume × loose density, the Caterpillar Performance
 rule); target ≤ 0.01.
 
 Calibration: ``calibration_gravity_error_frac``, the largest over boom, stick and bucket of
-|β̂ − β| / |β| for each body's (mass × CoG) lump (`digloop.calibrate`, kg·m), against the true
+|β̂ − β| / |β| for each body's (mass × CoG) lump (`kinematics.identify`, kg·m), against the true
 plant's (`sim.plant.SimMachine.plant_machine`), of the calibration the digs use (excitation
 seed 1); target ≤ 0.02. ``calibration_gravity_error_frac_mean3`` is its mean over excitation
 seeds 1–3 (each run draws the transducers' zero offsets afresh, which the boom's lumps cannot
@@ -69,8 +69,10 @@ from scipy.signal import butter, filtfilt  # noqa: E402
 
 import kinematics as K  # noqa: E402
 from controller.loop import ControllerConfig  # noqa: E402
-from digloop.calibrate import calibrate_log, rigid_body_parameters, run_excitation  # noqa: E402
+from digloop.calibrate import calibrate_log  # noqa: E402
+from digloop.excitation import run_excitation  # noqa: E402
 from digloop.experiment import _DIG_PHASES, _load_on_bucket, run_dig  # noqa: E402
+from kinematics.identify import rigid_body_parameters  # noqa: E402
 from runlog import write_run_log  # noqa: E402
 from sim.imu import ImuSettings  # noqa: E402
 from sim.plant import SimMachine  # noqa: E402

@@ -210,7 +210,7 @@ class EstimatorConfig:
         The carry check's plausible weighed payload per m³ of the bucket's heaped capacity,
         (lowest, highest), kg/m³ (module docstring).
     friction : tuple of 3 kinematics.friction.CylinderFriction, optional
-        Seal friction per cylinder, identified by a calibration (`digloop.calibrate`): the
+        Seal friction per cylinder, identified by a calibration (`controller.calibration`): the
         force reaching the linkage is the pressures' f less F(L̇), L̇ = (dL/dq) q̇ from the
         joint-rate observers. None (the default) assumes frictionless rams.
     """

@@ -154,7 +154,7 @@ class ControllerConfig:
         (`controller.envelope_logic`, its defaults, the depth offset bounded by the plan's
         ``raise_max_m`` and ``deepen_max_m``); None digs the nominal plan.
 
-        ``calibration``: an identified machine (`digloop.calibrate.Calibration`, or anything
+        ``calibration``: an identified machine (`controller.calibration.Calibration`, or anything
         with its ``machine(nominal) -> Machine`` and ``friction``, three
         `kinematics.friction.CylinderFriction`): the force estimator then uses the calibrated
         gravity and inertia and compensates the seal friction. Only the estimator: the config's

@@ -21,7 +21,7 @@ against the face would drive the cutting edge into the face, and the lag limit l
 out (it is off the path on purpose).
 
 With a ``reference`` (a `Reference`: ram lengths and rates against time, the free-motion
-excitation of `digloop.calibrate`) the block follows it instead of the plan, from the first tick
+excitation of `digloop.excitation`) the block follows it instead of the plan, from the first tick
 and without positioning: mode and phase ``excite``, s the fraction of its duration.
 """
 

@@ -14,7 +14,7 @@ dig or many) is strict JSON — a figure a run does not have (NaN) is null — o
      "runs": [RUN, …],          # one per dig, in seed order
      "mean": {FIELD: number or null, …}}
 
-``calibration`` is the calibration file the estimator used (`digloop.calibrate`). Each RUN
+``calibration`` is the calibration file the estimator used (`controller.calibration`). Each RUN
 (`RUN_FIELDS`, in this order) has every figure of `digloop.experiment.DigSummary` but the
 scenario and machine (they are the campaign's) and the controller tick's median and p99
 (figures of the computer, not of the run; the text printout and the run log's summary have
@@ -163,7 +163,7 @@ def run_campaign(
         What the summaries and logs call the envelope (its file).
     machine_source : str, optional
         The machine's shipped name or file, recorded in the logs for tools that redraw it.
-    calibration : digloop.calibrate.Calibration, optional
+    calibration : controller.calibration.Calibration, optional
         Dig with the force estimator on this calibration (`ControllerConfig.build`).
     calibration_label : str, optional
         What the logs and ``summary.json`` call the calibration (its file).

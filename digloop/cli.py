@@ -255,7 +255,7 @@ def _digs(args, setup: _Setup, sc, seeds, env, label, logs: Path | None):
 
 
 def _setup(args, sc) -> _Setup:
-    from digloop.calibrate import load_calibration
+    from controller.calibration import load_calibration
     from digloop.experiment import scenario_machine
 
     machine = _load_machine(args.machine) if args.machine is not None else scenario_machine(sc)
@@ -269,8 +269,8 @@ def cmd_dig(args: argparse.Namespace) -> int:
     import tempfile
 
     import envelope
-    from digloop.calibrate import CalibrationError
     from digloop.campaign import log_name, summary_dict
+    from kinematics.identify import CalibrationError
     from sim.scenario import ScenarioError, load_scenario
 
     if (e := _dig_option_error(args)) is not None:
@@ -451,7 +451,8 @@ def cmd_estimate(args: argparse.Namespace) -> int:
 
     if args.calibration is None:
         return offline.cmd_estimate(args)
-    from digloop.calibrate import CalibrationError, load_calibration
+    from controller.calibration import load_calibration
+    from kinematics.identify import CalibrationError
 
     try:
         m = K.find_machine(args.machine)

@@ -11,7 +11,7 @@ boom, stick, bucket (+ payload at the bucket's CoG) — has its mass m_k at its 
 (`machine.MassModel`, D-H body frames) and the rotational inertia of a slender body about it,
 I_k = m_k ℓ_k² / 12, ℓ_k the largest pin-to-pin distance on the body (boom: boom joint ↔ stick
 joint …; the payload shares the bucket's ℓ) — unless the machine's mass model carries identified
-values (`machine.MassModel.inertia_kgm2`, from a calibration, `digloop.calibrate`), which then
+values (`machine.MassModel.inertia_kgm2`, from a calibration, `controller.calibration`), which then
 replace I_1..I_3 (the payload keeps its slender-body share). Rocker, link and cylinders carry weight in g(q)
 but their inertia is neglected (< 10 % of the moving mass, slow relative to their pins).
 

@@ -14,7 +14,7 @@ models, analysis tools and compensation methods for the control of machines with
 Automatica 30(7), their eq. for the Stribeck friction). F is odd in v.
 
 The simulator applies the full law (`sim.plant`, in each ram's force law); a controller that has identified its
-machine (`digloop.calibrate`) compensates with the Coulomb + viscous part it can identify
+machine (`kinematics.identify`) compensates with the Coulomb + viscous part it can identify
 (stiction is not identifiable from motion, and at rest any force within ±F_s is possible).
 """
 

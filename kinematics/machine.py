@@ -289,7 +289,7 @@ class MassModel:
     bucket_cyl_kg: float
     #: rotational inertia of boom, stick and bucket (empty) about their CoGs, kg·m², where it is
     #: known better than the slender-body model of `kinematics.dynamics` (m ℓ²/12, the default:
-    #: None): a calibration's identified inertia (`digloop.calibrate`). Not read from a machine file.
+    #: None): a calibration's identified inertia (`controller.calibration`). Not read from a machine file.
     inertia_kgm2: tuple[float, float, float] | None = None
 
 
@@ -662,7 +662,7 @@ def with_mass_model(m: Machine, mass: MassModel) -> Machine:
     entries of ``bodies`` (mass, global CoG in the reference pose) made to agree with it.
 
     For a machine whose masses were identified rather than read from its file
-    (`digloop.calibrate`); geometry, cylinders and limits are ``m``'s.
+    (`controller.calibration`); geometry, cylinders and limits are ``m``'s.
     """
     import dataclasses
 

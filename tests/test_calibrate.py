@@ -1,4 +1,5 @@
-"""digloop.calibrate: the regressor against the dynamics, recovery of a simulated plant's
+"""Calibration (kinematics.identify, controller.calibration, digloop.excitation and
+digloop.calibrate): the regressor against the dynamics, recovery of a simulated plant's
 parameters from a short excitation, the calibration file and its errors, ill-conditioned logs,
 the CLI, and the estimator that ``--calibration`` configures.
 
@@ -18,12 +19,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import kinematics as K
+from controller import calibration as CF
 from controller import estimator as E
 from controller.loop import ControllerConfig
 from controller.sensing import SensedSample
 from digloop import calibrate as C
+from digloop import excitation as EX
 from digloop.cli import main
 from runlog import read_run_log, write_run_log
+from kinematics import identify as ID
 from kinematics.dynamics import Inertia, inertial_torques, mass_matrix
 from kinematics.machine import PIN_NAMES, with_mass_model
 from sim.plant import SimMachine
@@ -39,7 +43,7 @@ def _deviated(m: K.Machine, dm, dx, dy, inertia_frac) -> K.Machine:
     """``m`` with boom, stick and bucket masses, CoGs and rotational inertias changed."""
     ms = m.mass
     kw = {}
-    for k, name in enumerate(C.JOINTS):
+    for k, name in enumerate(ID.JOINTS):
         kw[f"{name}_kg"] = getattr(ms, f"{name}_kg") * (1.0 + dm[k])
         kw[f"{name}_x"] = getattr(ms, f"{name}_x") + dx[k]
         kw[f"{name}_y"] = getattr(ms, f"{name}_y") + dy[k]
@@ -59,9 +63,9 @@ def test_regressor_times_the_base_parameters_is_the_equation_of_motion(name, fra
     """Y(q, q̇, q̈) β(machine) + g° = M q̈ + C q̇ + g (kinematics.dynamics + statics), any machine."""
     m = _deviated(K.shipped_machine(name), dm, dx, dy, di)
     q = pose_at(m, frac)
-    Y = C.regressor(m, np.array([q]), np.array([qd]), np.array([qdd]))[0]
-    g0 = np.array(K.gravity_torques(C.known_machine(m), q))
-    got = Y @ C.rigid_body_parameters(m) + g0
+    Y = ID.regressor(m, np.array([q]), np.array([qd]), np.array([qdd]))[0]
+    g0 = np.array(K.gravity_torques(ID.known_machine(m), q))
+    got = Y @ ID.rigid_body_parameters(m) + g0
     want = np.array(inertial_torques(Inertia.of(m), q[1], q[2], qd, qdd)) + np.array(K.gravity_torques(m, q))
     assert_close(got, want, rtol=1e-9, atol=1e-9 * float(np.max(np.abs(want))), what="Y β + g°")
 
@@ -86,21 +90,21 @@ def test_a_calibration_applied_to_the_nominal_machine_has_the_identified_model(n
     nominal = K.shipped_machine(name)
     truth = _deviated(nominal, dm, dx, dy, di)
     # the deviated machine's rocker, link and cylinders are the nominal ones (g° is shared)
-    beta = C.rigid_body_parameters(truth)
+    beta = ID.rigid_body_parameters(truth)
     z3 = (0.0, 0.0, 0.0)
-    cal = C.Calibration(nominal.name, "log", "date", tuple(beta[:6]), (0.0,) * 6, tuple(beta[6:]), z3, z3, z3, z3, z3,
+    cal = CF.Calibration(nominal.name, "log", "date", tuple(beta[:6]), (0.0,) * 6, tuple(beta[6:]), z3, z3, z3, z3, z3,
                         z3, z3, 1, 1.0, z3, (1.0, 1.0, 1.0), 5.0, 0.3, 0.02)
     got = cal.machine(nominal)
     assert got.mass.boom_kg == nominal.mass.boom_kg and got.mass.bucket_kg == nominal.mass.bucket_kg
-    assert_close(C.rigid_body_parameters(got), beta, rtol=1e-9, atol=1e-6, what="β")
+    assert_close(ID.rigid_body_parameters(got), beta, rtol=1e-9, atol=1e-6, what="β")
     q = pose_at(nominal, frac)
     assert_close(K.gravity_torques(got, q), K.gravity_torques(truth, q), rtol=1e-9, atol=1e-6, what="g")
     assert_close(mass_matrix(Inertia.of(got), q), mass_matrix(Inertia.of(truth), q), rtol=1e-9, atol=1e-6, what="M")
     # the bodies' global CoGs agree with the mass model (re-derived from the reference pose)
-    for b, body in zip(got.bodies, C.JOINTS):
+    for b, body in zip(got.bodies, ID.JOINTS):
         assert b.name == body
     m2 = K.machine_from_dict(_as_dict(got), "<calibrated>")
-    for body in C.JOINTS:
+    for body in ID.JOINTS:
         assert_close((getattr(m2.mass, f"{body}_x"), getattr(m2.mass, f"{body}_y")),
                      (getattr(got.mass, f"{body}_x"), getattr(got.mass, f"{body}_y")), rtol=1e-9, atol=1e-9, what=body)
 
@@ -129,14 +133,14 @@ def excited(tmp_path_factory):
     """A 20 s excitation of free_motion, its log on disk, the calibration, and the truth."""
     sc = load_scenario("free_motion")
     m = K.default_machine()
-    table, summary = C.run_excitation(sc, m, duration_s=EXCITE_S, machine_source="default")
+    table, summary = EX.run_excitation(sc, m, duration_s=EXCITE_S, machine_source="default")
     path = tmp_path_factory.mktemp("excite") / "excite.parquet"
     write_run_log(table, path)
     cal, fit = C.calibrate_log(path, m, date="2026-12-16T00:00:00Z")
     plant = SimMachine(sc, m)
     cap, rod = plant.sensors.offsets_pa
     offsets = [cap[i] * c.cap_area_m2 - rod[i] * c.rod_area_m2 for i, c in enumerate(m.cylinders)]
-    truth = np.concatenate([C.rigid_body_parameters(plant.plant_machine),
+    truth = np.concatenate([ID.rigid_body_parameters(plant.plant_machine),
                             np.ravel([[f.coulomb_n, f.viscous_n_s_per_m, o] for f, o in zip(sc.plant.friction, offsets)])])
     return {"m": m, "path": path, "summary": summary, "cal": cal, "fit": fit, "truth": truth, "sc": sc}
 
@@ -151,9 +155,9 @@ def test_the_excitation_is_a_run_log_of_free_motion_within_the_strokes(excited):
     m = excited["m"]
     for i, c in enumerate(m.cylinders):
         ref = table.column(f"ref_{c.name}_length_m").to_numpy()
-        lo, hi = C.EXCITE_STROKE_BAND
+        lo, hi = EX.EXCITE_STROKE_BAND
         assert ref.min() >= c.length_min_m + lo * c.stroke_m - 1e-9 and ref.max() <= c.length_min_m + hi * c.stroke_m + 1e-9
-        assert s.range_frac[i] > C.MIN_RANGE_FRAC and s.tracking_rms_m[i] < 0.02
+        assert s.range_frac[i] > ID.MIN_RANGE_FRAC and s.tracking_rms_m[i] < 0.02
 
 
 def test_recovers_the_simulated_plant_within_the_stated_uncertainty(excited):
@@ -161,15 +165,15 @@ def test_recovers_the_simulated_plant_within_the_stated_uncertainty(excited):
     force offsets) within 3σ of the plant's truth, and the gravity far closer than the file's."""
     fit, truth, m = excited["fit"], excited["truth"], excited["m"]
     z = (fit.theta - truth) / fit.sigma
-    assert np.all(np.abs(z) < 3.0), dict(zip(C._PARAM_NAMES, np.round(z, 2)))
-    nominal = C.rigid_body_parameters(m)
-    for b, body in enumerate(C.JOINTS):
+    assert np.all(np.abs(z) < 3.0), dict(zip(ID._PARAM_NAMES, np.round(z, 2)))
+    nominal = ID.rigid_body_parameters(m)
+    for b, body in enumerate(ID.JOINTS):
         sl = slice(2 * b, 2 * b + 2)
         err = np.linalg.norm(fit.theta[sl] - truth[sl]) / np.linalg.norm(truth[sl])
         err_nominal = np.linalg.norm(nominal[sl] - truth[sl]) / np.linalg.norm(truth[sl])
         assert err < 0.03 and err < 0.5 * err_nominal, (body, err, err_nominal)
     cal = excited["cal"]
-    assert cal.samples == sum(fit.rows) and 1.0 <= cal.condition_number < C.MAX_CONDITION
+    assert cal.samples == sum(fit.rows) and 1.0 <= cal.condition_number < ID.MAX_CONDITION
     assert all(k > 1.0 for k in cal.inflation)
 
 
@@ -187,15 +191,15 @@ def test_the_calibrated_estimator_sees_less_force_in_free_motion(excited):
     for cfg in (nominal, calibrated):
         state, w = E.init(cfg), []
         for k in range(0, table.num_rows):
-            pc = tuple(float(col[f"{j}_cap_pa"][k]) for j in C.JOINTS)
-            pr = tuple(float(col[f"{j}_rod_pa"][k]) for j in C.JOINTS)
-            q = tuple(float(col[f"{j}_q_rad"][k]) for j in C.JOINTS)
+            pc = tuple(float(col[f"{j}_cap_pa"][k]) for j in ID.JOINTS)
+            pr = tuple(float(col[f"{j}_rod_pa"][k]) for j in ID.JOINTS)
+            q = tuple(float(col[f"{j}_q_rad"][k]) for j in ID.JOINTS)
             f = tuple(a * c.cap_area_m2 - b * c.rod_area_m2 for a, b, c in zip(pc, pr, m.cylinders))
-            lengths = tuple(float(col[f"{j}_length_m"][k]) for j in C.JOINTS)
+            lengths = tuple(float(col[f"{j}_length_m"][k]) for j in ID.JOINTS)
             s = SensedSample(float(col["time_s"][k]), pc, pr, lengths, f, q, ok, ok, ok, ok, False, ())
             est, state = E.step(cfg, state, s, q, 0.0, False)
             w.append(est.wrench[:2])
-        w = np.array(w)[round(C.EXCITE_FADE_S / dt):]
+        w = np.array(w)[round(EX.EXCITE_FADE_S / dt):]
         rms.append(float(np.sqrt(np.mean(np.sum(w**2, axis=1)))))
     assert rms[1] < 0.9 * rms[0], rms
 
@@ -204,7 +208,7 @@ def test_the_calibration_file_round_trips(excited, tmp_path):
     cal = excited["cal"]
     path = tmp_path / "c.toml"
     cal.save(path)
-    assert C.load_calibration(path, excited["m"]) == cal
+    assert CF.load_calibration(path, excited["m"]) == cal
     text = path.read_text()
     assert "[friction.bucket]" in text and "coulomb_n_sigma" in text and "[fit]" in text
     assert not list(tmp_path.glob(".*.tmp"))  # atomic: no temporary left
@@ -221,9 +225,9 @@ def arrays(excited):
 def test_a_joint_that_never_moves_is_named(arrays, excited):
     t, L, pc, pr = (a.copy() for a in arrays)
     L[:, 2] = L[0, 2]
-    with pytest.raises(C.CalibrationError, match=r"the bucket joint covered only 0° of its range \(170°\): a calibration "
+    with pytest.raises(ID.CalibrationError, match=r"the bucket joint covered only 0° of its range \(170°\): a calibration "
                                                    r"needs at least 51° \(30 %\)"):
-        C.fit_arrays(excited["m"], t, L, pc, pr, source="frozen.parquet")
+        ID.fit_arrays(excited["m"], t, L, pc, pr, source="frozen.parquet")
 
 
 def test_a_ram_that_never_retracts_fast_is_named(arrays, excited):
@@ -231,15 +235,15 @@ def test_a_ram_that_never_retracts_fast_is_named(arrays, excited):
     c = excited["m"].cylinders[1]
     up = np.cumsum(np.concatenate([[0.0], np.maximum(np.diff(L[:, 1]), 0.0)]))
     L[:, 1] = c.length_min_m + c.stroke_m * (0.15 + 0.7 * up / up[-1])  # the stick only ever extends, over 70 %
-    with pytest.raises(C.CalibrationError, match=r"^log: the stick cylinder never moved faster than \d+ mm/s while "
+    with pytest.raises(ID.CalibrationError, match=r"^log: the stick cylinder never moved faster than \d+ mm/s while "
                                                    r"retracting"):
-        C.fit_arrays(excited["m"], t, L, pc, pr, source="log")
+        ID.fit_arrays(excited["m"], t, L, pc, pr, source="log")
 
 
 def test_a_log_without_a_long_enough_stretch_is_an_error(arrays, excited):
     t, L, pc, pr = (a[:200].copy() for a in arrays)
-    with pytest.raises(C.CalibrationError, match="no stretch of valid samples longer than"):
-        C.fit_arrays(excited["m"], t, L, pc, pr)
+    with pytest.raises(ID.CalibrationError, match="no stretch of valid samples longer than"):
+        ID.fit_arrays(excited["m"], t, L, pc, pr)
 
 
 def test_a_dig_log_or_another_machine_is_refused(excited, tmp_path):
@@ -253,20 +257,20 @@ def test_a_dig_log_or_another_machine_is_refused(excited, tmp_path):
         write_run_log(pa.Table.from_arrays(table.columns, schema=table.schema.with_metadata(md)), path)
         return path
 
-    with pytest.raises(C.CalibrationError, match="a dig's run log"):
+    with pytest.raises(ID.CalibrationError, match="a dig's run log"):
         C.calibrate_log(rewrite({"run": None, "summary": {"finished": True}}), excited["m"])
-    with pytest.raises(C.CalibrationError, match="machine: the log was recorded on 'other', not"):
+    with pytest.raises(ID.CalibrationError, match="machine: the log was recorded on 'other', not"):
         C.calibrate_log(rewrite({"machine": "other"}), excited["m"])
     # an excitation shorter than digloop excite now allows: refused with the same constant
-    short = {**meta["excitation"], "duration_s": C.EXCITE_MIN_DURATION_S - 4.0}
-    with pytest.raises(C.CalibrationError, match=r"an excitation of 16 s: a calibration needs one of at least 20 s "
+    short = {**meta["excitation"], "duration_s": EX.EXCITE_MIN_DURATION_S - 4.0}
+    with pytest.raises(ID.CalibrationError, match=r"an excitation of 16 s: a calibration needs one of at least 20 s "
                                                    r"\(digloop excite --duration\)"):
         C.calibrate_log(rewrite({"excitation": short}), excited["m"])
 
 
 def test_an_excitation_needs_the_soil_off():
-    with pytest.raises(C.CalibrationError, match="loam: the soil is enabled"):
-        C.run_excitation("loam", duration_s=10.0)
+    with pytest.raises(ID.CalibrationError, match="loam: the soil is enabled"):
+        EX.run_excitation("loam", duration_s=10.0)
 
 
 # ------------------------------------------------------------------------------ the file's errors
@@ -274,7 +278,7 @@ def test_an_excitation_needs_the_soil_off():
 
 def _valid_text() -> str:
     z3, one3 = (10.0, 20.0, 30.0), (1.0, 2.0, 3.0)
-    cal = C.Calibration(K.default_machine().name, "x.parquet", "2026-12-16T00:00:00Z", (1.0, 2.0, 3.0, 4.0, 5.0, 6.0),
+    cal = CF.Calibration(K.default_machine().name, "x.parquet", "2026-12-16T00:00:00Z", (1.0, 2.0, 3.0, 4.0, 5.0, 6.0),
                         (0.1,) * 6, (7.0, 8.0, 9.0), one3, z3, one3, z3, one3, (-5.0, 0.0, 5.0), one3, 100, 12.5, z3,
                         (3.0, 4.0, 5.0), 5.0, 0.3, 0.02)
     return cal.to_toml()
@@ -336,10 +340,10 @@ def test_a_corrupted_calibration_file_names_the_file_and_the_key(tmp_path_factor
     path.write_text(text)
     dotted = f"{table}.{key}" if table else key
     if not _bad(table, key, how):
-        C.load_calibration(path)  # still valid
+        CF.load_calibration(path)  # still valid
         return
-    with pytest.raises(C.CalibrationError) as e:
-        C.load_calibration(path)
+    with pytest.raises(ID.CalibrationError) as e:
+        CF.load_calibration(path)
     msg = str(e.value)
     assert msg.startswith(f"{path}: ") and "\n" not in msg
     named = f"{dotted}_typo" if how == "unknown" else dotted
@@ -348,17 +352,17 @@ def test_a_corrupted_calibration_file_names_the_file_and_the_key(tmp_path_factor
 
 def test_file_level_errors(tmp_path):
     p = tmp_path / "c.toml"
-    with pytest.raises(C.CalibrationError, match=r"c\.toml: cannot read"):
-        C.load_calibration(p)
+    with pytest.raises(ID.CalibrationError, match=r"c\.toml: cannot read"):
+        CF.load_calibration(p)
     p.write_text("schema = 1\nmachine = [")
-    with pytest.raises(C.CalibrationError, match=r"c\.toml: not valid TOML"):
-        C.load_calibration(p)
+    with pytest.raises(ID.CalibrationError, match=r"c\.toml: not valid TOML"):
+        CF.load_calibration(p)
     p.write_text(_VALID.replace("schema = 1", "schema = 2"))
-    with pytest.raises(C.CalibrationError, match=r"c\.toml: schema: only schema 1 is supported, got 2"):
-        C.load_calibration(p)
+    with pytest.raises(ID.CalibrationError, match=r"c\.toml: schema: only schema 1 is supported, got 2"):
+        CF.load_calibration(p)
     p.write_text(_VALID)
-    with pytest.raises(C.CalibrationError, match=r"c\.toml: machine: the calibration is for '20-t class backhoe"):
-        C.load_calibration(p, K.shipped_machine("mini"))
+    with pytest.raises(ID.CalibrationError, match=r"c\.toml: machine: the calibration is for '20-t class backhoe"):
+        CF.load_calibration(p, K.shipped_machine("mini"))
 
 
 # ------------------------------------------------------------------------------ the controller
@@ -372,7 +376,7 @@ def test_calibration_configures_the_estimator_only(excited):
     assert cfg.sensing == nominal.sensing and cfg.residual == nominal.residual
     assert cfg.estimator.machine != m and cfg.estimator.friction == cal.friction
     assert cfg.estimator.friction[0].coulomb_n == cal.coulomb_n[0] > 0.0
-    assert_close(C.rigid_body_parameters(cfg.estimator.machine), cal.gravity_kgm + cal.inertia_kgm2, rtol=1e-9, what="β")
+    assert_close(ID.rigid_body_parameters(cfg.estimator.machine), cal.gravity_kgm + cal.inertia_kgm2, rtol=1e-9, what="β")
     assert nominal.estimator.friction is None
 
 
@@ -430,7 +434,7 @@ def test_calibrate_and_estimate_from_the_command_line(excited, tmp_path, capsys)
     assert main(["calibrate", str(excited["path"]), "-o", str(out), "--json"]) == 0
     report = json.loads(capsys.readouterr().out, parse_constant=lambda name: pytest.fail(f"not strict JSON: {name}"))
     assert report["output"] == str(out) and report["samples"] == excited["cal"].samples
-    cal = C.load_calibration(out, excited["m"])
+    cal = CF.load_calibration(out, excited["m"])
     assert cal.gravity_kgm == excited["cal"].gravity_kgm and cal.friction == excited["cal"].friction
     est = tmp_path / "e.csv"
     assert main(["estimate", str(excited["path"]), "--calibration", str(out), "-o", str(est)]) == 0
@@ -438,7 +442,7 @@ def test_calibrate_and_estimate_from_the_command_line(excited, tmp_path, capsys)
 
 
 def test_an_ill_conditioned_regressor_names_what_it_cannot_separate(arrays, excited, monkeypatch):
-    monkeypatch.setattr(C, "MAX_CONDITION", 2.0)
-    with pytest.raises(C.CalibrationError, match=r"^log: the log does not separate the .+ \(condition number .+ > 2e\+00\): "
+    monkeypatch.setattr(ID, "MAX_CONDITION", 2.0)
+    with pytest.raises(ID.CalibrationError, match=r"^log: the log does not separate the .+ \(condition number .+ > 2e\+00\): "
                                                    r"excite the joints more independently"):
-        C.fit_arrays(excited["m"], *arrays, source="log")
+        ID.fit_arrays(excited["m"], *arrays, source="log")

@@ -218,11 +218,11 @@ def test_rate_estimate_and_envelope_show_print_strict_json(tmp_path):
 
 def test_excite_prints_strict_json(monkeypatch, tmp_path):
     import runlog
-    from digloop import calibrate as C
+    from digloop import excitation as EX
 
     nan3 = (math.nan,) * 3
-    summary = C.ExcitationSummary("free_motion", "m", 5, 20.0, False, (), nan3, (0.5,) * 3, nan3, 1.0)
-    monkeypatch.setattr(C, "run_excitation", lambda *a, **k: (None, summary))
+    summary = EX.ExcitationSummary("free_motion", "m", 5, 20.0, False, (), nan3, (0.5,) * 3, nan3, 1.0)
+    monkeypatch.setattr(EX, "run_excitation", lambda *a, **k: (None, summary))
     monkeypatch.setattr(runlog, "write_run_log", lambda table, path: None)
     code, out, _ = _run(["excite", "--duration", "20", "-o", str(tmp_path / "e.parquet"), "--json"])
     assert code == 0 and _strict(out)["tracking_rms_m"] == [None, None, None]
@@ -267,7 +267,7 @@ def test_a_value_out_of_its_range_is_one_line_naming_the_option(argv, names, tmp
 
 def test_the_edges_of_the_ranges_are_taken():
     from digloop._args import MAX_SEED
-    from digloop.calibrate import EXCITE_MAX_DURATION_S, EXCITE_MIN_DURATION_S
+    from digloop.excitation import EXCITE_MAX_DURATION_S, EXCITE_MIN_DURATION_S
 
     p = cli.build_parser()
     args = p.parse_args(["dig", "--seed", str(MAX_SEED), "--runs", str(cli.MAX_RUNS), "--jobs", str(cli.MAX_JOBS)])
@@ -278,15 +278,17 @@ def test_the_edges_of_the_ranges_are_taken():
 
 def test_excite_and_calibrate_share_the_shortest_excitation():
     """One constant: the excitation's design refuses below it, as the option does."""
-    from digloop import calibrate as C
+    from digloop import excitation as EX
+    from kinematics.identify import CalibrationError
 
-    with pytest.raises(C.CalibrationError, match="duration_s: must be a number of seconds from 20 to 300"):
-        C.excitation_design(K.default_machine(), C.EXCITE_MIN_DURATION_S - 0.5)
-    C.excitation_design(K.default_machine(), C.EXCITE_MIN_DURATION_S)
+    with pytest.raises(CalibrationError, match="duration_s: must be a number of seconds from 20 to 300"):
+        EX.excitation_design(K.default_machine(), EX.EXCITE_MIN_DURATION_S - 0.5)
+    EX.excitation_design(K.default_machine(), EX.EXCITE_MIN_DURATION_S)
 
 
 def test_excite_shows_its_progress(monkeypatch, tmp_path):
-    from digloop import calibrate as C
+    from digloop import excitation as EX
+    from kinematics.identify import CalibrationError
 
     seen = []
 
@@ -294,9 +296,9 @@ def test_excite_shows_its_progress(monkeypatch, tmp_path):
         for _ in range(int(duration_s)):
             progress(1.0)
         seen.append(duration_s)
-        raise C.CalibrationError("stop here")
+        raise CalibrationError("stop here")
 
-    monkeypatch.setattr(C, "run_excitation", fake)
+    monkeypatch.setattr(EX, "run_excitation", fake)
     code, _, err = _run(["excite", "--duration", "25", "-o", str(tmp_path / "e.parquet")])
     assert code == 2 and seen == [25.0] and "excitation" in err and "25.0/25.0" in err
     code, _, err = _run(["excite", "--duration", "25", "--quiet", "-o", str(tmp_path / "e.parquet")])

@@ -39,8 +39,10 @@ from hypothesis import strategies as st
 import envelope as E
 import kinematics as K
 from conftest import examples
-from digloop import calibrate as C
+from controller import calibration as CF
+from digloop import excitation as EX
 from digloop import offline
+from kinematics import identify as ID
 from runlog import log as runlog
 from envelope import store
 from sim import scenario as S
@@ -173,7 +175,7 @@ def test_random_bytes_are_a_machine_scenario_or_calibration_error(tmp_path_facto
     d = tmp_path_factory.mktemp("b")
     assert _load_or_error(K.load_machine, d / "m.toml", K.MachineError, data) is None
     assert _load_or_error(S.load_scenario, d / "s.toml", S.ScenarioError, data) is None
-    assert _load_or_error(C.load_calibration, d / "c.toml", C.CalibrationError, data) is None
+    assert _load_or_error(CF.load_calibration, d / "c.toml", ID.CalibrationError, data) is None
     assert _load_or_error(store.load, d / "e.json", E.EnvelopeError, data) is None
 
 
@@ -187,11 +189,11 @@ def _envelope() -> E.Envelope:
     return E.learn(runs, 8, run_ids=[1, 2, 3], machine="m", plan="p", soil="loam")
 
 
-def _calibration() -> C.Calibration:
+def _calibration() -> CF.Calibration:
     m = K.default_machine()
-    beta = C.rigid_body_parameters(m)
+    beta = ID.rigid_body_parameters(m)
     z3 = (0.0, 0.0, 0.0)
-    return C.Calibration(m.name, "x.parquet", "2026-12-16T00:00:00Z", tuple(beta[:6]), (1.0,) * 6, tuple(beta[6:]),
+    return CF.Calibration(m.name, "x.parquet", "2026-12-16T00:00:00Z", tuple(beta[:6]), (1.0,) * 6, tuple(beta[6:]),
                          (1.0,) * 3, (500.0, 400.0, 300.0), z3, (1e3, 1e3, 1e3), z3, z3, z3, 100, 10.0, z3,
                          (1.0, 1.0, 1.0), 5.0, 0.3, 0.02)
 
@@ -281,7 +283,7 @@ def test_a_mutated_envelope_file_loads_or_is_an_envelope_error(tmp_path_factory,
 def test_a_mutated_calibration_file_loads_or_is_a_calibration_error(tmp_path_factory, files, data):
     path = tmp_path_factory.mktemp("c") / "cal.toml"
     m = K.default_machine()
-    cal = _load_or_error(lambda p: C.load_calibration(p, m), path, C.CalibrationError,
+    cal = _load_or_error(lambda p: CF.load_calibration(p, m), path, ID.CalibrationError,
                          data.draw(mutated(files["calibration"])))
     if cal is not None:
         assert isinstance(cal.machine(m), K.Machine)
@@ -298,7 +300,7 @@ def _huge_toml(base: bytes, size: int) -> bytes:
 @pytest.mark.parametrize("load, error, base", [
     (K.load_machine, K.MachineError, MACHINE_TEXTS["default.toml"]),
     (S.load_scenario, S.ScenarioError, SCENARIO_TEXTS["loam.toml"]),
-    (C.load_calibration, C.CalibrationError, None),
+    (CF.load_calibration, ID.CalibrationError, None),
     (store.load, E.EnvelopeError, None),
 ], ids=["machine", "scenario", "calibration", "envelope"])
 def test_a_huge_file_is_refused_before_it_is_parsed(tmp_path, files, load, error, base):
@@ -306,7 +308,7 @@ def test_a_huge_file_is_refused_before_it_is_parsed(tmp_path, files, load, error
     import time
 
     if base is None:
-        base = files["calibration"] if error is C.CalibrationError else files["envelope"].rstrip() + b"\n"
+        base = files["calibration"] if error is ID.CalibrationError else files["envelope"].rstrip() + b"\n"
     path = tmp_path / ("big.json" if error is E.EnvelopeError else "big.toml")
     path.write_bytes(_huge_toml(base, 70 * 1024 * 1024) if error is not E.EnvelopeError else base + b" " * (70 << 20))
     t = time.perf_counter()
@@ -317,7 +319,7 @@ def test_a_huge_file_is_refused_before_it_is_parsed(tmp_path, files, load, error
 
 @pytest.mark.parametrize("load, error", [
     (K.load_machine, K.MachineError), (S.load_scenario, S.ScenarioError),
-    (C.load_calibration, C.CalibrationError), (store.load, E.EnvelopeError),
+    (CF.load_calibration, ID.CalibrationError), (store.load, E.EnvelopeError),
 ], ids=["machine", "scenario", "calibration", "envelope"])
 def test_an_endless_file_is_refused(load, error):
     """``/dev/zero`` has no size to check first: the read itself is bounded."""
@@ -634,13 +636,13 @@ def no_simulation(monkeypatch, run):
         return [run["summary"]] * len(seeds)
 
     def excitation(sc, machine=None, seed=None, duration_s=None, **kw):
-        s = C.ExcitationSummary(sc.name, K.default_machine().name, 1, 0.3, False, (), (0.0,) * 3, (0.0,) * 3, (0.0,) * 3, 0.0)
+        s = EX.ExcitationSummary(sc.name, K.default_machine().name, 1, 0.3, False, (), (0.0,) * 3, (0.0,) * 3, (0.0,) * 3, 0.0)
         return run["table"], s
 
     monkeypatch.setattr(digloop.campaign, "run_campaign", campaign)
     monkeypatch.setattr(digloop.cli, "_dig_live", lambda sc, m, seeds, *a, **k: campaign(sc, m, seeds))
     monkeypatch.setattr(digloop.envelopes, "learn_from_digs", lambda *a, **k: _envelope())
-    monkeypatch.setattr(C, "run_excitation", excitation)
+    monkeypatch.setattr(EX, "run_excitation", excitation)
 
 
 @fuzz(250)
@@ -746,8 +748,8 @@ def test_a_calibration_lump_of_1e308_is_a_calibration_error(files, tmp_path):
     text = files["calibration"].decode()
     line = next(ln for ln in text.splitlines() if ln.startswith("boom_mx_kgm ="))
     path.write_text(text.replace(line, "boom_mx_kgm = 1e308"))
-    with pytest.raises(C.CalibrationError, match=r"c\.toml: gravity\.boom_mx_kgm: must be within ±1e\+12"):
-        C.load_calibration(path, K.default_machine())
+    with pytest.raises(ID.CalibrationError, match=r"c\.toml: gravity\.boom_mx_kgm: must be within ±1e\+12"):
+        CF.load_calibration(path, K.default_machine())
 
 
 def test_a_scenario_of_1e308_seconds_is_a_scenario_error():

@@ -83,6 +83,15 @@ def test_the_walk_finds_the_packages():
     assert "kinematics.geometry" in GRAPH["kinematics.machine"]  # a real edge is seen
 
 
+def test_the_calibration_sits_below_the_application():
+    """The identification is kinematics and imports no other package; the calibration file
+    imports only kinematics and envelope (`atomic_write`); the excitation and the commands are
+    the application's."""
+    assert {"kinematics.identify", "controller.calibration", "digloop.excitation", "digloop.calibrate"} <= set(MODULES)
+    assert {d.split(".")[0] for d in GRAPH["kinematics.identify"]} == {"kinematics"}
+    assert {d.split(".")[0] for d in GRAPH["controller.calibration"]} == {"kinematics", "envelope"}
+
+
 def test_no_import_cycles():
     cycles = [c for name in GRAPH if (c := _cycle_from(name))]
     assert not cycles, "import cycles: " + "; ".join(" -> ".join(c) for c in cycles)

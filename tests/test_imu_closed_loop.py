@@ -63,7 +63,8 @@ def test_carried_loads_are_weighed_within_one_percent_of_the_rated_payload(tmp_p
 
     import kinematics as K
     from controller.loop import ControllerConfig
-    from digloop.calibrate import calibrate_log, run_excitation
+    from digloop.calibrate import calibrate_log
+    from digloop.excitation import run_excitation
     from runlog import write_run_log
 
     m = K.default_machine()

@@ -118,13 +118,13 @@ def test_the_excitation_is_the_tick_with_its_fault_rule():
     a loop of its own once made every reason not about a stroke a pressure-sensor stop."""
     import dataclasses as dc
 
-    import digloop.calibrate as C
+    import digloop.excitation as EX
     from sim.scenario import load_scenario
     from sim.sensors import Fault
 
     sc = load_scenario("free_motion")  # link IMUs on boom, stick and rocker
     faulted = dc.replace(sc, faults=(Fault(kind="dropout", start_s=1.0, duration_s=1.0, signal="imu", imu="stick"),))
-    table, summary = C.run_excitation(faulted, K.default_machine(), duration_s=20.0, control_period_s=0.01)
+    table, summary = EX.run_excitation(faulted, K.default_machine(), duration_s=20.0, control_period_s=0.01)
     faults = set(f for row in table.column("faults").to_pylist() for f in row)
     assert "imu_sensor" in faults and "pressure_sensor" not in faults, faults
     assert not summary.stopped and set(table.column("mode").to_pylist()) == {"excite"}
