@@ -200,7 +200,7 @@ class _Setup(NamedTuple):
 
     machine: K.Machine
     source: str  # the machine's shipped name or file, for the run logs
-    calibration: object  # digloop.calibrate.Calibration or None
+    calibration: object  # controller.calibration.Calibration or None
     jobs: int
     quiet: bool
 
