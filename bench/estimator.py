@@ -76,7 +76,8 @@ from kinematics.identify import rigid_body_parameters  # noqa: E402
 from runlog import write_run_log  # noqa: E402
 from sim.imu import ImuSettings  # noqa: E402
 from sim.plant import SimMachine  # noqa: E402
-from sim.scenario import Probe, TerrainSpec, load_scenario  # noqa: E402
+from sim.scenario import load_scenario  # noqa: E402
+from sim.scenario_records import Probe, TerrainSpec  # noqa: E402
 from controller.loop import Controller  # noqa: E402
 from controller.runner import run_simulated  # noqa: E402
 from controller.trajectory import sample  # noqa: E402

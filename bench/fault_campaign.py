@@ -130,7 +130,8 @@ from controller.types import CYLINDER_NAMES, IMU_NAMES  # noqa: E402
 from digloop.campaign import forked_map  # noqa: E402
 from digloop.envelopes import learn_from_digs  # noqa: E402
 from digloop.experiment import DigSummary, run_dig  # noqa: E402
-from sim.scenario import Scenario, load_scenario  # noqa: E402
+from sim.scenario import load_scenario  # noqa: E402
+from sim.scenario_records import Scenario  # noqa: E402
 from sim.sensors import FAULT_KINDS, IMU_SIGNALS, Fault  # noqa: E402
 
 SOILS = ("loam", "stiff_clay", "rocky", "clay_lens", "boulder", "low_ground", "loam_mismatch", "stiff_clay_mismatch")
@@ -187,7 +188,7 @@ def draw_fault(rng: np.random.Generator, scenario: Scenario, machine: K.Machine,
     ----------
     rng : numpy.random.Generator
         The run's generator (advanced by the draw).
-    scenario : sim.scenario.Scenario
+    scenario : sim.scenario_records.Scenario
         Where the fault goes: its IMUs, sample periods and duration.
     machine : kinematics.Machine
         For the strokes a stuck stroke sensor may hold.
@@ -336,7 +337,7 @@ class RunScorer:
     ----------
     faults : sequence of Fault
         The run's faults.
-    scenario : sim.scenario.Scenario
+    scenario : sim.scenario_records.Scenario
         The run's scenario (sample periods of the fault windows).
     machine : kinematics.Machine
         Stroke ends of its cylinders.

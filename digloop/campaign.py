@@ -49,7 +49,7 @@ import kinematics as K
 from controller.loop import ControllerConfig
 from envelope import Envelope
 from envelope.store import atomic_write
-from sim.scenario import Scenario
+from sim.scenario_records import Scenario
 
 from .experiment import DigSummary, run_dig
 from runlog.jsonout import dumps, strict_json
@@ -147,7 +147,7 @@ def run_campaign(
 
     Parameters
     ----------
-    scenario : sim.scenario.Scenario
+    scenario : sim.scenario_records.Scenario
     machine : kinematics.Machine
     seeds : sequence of int
         One dig per seed, in this order.

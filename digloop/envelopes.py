@@ -23,7 +23,8 @@ import numpy as np
 import kinematics as K
 from controller.loop import ControllerConfig, TickInfo
 from envelope import CHANNELS, DEFAULT_TOLERANCE, Envelope, EnvelopeLearner, Run, Tolerance, run_from_samples
-from sim.scenario import Scenario, load_scenario
+from sim.scenario import load_scenario
+from sim.scenario_records import Scenario
 
 from .experiment import DigSummary, run_dig, scenario_machine
 from .design_cache import controller_config

@@ -20,7 +20,8 @@ from envelope import Envelope
 from envelope import load as load_envelope
 from controller.runner import RunStats, run_simulated
 from sim.plant import SimMachine
-from sim.scenario import Scenario, load_scenario
+from sim.scenario import load_scenario
+from sim.scenario_records import Scenario
 
 from .design_cache import controller_config, machine_figures
 

@@ -17,7 +17,8 @@ from controller.runner import run_simulated
 from digloop.design_cache import controller_config
 from digloop.experiment import _DIG_PHASES, _start_q, scenario_machine
 from sim.plant import SimMachine
-from sim.scenario import TerrainSpec, load_scenario
+from sim.scenario import load_scenario
+from sim.scenario_records import TerrainSpec
 
 
 def _dig(sc, no_contents: bool = False):

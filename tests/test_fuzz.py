@@ -46,6 +46,7 @@ from kinematics import identify as ID
 from runlog import log as runlog
 from envelope import store
 from sim import scenario as S
+from sim.scenario_records import Scenario
 
 _FACTOR = max(1, int(os.environ.get("FUZZ_EXAMPLES", "1") or 1))
 
@@ -166,7 +167,7 @@ def test_a_mutated_machine_file_loads_or_is_a_machine_error(tmp_path_factory, da
 def test_a_mutated_scenario_file_loads_or_is_a_scenario_error(tmp_path_factory, data):
     path = tmp_path_factory.mktemp("s") / "scenario.toml"
     sc = _load_or_error(S.load_scenario, path, S.ScenarioError, data)
-    assert sc is None or isinstance(sc, S.Scenario)
+    assert sc is None or isinstance(sc, Scenario)
 
 
 @fuzz(40)
@@ -753,8 +754,9 @@ def test_a_calibration_lump_of_1e308_is_a_calibration_error(files, tmp_path):
 
 
 def test_a_scenario_of_1e308_seconds_is_a_scenario_error():
-    """A dig that would never end is refused at the door (`sim.scenario.MAX_DURATION_S`)."""
-    from sim.scenario import MAX_DURATION_S, ScenarioError, parse_scenario
+    """A dig that would never end is refused at the door (`sim.scenario_records.MAX_DURATION_S`)."""
+    from sim.scenario import ScenarioError, parse_scenario
+    from sim.scenario_records import MAX_DURATION_S
 
     text = (Path(__file__).parents[1] / "sim" / "scenarios" / "loam.toml").read_text()
     with pytest.raises(ScenarioError, match="duration_s: at most"):

@@ -32,7 +32,8 @@ from sim.imu import (
     rocker_terms,
 )
 from sim.plant import SimMachine
-from sim.scenario import Scenario, ScenarioError, SoilSpec, TerrainSpec, load_scenario, parse_scenario, shipped_scenarios
+from sim.scenario import ScenarioError, load_scenario, parse_scenario, shipped_scenarios
+from sim.scenario_records import Scenario, SoilSpec, TerrainSpec
 from sim.sensors import Fault, SensorModel, SensorSettings
 
 M = K.default_machine()

@@ -18,7 +18,8 @@ import kinematics as K
 from controller.types import Command, Machine, Measurement
 from sim.hydraulics import REF_CAP_AREA_M2, flow_demand, hydraulic_constants
 from sim.plant import SimMachine
-from sim.scenario import Probe, Scenario, SoilSpec, TerrainSpec, load_scenario, shipped_scenarios
+from sim.scenario import load_scenario, shipped_scenarios
+from sim.scenario_records import Probe, Scenario, SoilSpec, TerrainSpec
 from sim.scripted import open_loop_dig
 from sim.sensors import SensorSettings
 

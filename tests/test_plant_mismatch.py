@@ -27,7 +27,8 @@ from kinematics.friction import CylinderFriction
 from kinematics.machine import _derive_mass, machine_from_dict
 from sim.mismatch import BODY_NAMES, BodyDeviation, PlantMismatch
 from sim.plant import SimMachine
-from sim.scenario import Scenario, ScenarioError, SoilSpec, TerrainSpec, load_scenario, parse_scenario
+from sim.scenario import ScenarioError, load_scenario, parse_scenario
+from sim.scenario_records import Scenario, SoilSpec, TerrainSpec
 from sim.scripted import open_loop_dig
 
 LOAM = resources.files("sim").joinpath("scenarios", "loam.toml").read_text(encoding="utf-8")

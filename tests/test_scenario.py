@@ -1,4 +1,4 @@
-"""Tests of scenario loading and validation (sim/scenario.py)."""
+"""Tests of scenario loading and validation (sim/scenario.py, sim/scenario_records.py)."""
 
 import dataclasses
 import math
@@ -6,18 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from sim.scenario import (
-    SOIL_CLASS_NAMES,
-    Probe,
-    Scenario,
-    ScenarioError,
-    SoilOverrides,
-    SoilVariability,
-    TerrainSpec,
-    load_scenario,
-    parse_scenario,
-    shipped_scenarios,
-)
+from sim.scenario import ScenarioError, load_scenario, parse_scenario, shipped_scenarios
+from sim.scenario_records import SOIL_CLASS_NAMES, Probe, Scenario, SoilOverrides, SoilVariability, TerrainSpec
 from sim.sensors import FAULT_KINDS, Fault, SensorSettings
 
 SHIPPED = ("boulder", "clay_lens", "faults", "free_motion", "loam", "loam_mismatch", "low_ground", "probe", "rocky",
