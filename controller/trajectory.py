@@ -315,17 +315,7 @@ class DigPlan:
             pts = [(ex + c * cot, g + c), (x2, g - d - off), (x2, g - d + off), (x2 - dl, g - d - off), (x2 - dl, g - d + off)]
             if start is None:
                 pts.append((ex + c * cot, g + c + 0.05 * r))
-            best, drag_phi_rad = -math.inf, m.q_ref[0] + m.q_ref[1] + m.q_ref[2]
-            for k in range(-36, 1):
-                phi = math.radians(5.0 * k)
-                worst = math.inf
-                for xx, yy in pts:
-                    q = ik_linkage(lk, xx, yy, phi, m.q_ref)
-                    for i in range(3):
-                        marg = min(q[i] - m.q_min[i], m.q_max[i] - q[i]) / (m.q_max[i] - m.q_min[i])
-                        worst = min(worst, marg) if marg == marg else -math.inf
-                if worst > best:
-                    best, drag_phi_rad = worst, phi
+            drag_phi_rad = _widest_margin_phi(m, pts)
         if start is None:
             start = (ex + c * cot, g + c + 0.05 * r, drag_phi_rad)
         common = dict(
@@ -335,33 +325,8 @@ class DigPlan:
         )
         if curl_rad is not None:
             return _with_adjustment_range(cls(curl_rad=curl_rad, **common), raise_max_m, deepen_max_m)
-        # the largest curl (100° down in 5° steps) whose curl and lift stay in range and keep
-        # the bucket ram 2 × STROKE_MARGIN_FRAC of its stroke short of its end: the supervisor's
-        # stroke margin stays free, with as much again for the ram's following error (the lift
-        # holds φ while the arm rises, so q3 keeps falling after the curl)
         q = ik_linkage(lk, x2 - dl, g - d - off, drag_phi_rad, m.q_ref)
-        top = min(math.radians(100.0), q[2] - m.q_min[2]) if q[2] == q[2] else math.radians(100.0)
-        top = max(top, math.radians(5.0))  # if even that fails, the error names the real culprit
-        error: PlanError | None = None
-        q3_end = _curl_end_rad(m)
-        fallback: DigPlan | None = None
-        for k in range(20):
-            cr = top - math.radians(5.0) * k
-            if cr <= 0.0:
-                break
-            try:
-                plan = cls(curl_rad=cr, **common)
-            except PlanError as e:
-                if e.phase not in ("curl", "lift"):  # not the curl's fault: the error stands
-                    raise
-                error = e
-                continue
-            if _lowest_bucket_angle(plan) >= q3_end:
-                return _with_adjustment_range(plan, raise_max_m, deepen_max_m)
-            fallback = fallback or plan
-        if fallback is not None:  # no curl keeps the clearance: the largest that fits the stroke
-            return _with_adjustment_range(fallback, raise_max_m, deepen_max_m)
-        raise error if error is not None else PlanError("curl_rad", "no curl angle fits the bucket stroke")
+        return _with_adjustment_range(_largest_curl_plan(cls, m, common, q), raise_max_m, deepen_max_m)
 
 
 # `DigPlan.for_machine`: the range an envelope adjustment may move the cut, as fractions of the
@@ -401,6 +366,56 @@ def _curl_end_rad(m: Machine) -> float:
     inward = clear if abs(l_end - c.length_min_m) <= abs(l_end - c.length_max_m) else -clear
     q3 = joint_angle_linkage(lk, 2, l_end + inward, m.q_ref[2])
     return q3 if q3 == q3 else m.q_min[2]
+
+
+def _widest_margin_phi(m: Machine, pts: list[tuple[float, float]]) -> float:
+    """The bucket angle φ (5° grid, −180° … 0°) whose IK at the tool points ``pts`` keeps the
+    joints farthest (as a fraction of each range) from their limits; the reference pose's φ if
+    none reaches them all."""
+    lk = m.linkage
+    best, drag_phi_rad = -math.inf, m.q_ref[0] + m.q_ref[1] + m.q_ref[2]
+    for k in range(-36, 1):
+        phi = math.radians(5.0 * k)
+        worst = math.inf
+        for xx, yy in pts:
+            q = ik_linkage(lk, xx, yy, phi, m.q_ref)
+            for i in range(3):
+                marg = min(q[i] - m.q_min[i], m.q_max[i] - q[i]) / (m.q_max[i] - m.q_min[i])
+                worst = min(worst, marg) if marg == marg else -math.inf
+        if worst > best:
+            best, drag_phi_rad = worst, phi
+    return drag_phi_rad
+
+
+def _largest_curl_plan(cls: type[DigPlan], m: Machine, common: dict, q: tuple[float, float, float]) -> DigPlan:
+    """The plan (``cls(curl_rad=…, **common)``) with the largest curl that keeps the bucket ram
+    clear of its stroke end, ``q`` the joint angles at the end of the drag."""
+    # the largest curl (100° down in 5° steps) whose curl and lift stay in range and keep
+    # the bucket ram 2 × STROKE_MARGIN_FRAC of its stroke short of its end: the supervisor's
+    # stroke margin stays free, with as much again for the ram's following error (the lift
+    # holds φ while the arm rises, so q3 keeps falling after the curl)
+    top = min(math.radians(100.0), q[2] - m.q_min[2]) if q[2] == q[2] else math.radians(100.0)
+    top = max(top, math.radians(5.0))  # if even that fails, the error names the real culprit
+    error: PlanError | None = None
+    q3_end = _curl_end_rad(m)
+    fallback: DigPlan | None = None
+    for k in range(20):
+        cr = top - math.radians(5.0) * k
+        if cr <= 0.0:
+            break
+        try:
+            plan = cls(curl_rad=cr, **common)
+        except PlanError as e:
+            if e.phase not in ("curl", "lift"):  # not the curl's fault: the error stands
+                raise
+            error = e
+            continue
+        if _lowest_bucket_angle(plan) >= q3_end:
+            return plan
+        fallback = fallback or plan
+    if fallback is not None:  # no curl keeps the clearance: the largest that fits the stroke
+        return fallback
+    raise error if error is not None else PlanError("curl_rad", "no curl angle fits the bucket stroke")
 
 
 def _lowest_bucket_angle(p: DigPlan) -> float:

@@ -440,7 +440,47 @@ def machine_from_dict(data: dict, src: str = "<machine>") -> Machine:
         if not isinstance(data[sect], dict):
             raise _err(src, sect, "expected a table")
 
-    pins_t = data["pins"]
+    pins = _read_pins(src, data["pins"])
+    cyl_t = data["cylinders"]
+    _check_keys(src, "cylinders", cyl_t, CYLINDER_NAMES, CYLINDER_NAMES)
+    bodies_t = data["bodies"]
+    _check_keys(src, "bodies", bodies_t, _RIGID_BODIES + _OPTIONAL_BODIES + _CYLINDER_BODIES, _RIGID_BODIES)
+    cyls = [_read_cylinder(src, cname, cyl_t[cname], bodies_t) for cname in CYLINDER_NAMES]
+    bodies = _read_bodies(src, bodies_t)
+    width, capacity = _read_bucket(src, data["bucket"])
+    p_work, p_hold = _read_hydraulics(src, data["hydraulics"])
+
+    cals = _read_sensors(src, data.get("sensors", {}))
+    linkage, q_ref = _derive_linkage(pins)
+    _check_reference_strokes(src, linkage, q_ref, cyls)
+    q_min, q_max = _joint_ranges(src, linkage, q_ref, cyls)
+    mass = _derive_mass(pins, q_ref, bodies, cyls)
+
+    return Machine(
+        name=name,
+        source=source,
+        origin=origin,
+        ground_y_m=ground_y,
+        slew_axis_x_m=slew_x,
+        pins=pins,
+        cylinders=tuple(cyls),  # type: ignore[arg-type]
+        bodies=tuple(bodies),
+        bucket_width_m=width,
+        bucket_capacity_m3=capacity,
+        working_pressure_pa=p_work,
+        holding_pressure_pa=p_hold,
+        linkage=linkage,
+        mass=mass,
+        q_ref=q_ref,
+        q_min=q_min,
+        q_max=q_max,
+        cap_cal=cals,
+        rod_cal=cals,
+    )
+
+
+def _read_pins(src: str, pins_t: dict) -> Pins:
+    """The ``[pins]`` table, each body's pins distinct and no drive at a dead point."""
     _check_keys(src, "pins", pins_t, PIN_NAMES, PIN_NAMES)
     pins = Pins(**{k: _point(src, f"pins.{k}", pins_t[k]) for k in PIN_NAMES})
 
@@ -469,45 +509,45 @@ def machine_from_dict(data: dict, src: str = "<machine>") -> Machine:
     for a, b, c, why in triangles:
         if _collinear(getattr(pins, a), getattr(pins, b), getattr(pins, c)):
             raise _err(src, f"pins.{c}", f"collinear with pins.{a} and pins.{b}: {why}")
+    return pins
 
-    cyl_t = data["cylinders"]
-    _check_keys(src, "cylinders", cyl_t, CYLINDER_NAMES, CYLINDER_NAMES)
-    bodies_t = data["bodies"]
-    _check_keys(src, "bodies", bodies_t, _RIGID_BODIES + _OPTIONAL_BODIES + _CYLINDER_BODIES, _RIGID_BODIES)
-    cyls = []
-    for cname in CYLINDER_NAMES:
-        t = cyl_t[cname]
-        where = f"cylinders.{cname}"
-        if not isinstance(t, dict):
-            raise _err(src, where, "expected a table")
-        _check_keys(src, where, t, ("count", "bore", "rod", "length_min", "length_max"), ("count", "bore", "rod", "length_min", "length_max"))
-        count = t["count"]
-        if isinstance(count, bool) or not isinstance(count, int) or count < 1:
-            raise _err(src, f"{where}.count", f"must be an integer ≥ 1, got {count!r}")
-        bore = _number(src, f"{where}.bore", t["bore"])
-        rod = _number(src, f"{where}.rod", t["rod"])
-        lmin = _number(src, f"{where}.length_min", t["length_min"])
-        lmax = _number(src, f"{where}.length_max", t["length_max"])
-        if not bore > 0.0:
-            raise _err(src, f"{where}.bore", f"must be > 0, got {bore}")
-        if not 0.0 < rod < bore:
-            raise _err(src, f"{where}.rod", f"must satisfy 0 < rod < bore ({bore}), got {rod}")
-        if not lmin > 0.0:
-            raise _err(src, f"{where}.length_min", f"must be > 0, got {lmin}")
-        if not lmax > lmin:
-            raise _err(src, f"{where}.length_max", f"must be > length_min ({lmin}), got {lmax}")
-        mass = 0.0
-        bt = bodies_t.get(f"{cname}_cylinder")
-        if bt is not None:
-            bwhere = f"bodies.{cname}_cylinder"
-            if not isinstance(bt, dict):
-                raise _err(src, bwhere, "expected a table")
-            _check_keys(src, bwhere, bt, ("mass",), ("mass",))
-            mass = _number(src, f"{bwhere}.mass", bt["mass"])
-            if mass < 0.0:
-                raise _err(src, f"{bwhere}.mass", f"must be ≥ 0, got {mass}")
-        cyls.append(Cylinder(cname, count, bore, rod, lmin, lmax, mass))
 
+def _read_cylinder(src: str, cname: str, t: Any, bodies_t: dict) -> Cylinder:
+    """``[cylinders.NAME]`` with the mass of its ``[bodies.NAME_cylinder]`` (0 if absent)."""
+    where = f"cylinders.{cname}"
+    if not isinstance(t, dict):
+        raise _err(src, where, "expected a table")
+    _check_keys(src, where, t, ("count", "bore", "rod", "length_min", "length_max"), ("count", "bore", "rod", "length_min", "length_max"))
+    count = t["count"]
+    if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+        raise _err(src, f"{where}.count", f"must be an integer ≥ 1, got {count!r}")
+    bore = _number(src, f"{where}.bore", t["bore"])
+    rod = _number(src, f"{where}.rod", t["rod"])
+    lmin = _number(src, f"{where}.length_min", t["length_min"])
+    lmax = _number(src, f"{where}.length_max", t["length_max"])
+    if not bore > 0.0:
+        raise _err(src, f"{where}.bore", f"must be > 0, got {bore}")
+    if not 0.0 < rod < bore:
+        raise _err(src, f"{where}.rod", f"must satisfy 0 < rod < bore ({bore}), got {rod}")
+    if not lmin > 0.0:
+        raise _err(src, f"{where}.length_min", f"must be > 0, got {lmin}")
+    if not lmax > lmin:
+        raise _err(src, f"{where}.length_max", f"must be > length_min ({lmin}), got {lmax}")
+    mass = 0.0
+    bt = bodies_t.get(f"{cname}_cylinder")
+    if bt is not None:
+        bwhere = f"bodies.{cname}_cylinder"
+        if not isinstance(bt, dict):
+            raise _err(src, bwhere, "expected a table")
+        _check_keys(src, bwhere, bt, ("mass",), ("mass",))
+        mass = _number(src, f"{bwhere}.mass", bt["mass"])
+        if mass < 0.0:
+            raise _err(src, f"{bwhere}.mass", f"must be ≥ 0, got {mass}")
+    return Cylinder(cname, count, bore, rod, lmin, lmax, mass)
+
+
+def _read_bodies(src: str, bodies_t: dict) -> list[Body]:
+    """The rigid bodies of ``[bodies]`` (boom, stick, bucket; rocker and link if given)."""
     bodies = []
     for bname in _RIGID_BODIES + _OPTIONAL_BODIES:
         bt = bodies_t.get(bname)
@@ -521,8 +561,11 @@ def machine_from_dict(data: dict, src: str = "<machine>") -> Machine:
         if mass < 0.0:
             raise _err(src, f"{where}.mass", f"must be ≥ 0, got {mass}")
         bodies.append(Body(bname, mass, _point(src, f"{where}.cog", bt["cog"])))
+    return bodies
 
-    bt = data["bucket"]
+
+def _read_bucket(src: str, bt: dict) -> tuple[float, float]:
+    """``[bucket]``: width (m) and heaped capacity (m³)."""
     _check_keys(src, "bucket", bt, ("width", "capacity"), ("width", "capacity"))
     width = _number(src, "bucket.width", bt["width"])
     capacity = _number(src, "bucket.capacity", bt["capacity"])
@@ -530,8 +573,11 @@ def machine_from_dict(data: dict, src: str = "<machine>") -> Machine:
         raise _err(src, "bucket.width", f"must be > 0, got {width}")
     if capacity <= 0.0:
         raise _err(src, "bucket.capacity", f"must be > 0, got {capacity}")
+    return width, capacity
 
-    ht = data["hydraulics"]
+
+def _read_hydraulics(src: str, ht: dict) -> tuple[float, float]:
+    """``[hydraulics]``: working and holding pressure, Pa."""
     _check_keys(src, "hydraulics", ht, ("working_pressure", "holding_pressure"), ("working_pressure", "holding_pressure"))
     p_work = _number(src, "hydraulics.working_pressure", ht["working_pressure"])
     p_hold = _number(src, "hydraulics.holding_pressure", ht["holding_pressure"])
@@ -539,11 +585,11 @@ def machine_from_dict(data: dict, src: str = "<machine>") -> Machine:
         raise _err(src, "hydraulics.working_pressure", f"must be > 0, got {p_work}")
     if p_hold <= 0.0:
         raise _err(src, "hydraulics.holding_pressure", f"must be > 0, got {p_hold}")
+    return p_work, p_hold
 
-    cals = _read_sensors(src, data.get("sensors", {}))
-    linkage, q_ref = _derive_linkage(pins)
 
-    # The reference pose must lie within the strokes.
+def _check_reference_strokes(src: str, linkage: Linkage, q_ref, cyls: list[Cylinder]) -> None:
+    """The reference pose must lie within the strokes (to `REF_LENGTH_TOL_M`)."""
     ref_len = geometry.ram_lengths_linkage(linkage, q_ref)
     for c, length in zip(cyls, ref_len):
         if not (c.length_min_m - REF_LENGTH_TOL_M <= length <= c.length_max_m + REF_LENGTH_TOL_M):
@@ -553,30 +599,6 @@ def machine_from_dict(data: dict, src: str = "<machine>") -> Machine:
                 f"pin-to-pin length in the reference pose is {length:.4f} m, outside "
                 f"[length_min, length_max] = [{c.length_min_m}, {c.length_max_m}] (tolerance {REF_LENGTH_TOL_M} m)",
             )
-    q_min, q_max = _joint_ranges(src, linkage, q_ref, cyls)
-    mass = _derive_mass(pins, q_ref, bodies, cyls)
-
-    return Machine(
-        name=name,
-        source=source,
-        origin=origin,
-        ground_y_m=ground_y,
-        slew_axis_x_m=slew_x,
-        pins=pins,
-        cylinders=tuple(cyls),  # type: ignore[arg-type]
-        bodies=tuple(bodies),
-        bucket_width_m=width,
-        bucket_capacity_m3=capacity,
-        working_pressure_pa=p_work,
-        holding_pressure_pa=p_hold,
-        linkage=linkage,
-        mass=mass,
-        q_ref=q_ref,
-        q_min=q_min,
-        q_max=q_max,
-        cap_cal=cals,
-        rod_cal=cals,
-    )
 
 
 def _read_sensors(src: str, st: Any) -> tuple[PressureCalibration, PressureCalibration, PressureCalibration]:
