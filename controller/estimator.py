@@ -601,11 +601,14 @@ def step(
         x, P = state.x, _predict_scalar(state.P, qd)
         nis, hs, used, pseudo = math.nan, [], [False, False, False], []
         reason = _NON_FINITE
+    gd = motion.gated
     if reason is None:
-        reason = _gate_reason(motion.gated) or imu_reason
-    wg = _weigh(config, state, x, P, used[0] or used[1] or used[2], carrying, empty)
-    if reason is None:
-        reason = wg.reason
+        reason = _gated_imu(gd) if gd[0] >= GATE_TICKS or gd[1] >= GATE_TICKS or gd[2] >= GATE_TICKS else imu_reason
+    wg = state  # nothing to weigh: the weighing's fields (`_Weighing`'s names) stay the state's
+    if (carrying is True or empty is True) and (used[0] or used[1] or used[2]):
+        wg = _weigh(config, state, x, P, carrying, empty)
+        if reason is None:
+            reason = wg.reason
     p_dig, gamma = digging_force(x, tangent_rad if isfinite(tangent_rad) else 0.0)
     est = record(ForceEstimate, (
         x,  # wrench
@@ -636,12 +639,10 @@ def step(
     ))
 
 
-def _gate_reason(gd: tuple[int, int, int]) -> Reason | None:
-    """The IMU of the first joint whose rate has been out of its gate for `GATE_TICKS` (a later
-    joint's rate is its IMU's less the earlier link's), or None."""
-    if gd[0] >= GATE_TICKS or gd[1] >= GATE_TICKS or gd[2] >= GATE_TICKS:
-        return _IMPLAUSIBLE[0 if gd[0] >= GATE_TICKS else (1 if gd[1] >= GATE_TICKS else 2)]
-    return None
+def _gated_imu(gd: tuple[int, int, int]) -> Reason:
+    """The IMU blamed when a joint's rate has been out of its gate for `GATE_TICKS`: the first
+    such joint's (a later joint's rate is its IMU's less the earlier link's)."""
+    return _IMPLAUSIBLE[0 if gd[0] >= GATE_TICKS else (1 if gd[1] >= GATE_TICKS else 2)]
 
 
 def _balance_rows(config: EstimatorConfig, state: EstimatorState, sensed_sample: SensedSample, terms: PoseTerms,
@@ -721,7 +722,9 @@ def _parity_check(config: EstimatorConfig, parity: Triple, refused: BoolTriple, 
 
 
 class _Weighing(NamedTuple):
-    """The payload weighing's state after a tick, and its plausibility reason (or None)."""
+    """The payload weighing's state after a tick, and its plausibility reason (or None); its
+    fields but the reason are `EstimatorState`'s by name, so that a tick with nothing to weigh
+    reads them from the state itself."""
 
     payload_kg: float
     payload_sigma_kg: float
@@ -732,15 +735,15 @@ class _Weighing(NamedTuple):
     reason: Reason | None
 
 
-def _weigh(config: EstimatorConfig, state: EstimatorState, x: Triple, P: tuple, updated: bool, carrying: bool,
+def _weigh(config: EstimatorConfig, state: EstimatorState, x: Triple, P: tuple, carrying: bool,
            empty: bool) -> _Weighing:
     """The payload weighed while the bucket is carried clear of the soil (with its carry check),
-    and the empty bucket's tare while it is empty; ``updated``: the filter used a row this tick."""
+    and the empty bucket's tare while it is empty, on a tick whose update used a row."""
     payload, payload_sigma = state.payload_kg, state.payload_sigma_kg
     tare, tare_ticks, carry_fx = state.tare_n, state.tare_ticks, state.carry_fx_n
     carried = state.carried_ticks
     reason = None
-    if carrying is True and updated:
+    if carrying is True:
         carried += 1
         # carried clear of the soil: F_ext is the payload's weight, Fy = −m g (less the empty
         # bucket's tare); the mean of the carry so far, a low-pass of τ_payload once the carry
@@ -762,7 +765,7 @@ def _weigh(config: EstimatorConfig, state: EstimatorState, x: Triple, P: tuple, 
                 reason = Reason("pressures", "implausible",
                                 f"weighed payload {payload:.0f} kg outside [{m_lo:.0f}, {m_hi:.0f}] kg:"
                                 " a transducer's offset or drift")
-    if empty is True and updated and state.ticks >= config._settle_ticks:
+    if empty is True and state.ticks >= config._settle_ticks:
         tare_ticks += 1
         tare += (x[1] - tare) / tare_ticks
     return record(_Weighing, (payload, payload_sigma, carried, tare, tare_ticks, carry_fx, reason))
