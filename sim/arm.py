@@ -36,7 +36,7 @@ than a spring.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 from kinematics import Machine, gravity_torques, potential_energy
 from kinematics.dynamics import Inertia, bias_torques, inertia_terms, mass_matrix
@@ -46,12 +46,61 @@ from kinematics.linalg import solve2
 Triple = tuple[float, float, float]
 Matrix3 = tuple[Triple, Triple, Triple]
 
+
 @dataclass(frozen=True, slots=True)
 class ArmState:
     """Joint angles q (rad) and rates q̇ (rad/s), ordered boom, stick, bucket."""
 
     q: Triple
     qd: Triple
+
+
+class RamLaw(NamedTuple):
+    """The force each ram delivers over one step, linear in its rate: f_i = f0_i − c_i L̇_i
+    (boom, stick, bucket; the hydraulic law of `sim.hydraulics`, less any seal friction).
+
+    Attributes
+    ----------
+    f01_n, f02_n, f03_n : float
+        f0_i, N (+ extends).
+    c1_n_s_per_m, c2_n_s_per_m, c3_n_s_per_m : float
+        c_i, N·s/m (≥ 0: the step takes it implicitly).
+    """
+
+    f01_n: float
+    f02_n: float
+    f03_n: float
+    c1_n_s_per_m: float
+    c2_n_s_per_m: float
+    c3_n_s_per_m: float
+
+
+class ToolLoad(NamedTuple):
+    """What the tool point gives the bucket over one step: the wrench (fx, fy, mz) − K v_tip⁺,
+    K = [[kxx, kxy], [kyx, kyy]] a damping taken implicitly (the soil's stiff
+    velocity-regularised part, `sim.plant`).
+
+    Attributes
+    ----------
+    fx_n, fy_n : float
+        Force on the bucket at the tool point, N (global frame).
+    mz_nm : float
+        Moment about the tool point, N·m.
+    kxx, kxy, kyx, kyy : float
+        The tool-point damping matrix K, N·s/m.
+    """
+
+    fx_n: float
+    fy_n: float
+    mz_nm: float
+    kxx: float
+    kxy: float
+    kyx: float
+    kyy: float
+
+
+#: No load at the tool point.
+NO_LOAD = ToolLoad(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 class ArmModel:
@@ -85,12 +134,12 @@ class ArmModel:
         #: ``pose_terms(q1, q2, q3) -> kinematics.fused.PoseTerms``: everything the step needs at
         #: one pose (tool pose, Jacobian, ram lengths, moment arms, gravity, cos/sin).
         self.pose_terms = pose_terms(machine)
-        #: ``advance(terms, q1, q2, q3, qd1, qd2, qd3, f01, f02, f03, c1, c2, c3, fx, fy, mz,
-        #: kxx, kxy, kyx, kyy, payload_kg, dt) -> (q1, q2, q3, qd1, qd2, qd3)``: one
-        #: semi-implicit Euler step from q, with ``terms = pose_terms(q)``. Ram i delivers
-        #: f0_i − c_i L̇_i⁺ (L̇⁺ = r_i q̇_i⁺); the tool point receives (fx, fy, mz) − K v_tip⁺,
-        #: K = [[kxx, kxy], [kyx, kyy]] N·s/m; gravity includes ``payload_kg``; the end stops
-        #: are applied (if enabled).
+        #: ``advance(terms, q, qd, ram, load, payload_kg, dt) -> (q1, q2, q3, qd1, qd2, qd3)``:
+        #: one semi-implicit Euler step from the joint state ``q`` (rad), ``qd`` (rad/s), with
+        #: ``terms = pose_terms(*q)``. Ram i delivers f0_i − c_i L̇_i⁺ (L̇⁺ = r_i q̇_i⁺; ``ram``
+        #: a `RamLaw`); the tool point receives (fx, fy, mz) − K v_tip⁺ (``load`` a `ToolLoad`);
+        #: gravity includes ``payload_kg``; the end stops are applied (if enabled). A plain tuple
+        #: of a record's fields in order serves as well (the plant's step passes those).
         self.advance = _make_advance(self)
 
     # ------------------------------------------------------------------ mass matrix
@@ -133,12 +182,9 @@ class ArmModel:
         """
         q, qd = state.q, state.qd
         terms = self.pose_terms(q[0], q[1], q[2])
-        r = self.advance(
-            terms, q[0], q[1], q[2], qd[0], qd[1], qd[2],
-            ram_forces[0], ram_forces[1], ram_forces[2], 0.0, 0.0, 0.0,
-            wrench_ext[0], wrench_ext[1], wrench_ext[2], 0.0, 0.0, 0.0, 0.0,
-            payload_kg, dt,
-        )
+        ram = RamLaw(ram_forces[0], ram_forces[1], ram_forces[2], 0.0, 0.0, 0.0)
+        load = ToolLoad(wrench_ext[0], wrench_ext[1], wrench_ext[2], 0.0, 0.0, 0.0, 0.0)
+        r = self.advance(terms, q, qd, ram, load, payload_kg, dt)
         return ArmState((r[0], r[1], r[2]), (r[3], r[4], r[5]))
 
 
@@ -149,8 +195,11 @@ def _make_advance(model: ArmModel):
     lo1, lo2, lo3 = lo
     hi1, hi2, hi3 = hi
 
-    def advance(terms, q1, q2, q3, qd1, qd2, qd3, f01, f02, f03, c1_, c2_, c3_,
-                fx, fy, mz, kxx, kxy, kyx, kyy, payload_kg, dt):
+    def advance(terms, q, qd, ram, load, payload_kg, dt):
+        q1, q2, q3 = q
+        qd1, qd2, qd3 = qd
+        f01, f02, f03, c1_, c2_, c3_ = ram
+        fx, fy, mz, kxx, kxy, kyx, kyy = load
         j00, j01, j02, j10, j11, j12 = terms.j00, terms.j01, terms.j02, terms.j10, terms.j11, terms.j12
         r1, r2, r3 = terms.arm1_m, terms.arm2_m, terms.arm3_m
         c1, s1, c12, s12, c123, s123 = terms.c1, terms.s1, terms.c12, terms.s12, terms.c123, terms.s123
@@ -273,4 +322,4 @@ def _stopped(A, b, q, qd, lo, hi, dt):
     return qn[0], qn[1], qn[2], v[0], v[1], v[2]
 
 
-__all__ = ["ArmModel", "ArmState"]
+__all__ = ["NO_LOAD", "ArmModel", "ArmState", "RamLaw", "ToolLoad"]

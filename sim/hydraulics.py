@@ -358,7 +358,8 @@ class Hydraulics:
     # ------------------------------------------------------------------ one step
 
     def begin_step(self, ldot1: float, ldot2: float, ldot3: float) -> tuple[float, float, float, float, float, float]:
-        """Advance delay and lag; return ``(f01, f02, f03, c1, c2, c3)`` for this step.
+        """Advance delay and lag; return ``(f01, f02, f03, c1, c2, c3)`` for this step (the fields
+        of `sim.arm.RamLaw`, as a plain tuple: it is built every step).
 
         ``ldot`` are the ram velocities at the start of the step, m/s, used to predict which
         cylinders are at relief (those get f0 = the limit and c = 0).

@@ -85,7 +85,8 @@ from kinematics.friction import CylinderFriction
 from .arm import ArmModel
 from .hydraulics import HydraulicParams, Hydraulics
 from .imu import ImuModel, ImuReading
-from .scenario import Scenario, load_scenario
+from .scenario import load_scenario
+from .scenario_records import Scenario
 from .sensors import SensorModel
 from .soil import Rock, RockEvent, SoilClass, SoilModel, SoilParams, SoilZone, soil_class
 from .terrain import BucketFill, Terrain, lip_heading
@@ -228,7 +229,7 @@ def _sub_seed(seed: int, k: int) -> int:
 
 
 def _with_overrides(cls: SoilClass, overrides) -> SoilClass:
-    """``cls`` with a `sim.scenario.SoilOverrides` applied (degrees → radians)."""
+    """``cls`` with a `sim.scenario_records.SoilOverrides` applied (degrees → radians)."""
     changes = {}
     for name, value in overrides.items():
         if name.endswith("_deg"):
@@ -336,8 +337,28 @@ class SimMachine:
         self._hyd_begin = self.hydraulics.begin_step
         self._hyd_recheck = self.hydraulics.recheck
         self._hyd_end = self.hydraulics.end_step
+        self._init_ground(scenario, machine, soil_params, rocks)
+        self._probes = scenario.probes
+        self._probe_wrench_at = scenario.probe_wrench_at
 
-        # terrain, soil, fill
+        # sensors
+        self.sensors = SensorModel(scenario.sensors, scenario.faults, _sub_seed(scenario.seed, 2))
+        self._sample_every = scenario.sample_every_steps
+        self._sample_stride = scenario.samples_per_step
+        q = self._init_state(machine, q0)
+        self._init_imus(scenario, q)
+        # Sensor samples are due every `_sample_every` plant steps; one is computed only when
+        # somebody reads it (`read`): the state it needs is kept at the step it was due. The
+        # transducer lag is integrated exactly across the gap between computed samples (for a
+        # pressure varying linearly in between), so a reader at 100 Hz costs 100 samples/s, not
+        # 1000, and sees what a 1 kHz acquisition would deliver at that instant.
+        g = self._terms
+        self._due: tuple | None = (0, 0.0, self.hydraulics.force_n, (g.length1_m, g.length2_m, g.length3_m))
+        self._meas = self._take_sample()
+
+    def _init_ground(self, scenario: Scenario, machine: Machine, soil_params: SoilParams | None,
+                     rocks: Sequence[Rock] | None) -> None:
+        """Terrain, soil model and bucket fill, and where the soil model need not be called."""
         pts = scenario.terrain.points
         self.terrain = Terrain.from_points([p[0] for p in pts], [p[1] for p in pts], scenario.terrain.cell_m)
         self._ground_max_m = max(p[1] for p in pts)
@@ -367,15 +388,9 @@ class SimMachine:
         self._soil_y_max = max([self._ground_max_m] + [rk.y_m + rk.radius_m for rk in rocks]) + CLEAR_OF_GROUND_M
         self.fill = BucketFill.for_soil(machine.bucket_capacity_m3, soil_cls)
         self._width = machine.bucket_width_m
-        self._probes = scenario.probes
-        self._probe_wrench_at = scenario.probe_wrench_at
 
-        # sensors
-        self.sensors = SensorModel(scenario.sensors, scenario.faults, _sub_seed(scenario.seed, 2))
-        self._sample_every = scenario.sample_every_steps
-        self._sample_stride = scenario.samples_per_step
-
-        # initial state: at rest, held by the oil springs
+    def _init_state(self, machine: Machine, q0: Sequence[float] | None) -> tuple[float, ...]:
+        """The initial state, at rest and held by the oil springs; returns the start pose q."""
         if q0 is None:
             q0 = default_start_pose(machine, self._ground_max_m)
         q = tuple(float(x) for x in q0)
@@ -385,7 +400,7 @@ class SimMachine:
         self._qd = (0.0, 0.0, 0.0)
         self._qd_prev = self._qd  # q̇ before the last step (q̈ of GroundTruth and the IMUs)
         self._terms = self._pose_terms(*q)
-        self.hydraulics.reset(kinematics.ram_forces_for_wrench(plant_machine, q, (0.0, 0.0, 0.0)))
+        self.hydraulics.reset(kinematics.ram_forces_for_wrench(self.plant_machine, q, (0.0, 0.0, 0.0)))
         self._payload = 0.0
         self._n = 0
         self._soil_dt_pending = 0.0
@@ -395,13 +410,18 @@ class SimMachine:
         self._ldot = (0.0, 0.0, 0.0)
         self._swept = 0.0
         self._dumped = 0.0
+        return q
+
+    def _init_imus(self, scenario: Scenario, q: tuple[float, ...]) -> None:
+        """The link IMUs (if fitted) and the ring of joint states at their sample instants."""
         # link IMUs: the joint state at each IMU sample step, in a ring deep enough for the
         # latency and the gap to the last sensor sample; `_imu_step` = -1 never matches
+        dt = self.dt_s
         self.imu: ImuModel | None = None
         self._imu_step = -1
         imu = scenario.sensors.imu
         if imu.any_fitted:
-            self.imu = ImuModel(imu, plant_machine.linkage, scenario.faults, _sub_seed(scenario.seed, 3))
+            self.imu = ImuModel(imu, self.plant_machine.linkage, scenario.faults, _sub_seed(scenario.seed, 3))
             self._imu_period = imu.period_s
             self._imu_k = 1  # the next IMU sample to capture
             depth = math.ceil((self._sample_every * dt + imu.latency_s) / imu.period_s) + 3
@@ -409,14 +429,6 @@ class SimMachine:
             self._imu_ring: list[tuple] = [self._imu_rest] * depth
             self._imu_ring[0] = (0, q, self._qd, self._qd)
             self._imu_step = self._imu_due_step(1)
-        # Sensor samples are due every `_sample_every` plant steps; one is computed only when
-        # somebody reads it (`read`): the state it needs is kept at the step it was due. The
-        # transducer lag is integrated exactly across the gap between computed samples (for a
-        # pressure varying linearly in between), so a reader at 100 Hz costs 100 samples/s, not
-        # 1000, and sees what a 1 kHz acquisition would deliver at that instant.
-        g = self._terms
-        self._due: tuple | None = (0, 0.0, self.hydraulics.force_n, (g.length1_m, g.length2_m, g.length3_m))
-        self._meas = self._take_sample()
 
     # ------------------------------------------------------------------ Machine protocol
 
@@ -465,14 +477,12 @@ class SimMachine:
         """One plant step (see the module docstring for the order of operations)."""
         dt = self.dt_s
         terms = self._terms
-        q1, q2, q3 = self._q
         qd1, qd2, qd3 = self._qd
         x, y, phi = terms.x_m, terms.y_m, terms.phi_rad
         j00, j01, j02, j10, j11, j12 = terms.j00, terms.j01, terms.j02, terms.j10, terms.j11, terms.j12
         r1, r2, r3 = terms.arm1_m, terms.arm2_m, terms.arm3_m
         ld1, ld2, ld3 = self._ldot
-        f01, f02, f03, c1, c2, c3 = self._hyd_begin(ld1, ld2, ld3)
-        friction = self._friction
+        ram = self._hyd_begin(ld1, ld2, ld3)
 
         # external wrench at the tool point, from the state at the start of the step
         t0 = self._n * dt
@@ -513,44 +523,21 @@ class SimMachine:
             else:
                 self._soil_dt_pending += dt
 
-        payload = self._payload
-        advance = self._advance
-        if friction is None:
-            nq1, nq2, nq3, nqd1, nqd2, nqd3 = advance(
-                terms, q1, q2, q3, qd1, qd2, qd3, f01, f02, f03, c1, c2, c3,
-                fx, fy, mz, kxx, kxy, kyx, kyy, payload, dt)
+        # the records of `ArmModel.advance` travel as plain tuples in their fields' order, a
+        # `sim.arm.ToolLoad` and (``ram``) a `sim.arm.RamLaw`: a NamedTuple instance, built and
+        # unpacked each step, costs measurably more (callgrind)
+        load = (fx, fy, mz, kxx, kxy, kyx, kyy)
+        if self._friction is None:
+            nq1, nq2, nq3, nqd1, nqd2, nqd3 = self._advance(terms, self._q, self._qd, ram, load, self._payload, dt)
             ld1, ld2, ld3 = r1 * nqd1, r2 * nqd2, r3 * nqd3
-        else:
-            # the linkage receives f_hyd − F(L̇), F ≈ a + k L̇ linearised about the last step's
-            # L̇, taken implicitly (`_advance_with_friction`, which also solves the rare steps
-            # where that linearisation would push a ram on through zero velocity)
-            fric = friction(ld1, ld2, ld3)
-            a1, a2, a3, k1, k2, k3 = fric
-            nq1, nq2, nq3, nqd1, nqd2, nqd3 = advance(
-                terms, q1, q2, q3, qd1, qd2, qd3, f01 - a1, f02 - a2, f03 - a3, c1 + k1, c2 + k2, c3 + k3,
-                fx, fy, mz, kxx, kxy, kyx, kyy, payload, dt)
-            ld1, ld2, ld3 = r1 * nqd1, r2 * nqd2, r3 * nqd3
-            p1, p2, p3 = a1 + k1 * ld1, a2 + k2 * ld2, a3 + k3 * ld3
-            if p1 * ld1 < 0.0 or p2 * ld2 < 0.0 or p3 * ld3 < 0.0:
-                nq1, nq2, nq3, nqd1, nqd2, nqd3 = self._advance_with_friction(
-                    fric, terms, q1, q2, q3, qd1, qd2, qd3, f01, f02, f03, c1, c2, c3,
-                    fx, fy, mz, kxx, kxy, kyx, kyy, payload, dt)
+            # a ram at its relief kink (relief passing part of the flow) may alternate between
+            # the two linear laws from step to step; the second solve is kept
+            again = self._hyd_recheck(ld1, ld2, ld3)
+            if again is not None:
+                nq1, nq2, nq3, nqd1, nqd2, nqd3 = self._advance(terms, self._q, self._qd, again, load, self._payload, dt)
                 ld1, ld2, ld3 = r1 * nqd1, r2 * nqd2, r3 * nqd3
-            else:
-                self._friction_n = (p1, p2, p3)
-        # a ram at its relief kink (relief passing part of the flow) may alternate between the
-        # two linear laws from step to step; the second solve is kept
-        again = self._hyd_recheck(ld1, ld2, ld3)
-        if again is not None:
-            if friction is None:
-                nq1, nq2, nq3, nqd1, nqd2, nqd3 = advance(
-                    terms, q1, q2, q3, qd1, qd2, qd3, again[0], again[1], again[2], again[3], again[4], again[5],
-                    fx, fy, mz, kxx, kxy, kyx, kyy, payload, dt)
-            else:
-                nq1, nq2, nq3, nqd1, nqd2, nqd3 = self._advance_with_friction(
-                    fric, terms, q1, q2, q3, qd1, qd2, qd3, again[0], again[1], again[2], again[3], again[4],
-                    again[5], fx, fy, mz, kxx, kxy, kyx, kyy, payload, dt)
-            ld1, ld2, ld3 = r1 * nqd1, r2 * nqd2, r3 * nqd3
+        else:
+            nq1, nq2, nq3, nqd1, nqd2, nqd3, ld1, ld2, ld3 = self._solve_with_friction(terms, ram, load, ld1, ld2, ld3, dt)
         self._hyd_end(ld1, ld2, ld3)
         if soil is not None:
             if kxx != 0.0 or kxy != 0.0:
@@ -581,6 +568,34 @@ class SimMachine:
 
     # ------------------------------------------------------------------ internals
 
+    def _solve_with_friction(self, terms, ram, load, ld1, ld2, ld3, dt):
+        """The arm's step with the rams' seal friction, under ``ram`` (the hydraulic law, a
+        `sim.arm.RamLaw`) and ``load`` (`sim.arm.ToolLoad`), with the relief recheck of
+        `sim.hydraulics.Hydraulics.recheck`; ``ld`` the ram velocities at the step's start, m/s.
+        Returns q⁺ (rad), q̇⁺ (rad/s) and the ram velocities reached L̇⁺ = r q̇⁺ (m/s), 9 floats."""
+        r1, r2, r3 = terms.arm1_m, terms.arm2_m, terms.arm3_m
+        # the linkage receives f_hyd − F(L̇), F ≈ a + k L̇ linearised about the last step's
+        # L̇, taken implicitly (`_advance_with_friction`, which also solves the rare steps
+        # where that linearisation would push a ram on through zero velocity)
+        fric = self._friction(ld1, ld2, ld3)
+        a1, a2, a3, k1, k2, k3 = fric
+        f01, f02, f03, c1, c2, c3 = ram
+        nq1, nq2, nq3, nqd1, nqd2, nqd3 = self._advance(
+            terms, self._q, self._qd, (f01 - a1, f02 - a2, f03 - a3, c1 + k1, c2 + k2, c3 + k3), load, self._payload, dt)
+        ld1, ld2, ld3 = r1 * nqd1, r2 * nqd2, r3 * nqd3
+        p1, p2, p3 = a1 + k1 * ld1, a2 + k2 * ld2, a3 + k3 * ld3
+        if p1 * ld1 < 0.0 or p2 * ld2 < 0.0 or p3 * ld3 < 0.0:
+            nq1, nq2, nq3, nqd1, nqd2, nqd3 = self._advance_with_friction(fric, terms, ram, load, dt)
+            ld1, ld2, ld3 = r1 * nqd1, r2 * nqd2, r3 * nqd3
+        else:
+            self._friction_n = (p1, p2, p3)
+        # as in `step`: at a relief kink the second solve is kept
+        again = self._hyd_recheck(ld1, ld2, ld3)
+        if again is not None:
+            nq1, nq2, nq3, nqd1, nqd2, nqd3 = self._advance_with_friction(fric, terms, again, load, dt)
+            ld1, ld2, ld3 = r1 * nqd1, r2 * nqd2, r3 * nqd3
+        return nq1, nq2, nq3, nqd1, nqd2, nqd3, ld1, ld2, ld3
+
     def _imu_due_step(self, k: int) -> int:
         """The first plant step at or after IMU sample ``k``'s instant k / rate."""
         return math.ceil(k * self._imu_period / self.dt_s - 1e-9)
@@ -605,8 +620,7 @@ class SimMachine:
         self._imu_k = k + 1
         self._imu_step = self._imu_due_step(k + 1)
 
-    def _advance_with_friction(self, fric, terms, q1, q2, q3, qd1, qd2, qd3, f01, f02, f03, c1, c2, c3,
-                               fx, fy, mz, kxx, kxy, kyx, kyy, payload, dt):
+    def _advance_with_friction(self, fric, terms, ram, load, dt):
         """`ArmModel.advance` with the rams' seal friction: the linkage receives f_hyd − F(L̇).
 
         ``fric`` is F linearised about the last step's L̇ = v0, F(v) ≈ F(v0) + F'(v0)(v − v0)
@@ -616,15 +630,17 @@ class SimMachine:
         reach — about a sliding v0 the slope is the saturated sign's small one, the stiction band
         is missed and a + k L̇ would push the ram on (negative friction power) — is re-linearised
         about rest, F ≈ F'(0) v, which always dissipates, and the step is solved again; at most
-        once per ram. Records the friction applied (`GroundTruth.friction_n`). The other
-        arguments are those of `ArmModel.advance`.
+        once per ram. Records the friction applied (`GroundTruth.friction_n`). The step starts
+        from the plant's joint state with its payload; ``ram`` is the hydraulic law
+        (`sim.arm.RamLaw`), ``load`` and ``dt`` are as for `ArmModel.advance`.
         """
         a1, a2, a3, k1, k2, k3 = fric
+        f01, f02, f03, c1, c2, c3 = ram
+        q, qd, payload = self._q, self._qd, self._payload
         r1, r2, r3 = terms.arm1_m, terms.arm2_m, terms.arm3_m
         advance = self._advance
         for _ in range(4):
-            sol = advance(terms, q1, q2, q3, qd1, qd2, qd3, f01 - a1, f02 - a2, f03 - a3, c1 + k1, c2 + k2, c3 + k3,
-                          fx, fy, mz, kxx, kxy, kyx, kyy, payload, dt)
+            sol = advance(terms, q, qd, (f01 - a1, f02 - a2, f03 - a3, c1 + k1, c2 + k2, c3 + k3), load, payload, dt)
             l1, l2, l3 = r1 * sol[3], r2 * sol[4], r3 * sol[5]
             p1, p2, p3 = a1 + k1 * l1, a2 + k2 * l2, a3 + k3 * l3
             if not (p1 * l1 < 0.0 or p2 * l2 < 0.0 or p3 * l3 < 0.0):

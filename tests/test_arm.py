@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 import kinematics as K
 from kinematics.fused import PoseTerms
 from kinematics.geometry import fourbar_rates
-from sim.arm import ArmModel, ArmState
+from sim.arm import NO_LOAD, ArmModel, ArmState, RamLaw, ToolLoad
 
 GEOM_FIELDS = PoseTerms._fields
 
@@ -155,10 +155,31 @@ def test_advance_is_the_stated_implicit_step(arm):
         w0 = tuple(rng.uniform(-2e4, 2e4, 3))
         a, b = rng.uniform(0.0, 2e6), rng.uniform(-1e6, 1e6)
         Kt = ((a, -b), (b, a))
-        out = arm.advance(arm.pose_terms(*q), *q, *qd, *f0, *c, *w0, Kt[0][0], Kt[0][1], Kt[1][0], Kt[1][1], payload, DT_S)
+        load = ToolLoad(*w0, kxx=Kt[0][0], kxy=Kt[0][1], kyx=Kt[1][0], kyy=Kt[1][1])
+        out = arm.advance(arm.pose_terms(*q), q, qd, RamLaw(*f0, *c), load, payload, DT_S)
         q_ref, v_ref = _reference_step(arm, q, qd, f0, c, w0, Kt, payload, DT_S)
         assert_close(out[3:], v_ref, rtol=1e-9, atol=1e-12, what="q̇⁺")
         assert_close(out[:3], q_ref, rtol=1e-12, atol=1e-14, what="q⁺")
+
+
+def test_the_step_records_keep_their_field_order():
+    """`RamLaw` and `ToolLoad` travel the plant step as plain tuples in their fields' order
+    (`sim.hydraulics.Hydraulics.begin_step`, `sim.plant.SimMachine.step`): the force law's f0
+    then c, and the wrench then K row by row."""
+    import inspect
+
+    from sim.hydraulics import HydraulicParams, Hydraulics
+    from sim.plant import SimMachine
+
+    assert RamLaw._fields == ("f01_n", "f02_n", "f03_n", "c1_n_s_per_m", "c2_n_s_per_m", "c3_n_s_per_m")
+    assert ToolLoad._fields == ("fx_n", "fy_n", "mz_nm", "kxx", "kxy", "kyx", "kyy")
+    assert NO_LOAD == (0.0,) * 7
+    m = K.shipped_machine("default")
+    h = Hydraulics(m, HydraulicParams(), 0.002)
+    h.reset(K.ram_forces_for_wrench(m, m.q_ref, (0.0, 0.0, 0.0)))
+    law = RamLaw(*h.begin_step(0.0, 0.0, 0.0))
+    assert law == (*h._f0, *h._cd)
+    assert "load = (fx, fy, mz, kxx, kxy, kyx, kyy)\n" in inspect.getsource(SimMachine.step)
 
 
 def test_one_joint_on_its_stop_matches_the_general_path(arm):
@@ -181,7 +202,7 @@ def test_one_joint_on_its_stop_matches_the_general_path(arm):
             qd[i] = 0.0
             qd = tuple(qd)
             f0 = tuple(hold + push)
-            out = arm.advance(arm.pose_terms(*q), *q, *qd, *f0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, DT_S)
+            out = arm.advance(arm.pose_terms(*q), q, qd, RamLaw(*f0, 0.0, 0.0, 0.0), NO_LOAD, 0.0, DT_S)
             stop = m.q_max[i] if end else m.q_min[i]
             assert out[i] == stop and out[3 + i] == 0.0
             # the general path, from the same linear system
