@@ -35,7 +35,7 @@ from kinematics.identify import JOINTS, CalibrationError
 if TYPE_CHECKING:
     from controller.loop import ControllerConfig
     from sim.plant import SimMachine
-    from sim.scenario import Scenario
+    from sim.scenario_records import Scenario
 
 #: length of the excitation run, s (simulated)
 EXCITE_DURATION_S = 40.0
@@ -232,7 +232,8 @@ def _rig(scenario, machine: K.Machine | None, seed: int | None, duration_s: floa
     """Load and check the scenario, design the references, and build the tick and the plant."""
     from controller.loop import ControllerConfig
     from sim.plant import SimMachine
-    from sim.scenario import Scenario, load_scenario
+    from sim.scenario import load_scenario
+    from sim.scenario_records import Scenario
 
     from .design_cache import servo_gains
     from .experiment import scenario_machine
