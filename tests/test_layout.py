@@ -11,8 +11,9 @@ import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("kinematics", "controller", "envelope", "sim", "runlog", "viz", "digloop")
 #: the project's code: the packages, the benches and the scripts (tests are not counted)
-CODE = ("kinematics", "controller", "envelope", "sim", "runlog", "viz", "digloop", "bench", "scripts")
+CODE = (*PACKAGES, "bench", "scripts")
 MAX_FUNCTION_LINES = 100
 MAX_MODULE_LINES = 1000
 MAX_LONG_BY_CHOICE = 3
@@ -89,3 +90,13 @@ def test_the_check_sees_a_long_function(tmp_path, monkeypatch):
     monkeypatch.setitem(globals(), "ROOT", tmp_path)
     found = {name.split(":")[1]: (n, m) for name, n, m in long_functions()}
     assert found == {"bad": (MAX_FUNCTION_LINES + 1, False), "fine": (MAX_FUNCTION_LINES + 1, True)}
+
+
+def test_every_package_is_installed():
+    """setuptools installs the packages pyproject.toml names, no others: a package folder left
+    out imports in a checkout and fails in an installed wheel."""
+    import tomllib
+
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["setuptools"]["packages"])
+    found = {".".join(f.parent.relative_to(ROOT).parts) for d in PACKAGES for f in (ROOT / d).rglob("__init__.py")}
+    assert found - listed == set(), found - listed
