@@ -11,6 +11,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -18,7 +19,7 @@ import kinematics as K
 from controller.loop import Controller, ControllerConfig, TickInfo
 from envelope import Envelope
 from envelope import load as load_envelope
-from controller.runner import RunStats, run_simulated
+from controller.runner import RunStats, SteppablePlant, run_simulated
 from sim.plant import SimMachine
 from sim.scenario import load_scenario
 from sim.scenario_records import Scenario
@@ -89,6 +90,7 @@ def run_dig(
     on_tick=None,
     config: ControllerConfig | None = None,
     envelope: Envelope | str | Path | None = None,
+    link: Callable[[SimMachine], SteppablePlant] | None = None,
 ) -> DigSummary:
     """Run one closed-loop dig and score it against the simulator's ground truth.
 
@@ -98,6 +100,9 @@ def run_dig(
     and period must be the scenario's.
     ``envelope``: a force envelope (or its file) for the envelope logic; it replaces the
     config's (which is rebuilt with it), None keeps the config as it is.
+    ``link(plant)``: what the controller reads and writes instead of the plant itself, e.g. the
+    plant behind a gateway on a CAN bus (`canbus.gateway.LockstepLink`); the caller closes it.
+    The ground truth and ``on_tick`` still see the plant.
     """
     sc = _resolve(scenario, seed)
     m = machine if machine is not None else scenario_machine(sc)
@@ -121,12 +126,13 @@ def run_dig(
     # the truth is the plant's: its bucket (with the contents at its CoG) may differ from the drawing
     acc = _Accumulator(plant.plant_machine, rating)
 
-    def record(info: TickInfo, p: SimMachine) -> None:
-        acc.add(info, p.ground_truth())
+    def record(info: TickInfo, _: SteppablePlant) -> None:
+        acc.add(info, plant.ground_truth())
         if on_tick is not None:
-            on_tick(info, p)
+            on_tick(info, plant)
 
-    stats: RunStats = run_simulated(plant, ctl, sc.duration_s, record)
+    driven = plant if link is None else link(plant)
+    stats: RunStats = run_simulated(driven, ctl, sc.duration_s, record)
     gt = plant.ground_truth()
     return DigSummary(
         scenario=sc.name,

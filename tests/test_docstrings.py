@@ -31,7 +31,7 @@ import pkgutil
 import re
 from typing import Callable, NamedTuple
 
-PACKAGES = ("kinematics", "controller", "envelope", "sim", "runlog", "digloop", "viz")
+PACKAGES = ("kinematics", "controller", "envelope", "sim", "runlog", "canbus", "digloop", "viz")
 
 # The number of callables with a Parameters section found when this test was written was 44;
 # the floor leaves room for a few to be merged away, not for the walk to break silently.

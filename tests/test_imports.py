@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("kinematics", "controller", "sim", "digloop", "envelope", "runlog", "viz")
+PACKAGES = ("kinematics", "controller", "sim", "digloop", "envelope", "runlog", "viz", "canbus")
 
 
 def _modules() -> dict[str, Path]:
@@ -103,11 +103,12 @@ def test_a_cycle_is_detected(monkeypatch):
 
 
 @pytest.mark.parametrize(("layer", "forbidden"), [
-    ("kinematics", ("controller", "sim", "digloop", "envelope", "runlog", "viz")),
-    ("envelope", ("kinematics", "controller", "sim", "digloop", "runlog", "viz")),
-    ("controller", ("sim", "digloop", "runlog", "viz")),
-    ("sim", ("digloop", "runlog", "viz")),
-    ("runlog", ("sim", "digloop", "viz")),  # the library below the application
+    ("kinematics", ("controller", "sim", "digloop", "envelope", "runlog", "viz", "canbus")),
+    ("envelope", ("kinematics", "controller", "sim", "digloop", "runlog", "viz", "canbus")),
+    ("controller", ("sim", "digloop", "runlog", "viz", "canbus")),
+    ("sim", ("digloop", "runlog", "viz", "canbus")),
+    ("runlog", ("sim", "digloop", "viz", "canbus")),  # the library below the application
+    ("canbus", ("digloop", "runlog", "viz")),  # the CAN adapter: a library below the application
     ("viz", ("digloop",)),  # the viewer reads run logs through runlog, never the application
 ])
 def test_layers(layer, forbidden):
@@ -136,3 +137,14 @@ def test_the_soil_package_is_layered():
     bad = sorted(f"{name} imports {dep}" for k, name in enumerate(SOIL_LAYERS)
                  for dep in GRAPH[name] if dep.startswith("sim.") and dep not in SOIL_LAYERS[:k])
     assert not bad, bad
+
+
+def test_the_can_adapter_sees_no_simulator():
+    """canbus/ uses kinematics and the controller's message types only; the simulator only in
+    the gateway emulator (`canbus.gateway`), which nothing else of canbus imports."""
+    assert {"canbus", "canbus.codec", "canbus.machine", "canbus.gateway"} <= set(MODULES)
+    bad = sorted(f"{n} imports {d}" for n, deps in GRAPH.items() if n.startswith("canbus") for d in deps
+                 if (d.startswith("controller") and d not in ("controller", "controller.types"))
+                 or (d.startswith("sim") and n != "canbus.gateway"))
+    assert not bad, bad
+    assert not any("canbus.gateway" in GRAPH[n] for n in GRAPH if n.startswith("canbus") and n != "canbus.gateway")

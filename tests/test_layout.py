@@ -11,7 +11,7 @@ import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("kinematics", "controller", "envelope", "sim", "runlog", "viz", "digloop")
+PACKAGES = ("kinematics", "controller", "envelope", "sim", "runlog", "canbus", "viz", "digloop")
 #: the project's code: the packages, the benches and the scripts (tests are not counted)
 CODE = (*PACKAGES, "bench", "scripts")
 MAX_FUNCTION_LINES = 100
@@ -94,9 +94,10 @@ def test_the_check_sees_a_long_function(tmp_path, monkeypatch):
 
 def test_every_package_is_installed():
     """setuptools installs the packages pyproject.toml names, no others: a package folder left
-    out imports in a checkout and fails in an installed wheel."""
+    out imports in a checkout and fails in an installed wheel; the DBC is package data."""
     import tomllib
 
-    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["setuptools"]["packages"])
+    cfg = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["setuptools"]
     found = {".".join(f.parent.relative_to(ROOT).parts) for d in PACKAGES for f in (ROOT / d).rglob("__init__.py")}
-    assert found - listed == set(), found - listed
+    assert found - set(cfg["packages"]) == set(), found - set(cfg["packages"])
+    assert "*.dbc" in cfg["package-data"]["canbus"]
