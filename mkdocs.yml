@@ -39,6 +39,7 @@ nav:
       - envelope: reference/envelope.md
       - sim: reference/sim.md
       - runlog: reference/runlog.md
+      - canbus: reference/canbus.md
       - viz: reference/viz.md
       - digloop: reference/digloop.md
 
