@@ -39,8 +39,10 @@ locally or on a cluster, with the same results.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import multiprocessing
+import os
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -59,6 +61,9 @@ FORMAT = "digloop-campaign"
 VERSION = 2
 #: where the digs run: a process pool on this machine, or Ray tasks (`digloop.ray_engine`)
 ENGINES = ("process", "ray")
+#: what a dig's controller may talk to its plant over instead of calling it: python-can's
+#: virtual bus, the plant behind the digloop gateway's frames (`canbus.gateway`, lock-step)
+BUSES = ("virtual",)
 
 #: the per-run record of the summary (module docstring), in this order: the DigSummary
 #: fields but the campaign's and the computer's, with ``fill_m3`` and ``log``
@@ -83,6 +88,7 @@ class _Job:
     config: ControllerConfig
     out_dir: Path | None
     meta: dict
+    bus: str | None = None
 
 
 def dig_one(job: _Job, seed: int, table: bool = False):
@@ -91,16 +97,41 @@ def dig_one(job: _Job, seed: int, table: bool = False):
     engine's workers: the driver writes, `digloop.ray_engine`)."""
     sc = dataclasses.replace(job.scenario, seed=seed)
     if job.out_dir is None:  # no log kept: no recorder, and no pyarrow to import
-        s = run_dig(sc, job.machine, None, config=job.config)
+        with _bus_link(job.bus, seed) as link:
+            s = run_dig(sc, job.machine, None, config=job.config, link=link)
         return (s, None) if table else s
     from runlog import RunLogRecorder, write_run_log
 
     rec = RunLogRecorder()
-    s = run_dig(sc, job.machine, None, on_tick=rec, config=job.config)
+    with _bus_link(job.bus, seed) as link:
+        s = run_dig(sc, job.machine, None, on_tick=rec, config=job.config, link=link)
     log = rec.table({**job.meta, "seed": seed, "summary": s.as_dict()})
     if not table:
         write_run_log(log, job.out_dir / log_name(seed))
     return (s, log) if table else s
+
+
+@contextlib.contextmanager
+def _bus_link(bus: str | None, seed: int) -> Iterator[Callable | None]:
+    """`run_dig`'s ``link`` for ``bus`` (None: the controller calls the plant itself): the plant
+    behind the digloop gateway on a virtual bus of its own (`canbus.gateway.LockstepLink`),
+    closed when the dig is done."""
+    if bus is None:
+        yield None
+        return
+    from canbus.gateway import LockstepLink
+
+    opened: list[LockstepLink] = []
+
+    def link(plant):
+        opened.append(LockstepLink(plant, f"digloop-{os.getpid()}-{seed}-{len(opened)}"))
+        return opened[-1]
+
+    try:
+        yield link
+    finally:
+        for lk in opened:
+            lk.close()
 
 
 def _dig_table(job: _Job, seed: int):
@@ -142,6 +173,7 @@ def run_campaign(
     calibration_label: str | None = None,
     engine: str = "process",
     address: str | None = None,
+    bus: str | None = None,
 ) -> list[DigSummary]:
     """Dig ``scenario`` once per seed; write the run logs and ``summary.json`` to ``out_dir``.
 
@@ -173,6 +205,9 @@ def run_campaign(
         The summaries and logs are the same.
     address : str, optional
         With ``engine="ray"``: the cluster to connect to (``ray.init(address=…)``).
+    bus : str, optional
+        One of `BUSES`: each dig's controller talks to its plant over that bus (the `can`
+        extra), not with ``engine="ray"``; None: it calls the plant itself.
     """
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ValueError(f"jobs: must be an integer ≥ 1, got {jobs!r}")
@@ -180,6 +215,8 @@ def run_campaign(
         raise ValueError(f"engine: must be one of {', '.join(ENGINES)}, got {engine!r}")
     if address is not None and engine != "ray":
         raise ValueError("address: a cluster address needs engine='ray'")
+    if bus is not None and (bus not in BUSES or engine == "ray"):
+        raise ValueError(f"bus: must be one of {', '.join(BUSES)}, on engine='process'; got {bus!r} on {engine!r}")
     out = None if out_dir is None else Path(out_dir)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
@@ -190,7 +227,9 @@ def run_campaign(
         None if envelope is None else f"{envelope.meta.soil} ({len(envelope.meta.runs)} runs)")
     meta = {"scenario": scenario.name, "machine": machine.name, "machine_source": machine_source,
             "control_period_s": scenario.control_period_s, "envelope": label, "calibration": calibration_label}
-    _JOB["job"] = _Job(scenario, machine, config, out, meta)
+    if bus is not None:
+        meta["bus"] = bus
+    _JOB["job"] = _Job(scenario, machine, config, out, meta, bus)
     try:
         summaries: list[DigSummary] = []
         if engine == "ray":

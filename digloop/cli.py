@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib.util
 import os
 import sys
 from pathlib import Path
@@ -172,6 +173,11 @@ def _dig_option_error(args: argparse.Namespace) -> Exception | None:
     if args.refine and (args.spawn or args.engine == "ray" or args.jobs not in (None, 1)):
         return ValueError("--refine: each dig learns from the ones before it, so they run one at a time in this "
                           "process (not with --jobs N, --engine ray or --spawn)")
+    if args.bus is not None and (args.spawn or args.refine or args.engine == "ray"):
+        return ValueError("--bus: the digs over the bus run in this machine's processes (not with --spawn, --refine or "
+                          "--engine ray)")
+    if args.bus is not None and not all(importlib.util.find_spec(m) for m in ("can", "cantools")):
+        return ValueError("--bus: needs python-can and cantools: pip install \".[can]\"")
     if args.engine == "ray":
         from digloop.ray_engine import RayUnavailable, _ray
 
@@ -209,7 +215,7 @@ def _run(args, setup: _Setup, sc, seeds, env, label, logs: Path | None, bar):
     from digloop.campaign import run_campaign
 
     return run_campaign(sc, setup.machine, seeds, env, logs, setup.jobs, bar.update, label, setup.source,
-                        setup.calibration, args.calibration, engine=args.engine, address=args.address)
+                        setup.calibration, args.calibration, engine=args.engine, address=args.address, bus=args.bus)
 
 
 def _learn(args, setup: _Setup, out: Path | None, tmp: Path):
@@ -543,6 +549,9 @@ def _add_dig(sub) -> None:
     dig.add_argument("--address", help="with --engine ray: the Ray cluster to use (e.g. auto, ray://head:10001); "
                                        "default: a local one for the campaign")
     add_out(dig, "a folder for the run logs (Parquet), summary.json and a learned envelope")
+    dig.add_argument("--bus", choices=("virtual",), help="run the closed loop over a CAN bus: the simulator behind the "
+                     "digloop gateway's frames on python-can's virtual bus, in lock-step with the controller (the can "
+                     "extra)")
     dig.add_argument("--rrd", type=recording, metavar="FILE.rrd", help="write a Rerun recording of the digs to this file")
     dig.add_argument("--spawn", action="store_true", help="show the digs live in Rerun's native viewer")
     dig.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -418,3 +418,36 @@ def test_a_loam_dig_over_the_bus_matches_the_direct_one():
     assert bus.estimator_rms_error_n == pytest.approx(direct.estimator_rms_error_n, rel=0.02)
     same = ("fill_frac", "peak_digging_force_n", "estimator_rms_error_n", "tracking_rms_m", "payload_kg")
     assert [getattr(again, k) for k in same] == [getattr(bus, k) for k in same]
+
+
+def test_dig_over_the_bus_from_the_command_line_sees_the_same_faults(tmp_path, capsys):
+    """``digloop dig --bus virtual`` on the faults scenario (link IMUs fitted: their frames too)
+    against the direct run: the same sensor faults at the same times and the same stop, the
+    figures within the frames' resolution (the closed-loop test above); the run log says it
+    ran over the bus."""
+    import json
+
+    from digloop.cli import main
+    from runlog import read_run_log
+
+    assert main(["dig", "--scenario", "faults", "--bus", "virtual", "--json", "--out", str(tmp_path), "--quiet"]) == 0
+    bus = json.loads(capsys.readouterr().out)["runs"][0]
+    assert main(["dig", "--scenario", "faults", "--json", "--quiet"]) == 0
+    direct = json.loads(capsys.readouterr().out)["runs"][0]
+    assert bus["sensor_faults"] == direct["sensor_faults"] and len(bus["sensor_faults"]) >= 3
+    assert bus["stop_reasons"] == direct["stop_reasons"] and bus["sim_time_s"] == direct["sim_time_s"]
+    assert any(".imu" in f[1] for f in bus["sensor_faults"])
+    assert abs(bus["fill_frac"] - direct["fill_frac"]) <= 0.005
+    assert bus["peak_digging_force_n"] == pytest.approx(direct["peak_digging_force_n"], rel=0.005)
+    (log,) = tmp_path.glob("run_*.parquet")
+    _, meta = read_run_log(log)
+    assert meta["bus"] == "virtual"
+
+
+@pytest.mark.parametrize("extra", [["--engine", "ray"], ["--spawn"], ["--refine", "--envelope", "e.json"]])
+def test_dig_over_the_bus_refuses_what_it_cannot_do(extra, capsys):
+    from digloop.cli import main
+
+    assert main(["dig", "--bus", "virtual", *extra]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and any(o in err for o in ("--bus", "--refine", "--spawn")), err
