@@ -20,6 +20,9 @@
   observers; `controller.inertial`, `controller.motion`), interleaved with the plain tick on
   its own recording, and what the IMUs add (``tick_imu_median_us``, ``tick_imu_p99_us``,
   ``imu_added_us``);
+* the CAN adapter's read and write per tick (``can_read_us``, ``can_write_us``; with the can
+  extra): `canbus.CanMachine` on a closed-loop ``loam_mismatch`` dig with the simulator behind
+  the digloop gateway on python-can's virtual bus, the frames arrived before the read is timed;
 * the tick in a real-time loop at 1 kHz (`controller.runner.run_realtime`, warm-up and garbage
   collector out of the loop) for ``--realtime-s`` seconds (default 60) on a replayed 1 kHz
   dig: ``tick_p999_us``, ``tick_max_us`` (and its p99 and overruns).
@@ -299,6 +302,57 @@ def realtime_jitter(m: K.Machine, seconds: float) -> tuple[float, float, float, 
     return st.latency_p99_us, st.latency_p999_us, st.latency_max_us, st.overruns
 
 
+def time_can_adapter(scenario: str = "loam_mismatch") -> dict[str, float]:
+    """The CAN adapter's share of a tick: `canbus.CanMachine.read` and ``write`` (medians, µs)
+    over a closed-loop dig with the plant behind the digloop gateway on a virtual bus
+    (`canbus.gateway.LockstepLink`; ``loam_mismatch``: the IMU frames too). Each sample's frames
+    have arrived before ``read`` is timed, so the figure is the adapter's CPU time (decoding runs
+    in its receive thread), not the bus's. Empty without the can extra."""
+    import importlib.util
+
+    if not all(importlib.util.find_spec(x) for x in ("can", "cantools")):
+        return {}
+    from canbus.codec import CORE_FRAMES
+    from canbus.gateway import LockstepLink
+    from digloop.experiment import run_dig
+
+    reads: list[int] = []
+    writes: list[int] = []
+    opened: list[LockstepLink] = []
+
+    class Timed(LockstepLink):
+        def read(self):
+            t0 = time.perf_counter_ns()
+            out = super().read()
+            reads.append(time.perf_counter_ns() - t0)
+            return out
+
+        def write(self, command):
+            t0 = time.perf_counter_ns()
+            super().write(command)
+            writes.append(time.perf_counter_ns() - t0)
+
+        def advance(self, n_steps):
+            before = [self.machine.received(n) for n in CORE_FRAMES]
+            super().advance(n_steps)
+            deadline = time.monotonic() + 10.0
+            while any(self.machine.received(n) <= b for n, b in zip(CORE_FRAMES, before)):
+                if time.monotonic() > deadline:
+                    raise RuntimeError("the gateway's frames did not arrive")
+                time.sleep(0.0)
+
+    def link(plant):
+        opened.append(Timed(plant, f"bench-controller-{os.getpid()}-{len(opened)}"))
+        return opened[-1]
+
+    try:
+        run_dig(scenario, seed=1, link=link)
+    finally:
+        for lk in opened:
+            lk.close()
+    return {"can_read_us": float(np.median(reads)) / 1e3, "can_write_us": float(np.median(writes)) / 1e3}
+
+
 def main() -> None:
     import argparse
 
@@ -342,6 +396,7 @@ def main() -> None:
     sc_med, sc_p99, e_sc = time_ticks(m, ms, "scalar")
     conv_med = time_sensing(m, ms)
     kf_us = time_kf()
+    can_us = time_can_adapter()
     print(f"ticks: {N_TICKS}, machine {m.name}")
     print(f"full controller tick (loam dig replay): median {full_med:7.1f} µs, p99 {full_p99:7.1f} µs  (target 50 / 150)")
     print(f"sensing step alone:                    median {conv_med:7.1f} µs")
@@ -353,6 +408,9 @@ def main() -> None:
     print(f"full tick with three link IMUs:        median {imu_med:7.1f} µs ({imu_added:+.1f} µs), p99 {min(imu_p99):7.1f} µs")
     print(f"real-time loop at 1 kHz for {args.realtime_s:.0f} s: p99 {rt_p99:.1f} µs, p99.9 {rt_p999:.1f} µs, "
           f"max {rt_max:.1f} µs, {rt_over} overruns")
+    if can_us:
+        print(f"CAN adapter (loam_mismatch over the virtual bus): read {can_us['can_read_us']:.1f} µs, "
+              f"write {can_us['can_write_us']:.1f} µs per tick")
     print("blocks of the full tick (median µs): " + ", ".join(f"{k[6:-3]} {v:.1f}" for k, v in blocks.items()))
     print(f"final wrench filterpy {tuple(round(v, 3) for v in e_fp.wrench)} vs scalar {tuple(round(v, 3) for v in e_sc.wrench)}")
     print(json.dumps({
@@ -377,6 +435,7 @@ def main() -> None:
         "sense_est_scalar_p99_us": round(sc_p99, 2),
         "convert_median_us": round(conv_med, 2),
         **{k: round(v, 2) for k, v in blocks.items()},
+        **{k: round(v, 2) for k, v in can_us.items()},
     }))
 
 
