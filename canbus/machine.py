@@ -16,7 +16,8 @@ valve command with a fresh alive counter and sends it. What the adapter refuses:
 * an error frame on the bus, or an error the interface raises (python-can's `can.CanError`,
   which a bus-off gives), or the gateway's E-stop: the machine stops. `CanMachine.fault` holds
   a `BusFault` (``kind`` one of `BUS_FAULT_KINDS`) from then on; every read after it has
-  nothing valid and a NaN stamp (the controller's supervisor stops on it), and the valves are
+  nothing valid and a NaN stamp (the controller's supervisor stops on it; after the E-stop with
+  ``operator_stop`` set, so that the stop says why), and the valves are
   commanded neutral with their enable bits off, at once and on every write after it;
 * a command outside [−1, 1], NaN or infinite, or not three values: not encoded. The adapter
   sends neutral with the enable bits off instead and stops the machine (``kind``
@@ -331,7 +332,8 @@ class CanMachine:
             fault = self.fault
         if fault is not None:
             return Measurement.checked(Measurement(self._reads, math.nan, _NAN3, _NAN3, _NAN3,
-                                                   (False,) * 3, (False,) * 3, (False,) * 3))
+                                                   (False,) * 3, (False,) * 3, (False,) * 3,
+                                                   operator_stop=fault.kind == "e_stop"))
         return Measurement.checked(self._assemble(latest, self.clock()))
 
     def _fresh(self) -> bool:

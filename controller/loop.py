@@ -262,7 +262,7 @@ class TickInfo(NamedTuple):
     valve: Triple
     sensing_reasons: tuple[Reason, ...]  # the sensor checks' and the residual's
     safety_reasons: tuple[Reason, ...]
-    faults: tuple[str, ...]  # fault kinds: PRESSURE_SENSOR, LENGTH_SENSOR, ESTIMATOR_DIVERGED
+    faults: tuple[str, ...]  # fault kinds (controller.types.FAULT_KINDS)
     residual_mps: Triple = (0.0, 0.0, 0.0)  # the low-passed valve-velocity residual (`controller.residuals`)
     band_n: tuple[float, float] = (math.nan, math.nan)  # the envelope's (lo, hi) at s, N (NaN: none, or the threshold rule)
     envelope_events: tuple[Reason, ...] = ()  # the envelope logic's adjustments and releases
@@ -290,12 +290,13 @@ def controller_init(config: ControllerConfig) -> ControllerState:
 
 
 # the fault kinds the tick raises (`controller.types.FAULT_KINDS`; the supervisor's
-# ``stop_faults`` latch the first three; an IMU's is not a stop: the joint-rate observers fall
+# ``stop_faults`` latch all but an IMU's, which is not a stop: the joint-rate observers fall
 # back to the strokes)
 PRESSURE_SENSOR = "pressure_sensor"
 LENGTH_SENSOR = "length_sensor"
 ESTIMATOR_DIVERGED = "estimator_diverged"
 IMU_SENSOR = "imu_sensor"
+OPERATOR_STOP = "operator_stop"
 _LENGTH_SIGNALS = frozenset(f"{n}.length" for n in CYLINDER_NAMES)
 _IMU_SIGNALS = frozenset(f"{n}.imu" for n in IMU_NAMES)
 
@@ -307,13 +308,15 @@ def _faults(reasons: tuple[Reason, ...], nis_high: int, config: ControllerConfig
     reason about one signal is (a ``stale`` sample, about ``all``, is left to the supervisor's
     watchdog): a stroke's is a `LENGTH_SENSOR` fault, a
     transducer's a `PRESSURE_SENSOR` fault, a link IMU's an `IMU_SENSOR` fault (which the
-    supervisor does not stop for: the estimate degrades to the strokes' rates)."""
+    supervisor does not stop for: the estimate degrades to the strokes' rates), the machine's
+    stop flag an `OPERATOR_STOP` fault."""
     out: list[str] = []
     for r in reasons:
         if r.kind == "jump" or r.kind == "load_step" or r.where == "all":
             continue
         where = r.where
-        fault = LENGTH_SENSOR if where in _LENGTH_SIGNALS else (IMU_SENSOR if where in _IMU_SIGNALS else PRESSURE_SENSOR)
+        fault = (OPERATOR_STOP if r.kind == OPERATOR_STOP else LENGTH_SENSOR if where in _LENGTH_SIGNALS
+                 else IMU_SENSOR if where in _IMU_SIGNALS else PRESSURE_SENSOR)
         if fault not in out:
             out.append(fault)
     if nis_high >= config.nis_ticks:
@@ -508,6 +511,6 @@ class Controller:
 
 
 __all__ = [
-    "ESTIMATOR_DIVERGED", "LENGTH_SENSOR", "PRESSURE_SENSOR", "Controller", "ControllerConfig", "ControllerState",
+    "ESTIMATOR_DIVERGED", "IMU_SENSOR", "LENGTH_SENSOR", "OPERATOR_STOP", "PRESSURE_SENSOR", "Controller", "ControllerConfig", "ControllerState",
     "TickInfo", "controller_init", "step",
 ]

@@ -253,6 +253,8 @@ _IMU_NAMES = tuple(f"{n}.imu" for n in IMU_NAMES)
 _CAP_NAMES = tuple(f"{n}.cap" for n in CYLINDER_NAMES)
 _ROD_NAMES = tuple(f"{n}.rod" for n in CYLINDER_NAMES)
 _LENGTH_NAMES = tuple(f"{n}.length" for n in CYLINDER_NAMES)
+#: the machine's stop flag (`Measurement.operator_stop`), first among a tick's reasons
+_OPERATOR_STOP = Reason("operator", "operator_stop", "the machine reports its stop")
 
 
 class SensingState(NamedTuple):
@@ -434,7 +436,7 @@ def step(config: SensingConfig, state: SensingState, measurement: Measurement) -
     Never raises on such a measurement; see the module docstring for the checks and their reasons.
     """
     cyl = config._cyl
-    reasons: list[Reason] = []
+    reasons: list[Reason] = [_OPERATOR_STOP] if measurement.operator_stop is True else []
     stamp = measurement.stamp_s
     # stale: the stamp does not advance (or goes back, or is not a number)
     fresh = stamp == stamp and not stamp <= state.stamp_s

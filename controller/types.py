@@ -79,6 +79,10 @@ class Measurement:
         and sample period; a stale IMU repeats an earlier stamp).
     imu_valid : tuple of 3 bool
         Whether each IMU is fitted and its sample arrived.
+    operator_stop : bool
+        The machine's stop is on (an E-stop its adapter reads, `canbus`): the tick latches a
+        safe stop with the ``operator_stop`` fault. `checked` fails safe: anything but False
+        (or a numpy false) is a stop.
 
     The plain constructor trusts its input (the simulator builds it from floats); build from
     untrusted values with `checked`.
@@ -97,6 +101,7 @@ class Measurement:
     accel_y_m_s2: Triple = _NAN3
     imu_stamp_s: Triple = _NAN3
     imu_valid: BoolTriple = _FALSE3
+    operator_stop: bool = False
 
     @classmethod
     def checked(cls, raw: object) -> Measurement:
@@ -120,7 +125,7 @@ class Measurement:
             _reals(raw.cap_v), _reals(raw.rod_v), _reals(raw.length_m),
             _flags(raw.cap_valid), _flags(raw.rod_valid), _flags(raw.length_valid),
             _reals(raw.gyro_rad_s), _reals(raw.accel_x_m_s2), _reals(raw.accel_y_m_s2),
-            _reals(raw.imu_stamp_s), _flags(raw.imu_valid),
+            _reals(raw.imu_stamp_s), _flags(raw.imu_valid), not _false(raw.operator_stop),
         )
 
     def cap_pa(self, cal: Sequence[PressureCalibration]) -> Triple:
@@ -172,6 +177,11 @@ def _flags(seq: object) -> BoolTriple:
 def _true(v: object) -> bool:
     # a numpy boolean (numpy.bool_) counts as the bool it is; nothing else is a flag
     return v is True or (getattr(getattr(v, "dtype", None), "kind", "") == "b" and getattr(v, "ndim", 1) == 0 and bool(v))
+
+
+def _false(v: object) -> bool:
+    # the stop flag fails safe: only False (or a numpy false) is no stop
+    return v is False or (getattr(getattr(v, "dtype", None), "kind", "") == "b" and getattr(v, "ndim", 1) == 0 and not bool(v))
 
 
 def _clip_unit(u: float) -> float:
@@ -282,6 +292,7 @@ REASON_KINDS: dict[str, str] = {
     "load_step": "a step the other chambers moved with: a real load change, not a fault",
     "stale": "the sample's time stamp does not advance",
     "not_assemblable": "ram lengths with which the linkage cannot close",
+    "operator_stop": "the machine reports its stop (an E-stop): a latched safe stop",
     # the valve-velocity residual (controller.residuals)
     "drift": "a stroke that disagrees with what the valves did",
     # the force estimator (controller.estimator)
@@ -304,15 +315,15 @@ REASON_KINDS: dict[str, str] = {
     "follow": "a back-off timed out with the bucket ahead of the path: the path moves on to it",
 }
 
-#: The fault kinds: the first four the tick makes of its reasons (`controller.loop`), the last a
-#: machine's adapter raises. The supervisor latches a safe stop for those in its ``stop_faults``
-#: (all but ``imu_sensor``, which degrades the estimate to the strokes' rates).
+#: The fault kinds the tick makes of its reasons (`controller.loop`; ``operator_stop`` from the
+#: machine's own flag, `Measurement.operator_stop`). The supervisor latches a safe stop for those
+#: in its ``stop_faults`` (all but ``imu_sensor``, which degrades the estimate to the strokes' rates).
 FAULT_KINDS: dict[str, str] = {
     "pressure_sensor": "a chamber-pressure transducer failed a check (or the carry check refused the pressures)",
     "length_sensor": "a stroke sensor failed a check, or drifts against the valves",
     "estimator_diverged": "the estimator's normalised innovation stayed above its 99.9 % bound",
     "imu_sensor": "a link IMU failed a check: the joint rates fall back to the strokes",
-    "operator_stop": "the operator's stop, for a machine's adapter to raise (none does yet)",
+    "operator_stop": "the machine reports its stop (Measurement.operator_stop, e.g. the gateway's E-stop over CAN)",
 }
 
 def finite3(a: float, b: float, c: float) -> bool:

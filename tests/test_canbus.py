@@ -362,6 +362,25 @@ def test_the_gateways_e_stop_stops_the_machine(rig):
     wait_for(lambda: m.fault is not None, "the fault")
     assert m.fault.kind == "e_stop" and m.status.e_stop
     assert _neutral_disabled(valve_frames(gw, 1)[0])
+    meas = m.read()
+    assert meas.operator_stop is True and meas.cap_valid == (False, False, False)
+
+
+def test_the_e_stop_latches_the_tick_with_its_own_fault():
+    """A measurement with the machine's stop flag (what `CanMachine` reads after the gateway's
+    E-stop) latches the supervisor with ``operator_stop`` first, on that very tick, and the
+    command is neutral from then on."""
+    import kinematics as K
+    from controller.loop import OPERATOR_STOP, ControllerConfig, controller_init, step
+    from controller.types import Measurement
+
+    cfg = ControllerConfig.build(K.default_machine(), 0.01)
+    state = controller_init(cfg)
+    nan3, no = (math.nan,) * 3, (False,) * 3
+    meas = Measurement.checked(Measurement(1, math.nan, nan3, nan3, nan3, no, no, no, operator_stop=True))
+    cmd, state, info = step(cfg, state, meas)
+    assert info.faults[0] == OPERATOR_STOP and state.safety.latched
+    assert state.safety.latch_reasons[0] == OPERATOR_STOP and cmd.valve == (0.0, 0.0, 0.0)
 
 
 def test_read_waits_for_the_next_sample(buses):

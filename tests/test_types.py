@@ -274,3 +274,20 @@ def test_positional_records_name_their_fields_in_order():
             assert tuple(names) == getattr(mod, name)._fields, (path.name, name, names)
             checked += 1
     assert checked >= 3  # the tick's state and record, the path block's state
+
+
+def test_the_stop_flag_fails_safe():
+    """`Measurement.checked` keeps the machine's stop flag off only for False (or a numpy
+    false): anything else an adapter might put there stops the machine."""
+    import math
+
+    import numpy as np
+
+    from controller.types import Measurement
+
+    nan3, no = (math.nan,) * 3, (False,) * 3
+    for flag, stop in ((False, False), (np.False_, False), (True, True), (np.True_, True), (None, True), (0, True),
+                       ("no", True), (np.array([False]), True)):
+        got = Measurement.checked(Measurement(1, 0.0, nan3, nan3, nan3, no, no, no, operator_stop=flag)).operator_stop
+        assert got is stop, (flag, got)
+    assert Measurement(1, 0.0, nan3, nan3, nan3, no, no, no).operator_stop is False
