@@ -10,7 +10,8 @@
     digloop replay LOG|DIR… -o/--out FILE.rrd [--machine NAME|FILE]
                                                run logs (a folder: its run_*.parquet) into a Rerun
                                                recording
-    digloop estimate LOG [--machine NAME|FILE] [--calibration FILE] -o/--out FILE [--json]
+    digloop estimate LOG [--machine NAME|FILE] [--calibration FILE] [--columns MAP.toml]
+                     -o/--out FILE [--json]
                                                the force from a recording of pressures and strokes
     digloop excite [--scenario NAME|FILE] [--machine NAME|FILE] [--seed S] [--duration T]
                    -o/--out FILE [--quiet] [--json]

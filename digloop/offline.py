@@ -20,7 +20,10 @@ column                                     unit
 Every name may also carry the prefix ``meas_`` (``meas_boom_cap_v``, ``meas_boom_length_m``, …),
 as a run log of the simulator records the raw `controller.types.Measurement`; the plain name
 wins when both are present, and the Pa columns win over the volt columns. An empty cell (or
-null, ``nan``) in a stroke, pressure or payload column is a missing sample (see below).
+null, ``nan``) in a stroke, pressure or payload column is a missing sample (see below). A log
+with other names or units is read through a column map (`digloop.column_map`, ``digloop
+estimate --columns MAP.toml``): the signals it maps are at its columns, converted to the units
+above once after reading; the others keep these names.
 
 For each sample the output (`OUTPUT_COLUMNS`, CSV or Parquet by the output's suffix) holds the
 joint angles, the tool-point pose, the wrench on the bucket (gravity and payload included; by
@@ -58,6 +61,8 @@ import numpy as np
 import kinematics as K
 from envelope.store import atomic_write
 from kinematics import batch
+
+from .column_map import ColumnMap, ColumnMapError, load_column_map
 
 #: Below this tool-point speed, m/s, the path has no tangent and γ is NaN.
 MIN_SPEED_MPS = 1e-3
@@ -134,27 +139,57 @@ def _where(suffix: str, i: int) -> str:
     return f"data row {i + 1}" if suffix == ".csv" else f"row index {i}"
 
 
-def _resolve(path: Path, names: list[str]) -> tuple[dict[str, str], str]:
-    """Canonical column → the name in the file, and the pressure unit; LogError naming every
-    missing column at once."""
+def _signal(column: str) -> str:
+    """The signal (`digloop.column_map.SIGNALS`) of a standard column: ``boom_cap_pa`` → ``boom_cap``."""
+    return "payload" if column == "payload_kg" else ("time" if column == "time_s" else column.rsplit("_", 1)[0])
+
+
+def _resolve(path: Path, names: list[str], cmap: ColumnMap | None = None) -> tuple[dict[str, str], str]:
+    """Standard column → the name in the file, and the pressure unit; LogError naming every
+    missing column at once. A signal ``cmap`` maps is at its column, and its kind fixes the
+    pressure unit."""
     present = set(names)
+    mapped = {} if cmap is None else cmap.signals
 
     def find(c: str) -> str | None:
+        if _signal(c) in mapped:
+            return mapped[_signal(c)].column if mapped[_signal(c)].column in present else None
         return c if c in present else (_PREFIX + c if _PREFIX + c in present else None)
 
+    def listed(c: str) -> str:
+        if _signal(c) in mapped:
+            return f"{mapped[_signal(c)].column!r} ([{_signal(c)}] column of {cmap.path})"  # type: ignore[union-attr]
+        return f"{c!r} (or {_PREFIX + c!r})"
+
     missing = [c for c in ("time_s",) + _STROKES if find(c) is None]
-    sets = {unit: cap + rod for unit, (cap, rod) in _PRESSURES.items()}
+    kind = None if cmap is None else cmap.pressure_kind()
+    sets = {unit: cap + rod for unit, (cap, rod) in _PRESSURES.items() if kind in (None, unit)}
     complete = [unit for unit in sets if all(find(c) is not None for c in sets[unit])]
     unit = complete[0] if complete else max(sets, key=lambda u: sum(find(c) is not None for c in sets[u]))  # "Pa" on a tie
     pressures = [] if complete else [c for c in sets[unit] if find(c) is None]
-    if missing or pressures:
-        why = ": the pressures need all six *_pa columns or all six *_v columns" if pressures else ""
-        listed = ", ".join(f"{c!r} (or {_PREFIX + c!r})" for c in missing + pressures)
-        raise LogError(f"{path}: missing column{'s' if len(missing + pressures) > 1 else ''} {listed}{why}")
+    payload = ["payload_kg"] if "payload" in mapped and find("payload_kg") is None else []
+    if missing or pressures or payload:
+        why = ""
+        if pressures:
+            why = ": the pressures need all six *_pa columns or all six *_v columns" if kind is None else \
+                f": the pressures not in {cmap.path} need their *_{unit.lower()} columns"  # type: ignore[union-attr]
+        names_ = missing + pressures + payload
+        raise LogError(f"{path}: missing column{'s' if len(names_) > 1 else ''} {', '.join(map(listed, names_))}{why}")
     use = {c: find(c) for c in ("time_s",) + _STROKES + sets[unit]}
     if find("payload_kg") is not None:
         use["payload_kg"] = find("payload_kg")
+    if cmap is not None:
+        _one_signal_a_column(use, mapped, cmap.path)
     return use, unit  # type: ignore[return-value]
+
+
+def _one_signal_a_column(use: dict, mapped: dict, map_path: str) -> None:
+    """LogError if a mapped column is also the standard column of a signal the map leaves out."""
+    for c, name in use.items():
+        for s, conv in mapped.items():
+            if conv.column == name and _signal(c) != s:
+                raise LogError(f"{map_path}: [{s}] column: {name!r} is also the column of {_signal(c)} (its standard "
+                               f"name); map {_signal(c)} to its own column")
 
 
 def _first_text(path: Path, suffix: str, column: str, values: list, null_values) -> LogError | None:
@@ -192,7 +227,7 @@ def _read_csv(path: Path, use: dict[str, str]):
         raise LogError(f"{path}: not a readable CSV file ({e})") from None
 
 
-def _read_parquet(path: Path):
+def _read_parquet(path: Path, cmap: ColumnMap | None):
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -200,7 +235,7 @@ def _read_parquet(path: Path):
         pf = pq.ParquetFile(path)
         if pf.metadata.num_rows > MAX_LOG_ROWS:
             raise LogError(f"{path}: {pf.metadata.num_rows} rows, more than a log can have ({MAX_LOG_ROWS})")
-        use, unit = _resolve(path, pf.schema_arrow.names)
+        use, unit = _resolve(path, pf.schema_arrow.names, cmap)
         table = pf.read(columns=sorted(set(use.values())))
     except (pa.ArrowException, OSError) as e:
         raise LogError(f"{path}: not a readable Parquet file ({e})") from None
@@ -219,13 +254,16 @@ def _read_parquet(path: Path):
     return use, unit, pa.table(cols)
 
 
-def read_log(path: str | os.PathLike) -> Log:
+def read_log(path: str | os.PathLike, columns: ColumnMap | None = None) -> Log:
     """Read and check a log (the columns of the module docstring).
 
     Parameters
     ----------
     path : str or path-like
         A ``.csv`` file with a header line, or a ``.parquet`` file.
+    columns : digloop.column_map.ColumnMap, optional
+        Where the log holds the signals it maps, in which unit (converted to the standard
+        units once, after reading); the other signals are at their standard columns.
 
     Returns
     -------
@@ -252,14 +290,15 @@ def read_log(path: str | os.PathLike) -> Log:
             raise LogError(f"{path}: cannot read ({getattr(e, 'strerror', None) or e})") from None
         if header is None:
             raise LogError(f"{path}: empty file (no header line, no data rows)")
-        use, unit = _resolve(path, header)
+        use, unit = _resolve(path, header, columns)
         table = _read_csv(path, use)
     else:
-        use, unit, table = _read_parquet(path)
+        use, unit, table = _read_parquet(path, columns)
     if table.num_rows == 0:
         raise LogError(f"{path}: no data rows")
     if table.num_rows > MAX_LOG_ROWS:
         raise LogError(f"{path}: {table.num_rows} rows, more than a log can have ({MAX_LOG_ROWS})")
+    mapped = {} if columns is None else columns.signals
 
     def cols(names) -> np.ndarray:
         # (N, k) with each column contiguous (Fortran order), chunk by chunk: one copy
@@ -269,6 +308,8 @@ def read_log(path: str | os.PathLike) -> Log:
             for chunk in table.column(use[c]).chunks:
                 out[k, i:i + len(chunk)] = chunk.to_numpy(zero_copy_only=False)  # nulls as NaN
                 i += len(chunk)
+            if _signal(c) in mapped:
+                out[k] = mapped[_signal(c)].apply(out[k])
         return out.T
 
     t = cols(["time_s"])[:, 0]
@@ -476,7 +517,8 @@ def rows_without_estimate(m: K.Machine, nan_rows: np.ndarray, lengths_m: np.ndar
     return out
 
 
-def estimate_log(log_path: str | os.PathLike, machine: K.Machine, out_path: str | os.PathLike) -> dict:
+def estimate_log(log_path: str | os.PathLike, machine: K.Machine, out_path: str | os.PathLike,
+                 columns: ColumnMap | None = None) -> dict:
     """Read a log, estimate every sample, write the estimate (see the module docstring).
 
     Parameters
@@ -487,6 +529,8 @@ def estimate_log(log_path: str | os.PathLike, machine: K.Machine, out_path: str 
         The machine that recorded it (geometry, masses, pressure calibration).
     out_path : str or path-like
         The file to write, ``.csv`` or ``.parquet`` (its directory must exist).
+    columns : digloop.column_map.ColumnMap, optional
+        The log's column map (`read_log`).
 
     Returns
     -------
@@ -496,7 +540,7 @@ def estimate_log(log_path: str | os.PathLike, machine: K.Machine, out_path: str 
         `rows_without_estimate`); ``pressures`` ("Pa" or "V", the columns used); ``seconds`` end to end;
         ``read_s`` (reading and checking the log), ``compute_s`` and ``write_s`` (estimating
         and writing, which overlap: they add up to more than the rest of ``seconds``); ``log``,
-        ``output`` and ``machine``.
+        ``output``, ``machine`` and ``columns`` (the column map's file, or None).
 
     Raises
     ------
@@ -508,7 +552,7 @@ def estimate_log(log_path: str | os.PathLike, machine: K.Machine, out_path: str 
     suffix = _suffix(out, "output")
     if not out.parent.is_dir():
         raise LogError(f"{out}: the directory {str(out.parent)!r} does not exist")
-    log = read_log(log_path)
+    log = read_log(log_path, columns)
     cap, rod = log.cap, log.rod
     if log.pressure_unit == "V":
         cap, rod = np.empty_like(cap), np.empty_like(rod)  # keeps the columns contiguous
@@ -541,11 +585,13 @@ def estimate_log(log_path: str | os.PathLike, machine: K.Machine, out_path: str 
         "log": str(log_path),
         "output": str(out),
         "machine": machine.name,
+        "columns": None if columns is None else columns.path,
     }
 
 
 # ---------------------------------------------------------------------------------------------
-# The command line: ``digloop estimate LOG [--machine FILE] [--calibration FILE] -o OUT [--json]``
+# The command line:
+# ``digloop estimate LOG [--machine FILE] [--calibration FILE] [--columns MAP.toml] -o OUT [--json]``
 
 #: What ``digloop estimate --help`` says of the log's columns (the module docstring's table).
 COLUMNS_HELP = """\
@@ -559,7 +605,21 @@ the log's columns (extra columns are ignored; every name may carry the prefix me
                                                 with the machine's [sensors] calibration
   payload_kg                               kg   optional (default 0), at the bucket's CoG
 An empty cell (or null, nan) is a missing sample: the row's forces that depend on it are NaN,
-and the report counts the rows without an estimate by reason."""
+and the report counts the rows without an estimate by reason.
+
+--columns MAP.toml says where a log with other names and units holds each signal: one table
+per signal it maps (the others keep the names above), with column and unit, and optionally
+scale (finite, non-zero; default 1) and offset (default 0): (scale * value + offset) in unit.
+  [time]                     time: s, ms
+  column = "t"               boom_length, stick_length, bucket_length: m, mm
+  unit = "ms"                boom_cap, boom_rod, ... bucket_rod: Pa, kPa, bar, MPa, psi,
+  [boom_cap]                   or V, mV (transducer outputs: the [sensors] calibration);
+  column = "P_boom_head"       all six pressures of a log of one kind
+  unit = "bar"               payload: kg, t
+  [boom_length]
+  column = "boom_stroke"
+  unit = "mm"
+  offset = 1850.0            # the stroke sensor's zero, mm"""
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -584,6 +644,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("log", help="the log: .csv (with a header line) or .parquet")
     p.add_argument("--machine", help="machine TOML file or shipped machine name (default: the embedded default)")
     add_out(p, "the estimate to write: .csv or .parquet", required=True, old="--output")
+    p.add_argument("--columns", metavar="MAP.toml", help="a column map: the log's names and units of the "
+                                                         "signals (below)")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     p.set_defaults(func=cmd_estimate)
     return p
@@ -596,7 +658,7 @@ def cmd_estimate(args: argparse.Namespace, machine: K.Machine | None = None, cal
     Parameters
     ----------
     args : argparse.Namespace
-        ``log``, ``machine``, ``out``, ``json`` (from `add_parser`).
+        ``log``, ``machine``, ``columns``, ``out``, ``json`` (from `add_parser`).
     machine : kinematics.Machine, optional
         Estimate with this machine (``digloop.cli``: the calibrated one) instead of
         ``args.machine``'s.
@@ -608,8 +670,9 @@ def cmd_estimate(args: argparse.Namespace, machine: K.Machine | None = None, cal
 
     try:
         m = K.find_machine(args.machine) if machine is None else machine
-        r = {**estimate_log(args.log, m, args.out), "calibration": calibration}
-    except (LogError, K.MachineError) as e:
+        cmap = None if getattr(args, "columns", None) is None else load_column_map(args.columns)
+        r = {**estimate_log(args.log, m, args.out, cmap), "calibration": calibration}
+    except (LogError, ColumnMapError, K.MachineError) as e:
         return fail(e)
     if args.json:
         print(dumps(r))
@@ -621,6 +684,7 @@ def cmd_estimate(args: argparse.Namespace, machine: K.Machine | None = None, cal
 def _print_report(r: dict) -> None:
     rate = r["rows"] / r["seconds"] if r["seconds"] > 0 else math.inf
     cal = "" if r["calibration"] is None else f", calibrated with {r['calibration']}"
+    cal += "" if r.get("columns") is None else f", columns of {r['columns']}"
     print(f"estimate: {r['rows']} samples of {r['log']} (machine {r['machine']}{cal}, pressures in {r['pressures']}) "
           f"written to {r['output']}")
     print(f"  rows without an estimate  {r['rows_nan']}")

@@ -585,7 +585,7 @@ OPTIONS = {
     ("dig",): ["--scenario", "--machine", "--seed", "--runs", "--envelope", "--learn", "--learn-scenario", "--calibration",
                "--jobs", "--out", "--rrd", "--spawn", "--quiet", "--json"],
     ("replay",): ["-o", "--rrd", "--machine", None, None],
-    ("estimate",): ["--machine", "--calibration", "-o", "--json", None],
+    ("estimate",): ["--machine", "--calibration", "--columns", "-o", "--json", None],
     ("excite",): ["--scenario", "--machine", "--seed", "--duration", "-o", "--quiet", "--json"],
     ("calibrate",): ["--machine", "-o", "--json", None],
     ("envelope", "learn"): ["--scenario", "--machine", "--runs", "--seed", "--bins", "--index", "-o", "--quiet", None],
