@@ -70,6 +70,23 @@ def texts(reasons) -> tuple[str, ...]:
     return tuple(str(r) for r in reasons)
 
 
+def run_cli(argv: list[str]) -> tuple[int, str, str]:
+    """``digloop.cli.main(argv)`` in this process: the exit code (argparse's exits included),
+    stdout and stderr."""
+    import contextlib
+    import io
+
+    from digloop.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main(argv)
+        except SystemExit as e:
+            code = 0 if e.code is None else e.code
+    return code, out.getvalue(), err.getvalue()
+
+
 def assert_close(actual, expected, rtol: float = 1e-9, atol: float = 0.0, what: str = "") -> None:
     """The suite's one tolerance check: |actual − expected| ≤ atol + rtol·|expected|, elementwise."""
     a = np.asarray(actual, dtype=float)

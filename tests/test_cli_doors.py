@@ -5,10 +5,8 @@ columns and its rows without an estimate)."""
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import dataclasses
-import io
 import json
 import math
 import os
@@ -20,20 +18,9 @@ from pathlib import Path
 import pytest
 
 import kinematics as K
+from conftest import run_cli
 from digloop import campaign, cli
-from digloop.cli import main
 from sim.scenario import load_scenario, shipped_scenarios
-
-
-def _run(argv: list[str]) -> tuple[int, str, str]:
-    """main's exit code (argparse's too), stdout and stderr."""
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            code = main(argv)
-        except SystemExit as e:
-            code = e.code
-    return code, out.getvalue(), err.getvalue()
 
 
 def _strict(text: str):
@@ -66,7 +53,7 @@ def tiny_scenario(tmp_path_factory) -> str:
 def two_logs(tiny_scenario, tmp_path_factory):
     """``digloop dig --runs 2 -o DIR --json`` of the tiny scenario: (DIR, its JSON)."""
     d = tmp_path_factory.mktemp("runs") / "runs"
-    code, out, err = _run(["dig", "--scenario", tiny_scenario, "--runs", "2", "--jobs", "1", "-o", str(d), "--json"])
+    code, out, err = run_cli(["dig", "--scenario", tiny_scenario, "--runs", "2", "--jobs", "1", "-o", str(d), "--json"])
     assert code == 0, err
     return d, out
 
@@ -75,7 +62,7 @@ def two_logs(tiny_scenario, tmp_path_factory):
 
 
 def test_the_run_log_hint_runs_where_digloop_is_installed(tiny_scenario, tmp_path):
-    code, out, _ = _run(["dig", "--scenario", tiny_scenario, "-o", str(tmp_path / "runs"), "--quiet"])
+    code, out, _ = run_cli(["dig", "--scenario", tiny_scenario, "-o", str(tmp_path / "runs"), "--quiet"])
     assert code == 0 and "pandas" not in out
     line = next(t for t in out.splitlines() if t.startswith("run logs and summary.json in"))
     statement = line.split("read a run log in Python with: ", 1)[1]
@@ -86,7 +73,7 @@ def test_the_run_log_hint_runs_where_digloop_is_installed(tiny_scenario, tmp_pat
 
 def test_the_recording_hint_names_a_viewer_that_is_installed(tiny_scenario, tmp_path):
     rrd = tmp_path / "digs.rrd"
-    code, out, _ = _run(["dig", "--scenario", tiny_scenario, "--rrd", str(rrd), "--quiet"])
+    code, out, _ = run_cli(["dig", "--scenario", tiny_scenario, "--rrd", str(rrd), "--quiet"])
     assert code == 0 and f"open it with: rerun {rrd}" in out and rrd.is_file()
     # rerun-sdk installs the viewer's command beside the interpreter
     assert shutil.which("rerun", path=os.path.dirname(sys.executable)) is not None
@@ -151,7 +138,7 @@ def test_a_shipped_scenario_does_what_its_description_says(name, monkeypatch):
         load = sim.scenario.load_scenario
         monkeypatch.setattr(sim.scenario, "load_scenario",
                             lambda n: dataclasses.replace(load(n), duration_s=duration) if n == name else load(n))
-    code, out, err = _run(["dig", "--scenario", name, "--json"])
+    code, out, err = run_cli(["dig", "--scenario", name, "--json"])
     assert code == 0, err
     doc = _strict(out)
     assert doc["scenario"] == name and doc["runs"][0]["seed"] == load_scenario(name).seed
@@ -159,7 +146,7 @@ def test_a_shipped_scenario_does_what_its_description_says(name, monkeypatch):
 
 
 def test_the_printout_says_why_a_dig_stopped(monkeypatch):
-    code, out, _ = _run(["dig", "--scenario", "faults"])
+    code, out, _ = run_cli(["dig", "--scenario", "faults"])
     head = out.splitlines()[0]
     assert code == 0 and head.endswith("— stopped by the supervisor at t = 5.01 s: stick.cap: wire_break "
                                        "(0.05 V < 0.20 V) (latched: pressure_sensor)"), head
@@ -174,7 +161,7 @@ def test_one_dig_and_a_campaign_print_the_same_record(two_logs, tiny_scenario):
     d, out = two_logs
     many = _strict(out)
     assert many == _strict((d / "summary.json").read_text())
-    code, one_text, _ = _run(["dig", "--scenario", tiny_scenario, "--json"])
+    code, one_text, _ = run_cli(["dig", "--scenario", tiny_scenario, "--json"])
     one = _strict(one_text)
     assert code == 0 and set(one) == set(many) == {"format", "version", "scenario", "machine", "envelope", "calibration",
                                                      "runs", "mean"}
@@ -193,7 +180,7 @@ def test_a_figure_a_run_does_not_have_is_null(monkeypatch):
                       direction_error_deg=math.nan, tracking_rms_m=math.nan, tracking_max_m=math.inf,
                       safety_interventions=0, intervention_reasons=(), tick_median_us=1.0, tick_p99_us=2.0)
     monkeypatch.setattr(campaign, "run_dig", lambda *a, **k: fake)
-    code, out, _ = _run(["dig", "--json"])
+    code, out, _ = run_cli(["dig", "--json"])
     run = _strict(out)["runs"][0]
     assert code == 0 and run["payload_est_kg"] is None and run["tracking_max_m"] is None and run["direction_error_deg"] is None
     assert _strict(out)["mean"]["payload_est_kg"] is None
@@ -203,16 +190,16 @@ def test_rate_estimate_and_envelope_show_print_strict_json(tmp_path):
     import envelope as E
     import numpy as np
 
-    code, out, _ = _run(["rate", "--json"])
+    code, out, _ = run_cli(["rate", "--json"])
     assert code == 0 and _strict(out)["bucket_force_n"] > 0
     log = _log(tmp_path / "log.csv")
-    code, out, _ = _run(["estimate", str(log), "-o", str(tmp_path / "e.csv"), "--json"])
+    code, out, _ = run_cli(["estimate", str(log), "-o", str(tmp_path / "e.csv"), "--json"])
     assert code == 0 and _strict(out)["rows_nan"] == 3
     rng = np.random.default_rng(3)
     s = np.linspace(0.0, 1.0, 12)
     runs = [E.run_from_samples(s, {c: rng.normal(1e4, 2e3, 12) for c in E.CHANNELS}) for _ in range(3)]
     E.save(E.learn(runs, 40, run_ids=[1, 2, 3], machine="m", plan="p", soil="loam"), tmp_path / "env.json")  # empty bins
-    code, out, _ = _run(["envelope", "show", str(tmp_path / "env.json"), "--json"])
+    code, out, _ = run_cli(["envelope", "show", str(tmp_path / "env.json"), "--json"])
     assert code == 0 and _strict(out)["empty_bins"] > 0
 
 
@@ -224,7 +211,7 @@ def test_excite_prints_strict_json(monkeypatch, tmp_path):
     summary = EX.ExcitationSummary("free_motion", "m", 5, 20.0, False, (), nan3, (0.5,) * 3, nan3, 1.0)
     monkeypatch.setattr(EX, "run_excitation", lambda *a, **k: (None, summary))
     monkeypatch.setattr(runlog, "write_run_log", lambda table, path: None)
-    code, out, _ = _run(["excite", "--duration", "20", "-o", str(tmp_path / "e.parquet"), "--json"])
+    code, out, _ = run_cli(["excite", "--duration", "20", "-o", str(tmp_path / "e.parquet"), "--json"])
     assert code == 0 and _strict(out)["tracking_rms_m"] == [None, None, None]
 
 
@@ -262,7 +249,7 @@ OUT_OF_RANGE = [
 @pytest.mark.parametrize("argv, names", OUT_OF_RANGE, ids=[" ".join(a) for a, _ in OUT_OF_RANGE])
 def test_a_value_out_of_its_range_is_one_line_naming_the_option(argv, names, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    _one_line_error(*_run(argv), names)
+    _one_line_error(*run_cli(argv), names)
 
 
 def test_the_edges_of_the_ranges_are_taken():
@@ -299,9 +286,9 @@ def test_excite_shows_its_progress(monkeypatch, tmp_path):
         raise CalibrationError("stop here")
 
     monkeypatch.setattr(EX, "run_excitation", fake)
-    code, _, err = _run(["excite", "--duration", "25", "-o", str(tmp_path / "e.parquet")])
+    code, _, err = run_cli(["excite", "--duration", "25", "-o", str(tmp_path / "e.parquet")])
     assert code == 2 and seen == [25.0] and "excitation" in err and "25.0/25.0" in err
-    code, _, err = _run(["excite", "--duration", "25", "--quiet", "-o", str(tmp_path / "e.parquet")])
+    code, _, err = run_cli(["excite", "--duration", "25", "--quiet", "-o", str(tmp_path / "e.parquet")])
     assert code == 2 and err == "digloop: stop here\n"
 
 
@@ -318,7 +305,7 @@ def test_every_primary_output_is_o_or_out(command, old):
     for flag in ("-o", "--out") + ((old,) if old else ()):
         assert p.parse_args([*command, flag, path]).out == path, flag
     words = [w for w in command if not w.endswith((".csv", ".parquet")) and w not in ("runs", "--runs", "1")]
-    code, text, _ = _run([*words, "--help"])
+    code, text, _ = run_cli([*words, "--help"])
     assert code == 0 and "-o PATH, --out PATH" in text
     assert old is None or old not in text.replace("--rrd FILE.rrd", "")  # the old name works, unshown
 
@@ -330,25 +317,25 @@ def test_every_primary_output_is_o_or_out(command, old):
     (["replay", "run_0001.parquet"], "one of the arguments -o/--out is required"),
 ])
 def test_a_recording_is_a_dot_rrd_file(argv, names):
-    _one_line_error(*_run(argv), names)
+    _one_line_error(*run_cli(argv), names)
 
 
 def test_replay_takes_a_folder_of_run_logs(two_logs, tmp_path):
     d, _ = two_logs
     rrd = tmp_path / "r.rrd"
-    code, out, err = _run(["replay", str(d), "-o", str(rrd)])
+    code, out, err = run_cli(["replay", str(d), "-o", str(rrd)])
     assert code == 0, err
     assert out == (f"recording of 2 run(s) (2 from {d}/ (run_0001.parquet … run_0002.parquet)): {rrd} — "
                    f"open it with: rerun {rrd}\n")
     assert rrd.stat().st_size > 10_000
-    code, out, _ = _run(["replay", str(d / "run_0002.parquet"), "--rrd", str(tmp_path / "old.rrd")])  # the old door
+    code, out, _ = run_cli(["replay", str(d / "run_0002.parquet"), "--rrd", str(tmp_path / "old.rrd")])  # the old door
     assert code == 0 and out.startswith("recording of 1 run(s): ")
 
 
 def test_replay_of_a_folder_without_run_logs_is_one_line(tmp_path):
     (tmp_path / "empty").mkdir()
     (tmp_path / "empty" / "summary.json").write_text("{}")
-    _one_line_error(*_run(["replay", str(tmp_path / "empty"), "-o", str(tmp_path / "r.rrd")]),
+    _one_line_error(*run_cli(["replay", str(tmp_path / "empty"), "-o", str(tmp_path / "r.rrd")]),
                     f"{tmp_path / 'empty'}: no run logs (run_*.parquet) in this folder")
 
 
@@ -360,18 +347,18 @@ def test_a_mistyped_machine_lists_the_shipped_ones(argv, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     _log(tmp_path / "log.csv")
     name = argv[argv.index("--machine") + 1]
-    _one_line_error(*_run(argv), f"{name}: no shipped machine of that name (shipped: {', '.join(K.shipped_machine_names())})")
+    _one_line_error(*run_cli(argv), f"{name}: no shipped machine of that name (shipped: {', '.join(K.shipped_machine_names())})")
 
 
 def test_a_machine_file_is_still_a_path(tmp_path, capsys):
     path = tmp_path / "minii"  # a plain word that is a file: the file
     path.write_bytes((Path(K.__file__).parent / "machines" / "mini.toml").read_bytes())
-    code, out, _ = _run(["rate", "--machine", str(path)])
+    code, out, _ = run_cli(["rate", "--machine", str(path)])
     assert code == 0 and out.startswith(f"machine: {K.shipped_machine('mini').name}")
 
 
 def test_estimate_help_lists_the_columns():
-    code, out, _ = _run(["estimate", "--help"])
+    code, out, _ = run_cli(["estimate", "--help"])
     assert code == 0
     for column in ("time_s", "boom_length_m", "bucket_length_m", "boom_cap_pa", "bucket_rod_pa", "boom_cap_v", "payload_kg", "meas_"):
         assert column in out, column
@@ -380,7 +367,7 @@ def test_estimate_help_lists_the_columns():
 def test_estimate_names_every_missing_column_at_once(tmp_path):
     path = tmp_path / "few.csv"
     path.write_text("time_s,boom_length_m,boom_cap_pa\n0.0,3.0,1e6\n")
-    code, out, err = _run(["estimate", str(path), "-o", str(tmp_path / "e.csv")])
+    code, out, err = run_cli(["estimate", str(path), "-o", str(tmp_path / "e.csv")])
     _one_line_error(code, out, err, "missing columns 'stick_length_m' (or 'meas_stick_length_m'), 'bucket_length_m'")
     for c in ("boom_rod_pa", "stick_cap_pa", "stick_rod_pa", "bucket_cap_pa", "bucket_rod_pa"):
         assert repr(c) in err, c
@@ -412,12 +399,12 @@ def _log(path: Path, n: int = 20) -> Path:
 
 def test_estimate_says_which_rows_have_no_estimate_and_why(tmp_path):
     log = _log(tmp_path / "log.csv")
-    code, out, _ = _run(["estimate", str(log), "-o", str(tmp_path / "e.csv"), "--json"])
+    code, out, _ = run_cli(["estimate", str(log), "-o", str(tmp_path / "e.csv"), "--json"])
     r = _strict(out)
     assert code == 0 and r["rows_nan"] == 3
     assert r["rows_nan_by_reason"] == {"stroke_missing": 1, "stroke_out_of_range": 1, "not_assemblable": 0,
                                        "pressure_missing": 1, "payload_missing": 0, "other": 0}
-    code, out, _ = _run(["estimate", str(log), "-o", str(tmp_path / "e.csv")])
+    code, out, _ = run_cli(["estimate", str(log), "-o", str(tmp_path / "e.csv")])
     assert code == 0
     assert "       1 rows: a pressure is missing" in out and "       1 rows: a stroke outside its cylinder's range" in out
     assert "       1 rows: a stroke is missing" in out and "payload" not in out

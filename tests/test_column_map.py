@@ -10,23 +10,20 @@ tests/test_offline.py's `_scale_close`), not bit for bit.
 
 from __future__ import annotations
 
-import contextlib
 import csv
-import io
 import math
 import tempfile
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import assert_close, examples
+from conftest import assert_close, examples, run_cli
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import kinematics as K
 from digloop import column_map as CM
 from digloop import offline
-from digloop.cli import main
 
 JOINTS = ("boom", "stick", "bucket")
 N = 24
@@ -66,16 +63,6 @@ def _read(path: Path) -> dict[str, np.ndarray]:
 
     t = pq.read_table(path)
     return {n: t.column(n).to_numpy() for n in t.column_names}
-
-
-def _run(argv: list[str]) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            code = main(argv)
-        except SystemExit as e:
-            code = e.code
-    return code, out.getvalue(), err.getvalue()
 
 
 def _close(a: dict, b: dict, names=tuple(offline.OUTPUT_COLUMNS)) -> None:
@@ -136,7 +123,7 @@ def test_a_renamed_log_through_a_map_gives_the_same_wrench(machine, std, tmp_pat
         assert_close([a[n][i] for n in WRENCH], w, rtol=1e-9, atol=1e-9 * max(map(abs, w)), what=f"sample {i}")
     (tmp_path / "map.toml").write_text(_map_text(RENAMED))
     log = _write_csv(tmp_path / "mine.csv", _renamed(std, RENAMED))
-    code, out, err = _run(["estimate", str(log), "--columns", str(tmp_path / "map.toml"), "-o", str(tmp_path / "mine.parquet")])
+    code, out, err = run_cli(["estimate", str(log), "--columns", str(tmp_path / "map.toml"), "-o", str(tmp_path / "mine.parquet")])
     assert code == 0 and err == "" and f"columns of {tmp_path / 'map.toml'}" in out
     b = _read(tmp_path / "mine.parquet")
     _close(b, a)
@@ -237,7 +224,7 @@ def test_a_map_the_estimate_cannot_use_is_one_line(tmp_path, text, message):
     with pytest.raises(CM.ColumnMapError, match=rf"^{tmp_path / 'map.toml'}: .*{message}"):
         CM.load_column_map(tmp_path / "map.toml")
     log = _write_csv(tmp_path / "log.csv", _standard_log(K.default_machine()))
-    code, out, err = _run(["estimate", str(log), "--columns", str(tmp_path / "map.toml"), "-o", str(tmp_path / "e.csv")])
+    code, out, err = run_cli(["estimate", str(log), "--columns", str(tmp_path / "map.toml"), "-o", str(tmp_path / "e.csv")])
     assert code == 2 and out == "" and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
     assert str(tmp_path / "map.toml") in err and not (tmp_path / "e.csv").exists()
 
@@ -256,7 +243,7 @@ def test_every_missing_column_is_named_at_once(machine, std, tmp_path):
         del cols[c]
     (tmp_path / "map.toml").write_text(_map_text({s: v for s, v in RENAMED.items() if s != "stick_length"}))
     log = _write_csv(tmp_path / "log.csv", cols)
-    code, out, err = _run(["estimate", str(log), "--columns", str(tmp_path / "map.toml"), "-o", str(tmp_path / "e.csv")])
+    code, out, err = run_cli(["estimate", str(log), "--columns", str(tmp_path / "map.toml"), "-o", str(tmp_path / "e.csv")])
     assert code == 2 and out == "" and len(err.strip().splitlines()) == 1, err
     m = str(tmp_path / "map.toml")
     assert (f"log.csv: missing columns 'stick_length_m' (or 'meas_stick_length_m'), 'tilt_len' ([bucket_length] column "
@@ -288,7 +275,7 @@ def test_a_scale_that_makes_time_run_backwards_names_the_row(std, tmp_path):
 
 
 def test_the_help_documents_the_map():
-    code, out, _ = _run(["estimate", "--help"])
+    code, out, _ = run_cli(["estimate", "--help"])
     assert code == 0 and "--columns MAP.toml" in out
     for word in ("[time]", 'unit = "bar"', "offset = 1850.0", "psi", "mV", "payload: kg, t", "scale"):
         assert word in out, word

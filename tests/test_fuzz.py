@@ -19,8 +19,6 @@ records, so a drawn valid ``dig`` or ``excite`` is as fast as a drawn invalid on
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import math
 import os
@@ -38,7 +36,7 @@ from hypothesis import strategies as st
 
 import envelope as E
 import kinematics as K
-from conftest import examples
+from conftest import examples, run_cli
 from controller import calibration as CF
 from digloop import excitation as EX
 from digloop import offline
@@ -348,7 +346,7 @@ def test_a_parquet_log_that_declares_too_many_rows_is_refused(tmp_path):
     with pytest.raises(runlog.RunLogError, match=rf"big.parquet: {n} rows, more than a run log can have"):
         runlog.read_run_log(path)
     assert time.perf_counter() - t < 1.0
-    code, _, err = _cli(["estimate", str(path), "-o", str(tmp_path / "out.csv")])
+    code, _, err = run_cli(["estimate", str(path), "-o", str(tmp_path / "out.csv")])
     assert code == 2 and "rows, more than" in err and not (tmp_path / "out.csv").exists()
 
 
@@ -462,19 +460,6 @@ def broken_table(draw, table: pa.Table) -> pa.Table:
     return table
 
 
-def _cli(argv: list[str]) -> tuple[int, str, str]:
-    """``main(argv)``: the exit code, stdout and stderr (argparse's exits included)."""
-    from digloop.cli import main
-
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            code = main(argv)
-        except SystemExit as e:
-            code = 0 if e.code is None else e.code
-    return code, out.getvalue(), err.getvalue()
-
-
 _TQDM = re.compile(r"\d+/\d+ \[|\d+%\|")
 
 
@@ -513,7 +498,7 @@ def test_a_broken_log_for_estimate_is_a_result_or_one_line(tmp_path_factory, run
         log = d / data.draw(st.sampled_from(["log.csv", "log.parquet"]))
         log.write_bytes(data.draw(st.binary(max_size=300)))
     out = d / data.draw(st.sampled_from(["est.csv", "est.parquet"]))
-    code, _, err = _cli(["estimate", str(log), "-o", str(out)])
+    code, _, err = run_cli(["estimate", str(log), "-o", str(out)])
     assert_result_or_one_line(code, err, [out])
     if code == 2:
         assert str(log) in err or str(out) in err, err
@@ -551,10 +536,10 @@ def test_a_broken_run_log_for_replay_and_envelope_learn_is_a_result_or_one_line(
         assert str(e).startswith(f"{log}: "), e
     if data.draw(st.booleans()):
         out = d / "rec.rrd"
-        code, _, err = _cli(["replay", str(log), "--rrd", str(out)])
+        code, _, err = run_cli(["replay", str(log), "--rrd", str(out)])
     else:
         out = d / "env.json"
-        code, _, err = _cli(["envelope", "learn", str(log), "--bins", "5", "-o", str(out)])
+        code, _, err = run_cli(["envelope", "learn", str(log), "--bins", "5", "-o", str(out)])
     assert_result_or_one_line(code, err, [out])
 
 
@@ -653,7 +638,7 @@ def test_random_arguments_are_a_result_or_one_line_exit_2(cli_world, no_simulati
     monkeypatch.chdir(cli_world["dir"])
     argv = data.draw(argvs(cli_world))
     before = {p.name for p in cli_world["dir"].iterdir()}
-    code, _, err = _cli(argv)
+    code, _, err = run_cli(argv)
     assert_result_or_one_line(code, err)
     if code == 2:  # a failed command leaves no new file (an --out folder aside) and no temporary
         new = {p.name for p in cli_world["dir"].iterdir()} - before
@@ -670,7 +655,7 @@ def test_a_bore_of_1e308_is_a_machine_error_not_an_overflow_in_rate(tmp_path, ca
     path.write_bytes(MACHINE_TEXTS["default.toml"].replace(b"bore = 0.1200", b"bore = 1e308", 1))
     with pytest.raises(K.MachineError, match=r"m\.toml: cylinders\.boom\.bore: must be within ±1e\+09"):
         K.load_machine(path)
-    code, _, err = _cli(["rate", "--machine", str(path)])
+    code, _, err = run_cli(["rate", "--machine", str(path)])
     assert code == 2 and "cylinders.boom.bore" in err
 
 
@@ -696,10 +681,10 @@ def test_an_envelope_with_nested_rows_is_an_envelope_error(files, tmp_path):
 def test_dig_with_a_recording_that_is_a_directory_exits_2(tmp_path, no_simulation):
     """Found by the fuzz: ``dig --rrd DIR`` raised replay's ValueError after the digs (a name
     without .rrd is refused by the option itself; a folder named like a recording here)."""
-    code, _, err = _cli(["dig", "--rrd", str(tmp_path)])
+    code, _, err = run_cli(["dig", "--rrd", str(tmp_path)])
     assert code == 2 and "--rrd" in err and "must end in .rrd" in err
     (tmp_path / "d.rrd").mkdir()
-    code, _, err = _cli(["dig", "--rrd", str(tmp_path / "d.rrd")])
+    code, _, err = run_cli(["dig", "--rrd", str(tmp_path / "d.rrd")])
     assert code == 2 and "--rrd" in err and "is a directory" in err
 
 
@@ -730,7 +715,7 @@ def test_an_envelope_count_beyond_int64_is_an_envelope_error(files, tmp_path):
 
 def test_a_usage_error_about_an_argument_with_a_newline_is_one_line():
     """Found by the fuzz: argparse quoted the argument ``"\\n"`` verbatim, a second line."""
-    code, _, err = _cli(["envelope", "show", "a.json", "x\ny"])
+    code, _, err = run_cli(["envelope", "show", "a.json", "x\ny"])
     assert code == 2 and err.count("\n") == 1 and "unrecognized arguments: x y" in err
 
 
