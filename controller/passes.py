@@ -45,7 +45,7 @@ from kinematics.machine import Machine
 from .fill import _SWELL
 from .trajectory import DigPlan, PlanError, sample
 
-__all__ = ["DesignSurface", "ForceModel", "KnownGround", "PassOutcome", "PassPlan", "PlannerConfig", "plan_pass"]
+__all__ = ["DesignSurface", "ForceModel", "KnownGround", "PassOutcome", "PassPlan", "PlannerConfig", "pass_for", "plan_pass"]
 
 # how finely a candidate plan's path is checked against the design, in progress s
 _CHECK_STEPS = 400
@@ -638,6 +638,36 @@ def plan_pass(m: Machine, ground: KnownGround, design: DesignSurface, model: For
         # leave out the ground this level aimed at (all of it above the level if that is none:
         # every round leaves out something, so the planning ends)
         skip |= out if np.any(out) else aimed
+
+
+def pass_for(m: Machine, ground: KnownGround, design: DesignSurface, cfg: PlannerConfig, level_m: float,
+             drag_from_m: float, drag_to_m: float, drag_phi_rad: float | None = None, speed_frac: float = 1.0,
+             reason: str = "given") -> PassPlan:
+    """The pass with these parameters, as `plan_pass` would build it: penetrate to ``level_m``
+    at ``drag_from_m``, drag to ``drag_to_m`` at bucket angle ``drag_phi_rad`` (None: the
+    machine's choice) and ``speed_frac`` of the plan speed; the envelope logic's deepening
+    limited to what still keeps the path on the design (`_deepest_fit`). Unlike `plan_pass` it
+    does not check the path against the design: a pass may cut into it (a policy's choice,
+    `digloop.gym.SiteEnv`, which scores it).
+
+    Raises
+    ------
+    controller.trajectory.PlanError
+        The pass is out of the machine's reach, or its drag shorter than 5 cm.
+    """
+    if not drag_from_m - drag_to_m > 0.05:
+        raise PlanError("drag_length_m", f"the drag from x = {drag_from_m:.3f} m to {drag_to_m:.3f} m is shorter than 0.05 m",
+                        "drag")
+    thickness = max(ground.at(drag_from_m) - level_m, 0.0)
+    under = (ground.xs_m >= drag_to_m - 0.5) & (ground.xs_m <= drag_from_m + 0.5)
+    room = level_m - float(np.min(design.heights_m[under] if np.any(under) else design.heights_m)) + design.tolerance_m
+    deepen = float(min(max(room - 0.02, 0.0), 0.7 * thickness))
+    plan = _build(m, ground, design, level_m, drag_from_m, drag_to_m, cfg, deepen, drag_phi_rad, speed_frac)
+    lead = cfg.lead_at(drag_from_m - drag_to_m)
+    cut, useful = _expected_cut(_path(plan), ground, design, m.bucket_width_m)
+    plan = _deepest_fit(plan, ground, design, deepen, lead, cfg.wall_clear_m)
+    return PassPlan(plan, level_m, thickness, drag_from_m, drag_to_m, cut, useful, reason,
+                    np.zeros(ground.heights_m.shape, dtype=bool))
 
 
 def _aimed(ground: KnownGround, target: DesignSurface, level_m: float, skip: np.ndarray) -> np.ndarray:

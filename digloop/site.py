@@ -36,7 +36,7 @@ from .design_cache import controller_config, dig_plan, machine_figures
 from .envelopes import RunRecorder
 from .experiment import DigSummary, run_dig, scenario_machine
 
-__all__ = ["PLANNERS", "PassSummary", "SiteSummary", "run_site"]
+__all__ = ["PLANNERS", "PassSummary", "SiteRun", "SiteSummary", "planner_config", "run_site", "site_summary"]
 
 #: `run_site`'s planners: ``adaptive`` (the force-aware thickness and the envelope learned across
 #: passes) and ``fixed`` (every layer the machine's default cut depth, no envelope)
@@ -54,7 +54,7 @@ _PASS_SLACK_S = 6.0
 FENCE_MARGIN_M = 0.3
 # a sensed cap pressure at this fraction of the relief pressure counts as at relief
 _RELIEF_FRAC = 0.97
-# a pass that cut less than this fraction of its planned volume did not reach it (`_Site._mark_unreached`)
+# a pass that cut less than this fraction of its planned volume did not reach it (`SiteRun._mark_unreached`)
 _UNREACHED_FRAC = 0.2
 # … or less than this bank volume, m³ (a few cells of a sliver)
 _UNREACHED_M3 = 0.005
@@ -157,7 +157,8 @@ def _survey(site: Site) -> KnownGround:
     return KnownGround.from_points([p[0] for p in pts], [p[1] for p in pts], site.scenario.terrain.cell_m)
 
 
-def _planner_config(m: K.Machine, planner: str) -> PlannerConfig:
+def planner_config(m: K.Machine, planner: str) -> PlannerConfig:
+    """The planner ``planner`` (one of `PLANNERS`) for machine ``m``."""
     fig = machine_figures(m)
     reach = fig.working_range["reach_at_ground_m"]
     common = dict(bucket_force_n=fig.bucket_force_n, reach_m=reach, working_range=fig.working_range)
@@ -177,8 +178,21 @@ def _pass_seed(seed: int, index: int) -> int:
     return int(np.random.SeedSequence([int(seed), int(index)]).generate_state(1)[0])
 
 
-class _Site:
-    """The state a site carries from pass to pass (internal)."""
+class SiteRun:
+    """A site being dug: the state it carries from pass to pass (the true ground, what the
+    controller knows, the force model and the bands across passes, the ground left out).
+    `run_site` drives it with a planner (`next_plan`, `dig`); `digloop.gym.SiteEnv` with a
+    policy.
+
+    Parameters
+    ----------
+    site : sim.site.Site
+    m : kinematics.Machine
+    planner : str
+        One of `PLANNERS`: how `next_plan` plans.
+    use_envelope : bool
+        Dig with the envelope learned across passes (only with the ``adaptive`` planner).
+    """
 
     def __init__(self, site: Site, m: K.Machine, planner: str, use_envelope: bool) -> None:
         self.site, self.m, self.planner = site, m, planner
@@ -190,7 +204,7 @@ class _Site:
         self.model = ForceModel()
         # finishing passes (slower, thinner) are not roughing passes: a band for each
         self.bands = {"rough": PassBand(), "finish": PassBand()}
-        self.cfg = _planner_config(m, planner)
+        self.cfg = planner_config(m, planner)
         # one drag bucket angle for the site, the machine's default plan's: the passes' forces compare
         self.drag_phi = dig_plan(m).drag_phi_rad
         # ground a pass was planned to cut and did not reach: not planned for again
@@ -251,11 +265,12 @@ class _Site:
         self.futile[aimed] += _FUTILE_PASSES if followed else 1
         self.skip |= self.futile >= _FUTILE_PASSES
 
-    def next_plan(self) -> tuple[PassPlan | None, str]:
-        """The next pass, or None and why not."""
-        if self.design.at_grade(self.known, self.m.bucket_width_m, self.cfg.min_cut_m3):
+    def next_plan(self, cfg: PlannerConfig | None = None) -> tuple[PassPlan | None, str]:
+        """The next pass, or None and why not; ``cfg``: another planner's (None: the run's)."""
+        cfg = self.cfg if cfg is None else cfg
+        if self.design.at_grade(self.known, self.m.bucket_width_m, cfg.min_cut_m3):
             return None, "at_grade"
-        pp = plan_pass(self.m, self.known, self.design, self.model, self.cfg, self.drag_phi, self.skip)
+        pp = plan_pass(self.m, self.known, self.design, self.model, cfg, self.drag_phi, self.skip)
         if pp is None:
             left = float(np.max(self.design.excess_m(self.known)))
             return None, f"no_plan: what is left ({left:.3f} m above the design at most) no pass reaches"
@@ -296,7 +311,7 @@ def run_site(
     if seed is not None:
         st = dataclasses.replace(st, scenario=dataclasses.replace(st.scenario, seed=seed))
     m = machine if machine is not None else scenario_machine(st.scenario)
-    run = _Site(st, m, planner, envelope)
+    run = SiteRun(st, m, planner, envelope)
     end, detail = "max_passes", f"{st.max_passes} passes"
     while len(run.passes) < st.max_passes:
         pp, why = run.next_plan()
@@ -309,11 +324,12 @@ def run_site(
         if ps.dig.stopped:
             end, detail = "stopped", ", ".join(ps.dig.stop_reasons)
             break
-    return _summary(run, end, detail)
+    return site_summary(run, end, detail)
 
 
-def _summary(run: _Site, end: str, detail: str) -> SiteSummary:
-    """The site's figures, scored against the true ground."""
+def site_summary(run: SiteRun, end: str, detail: str) -> SiteSummary:
+    """The site's figures, scored against the true ground; ``end`` and ``detail`` say how it ended
+    (`SiteSummary`)."""
     st, design = run.site, run.design
     truth = run.ground.terrain.heights_m
     survey = run.survey.heights_m
