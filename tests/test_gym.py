@@ -15,6 +15,7 @@ gym = pytest.importorskip("gymnasium")
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 import digloop.gym  # noqa: E402,F401  (registers the environments)
+import kinematics as K  # noqa: E402
 from digloop.envelopes import learn_from_digs  # noqa: E402
 from digloop.experiment import run_dig  # noqa: E402
 from digloop.gym import DigEnv, DigReward, SiteEnv, SiteReward  # noqa: E402
@@ -54,6 +55,8 @@ def test_the_registered_environments_pass_gymnasiums_checker():
         warnings.filterwarnings("ignore", message=".*(infinity|symmetric and normalized).*")
         check_env(gym.make("digloop/Dig-v0", scenario="loam", ticks_per_step=20).unwrapped)
         check_env(gym.make("digloop/Site-v0", site="loam", max_passes=1).unwrapped)
+        # another machine on the same ground: the mini excavator
+        check_env(gym.make("digloop/Dig-v0", machine=K.shipped_machine("mini"), ticks_per_step=20).unwrapped)
 
 
 def test_the_fixed_plan_policy_digs_exactly_what_run_dig_digs():
@@ -143,6 +146,8 @@ def test_the_site_planner_policy_digs_what_run_site_digs():
     assert info["end"] == "max_passes" and len(ref.passes) == 1
     assert info["pass"]["dumped_bank_m3"] == ref.passes[0].dumped_bank_m3
     assert info["pass"]["level_m"] == ref.passes[0].level_m
+    s = env.summary()
+    assert s.end == "max_passes" and (s.grade_rms_error_m, s.dumped_bank_m3) == (ref.grade_rms_error_m, ref.dumped_bank_m3)
 
 
 def test_the_site_reward_accounts_for_the_ground_the_pass_moved():

@@ -141,6 +141,7 @@ class SiteEnv(gym.Env):
         self._passes = 0
         self._returned = 0.0
         self._last: dict = {"pass": None, "invalid": ""}
+        self._end = ""
         return self._observation(), self._step_info()
 
     def step(self, action):
@@ -154,6 +155,7 @@ class SiteEnv(gym.Env):
         if a[0] >= 0.5:
             r = -w.left * self._beyond_m3() / self.bucket_bank_m3
             self._returned += r
+            self._end = "ended"
             return self._observation(), r, True, False, self._step_info(end="ended")
         above0, over0 = self._above_m3(), self._overdig_m3()
         reason = "finish" if a[1] < float(np.min(run.design.heights_m)) + run.cfg.rough_clearance_m - 1e-9 else "rough"
@@ -181,6 +183,7 @@ class SiteEnv(gym.Env):
             r -= w.left * self._beyond_m3() / self.bucket_bank_m3
         self._returned += r
         end = "stopped" if stopped else ("at_grade" if at_grade else ("max_passes" if truncated else ""))
+        self._end = end
         return self._observation(), r, terminated, truncated, self._step_info(end=end)
 
     def planner_action(self, planner: str) -> np.ndarray:
@@ -199,10 +202,10 @@ class SiteEnv(gym.Env):
         return np.array([0.0, pp.level_m, pp.drag_from_m, pp.drag_to_m, speed, math.degrees(phi)])
 
     def summary(self):
-        """The site's figures so far (`digloop.site.SiteSummary`, scored against the truth)."""
-        run = self._run
-        return site_summary(run, "at_grade" if run.design.at_grade(run.known, self.machine.bucket_width_m,
-                                                                    run.cfg.min_cut_m3) else "open", "")
+        """The site's figures so far (`digloop.site.SiteSummary`, scored against the truth); its
+        ``end`` is the episode's (``at_grade``, ``stopped``, ``max_passes``, ``ended`` by the
+        policy's ``end``), or ``open`` while it goes on."""
+        return site_summary(self._run, self._end or "open", "")
 
     # ------------------------------------------------------------------ internals
 
