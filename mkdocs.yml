@@ -30,6 +30,7 @@ nav:
   - Link IMUs: imus.md
   - Force envelope: envelope.md
   - Site: site.md
+  - Gymnasium: gym.md
   - Simulator: simulator.md
   - Sources: sources.md
   - Architecture: architecture.md
