@@ -227,3 +227,18 @@ def test_the_truth_is_observed_only_when_asked():
     seen, _, info = _episode(env, FixedPlanPolicy(), seed=2, max_steps=12)
     assert all(env.observation_space.contains(o) for o in seen)
     assert seen[-1]["true_bank_m3"][0] == info["bank_m3"] > 0.0
+
+
+def test_the_site_runs_vectorised_over_processes():
+    """Two sites, a pass each, in worker processes: each the site its seed digs in-process."""
+    single = SiteEnv("loam", max_passes=1)
+    single.reset(seed=3)
+    action = single.planner_action("fixed")
+    _, r_single, *_ = single.step(action)
+    vec = gym.vector.AsyncVectorEnv([lambda: gym.make("digloop/Site-v0", site="loam", max_passes=1)] * 2)
+    try:
+        vec.reset(seed=[3, 3])
+        obs, rewards, terminated, truncated, _ = vec.step(np.stack([action, action]))
+    finally:
+        vec.close()
+    assert list(rewards) == [r_single, r_single] and all(truncated)
