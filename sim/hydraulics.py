@@ -275,6 +275,16 @@ def chamber_pressures(
     return p_cap, p_rod
 
 
+def _ram_law(s: int, hi: float, lo: float, fs: float, c: float, v_ref: float) -> tuple[float, float]:
+    """``(f0, c)`` of one ram's force law f0 − c L̇ in relief state ``s`` (+1 at the upper limit
+    ``hi``, −1 at the lower ``lo``, 0 free: the oil spring f_s plus c_h v_ref, damped by c_h)."""
+    if s == 1:
+        return hi, 0.0
+    if s == -1:
+        return lo, 0.0
+    return fs + c * v_ref, c
+
+
 class Hydraulics:
     """The three valve-controlled functions of one machine (mutable run state).
 
@@ -304,16 +314,17 @@ class Hydraulics:
         c = self.const.cylinders
         self._ac = [x.cap_area_m2 for x in c]
         self._ar = [x.rod_area_m2 for x in c]
-        self._inv_ac = [1.0 / x.cap_area_m2 for x in c]
-        self._inv_ar = [1.0 / x.rod_area_m2 for x in c]
-        self._dtk = [dt_s * x.stiffness_n_m for x in c]
-        self._c = [x.damping_n_s_m for x in c]
-        self._hi_hold = [x.f_max_hold_n for x in c]
-        self._hi_work = [x.f_max_work_n for x in c]
-        self._lo_hold = [x.f_min_hold_n for x in c]
-        self._lo_work = [x.f_min_work_n for x in c]
+        self._dtk = tuple(dt_s * x.stiffness_n_m for x in c)
+        self._c = tuple(x.damping_n_s_m for x in c)
+        self._hi_hold = tuple(x.f_max_hold_n for x in c)
+        self._lo_hold = tuple(x.f_min_hold_n for x in c)
         self._alpha = self.const.lag_alpha
-        self._q_eps = [FED_FLOW_FRAC * x.flow_max_m3_s for x in c]
+        self._delay_steps = self.const.delay_steps
+        # per ram, what `begin_step` needs: 1/A_cap, 1/A_rod, the upper limit fed (main relief)
+        # and shut in (port relief), the lower limit likewise, the fed-flow threshold, c_h
+        self._ram_consts = tuple(
+            (1.0 / x.cap_area_m2, 1.0 / x.rod_area_m2, x.f_max_work_n, x.f_max_hold_n,
+             x.f_min_work_n, x.f_min_hold_n, FED_FLOW_FRAC * x.flow_max_m3_s, x.damping_n_s_m) for x in c)
         self._p_back = self.const.p_back_pa
         self._p_max = max(self.const.p_work_pa, self.const.p_hold_pa)
         self._f_switch = [self._p_back * (x.cap_area_m2 - x.rod_area_m2) for x in c]
@@ -323,19 +334,23 @@ class Hydraulics:
         """Valves closed, no flow in the lines, oil springs holding ``ram_forces_n`` (N)."""
         self.u = (0.0, 0.0, 0.0)
         self._demand = (0.0, 0.0, 0.0)
-        n = self.const.delay_steps
+        n = self._delay_steps
         self._buf = [(0.0, 0.0, 0.0)] * n
         self._idx = 0
         self.spool_flow_m3_s = (0.0, 0.0, 0.0)  # delayed demand
-        self._qbar = [0.0, 0.0, 0.0]
-        self.v_ref = [0.0, 0.0, 0.0]
-        self._fs = [float(f) for f in ram_forces_n]
-        self.force_n = list(self._fs)  # force delivered over the last step
-        self._f0 = list(self._fs)
-        self._cd = [0.0, 0.0, 0.0]  # damping in effect (0 when at relief)
-        self._sat = [0, 0, 0]  # +1 at the upper limit, −1 at the lower, 0 free
-        self._hi = list(self._hi_hold)
-        self._lo = list(self._lo_hold)
+        # the per-ram state is a triple of floats, replaced each step (`begin_step`)
+        self._qbar = (0.0, 0.0, 0.0)
+        self.v_ref = (0.0, 0.0, 0.0)
+        f1, f2, f3 = (float(f) for f in ram_forces_n)
+        self._fs = (f1, f2, f3)
+        # force delivered over the last step: a list updated in place (`sim.plant` keeps a
+        # reference to it for the sensor sample due)
+        self.force_n = [f1, f2, f3]
+        self._f0 = (f1, f2, f3)
+        self._cd = (0.0, 0.0, 0.0)  # damping in effect (0 when at relief)
+        self._sat = (0, 0, 0)  # +1 at the upper limit, −1 at the lower, 0 free
+        self._hi = self._hi_hold
+        self._lo = self._lo_hold
 
     # ------------------------------------------------------------------ commands
 
@@ -352,10 +367,13 @@ class Hydraulics:
     @property
     def flow_m3_s(self) -> tuple[float, float, float]:
         """Lagged flow Q̄, m³/s."""
-        q = self._qbar
-        return (q[0], q[1], q[2])
+        return self._qbar
 
     # ------------------------------------------------------------------ one step
+    #
+    # The three rams are written out one after the other on plain floats, not looped over
+    # lists by index: this runs every plant step, and the loop with its list reads and writes
+    # cost about twice the instructions (callgrind). Each ram's lines are the same formulas.
 
     def begin_step(self, ldot1: float, ldot2: float, ldot3: float) -> tuple[float, float, float, float, float, float]:
         """Advance delay and lag; return ``(f01, f02, f03, c1, c2, c3)`` for this step (the fields
@@ -364,7 +382,7 @@ class Hydraulics:
         ``ldot`` are the ram velocities at the start of the step, m/s, used to predict which
         cylinders are at relief (those get f0 = the limit and c = 0).
         """
-        n = self.const.delay_steps
+        n = self._delay_steps
         if n:
             i = self._idx
             qd = self._buf[i]
@@ -373,59 +391,88 @@ class Hydraulics:
         else:
             qd = self._demand
         self.spool_flow_m3_s = qd
+        qd1, qd2, qd3 = qd
+        qb1, qb2, qb3 = self._qbar
+        fs1, fs2, fs3 = self._fs
         alpha = self._alpha
-        qbar, vref, fs, c, f0, cd, sat = self._qbar, self.v_ref, self._fs, self._c, self._f0, self._cd, self._sat
-        hi, lo, eps = self._hi, self._lo, self._q_eps
-        inv_ac, inv_ar = self._inv_ac, self._inv_ar
-        hi_work, hi_hold, lo_work, lo_hold = self._hi_work, self._hi_hold, self._lo_work, self._lo_hold
-        ld = (ldot1, ldot2, ldot3)
-        for i in range(3):
-            qi = qbar[i] + alpha * (qd[i] - qbar[i])
-            qbar[i] = qi
-            v = qi * inv_ac[i] if qi >= 0.0 else qi * inv_ar[i]
-            vref[i] = v
-            h = hi_work[i] if qi > eps[i] else hi_hold[i]
-            lw = lo_work[i] if qi < -eps[i] else lo_hold[i]
-            hi[i] = h
-            lo[i] = lw
-            fp = fs[i] + c[i] * (v - ld[i])
-            if fp >= h:
-                sat[i] = 1
-                f0[i] = h
-                cd[i] = 0.0
-            elif fp <= lw:
-                sat[i] = -1
-                f0[i] = lw
-                cd[i] = 0.0
-            else:
-                sat[i] = 0
-                f0[i] = fs[i] + c[i] * v
-                cd[i] = c[i]
-        return (f0[0], f0[1], f0[2], cd[0], cd[1], cd[2])
+        ((iac1, iar1, hw1, hh1, lw1, lh1, eps1, c1), (iac2, iar2, hw2, hh2, lw2, lh2, eps2, c2),
+         (iac3, iar3, hw3, hh3, lw3, lh3, eps3, c3)) = self._ram_consts
+        # lag, v_ref, the limits (main relief on a fed chamber), the relief predicted from the
+        # force at the starting velocities: at a limit f0 = the limit and c = 0
+        q1 = qb1 + alpha * (qd1 - qb1)
+        v1 = q1 * iac1 if q1 >= 0.0 else q1 * iar1
+        h1 = hw1 if q1 > eps1 else hh1
+        l1 = lw1 if q1 < -eps1 else lh1
+        fp = fs1 + c1 * (v1 - ldot1)
+        if fp >= h1:
+            s1, f01, cd1 = 1, h1, 0.0
+        elif fp <= l1:
+            s1, f01, cd1 = -1, l1, 0.0
+        else:
+            s1, f01, cd1 = 0, fs1 + c1 * v1, c1
+        q2 = qb2 + alpha * (qd2 - qb2)
+        v2 = q2 * iac2 if q2 >= 0.0 else q2 * iar2
+        h2 = hw2 if q2 > eps2 else hh2
+        l2 = lw2 if q2 < -eps2 else lh2
+        fp = fs2 + c2 * (v2 - ldot2)
+        if fp >= h2:
+            s2, f02, cd2 = 1, h2, 0.0
+        elif fp <= l2:
+            s2, f02, cd2 = -1, l2, 0.0
+        else:
+            s2, f02, cd2 = 0, fs2 + c2 * v2, c2
+        q3 = qb3 + alpha * (qd3 - qb3)
+        v3 = q3 * iac3 if q3 >= 0.0 else q3 * iar3
+        h3 = hw3 if q3 > eps3 else hh3
+        l3 = lw3 if q3 < -eps3 else lh3
+        fp = fs3 + c3 * (v3 - ldot3)
+        if fp >= h3:
+            s3, f03, cd3 = 1, h3, 0.0
+        elif fp <= l3:
+            s3, f03, cd3 = -1, l3, 0.0
+        else:
+            s3, f03, cd3 = 0, fs3 + c3 * v3, c3
+        self._qbar = (q1, q2, q3)
+        self.v_ref = (v1, v2, v3)
+        self._hi = (h1, h2, h3)
+        self._lo = (l1, l2, l3)
+        self._sat = (s1, s2, s3)
+        self._f0 = (f01, f02, f03)
+        self._cd = (cd1, cd2, cd3)
+        return (f01, f02, f03, cd1, cd2, cd3)
 
     def recheck(self, ldot1: float, ldot2: float, ldot3: float) -> tuple[float, float, float, float, float, float] | None:
         """Whether the relief prediction of `begin_step` holds at the velocities reached.
 
         Returns None if it does, else the corrected ``(f0, c)`` for a second solve of the load.
         """
-        fs, c, vref, sat, hi, lo, f0, cd = self._fs, self._c, self.v_ref, self._sat, self._hi, self._lo, self._f0, self._cd
-        ld = (ldot1, ldot2, ldot3)
-        changed = False
-        for i in range(3):
-            fp = fs[i] + c[i] * (vref[i] - ld[i])
-            s = 1 if fp > hi[i] else (-1 if fp < lo[i] else 0)
-            if s != sat[i]:
-                changed = True
-                sat[i] = s
-                if s == 1:
-                    f0[i], cd[i] = hi[i], 0.0
-                elif s == -1:
-                    f0[i], cd[i] = lo[i], 0.0
-                else:
-                    f0[i], cd[i] = fs[i] + c[i] * vref[i], c[i]
-        if not changed:
+        fs1, fs2, fs3 = self._fs
+        c1, c2, c3 = self._c
+        v1, v2, v3 = self.v_ref
+        h1, h2, h3 = self._hi
+        l1, l2, l3 = self._lo
+        fp = fs1 + c1 * (v1 - ldot1)
+        s1 = 1 if fp > h1 else (-1 if fp < l1 else 0)
+        fp = fs2 + c2 * (v2 - ldot2)
+        s2 = 1 if fp > h2 else (-1 if fp < l2 else 0)
+        fp = fs3 + c3 * (v3 - ldot3)
+        s3 = 1 if fp > h3 else (-1 if fp < l3 else 0)
+        o1, o2, o3 = self._sat
+        if s1 == o1 and s2 == o2 and s3 == o3:
             return None
-        return (f0[0], f0[1], f0[2], cd[0], cd[1], cd[2])
+        # the rare path: the changed rams get the law of their new state
+        self._sat = (s1, s2, s3)
+        f01, f02, f03 = self._f0
+        cd1, cd2, cd3 = self._cd
+        if s1 != o1:
+            f01, cd1 = _ram_law(s1, h1, l1, fs1, c1, v1)
+        if s2 != o2:
+            f02, cd2 = _ram_law(s2, h2, l2, fs2, c2, v2)
+        if s3 != o3:
+            f03, cd3 = _ram_law(s3, h3, l3, fs3, c3, v3)
+        self._f0 = (f01, f02, f03)
+        self._cd = (cd1, cd2, cd3)
+        return (f01, f02, f03, cd1, cd2, cd3)
 
     def end_step(self, ldot1: float, ldot2: float, ldot3: float) -> None:
         """Commit the step: forces delivered at the ram velocities reached, oil springs updated.
@@ -433,20 +480,45 @@ class Hydraulics:
         ḟ_s = K_h (v_ref − L̇) over the step, then clamped so that the force stays within the
         relief limits (the relief valve passes the excess flow: no wind-up).
         """
-        fs, c, vref, hi, lo, f0, cd, force, dtk = self._fs, self._c, self.v_ref, self._hi, self._lo, self._f0, self._cd, self.force_n, self._dtk
-        ld = (ldot1, ldot2, ldot3)
-        for i in range(3):
-            l_i = ld[i]
-            f = f0[i] - cd[i] * l_i
-            force[i] = hi[i] if f > hi[i] else (lo[i] if f < lo[i] else f)
-            e = vref[i] - l_i
-            s = fs[i] + dtk[i] * e
-            damp = c[i] * e
-            if s + damp > hi[i]:
-                s = hi[i] - damp
-            elif s + damp < lo[i]:
-                s = lo[i] - damp
-            fs[i] = s
+        fs1, fs2, fs3 = self._fs
+        c1, c2, c3 = self._c
+        v1, v2, v3 = self.v_ref
+        h1, h2, h3 = self._hi
+        l1, l2, l3 = self._lo
+        f01, f02, f03 = self._f0
+        cd1, cd2, cd3 = self._cd
+        dtk1, dtk2, dtk3 = self._dtk
+        force = self.force_n
+        f = f01 - cd1 * ldot1
+        force[0] = h1 if f > h1 else (l1 if f < l1 else f)
+        e = v1 - ldot1
+        s = fs1 + dtk1 * e
+        damp = c1 * e
+        if s + damp > h1:
+            s = h1 - damp
+        elif s + damp < l1:
+            s = l1 - damp
+        fs1 = s
+        f = f02 - cd2 * ldot2
+        force[1] = h2 if f > h2 else (l2 if f < l2 else f)
+        e = v2 - ldot2
+        s = fs2 + dtk2 * e
+        damp = c2 * e
+        if s + damp > h2:
+            s = h2 - damp
+        elif s + damp < l2:
+            s = l2 - damp
+        fs2 = s
+        f = f03 - cd3 * ldot3
+        force[2] = h3 if f > h3 else (l3 if f < l3 else f)
+        e = v3 - ldot3
+        s = fs3 + dtk3 * e
+        damp = c3 * e
+        if s + damp > h3:
+            s = h3 - damp
+        elif s + damp < l3:
+            s = l3 - damp
+        self._fs = (fs1, fs2, s)
 
     # ------------------------------------------------------------------ outputs
 
