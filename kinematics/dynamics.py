@@ -24,9 +24,11 @@ diagonal) and X_ij = Σ_k m_k ρ_ik × ρ_jk (scalar cross product, antisymmetri
 
 D and X depend on the relative angles q2, q3 only, so neither M nor C does on q1. Their
 formulas live in one plain-float kernel, `inertia_dx`, fed with cos/sin of q2, q3, q2 + q3 (a
-tick has them already); `inertia_terms` maps them to M and C q̇ for `mass_matrix`,
-`bias_torques` and the plant's step (`sim.arm`, every 2 ms by default), and `inertial_torques` (the force
-estimator, every tick) forms Sᵀ (D ω̇ + h) from them in one pass.
+tick has them already); `inertia_terms` maps them to M and C q̇ for `mass_matrix` and
+`bias_torques`, and `inertial_torques` (the force estimator, every tick) forms Sᵀ (D ω̇ + h)
+from them in one pass. The plant's step (`sim.arm`, every 2 ms by default) uses
+`inertia_kernel`, the two fused with the machine's constants hoisted out, the same operations
+term by term (a test holds it to them bit for bit).
 """
 
 from __future__ import annotations
@@ -190,6 +192,51 @@ def inertia_terms(
     return m11, m12, m13, m22, m23, d33, h23 - (x12 * w2s + x13 * w3s), h23, h3
 
 
+def inertia_kernel(c: Inertia):
+    """``terms(cq2, sq2, cq3, sq3, cq23, sq23, qd1, qd2, qd3, payload_kg)`` -> the 9 floats of
+    `inertia_terms` for the machine of ``c``: `inertia_dx` and `inertia_terms` fused into one
+    closure over the constants of ``c``, the same floating-point operations in the same order
+    (the plant's step calls it every step, where the second call, the attribute reads and
+    the intermediate 9-tuple are a measurable part; `tests/test_dynamics.py` holds the two
+    equal bit for bit). The arguments are those of `inertia_terms` without ``c``."""
+    a1, a2, m3_0 = c._a1, c._a2, c._m3
+    d11_0, d22_0, d33_u, d33_x = c._d11_0, c._d22_0, c._d33_u, c._d33_x
+    p2x, p2y, b3x, b3y = c._p2x, c._p2y, c._b3x, c._b3y
+
+    def terms(cq2: float, sq2: float, cq3: float, sq3: float, cq23: float, sq23: float,
+              qd1: float, qd2: float, qd3: float, payload_kg: float):
+        # D and X, as `inertia_dx`
+        m3 = m3_0 + payload_kg
+        d11 = d11_0 + m3 * a1 * a1
+        d22 = d22_0 + m3 * a2 * a2
+        d33 = m3 * d33_u + d33_x
+        t = m3 * a1
+        d13 = t * (b3x * cq23 - b3y * sq23)
+        x13 = t * (b3x * sq23 + b3y * cq23)
+        t = t * a2
+        d12 = p2x * cq2 - p2y * sq2 + t * cq2
+        x12 = p2x * sq2 + p2y * cq2 + t * sq2
+        t = m3 * a2
+        d23 = t * (b3x * cq3 - b3y * sq3)
+        x23 = t * (b3x * sq3 + b3y * cq3)
+        # M = Sᵀ D S and C q̇ = Sᵀ h, as `inertia_terms`
+        m23 = d23 + d33
+        m22 = d22 + d23 + m23
+        m13 = d13 + m23
+        m12 = d12 + d13 + m22
+        m11 = d11 + d22 + d33 + 2.0 * (d12 + d13 + d23)
+        w1s = qd1 * qd1
+        w2 = qd1 + qd2
+        w2s = w2 * w2
+        w3 = w2 + qd3
+        w3s = w3 * w3
+        h3 = x13 * w1s + x23 * w2s
+        h23 = x12 * w1s - x23 * w3s + h3
+        return m11, m12, m13, m22, m23, d33, h23 - (x12 * w2s + x13 * w3s), h23, h3
+
+    return terms
+
+
 def _terms_at(c: Inertia, q2: float, q3: float, qd: Sequence[float], payload_kg: float):
     return inertia_terms(c, math.cos(q2), math.sin(q2), math.cos(q3), math.sin(q3),
                          math.cos(q2 + q3), math.sin(q2 + q3), qd[0], qd[1], qd[2], payload_kg)
@@ -233,4 +280,4 @@ def inertial_torques(
     return (t1 + t2 + t3, t2 + t3, t3)
 
 
-__all__ = ["Inertia", "bias_torques", "inertia_dx", "inertia_terms", "inertial_torques", "mass_matrix"]
+__all__ = ["Inertia", "bias_torques", "inertia_dx", "inertia_kernel", "inertia_terms", "inertial_torques", "mass_matrix"]

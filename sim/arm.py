@@ -12,9 +12,10 @@ Equation of motion (Lagrange), joint angles q of the D-H chain (``docs/architect
   to `kinematics.gravity_torques`, `ram_lengths`, `moment_arms` and `fk_jac` at round-off level.
 * M(q) and C(q, q̇) q̇ are `kinematics.dynamics` (slender-body inertia of boom, stick and bucket
   + payload, in closed form); the step takes them from its kernel
-  `kinematics.dynamics.inertia_terms`, fed with the cos/sin of the pose record, so the plant,
-  `ArmModel.mass_matrix` / `bias_torques` and the force estimator share one implementation of
-  the inertia terms (`kinematics.dynamics.inertia_dx`).
+  `kinematics.dynamics.inertia_kernel` (`inertia_terms` with `inertia_dx` fused in, the same
+  operations, held to them bit for bit), fed with the cos/sin of the pose record, so the
+  plant, `ArmModel.mass_matrix` / `bias_torques` and the force estimator share one set of
+  inertia formulas.
 
 Integration: fixed step, semi-implicit (symplectic) Euler — the velocity first, then the
 position with the new velocity. Dissipative forces that are stiff at a 1 ms step are taken
@@ -39,7 +40,7 @@ from dataclasses import dataclass
 from typing import NamedTuple, Sequence
 
 from kinematics import Machine, gravity_torques, potential_energy
-from kinematics.dynamics import Inertia, bias_torques, inertia_terms, mass_matrix
+from kinematics.dynamics import Inertia, bias_torques, inertia_kernel, mass_matrix
 from kinematics.fused import pose_terms
 from kinematics.linalg import solve2
 
@@ -189,7 +190,7 @@ class ArmModel:
 
 
 def _make_advance(model: ArmModel):
-    inertia = model.inertia
+    inertia_terms = inertia_kernel(model.inertia)
     stops = model.stops
     lo, hi = model.q_min, model.q_max
     lo1, lo2, lo3 = lo
@@ -205,7 +206,7 @@ def _make_advance(model: ArmModel):
         c1, s1, c12, s12, c123, s123 = terms.c1, terms.s1, terms.c12, terms.s12, terms.c123, terms.s123
         # M and C q̇ (`kinematics.dynamics`), from cos/sin of the relative angles q2, q3, q2 + q3
         m11, m12, m13, m22, m23, m33, h1, h2, h3 = inertia_terms(
-            inertia, c1 * c12 + s1 * s12, c1 * s12 - s1 * c12, c12 * c123 + s12 * s123, c12 * s123 - s12 * c123,
+            c1 * c12 + s1 * s12, c1 * s12 - s1 * c12, c12 * c123 + s12 * s123, c12 * s123 - s12 * c123,
             c1 * c123 + s1 * s123, c1 * s123 - s1 * c123, qd1, qd2, qd3, payload_kg)
         # rhs = M q̇ + Δt (r∘f0 − g + Jᵀ F0 − C q̇)
         b1 = m11 * qd1 + m12 * qd2 + m13 * qd3 + dt * (

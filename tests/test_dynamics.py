@@ -5,12 +5,14 @@ themselves are checked against body velocities and the Lagrangian in test_arm.py
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import kinematics as K
-from kinematics.dynamics import Inertia, bias_torques, inertia_terms, inertial_torques, mass_matrix
+from kinematics.dynamics import Inertia, bias_torques, inertia_kernel, inertia_terms, inertial_torques, mass_matrix
 from kinematics.fused import pose_terms
 from kinematics.linalg import solve2, solve3
 
@@ -56,6 +58,19 @@ def test_kernel_on_the_pose_records_cos_sin_matches_mass_matrix_and_bias(name, f
     M = mass_matrix(c, q, payload)
     assert_close(((m11, m12, m13), (m12, m22, m23), (m13, m23, m33)), M, rtol=1e-12, atol=1e-9, what="M")
     assert_close((h1, h2, h3), bias_torques(c, q, qd, payload), rtol=1e-12, atol=1e-9, what="C q̇")
+
+
+@settings(max_examples=examples(100), deadline=None)
+@given(name=st.sampled_from(MACHINES), frac=joint_fractions(), qd=st.tuples(_RATE, _RATE, _RATE),
+       payload=st.floats(0.0, 3000.0))
+def test_fused_kernel_is_inertia_terms_bit_for_bit(name, frac, qd, payload):
+    """`inertia_kernel` (the plant step's) repeats `inertia_dx` + `inertia_terms` operation by
+    operation: the same floats, not merely close ones (a reordered sum would show here)."""
+    m = K.shipped_machine(name)
+    c = Inertia.of(m)
+    q2, q3 = pose_at(m, frac)[1:]
+    trig = (math.cos(q2), math.sin(q2), math.cos(q3), math.sin(q3), math.cos(q2 + q3), math.sin(q2 + q3))
+    assert inertia_kernel(c)(*trig, *qd, payload) == inertia_terms(c, *trig, *qd, payload)
 
 
 # ------------------------------------------------------------------------------------ linalg
