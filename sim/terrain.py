@@ -6,8 +6,10 @@ centred on it, so the bank volume of a strip is ``w Σ h_i · cell_m`` (rectangl
 cut removes exactly what it lowers. Between nodes :meth:`Terrain.surface_y` interpolates
 linearly.
 
-A :class:`Terrain` is the mutable state of one run: it owns a numpy array and lowers it in
-place (``copy()`` for an independent one). :class:`BucketFill` tracks what the bucket holds
+A :class:`Terrain` is the mutable state of one run: it owns the node heights and lowers them
+in place (``copy()`` for an independent one); they are kept as a list of floats, not an
+array, since the plant step reads and writes single nodes, where a list's index costs a
+fraction of ``ndarray.item`` and of an array's scalar assignment (callgrind). :class:`BucketFill` tracks what the bucket holds
 and the spoil heaped ahead of its lip.
 
 Conventions (``docs/architecture.md``): SI units, x forward (towards the bucket), y up.
@@ -100,7 +102,7 @@ class Terrain:
         self._x_min = x_min
         self._dx = dx
         self._inv_dx = 1.0 / dx
-        self._h = h
+        self._h: list[float] = h.tolist()
         self._last = h.size - 1
 
     # --- constructors -----------------------------------------------------------------------
@@ -211,27 +213,28 @@ class Terrain:
 
     @property
     def heights_m(self) -> np.ndarray:
-        """Node heights, m, shape (n + 1,) (a copy; the terrain's own array is private)."""
-        return self._h.copy()
+        """Node heights, m, shape (n + 1,) (a new array; the terrain's own heights are private)."""
+        return np.array(self._h)
 
     def area_m2(self) -> float:
         """Σ h_i · cell_m, m² — the profile's area above y = 0 in the rectangle rule that
         :meth:`cut` uses (times a width it is a bank volume)."""
-        return float(self._h.sum()) * self._dx
+        return float(np.array(self._h).sum()) * self._dx
 
     def surface_y(self, x_m: float) -> float:
         """Ground height at ``x_m``, m: linear between nodes, end values outside.
 
         Scalar fast path (no arrays created).
         """
+        h = self._h
         f = (x_m - self._x_min) * self._inv_dx
         if f <= 0.0:
-            return self._h.item(0)
+            return h[0]
         if f >= self._last:
-            return self._h.item(self._last)
-        i = int(f)
-        h0 = self._h.item(i)
-        return h0 + (f - i) * (self._h.item(i + 1) - h0)
+            return h[self._last]
+        i = math.floor(f)  # int(f) for f > 0, and a cheaper call
+        h0 = h[i]
+        return h0 + (f - i) * (h[i + 1] - h0)
 
     def surface_max_y(self, x_lo_m: float, x_hi_m: float) -> float:
         """Highest ground over [x_lo_m, x_hi_m], m: the maximum of the linear profile there.
@@ -240,18 +243,37 @@ class Terrain:
         between them); ends outside the grid read the end values. Scalar fast path.
         """
         h = self._h
-        y = self.surface_y(x_lo_m)
-        y_hi = self.surface_y(x_hi_m)
+        last = self._last
+        # `surface_y` at both ends, written in (the plant step calls this once or twice)
+        f_lo = (x_lo_m - self._x_min) * self._inv_dx
+        f_hi = (x_hi_m - self._x_min) * self._inv_dx
+        i = math.floor(f_lo)
+        if f_lo <= 0.0:
+            y = h[0]
+        elif f_lo >= last:
+            y = h[last]
+        else:
+            h0 = h[i]
+            y = h0 + (f_lo - i) * (h[i + 1] - h0)
+        if f_hi <= 0.0:
+            y_hi = h[0]
+        elif f_hi >= last:
+            y_hi = h[last]
+        else:
+            j = math.floor(f_hi)
+            h0 = h[j]
+            y_hi = h0 + (f_hi - j) * (h[j + 1] - h0)
         if y_hi > y:
             y = y_hi
-        i = math.floor((x_lo_m - self._x_min) * self._inv_dx) + 1
-        i_end = math.ceil((x_hi_m - self._x_min) * self._inv_dx)
+        # the nodes strictly between the ends
+        i += 1
+        i_end = math.ceil(f_hi)
         if i < 0:
             i = 0
-        if i_end > self._last + 1:
-            i_end = self._last + 1
+        if i_end > last + 1:
+            i_end = last + 1
         while i < i_end:
-            v = h.item(i)
+            v = h[i]
             if v > y:
                 y = v
             i += 1
@@ -343,7 +365,7 @@ class Terrain:
         h = self._h
         swept = 0.0
         for i in range(i0, i1 + 1):
-            hi_ = h.item(i)
+            hi_ = h[i]
             if hi_ > y_path_m:
                 swept += hi_ - y_path_m
                 h[i] = y_path_m
@@ -389,7 +411,9 @@ class Terrain:
         i0 = min(max(math.floor((x_lo_m - self._x_min) * self._inv_dx + 0.5), 0), last)
         i1 = min(max(math.floor((x_hi_m - self._x_min) * self._inv_dx + 0.5), 0), last)
         rise = bank_m3 / (width_m * (i1 - i0 + 1) * self._dx)
-        self._h[i0:i1 + 1] += rise
+        h = self._h
+        for i in range(i0, i1 + 1):
+            h[i] += rise
         return rise
 
     def raise_to(self, heights_m: np.ndarray) -> float:
@@ -411,11 +435,12 @@ class Terrain:
             If the shape is not the profile's or a height is not finite.
         """
         h = np.asarray(heights_m, dtype=float)
-        _require(h.shape == self._h.shape, "heights_m", f"must have the shape {self._h.shape}", h.shape)
+        cur = np.array(self._h)
+        _require(h.shape == cur.shape, "heights_m", f"must have the shape {cur.shape}", h.shape)
         _require(bool(np.all(np.isfinite(h))), "heights_m", "must all be finite", "non-finite values")
-        new = np.maximum(self._h, h)
-        added = float((new - self._h).sum()) * self._dx
-        self._h[:] = new
+        new = np.maximum(cur, h)
+        added = float((new - cur).sum()) * self._dx
+        self._h = new.tolist()
         return added
 
 
