@@ -459,9 +459,23 @@ class BucketFill:
         Loose / bank volume, ≥ 1.
     density_kg_m3 : float
         Bank density, kg/m³, > 0 (payload = bank density × bank volume inside).
+
+    Attributes
+    ----------
+    heap_m3 : float
+        Loose volume heaped ahead of the lip, m³.
+    fill_frac : float
+        Loose volume / heaped capacity, in [0, 1].
+    payload_kg : float
+        Mass in the bucket, kg: bank density × bank volume inside (the heap excluded).
+
+    The three are read-only (change them through `add`, `spill_heap`, `dump`); they are
+    plain attributes, kept up to date by those, rather than properties, as the plant reads
+    them every step and a property's call costs several times an attribute's read
+    (callgrind).
     """
 
-    __slots__ = ("_capacity", "_swell", "_density", "_loose", "_heap")
+    __slots__ = ("_capacity", "_swell", "_density", "_loose", "heap_m3", "fill_frac", "payload_kg")
 
     def __init__(self, capacity_m3: float, swell: float, density_kg_m3: float) -> None:
         cap = _finite("capacity_m3", capacity_m3)
@@ -474,7 +488,14 @@ class BucketFill:
         self._swell = sw
         self._density = rho
         self._loose = 0.0
-        self._heap = 0.0
+        self.heap_m3 = 0.0
+        self.fill_frac = 0.0
+        self.payload_kg = 0.0
+
+    def _contents_changed(self) -> None:
+        """The derived attributes, after ``_loose`` changed."""
+        self.fill_frac = self._loose / self._capacity
+        self.payload_kg = self._density * self._loose / self._swell
 
     @classmethod
     def for_soil(cls, capacity_m3: float, soil) -> BucketFill:
@@ -506,21 +527,6 @@ class BucketFill:
         """Bank volume in the bucket, m³: loose / swell."""
         return self._loose / self._swell
 
-    @property
-    def heap_m3(self) -> float:
-        """Loose volume heaped ahead of the lip, m³."""
-        return self._heap
-
-    @property
-    def fill_frac(self) -> float:
-        """Loose volume / heaped capacity, in [0, 1]."""
-        return self._loose / self._capacity
-
-    @property
-    def payload_kg(self) -> float:
-        """Mass in the bucket, kg: bank density × bank volume inside (the heap excluded)."""
-        return self._density * self._loose / self._swell
-
     def add(self, bank_volume_m3: float) -> float:
         """Take in bank material swept by the cut.
 
@@ -545,16 +551,20 @@ class BucketFill:
         room = self._capacity - self._loose
         if loose <= room:
             self._loose += loose
-            return 0.0
-        self._loose = self._capacity
-        overflow = loose - room
-        self._heap += overflow
+            overflow = 0.0
+        else:
+            self._loose = self._capacity
+            overflow = loose - room
+            self.heap_m3 += overflow
+        # `_contents_changed` written in (this runs every step the bucket cuts)
+        self.fill_frac = self._loose / self._capacity
+        self.payload_kg = self._density * self._loose / self._swell
         return overflow
 
     def spill_heap(self) -> float:
         """Drop the heap (the bucket left the cut); return its bank volume, m³."""
-        bank = self._heap / self._swell
-        self._heap = 0.0
+        bank = self.heap_m3 / self._swell
+        self.heap_m3 = 0.0
         return bank
 
     def dump(self) -> float:
@@ -564,5 +574,6 @@ class BucketFill:
         """
         bank = self._loose / self._swell
         self._loose = 0.0
-        self._heap = 0.0
+        self.heap_m3 = 0.0
+        self._contents_changed()
         return bank
