@@ -428,9 +428,10 @@ class SimMachine:
         # somebody reads it (`read`): the state it needs is kept at the step it was due. The
         # transducer lag is integrated exactly across the gap between computed samples (for a
         # pressure varying linearly in between), so a reader at 100 Hz costs 100 samples/s, not
-        # 1000, and sees what a 1 kHz acquisition would deliver at that instant.
-        g = self._terms
-        self._due: tuple | None = (0, 0.0, self.hydraulics.force_n, (g.length1_m, g.length2_m, g.length3_m))
+        # 1000, and sees what a 1 kHz acquisition would deliver at that instant. The step only
+        # notes the step number and its pose record (`_take_sample` forms the rest).
+        self._due_n: int | None = 0
+        self._due_terms = self._terms
         self._meas = self._take_sample()
 
     def _init_ground(self, scenario: Scenario, machine: Machine, soil_params: SoilParams | None,
@@ -521,7 +522,7 @@ class SimMachine:
 
     def read(self) -> Measurement:
         """The latest sensor sample (its ``tick`` is the sample index)."""
-        if self._due is not None:
+        if self._due_n is not None:
             self._meas = self._take_sample()
         return self._meas
 
@@ -579,7 +580,9 @@ class SimMachine:
         soil = self.soil
         rx = ry = rmz = 0.0
         if soil is not None:
-            if (y if y < y - self._chord_m * math.sin(phi) else y - self._chord_m * math.sin(phi)) < self._soil_y_max:
+            # the chord's lowest point, the tool point or the bucket joint (sin φ: s123)
+            y_heel = y - self._chord_m * terms.s123
+            if (y if y < y_heel else y_heel) < self._soil_y_max:
                 dts = self._soil_dt_pending + dt
                 self._soil_dt_pending = 0.0
                 fill = self.fill
@@ -643,8 +646,8 @@ class SimMachine:
             self._heading = lip_heading(self._heading, terms.x_m - x)
             self._cut(x, y, terms.x_m, terms.y_m, terms.phi_rad)
         if n % self._sample_every == 0:
-            self._due = (n // self._sample_every * self._sample_stride, n * dt, self.hydraulics.force_n,
-                         (terms.length1_m, terms.length2_m, terms.length3_m))
+            self._due_n = n
+            self._due_terms = terms
         while n == self._imu_step:  # an IMU faster than the step has several instants in one
             self._capture_imu_sample(n)
 
@@ -797,9 +800,16 @@ class SimMachine:
         return bank
 
     def _take_sample(self) -> Measurement:
-        k, t_s, force, lengths = self._due  # type: ignore[misc]
-        self._due = None
-        pc, pr = self.hydraulics.pressures_for(force)
+        n = self._due_n
+        self._due_n = None
+        g = self._due_terms
+        k = n // self._sample_every * self._sample_stride  # type: ignore[operator]
+        t_s = n * self.dt_s  # type: ignore[operator]
+        lengths = (g.length1_m, g.length2_m, g.length3_m)
+        # the forces are those of the last step taken (`Hydraulics.force_n` is updated in
+        # place): with sensors slower than the step, a sample read steps after it was due
+        # pairs its step's lengths with newer forces
+        pc, pr = self.hydraulics.pressures_for(self.hydraulics.force_n)
         if self.imu is None:
             return self.sensors.sample(k, t_s, pc, pr, lengths)
         return self.sensors.sample(k, t_s, pc, pr, lengths, self._imu_reading(t_s))
