@@ -364,14 +364,18 @@ class _TimeNoise:
         if k < u:
             xi = self._xi
             i = self._normal_i
+            # the loop's constants and the block read once (a 2 ms step takes two grid points)
+            block = self._NORMAL_BLOCK
+            a, b, normals = self._a, self._b, self._normals
             while k < u:
-                if i >= self._NORMAL_BLOCK:
-                    self._normals = self._rng.standard_normal(self._NORMAL_BLOCK).tolist()
+                if i >= block:
+                    normals = self._normals = self._rng.standard_normal(block).tolist()
                     i = 0
-                self._xi_prev = xi
-                xi = self._a * xi + self._b * self._normals[i]
+                xi_prev = xi
+                xi = a * xi + b * normals[i]
                 i += 1
                 k += 1
+            self._xi_prev = xi_prev
             self._xi = xi
             self._normal_i = i
             self._k = k
