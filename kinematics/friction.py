@@ -21,6 +21,7 @@ machine (`kinematics.identify`) compensates with the Coulomb + viscous part it c
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 
@@ -102,6 +103,31 @@ class CylinderFriction:
         th = math.tanh(v / ve)
         k = dlevel * th + level * (1.0 - th * th) / ve + b
         return level * th + b * v - k * v, k
+
+    def linearisation(self) -> Callable[[float], tuple[float, float]]:
+        """``lin(v) -> (a, k)``: `linearised` as a closure over this law's constants, the same
+        floating-point operations (the plant's step calls it for every ram every step, where
+        re-reading the fields and re-forming F_s − F_c and v_s² each call is a measurable part)."""
+        vs, ve, b, coulomb = self.stribeck_m_s, self.smooth_m_s, self.viscous_n_s_per_m, self.coulomb_n
+        peak = self.stiction_n - self.coulomb_n
+        vs2 = vs * vs
+        exp, tanh = math.exp, math.tanh
+        if peak:
+            def lin(v: float) -> tuple[float, float]:
+                e = exp(-(v / vs) ** 2)
+                level = coulomb + peak * e
+                dlevel = peak * e * (-2.0 * v / vs2)
+                th = tanh(v / ve)
+                k = dlevel * th + level * (1.0 - th * th) / ve + b
+                return level * th + b * v - k * v, k
+        else:
+            level0 = coulomb + 0.0
+
+            def lin(v: float) -> tuple[float, float]:
+                th = tanh(v / ve)
+                k = 0.0 * th + level0 * (1.0 - th * th) / ve + b
+                return level0 * th + b * v - k * v, k
+        return lin
 
 
 NO_FRICTION = CylinderFriction()

@@ -223,7 +223,7 @@ def _friction_linearisation(laws: Sequence[CylinderFriction]):
     about its extension rate v_i (m/s), F_i(v) ≈ a_i + k_i v with k_i = F_i'(v_i) and
     a_i = F_i(v_i) − k_i v_i (N, N·s/m); a law without friction contributes zeros."""
     zero = (lambda v: (0.0, 0.0))
-    l1, l2, l3 = (zero if law.is_zero else law.linearised for law in laws)
+    l1, l2, l3 = (zero if law.is_zero else law.linearisation() for law in laws)
 
     def lin(v1: float, v2: float, v3: float) -> tuple[float, float, float, float, float, float]:
         a1, k1 = l1(v1)

@@ -274,13 +274,17 @@ def test_the_friction_law_dissipates(v, k):
 def test_the_linearised_law_is_the_law_and_its_slope(v, k, peak):
     """`CylinderFriction.linearised` (the plant's implicit step) is `force_n` and
     `slope_n_s_per_m` evaluated once: the same operations, so equal to the last bit; with and
-    without a Stribeck peak."""
+    without a Stribeck peak; and so is its closure `CylinderFriction.linearisation`."""
     law = load_scenario("loam_mismatch").plant.friction[k]
     if not peak:
         law = dataclasses.replace(law, stiction_n=law.coulomb_n)
     a, slope = law.linearised(v)
     assert slope == law.slope_n_s_per_m(v)
     assert a == law.force_n(v) - law.slope_n_s_per_m(v) * v
+    # the closure the plant's step calls: the same floats (also the signs of zeros)
+    a_c, slope_c = law.linearisation()(v)
+    assert (math.copysign(1.0, a_c), a_c, math.copysign(1.0, slope_c), slope_c) == \
+        (math.copysign(1.0, a), a, math.copysign(1.0, slope), slope)
 
 
 def test_friction_dissipates_through_a_dig():
