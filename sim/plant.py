@@ -695,11 +695,16 @@ class SimMachine:
         back = (n - k * self._imu_period / self.dt_s)  # steps from the instant to this step, in [0, 1)
         if back > 1e-9:
             a = 1.0 - back
-            q0 = self._q_prev
-            q = tuple(x0 + a * (x1 - x0) for x0, x1 in zip(q0, q))
-            qd_k = tuple(v0 + a * (v1 - v0) for v0, v1 in zip(qp, qd))
-            qp = tuple(v - (v1 - v0) for v, v0, v1 in zip(qd_k, qp, qd))
-            qd = qd_k
+            # per joint (written out: generators cost more than the arithmetic here)
+            # q = q0 + a (q1 − q0), q̇ = q̇0 + a (q̇1 − q̇0), q̇_prev = q̇ − (q̇1 − q̇0)
+            x1, x2, x3 = self._q_prev
+            y1, y2, y3 = q
+            q = (x1 + a * (y1 - x1), x2 + a * (y2 - x2), x3 + a * (y3 - x3))
+            u1, u2, u3 = qp
+            w1, w2, w3 = qd
+            v1, v2, v3 = u1 + a * (w1 - u1), u2 + a * (w2 - u2), u3 + a * (w3 - u3)
+            qp = (v1 - (w1 - u1), v2 - (w2 - u2), v3 - (w3 - u3))
+            qd = (v1, v2, v3)
         ring = self._imu_ring
         ring[k % len(ring)] = (k, q, qd, qp)
         self._imu_k = k + 1
