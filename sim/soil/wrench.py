@@ -329,10 +329,42 @@ class SoilModel:
         soil = self._soil_consts
         if self._zones and self._zone_x_lo <= tip_x_m <= self._zone_x_hi:
             zone_i, soil = self._soil_at(tip_x_m, tip_y_m)
-        ux, uy, rho, nx, ny = self._cut_geometry(tip_vx_m_s, tip_vy_m_s, speed, bucket_angle_rad)
+        # --- the cut's geometry: direction of travel û, clamped rake ρ, blade-side normal n̂
+        # (this stage and m(x) below are written in, not calls: the plant calls this every
+        # step in the ground)
+        ux = tip_vx_m_s / speed
+        uy = tip_vy_m_s / speed
+        ex = math.cos(bucket_angle_rad)
+        ey = math.sin(bucket_angle_rad)
+        # cos ρ = (−e)·(−û) = e·û
+        cos_rho = ex * ux + ey * uy
+        if cos_rho > 1.0:
+            cos_rho = 1.0
+        elif cos_rho < -1.0:
+            cos_rho = -1.0
+        rho = math.acos(cos_rho)
+        if rho < self._rake_min:
+            rho = self._rake_min
+        elif rho > self._rake_max:
+            rho = self._rake_max
+        # n̂ = û rotated +90° if that lies on the blade's side (n̂·(−e) ≥ 0), else −90°.
+        if ex * uy - ey * ux >= 0.0:
+            nx, ny = -uy, ux
+        else:
+            nx, ny = uy, -ux
         q, fee_f, h_fee, v_fee, side, edge, content = self._resistance(soil, d, rho, heap_m3,
                                                                        fill_frac)
-        m_x = self._spatial_at(tip_x_m)
+        # --- m(x) at the tool point: linear interpolation, clamped (dimensionless)
+        field = self._field
+        f = (tip_x_m - self._field_x0) * self._field_inv_dx
+        if f <= 0.0:
+            m_x = field[0]
+        elif f >= self._field_last:
+            m_x = field[self._field_last]
+        else:
+            i = math.floor(f)  # int(f) for f > 0, a cheaper call
+            m0 = field[i]
+            m_x = m0 + (f - i) * (field[i + 1] - m0)
 
         scale = self._cal * m_x * noise.m * math.tanh(speed * self._inv_v0)
         tang = scale * (h_fee + side + edge + content)
@@ -411,29 +443,6 @@ class SoilModel:
                     return (zi, consts)
         return (None, self._soil_consts)
 
-    def _cut_geometry(self, tip_vx_m_s: float, tip_vy_m_s: float, speed: float,
-                      bucket_angle_rad: float) -> tuple[float, float, float, float, float]:
-        """Direction of travel û, clamped rake ρ and blade-side normal n̂: (ux, uy, ρ, nx, ny)."""
-        ux = tip_vx_m_s / speed
-        uy = tip_vy_m_s / speed
-        ex = math.cos(bucket_angle_rad)
-        ey = math.sin(bucket_angle_rad)
-        # cos ρ = (−e)·(−û) = e·û
-        cos_rho = ex * ux + ey * uy
-        if cos_rho > 1.0:
-            cos_rho = 1.0
-        elif cos_rho < -1.0:
-            cos_rho = -1.0
-        rho = math.acos(cos_rho)
-        if rho < self._rake_min:
-            rho = self._rake_min
-        elif rho > self._rake_max:
-            rho = self._rake_max
-        # n̂ = û rotated +90° if that lies on the blade's side (n̂·(−e) ≥ 0), else −90°.
-        if ex * uy - ey * ux >= 0.0:
-            return (ux, uy, rho, -uy, ux)
-        return (ux, uy, rho, uy, -ux)
-
     def _resistance(self, soil: _SoilConsts, d: float, rho: float, heap_m3: float,
                     fill_frac: float) -> tuple[float, float, float, float, float, float, float]:
         """The unscaled soil terms of a cut d deep at rake ρ: (q, F, H, V, side, edge, content)."""
@@ -448,8 +457,10 @@ class SoilModel:
         s_term = p_term + coh + adh
         ft = p_term / s_term * self._inv_dmix
         fr = (rho - self._rake0) * self._inv_drake
-        it = int(ft)
-        ir = int(fr)
+        # int() of both, as math.floor: both are ≥ 0 (P ≥ 0 and S > 0; ρ ≥ rake_min, the
+        # grid's first node), where the two agree, and floor is the cheaper call
+        it = math.floor(ft)
+        ir = math.floor(fr)
         if it > self._last_mix_cell:
             it = self._last_mix_cell
         if ir >= self._n_rake - 1:
@@ -481,14 +492,3 @@ class SoilModel:
         else:
             content = 0.0
         return (q, fee_f, h_fee, v_fee, side, edge, content)
-
-    def _spatial_at(self, tip_x_m: float) -> float:
-        """m(x) at the tool point: linear interpolation, clamped (dimensionless)."""
-        f = (tip_x_m - self._field_x0) * self._field_inv_dx
-        if f <= 0.0:
-            return self._field[0]
-        if f >= self._field_last:
-            return self._field[self._field_last]
-        i = int(f)
-        m0 = self._field[i]
-        return m0 + (f - i) * (self._field[i + 1] - m0)
