@@ -84,50 +84,6 @@ class PoseTerms(NamedTuple):
     s123: float
 
 
-def _fourbar_kernel(lk) -> Callable[[float], tuple[float, ...]]:
-    """The bucket four-bar's part of the pose kernel: ``fourbar(q3)`` -> (N, K, K − N, K − G as
-    x, y pairs, the rocker's and the link's rates per unit q̇3, |K − N|², the bucket ram's length
-    L3 and moment arm dL3/dq3), in the stick frame (seed 000 eq. 15, as `kinematics.fourbar_rates`):
-    N turns with the bucket about H = (a2, 0); K closes rocker (G) – link (N)."""
-    cos, sin, sqrt = math.cos, math.sin, math.sqrt
-    a2 = lk.a2
-    n_ang, n_r, gx, gy, fx, fy = lk.n_ang, lk.n_r, lk.gx, lk.gy, lk.fx, lk.fy
-    r0sq_minus_l2 = lk.rocker_m * lk.rocker_m - lk.link_m * lk.link_m
-    r0sq = lk.rocker_m * lk.rocker_m
-    br_k = lk.br_k
-
-    def fourbar(q3: float) -> tuple[float, ...]:
-        ang = q3 + n_ang
-        nx = a2 + n_r * cos(ang)
-        ny = n_r * sin(ang)
-        ddx = nx - gx
-        ddy = ny - gy
-        d2 = ddx * ddx + ddy * ddy
-        d = sqrt(d2)
-        aa = (r0sq_minus_l2 + d2) / (2.0 * d)
-        h2 = r0sq - aa * aa
-        h = br_k * sqrt(h2 if h2 > 0.0 else 0.0)
-        ux = ddx / d
-        uy = ddy / d
-        kx = gx + aa * ux - h * uy
-        ky = gy + aa * uy + h * ux
-        lx = kx - nx
-        ly = ky - ny
-        rgx = kx - gx
-        rgy = ky - gy
-        # rocker and link rates per unit q̇3 (the link keeps |K − N|)
-        w_r = (lx * -ny + ly * (nx - a2)) / (ly * rgx - lx * rgy)
-        ll2 = lx * lx + ly * ly
-        w_l = (lx * (w_r * rgx - nx + a2) - ly * (ny - w_r * rgy)) / ll2
-        dkx = kx - fx
-        dky = ky - fy
-        L3 = sqrt(dkx * dkx + dky * dky)
-        r3 = (dky * rgx - dkx * rgy) * w_r / L3
-        return nx, ny, kx, ky, lx, ly, rgx, rgy, w_r, w_l, ll2, L3, r3
-
-    return fourbar
-
-
 def pose_terms(machine: Machine) -> Callable[[float, float, float], PoseTerms]:
     """The kernel ``pose(q1, q2, q3) -> PoseTerms`` for ``machine``: a closure over its
     constants (see the module docstring). Angles must be finite (the callers check); where the
@@ -141,7 +97,11 @@ def pose_terms(machine: Machine) -> Callable[[float, float, float], PoseTerms]:
     s_cs, s_sq, s_off = lk.s_rf * lk.s_rm, lk.s_rf * lk.s_rf + lk.s_rm * lk.s_rm, lk.s_off
     s_2cs = 2.0 * s_cs
     gx, gy, fx, fy = lk.gx, lk.gy, lk.fx, lk.fy
-    fourbar = _fourbar_kernel(lk)
+    # the bucket four-bar: N turns with the bucket about H = (a2, 0); K closes rocker (G) – link (N)
+    n_ang, n_r = lk.n_ang, lk.n_r
+    r0sq_minus_l2 = lk.rocker_m * lk.rocker_m - lk.link_m * lk.link_m
+    r0sq = lk.rocker_m * lk.rocker_m
+    br_k = lk.br_k
     # masses (the bucket's without payload; payload gravity is returned separately)
     m_boom, m_stick, m_bucket = ms.boom_kg, ms.stick_kg, ms.bucket_kg
     m_rocker, m_link = ms.rocker_kg, ms.link_kg
@@ -180,7 +140,35 @@ def pose_terms(machine: Machine) -> Callable[[float, float, float], PoseTerms]:
         as_ = q2 + s_off
         L2 = sqrt(s_sq - s_2cs * cos(as_))
         r2 = s_cs * sin(as_) / L2
-        nx, ny, kx, ky, lx, ly, rgx, rgy, w_r, w_l, ll2, L3, r3 = fourbar(q3)
+        # the bucket four-bar in the stick frame (seed 000 eq. 15, as `kinematics.fourbar_rates`;
+        # written in rather than a call of its own: the kernel runs every plant step)
+        ang = q3 + n_ang
+        nx = a2 + n_r * cos(ang)
+        ny = n_r * sin(ang)
+        ddx = nx - gx
+        ddy = ny - gy
+        d2 = ddx * ddx + ddy * ddy
+        d = sqrt(d2)
+        aa = (r0sq_minus_l2 + d2) / (2.0 * d)
+        h2 = r0sq - aa * aa
+        h = br_k * sqrt(h2 if h2 > 0.0 else 0.0)
+        ux = ddx / d
+        uy = ddy / d
+        kx = gx + aa * ux - h * uy
+        ky = gy + aa * uy + h * ux
+        lx = kx - nx
+        ly = ky - ny
+        rgx = kx - gx
+        rgy = ky - gy
+        # rocker and link rates per unit q̇3 (the link keeps |K − N|)
+        w_r = (lx * -ny + ly * (nx - a2)) / (ly * rgx - lx * rgy)
+        ll2 = lx * lx + ly * ly
+        w_l = (lx * (w_r * rgx - nx + a2) - ly * (ny - w_r * rgy)) / ll2
+        # the bucket ram's length L3 and moment arm dL3/dq3
+        dkx = kx - fx
+        dky = ky - fy
+        L3 = sqrt(dkx * dkx + dky * dky)
+        r3 = (dky * rgx - dkx * rgy) * w_r / L3
         # gravity g = ∂V/∂q, as kinematics.statics (x coordinates only)
         dx = x0 + a1 * c1
         hx = dx + a2 * c12
