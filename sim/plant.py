@@ -568,9 +568,8 @@ class SimMachine:
         ram = self._hyd_begin(ld1, ld2, ld3)
 
         # external wrench at the tool point, from the state at the start of the step
-        t0 = self._n * dt
         if self._probes:
-            fx, fy, mz = self._probe_wrench_at(t0)
+            fx, fy, mz = self._probe_wrench_at(self._n * dt)
             self._probe_w = (fx, fy, mz)
         else:
             fx = fy = mz = 0.0
