@@ -236,6 +236,10 @@ class EnvelopeLogicConfig:
     win_back : WinBack or None
         After a back-off, deepen to win back the volume it cost (module docstring); None: a
         raised cut only relaxes back to the plan's depth.
+    below_from_s : float
+        The below side is off before this progress (0: from the start). A site's pass
+        (`digloop.site`) starts its penetration wherever the ground left to cut begins, so its
+        force there does not compare with the band's: the penetrate phase has no lower edge.
     """
 
     band: BandLookup
@@ -261,6 +265,7 @@ class EnvelopeLogicConfig:
     relief_pa: float = math.inf
     relief_frac: float = 0.9
     win_back: WinBack | None = None
+    below_from_s: float = 0.0
     # derived once: the per-tick steps
     _depth_step: float = field(init=False, repr=False, compare=False, default=0.0)
     _relax_step: float = field(init=False, repr=False, compare=False, default=0.0)
@@ -273,7 +278,8 @@ class EnvelopeLogicConfig:
             raise ValueError(f"index: must be 'progress' or 'sample', got {self.index!r}")
         for name in ("n_ref", "control_period_s", "back_off_ds", "raise_step_m", "depth_rate_mps", "speed_rate_per_s", "back_timeout_s"):
             positive(name, getattr(self, name))
-        for name in ("raise_max_m", "deepen_max_m", "back_min_s", "hold_ds", "margin_frac", "margin_n", "relax_rate_mps"):
+        for name in ("raise_max_m", "deepen_max_m", "back_min_s", "hold_ds", "margin_frac", "margin_n", "relax_rate_mps",
+                     "below_from_s"):
             positive(name, getattr(self, name), strict=False)
         v = self.relief_pa
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0.0:  # inf: none
@@ -497,7 +503,7 @@ def step(
         elif side < 0:
             want = 0 if p_n >= lo else -1
         else:
-            want = -1 if (p_n < lo - margin and s >= resume) else 0
+            want = -1 if (p_n < lo - margin and s >= resume and s >= config.below_from_s) else 0
         if want != side:
             beyond = beyond + 1 if want == pending else 1
             pending = want

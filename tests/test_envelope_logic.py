@@ -316,6 +316,21 @@ def test_below_the_band_deepens_until_the_force_is_back_over_the_lower_edge():
     assert out[16].depth_offset_m == out[15].depth_offset_m and st.side == 0
 
 
+def test_before_below_from_s_the_below_side_is_off():
+    """A site pass's penetrate phase has no lower edge (`digloop.site`): below the band there
+    nothing starts until the path is past ``below_from_s``; then it does."""
+    cfg = _cfg(below_persist_ticks=3, below_from_s=0.5)
+    out, _ = _drive(cfg, [BELOW] * 10, s=0.45)
+    assert _kinds(out) == [] and all(d.depth_offset_m == 0.0 for d in out)
+    out, _ = _drive(cfg, [BELOW] * 10, s=0.5)
+    assert _kinds(out) == ["below"]
+    # the above side is not held back
+    out, _ = _drive(_cfg(below_from_s=0.5), [ABOVE] * 12, s=0.45)
+    assert "above" in _kinds(out)
+    with pytest.raises(ValueError, match="^below_from_s"):
+        _cfg(below_from_s=-0.1)
+
+
 def test_the_deepening_is_bounded():
     cfg = _cfg(below_persist_ticks=1, depth_rate_mps=10.0)
     out, _ = _drive(cfg, [BELOW] * 5)
