@@ -45,7 +45,7 @@ from kinematics.machine import Machine
 from .fill import _SWELL
 from .trajectory import DigPlan, PlanError, sample
 
-__all__ = ["DesignSurface", "ForceModel", "KnownGround", "PassOutcome", "PassPlan", "PlannerConfig", "pass_for", "plan_pass"]
+__all__ = ["DesignSurface", "ForceModel", "KnownGround", "PassOutcome", "PassPlan", "PlannerConfig", "measured_lead", "pass_for", "plan_pass"]
 
 # how finely a candidate plan's path is checked against the design, in progress s
 _CHECK_STEPS = 400
@@ -342,6 +342,12 @@ class PlannerConfig:
         the machine, by ≈ 0.1 m at the end of a 1.8 m drag (loam, 0.35 m/s, none in its first
         metre), and the curl would start that far into the near wall. Drags up to
         ``lead_from_m`` get none of it, from ``lead_full_m`` all of it, linearly in between.
+    lead_floor_m : float
+        The lead every pass is checked with at least, whatever the drag's length, m (0: the
+        ramp alone). In stiff clay the edge runs 0.1–0.3 m ahead at the drag's level on short
+        drags too (`measured_lead`, `digloop.site.PassSummary.lead_m`); a floor of the site's
+        largest recent lead left the near wall unreachable on the rocky site (a rock's push
+        is no lead), so none is set by default.
     finish_speed_frac : float
         The finishing passes (what roughing left, to the design) run at this fraction of the
         plan's speed: the lag, and with it the tracking error, scales with the speed.
@@ -374,6 +380,7 @@ class PlannerConfig:
     wall_clear_m: float = 0.04
     lead_from_m: float = 0.6
     lead_full_m: float = 1.8
+    lead_floor_m: float = 0.0
     finish_speed_frac: float = 0.45
     reach_m: float = 10.0
     working_range: dict | None = field(default=None, compare=False)
@@ -394,7 +401,7 @@ class PlannerConfig:
         """How far ahead of its setpoint the tool point may be at the end of a drag ``drag_m``
         long, m (``lead_m`` …)."""
         k = (drag_m - self.lead_from_m) / (self.lead_full_m - self.lead_from_m)
-        return self.lead_m * (0.0 if k < 0.0 else (1.0 if k > 1.0 else k))
+        return max(self.lead_m * (0.0 if k < 0.0 else (1.0 if k > 1.0 else k)), self.lead_floor_m)
 
     def thickness(self, model: ForceModel) -> tuple[float, str]:
         """The layer thickness to aim at, m, and why (``fixed``, ``first``, ``force``, ``stall``)."""
@@ -668,6 +675,20 @@ def pass_for(m: Machine, ground: KnownGround, design: DesignSurface, cfg: Planne
     plan = _deepest_fit(plan, ground, design, deepen, lead, cfg.wall_clear_m)
     return PassPlan(plan, level_m, thickness, drag_from_m, drag_to_m, cut, useful, reason,
                     np.zeros(ground.heights_m.shape, dtype=bool))
+
+
+def measured_lead(plan: DigPlan, level_m: float, edge_x_m, edge_y_m, band_m: float = 0.05) -> float:
+    """How much nearer the machine (smaller x) the cutting edge's sensed path (``edge_x_m``,
+    ``edge_y_m``) went within ``band_m`` above the drag's level ``level_m`` than the plan's
+    nominal path did, m (NaN: neither went there): the tool point's lead over its setpoint at
+    the drag's end and into the curl, as the site's ground makes it (`PlannerConfig.lead_m`,
+    ``lead_floor_m``)."""
+    px, py = _path(plan)
+    ex, ey = np.asarray(edge_x_m, dtype=float), np.asarray(edge_y_m, dtype=float)
+    planned, sensed = px[py <= level_m + band_m], ex[ey <= level_m + band_m]
+    if planned.size == 0 or sensed.size == 0:
+        return math.nan
+    return float(np.min(planned) - np.min(sensed))
 
 
 def _aimed(ground: KnownGround, target: DesignSurface, level_m: float, skip: np.ndarray) -> np.ndarray:

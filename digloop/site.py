@@ -28,7 +28,8 @@ import numpy as np
 import kinematics as K
 from kinematics.batch import forward
 from controller.pass_band import PassBand
-from controller.passes import DesignSurface, ForceModel, KnownGround, PassOutcome, PassPlan, PlannerConfig, plan_pass
+from controller.passes import (DesignSurface, ForceModel, KnownGround, PassOutcome, PassPlan, PlannerConfig, measured_lead,
+                               plan_pass)
 from controller.trajectory import duration_s
 from sim.site import Site, SiteGround, load_site
 
@@ -78,6 +79,7 @@ class PassSummary:
     dumped_bank_m3: float  # what the bucket carried to the spoil strip (ground truth)
     relief_s: float  # dig time with a sensed cap pressure at relief
     known_excess_max_m: float  # after the pass: the known ground's highest point above the design
+    lead_m: float = math.nan  # how far nearer the machine the edge went at the level than planned (NaN: not measured)
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -223,8 +225,8 @@ class SiteRun:
         cfg = controller_config(m, site.scenario.control_period_s, plan=pp.plan,
                                 floor_y_m=float(np.min(self.design.heights_m)) - self.design.tolerance_m - FENCE_MARGIN_M,
                                 floor_profile=self.design.floor_profile(self.known, FENCE_MARGIN_M))
-        if env is not None:
-            cfg = cfg.with_envelope(env)
+        if env is not None:  # no lower edge in the penetrate phase (`EnvelopeLogicConfig.below_from_s`)
+            cfg = cfg.with_envelope(env, below_from_s=pp.plan.s_ends[1])
         nominal = duration_s(pp.plan, site.scenario.control_period_s)
         sc = dataclasses.replace(site.scenario, seed=seed, duration_s=max(site.scenario.duration_s, 1.5 * nominal + _PASS_SLACK_S))
         rec = _PassRecorder(_RELIEF_FRAC * m.working_pressure_pa, on_tick)
@@ -232,12 +234,15 @@ class SiteRun:
         bank = rec.plant.take_contents() if rec.plant is not None else 0.0
         self.ground.dump(bank, rec.plant.fill.swell if rec.plant is not None else 1.0)
         before = self.known
-        self.known = before.traced(*rec.edge_path(m))
+        edge = rec.edge_path(m)
+        self.known = before.traced(*edge)
         # the plan followed to its end: no adjustment moved it, no supervisor held it
         self._mark_unreached(pp, before, dig.finished and dig.adjustments == 0 and dig.safety_interventions == 0)
         relief_s = rec.relief_ticks * site.scenario.control_period_s
         drag_p = float(np.median(rec.drag_p)) if rec.drag_p else math.nan
         self.model = self.model.with_pass(PassOutcome(thick, drag_p, relief_s))
+        # the lead of a pass the envelope logic did not move (its path is the plan's)
+        lead = measured_lead(pp.plan, pp.level_m, *edge) if dig.adjustments == 0 else math.nan
         if dig.finished and not dig.stopped and relief_s <= self.model.relief_s_max:
             kind = "finish" if pp.reason == "finish" else "rough"
             self.bands[kind] = band.with_pass(rec.channels.run(), pp.plan, thick, len(self.passes))
@@ -246,7 +251,7 @@ class SiteRun:
             index=len(self.passes), reason=pp.reason, level_m=pp.level_m, thickness_m=pp.thickness_m,
             drag_from_m=pp.drag_from_m, drag_to_m=pp.drag_to_m, planned_bank_m3=pp.bank_m3,
             envelope_passes=0 if env is None else len(env.runs), dig=dig, dumped_bank_m3=bank, relief_s=relief_s,
-            known_excess_max_m=float(np.max(self.design.excess_m(self.known))),
+            known_excess_max_m=float(np.max(self.design.excess_m(self.known))), lead_m=lead,
         )
         self.passes.append(ps)
         return ps

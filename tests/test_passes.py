@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 import kinematics as K
 from conftest import assert_close, examples
 from controller.pass_band import PassBand, relative_run
-from controller.passes import DesignSurface, ForceModel, KnownGround, PassOutcome, PlannerConfig, plan_pass
+from controller.passes import DesignSurface, ForceModel, KnownGround, PassOutcome, PlannerConfig, measured_lead, plan_pass
 from controller.trajectory import DigPlan, sample
 from envelope import CHANNELS, run_from_samples
 from hypothesis import settings
@@ -184,3 +184,26 @@ def test_band_transfers_by_phase_between_plans_of_different_shape():
     assert_close(env.statistic("P", "max")[drag_bins], np.full(int(drag_bins.sum()), 5e4), rtol=1e-12)
     early = centres < long.s_ends[1] - 0.02
     assert_close(env.statistic("P", "max")[early], np.full(int(early.sum()), 1e3), rtol=1e-12)
+
+
+def test_the_lead_is_how_much_nearer_the_machine_the_edge_went_at_the_level():
+    known = _flat()
+    design = DesignSurface(_trench(known.xs_m), 0.05)
+    pp = plan_pass(M, known, design, ForceModel(), PlannerConfig(bucket_force_n=RATING_N))
+    x, y = _path(pp.plan)
+    assert measured_lead(pp.plan, pp.level_m, x, y) == pytest.approx(0.0, abs=0.01)  # 1001 points against 400
+    assert measured_lead(pp.plan, pp.level_m, x - 0.2, y) == pytest.approx(0.2, abs=0.01)
+    assert math.isnan(measured_lead(pp.plan, pp.level_m, x, y + 5.0))  # the edge never came down to the level
+
+
+def test_a_lead_floor_holds_for_every_drag_and_keeps_the_drag_off_the_near_wall():
+    cfg = PlannerConfig(bucket_force_n=RATING_N)
+    assert cfg.lead_at(0.3) == 0.0 and cfg.lead_at(2.0) == cfg.lead_m
+    floored = PlannerConfig(bucket_force_n=RATING_N, lead_floor_m=0.25)
+    assert floored.lead_at(0.3) == 0.25 and floored.lead_at(2.0) == 0.25
+    # a floor of 0.3 m: the drag towards the near wall ends sooner
+    known = _flat()
+    design = DesignSurface(_trench(known.xs_m), 0.05)
+    plain = plan_pass(M, known, design, ForceModel(), cfg)
+    ahead = plan_pass(M, known, design, ForceModel(), PlannerConfig(bucket_force_n=RATING_N, lead_floor_m=0.3))
+    assert ahead.drag_to_m > plain.drag_to_m + 0.1
