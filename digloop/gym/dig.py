@@ -44,6 +44,14 @@ LEARN_SEED = 1000
 _INF = math.inf
 
 
+def check_weights(reward) -> None:
+    """Every field of a reward's dataclass a finite number ≥ 0 (the error names it)."""
+    for f in dataclasses.fields(reward):
+        v = getattr(reward, f.name)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0.0):
+            raise ValueError(f"reward.{f.name}: must be a finite number ≥ 0, got {v!r}")
+
+
 @dataclass(frozen=True)
 class DigReward:
     """The per-tick environment's reward weights (each term summed over a step's ticks).
@@ -61,10 +69,7 @@ class DigReward:
     stop: float = 1.0
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0.0):
-                raise ValueError(f"reward.{f.name}: must be a finite number ≥ 0, got {v!r}")
+        check_weights(self)
 
 
 def _box(n: int, low: float = -_INF, high: float = _INF) -> spaces.Box:

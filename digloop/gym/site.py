@@ -29,6 +29,7 @@ from sim.site import Site, load_site
 from ..design_cache import dig_plan
 from ..experiment import scenario_machine
 from ..site import PLANNERS, SiteRun, _pass_seed, planner_config, site_summary
+from .dig import check_weights
 
 __all__ = ["SiteEnv", "SiteReward"]
 
@@ -61,10 +62,7 @@ class SiteReward:
     left: float = 1.0
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0.0):
-                raise ValueError(f"reward.{f.name}: must be a finite number ≥ 0, got {v!r}")
+        check_weights(self)
 
 
 class SiteEnv(gym.Env):
