@@ -270,6 +270,7 @@ class SoilModel:
                                    self._noise.m, 0.0, 0.0)
         return WrenchBreakdown(*self._last)
 
+    # Long by choice: the cut's geometry and m(x) written in, -0.6 % of the plant step's instructions (callgrind)
     def wrench(self, tip_x_m: float, tip_y_m: float, tip_vx_m_s: float, tip_vy_m_s: float,
                bucket_angle_rad: float, surface_y_m: float, fill_frac: float,
                heap_m3: float, dt_s: float) -> tuple[float, float, float]:
