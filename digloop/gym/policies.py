@@ -109,7 +109,8 @@ class _SitePolicy:
 
 
 class FixedPassPolicy(_SitePolicy):
-    """Equal layers at the machine's default cut depth, no envelope across passes."""
+    """Equal layers at the machine's default cut depth (in ``SiteEnv(envelope=False)``:
+    `digloop.site.run_site` with ``planner="fixed"``)."""
 
     planner = "fixed"
 
