@@ -27,7 +27,9 @@ and ``mutmut run`` runs there, one mutant per core (``--jobs``). mutmut's stats 
 which tests call each mutated function; a mutant then runs those tests only, fastest first
 (by their recorded call time), stopping at the first failure. The stats run sees the fast
 unit tests only: `SLOW_TESTS`, the closed-loop digs, are left out of the mutation run, so
-these scores are what the unit tests of each block catch on their own. A pytest plugin
+these scores are what the unit tests of each block catch on their own; so are `SOURCE_TESTS`,
+which read the code's text rather than run it (in mutmut's copy a mutated module holds every
+mutant of it). A pytest plugin
 written into the copy stops the run if a project package is imported from anywhere but
 mutmut's ``mutants/`` copy (the editable install maps the packages to the working tree), and
 memoises the servo design (see `_PLUGIN`). A killed mutant costs its fastest failing test; a
@@ -125,6 +127,17 @@ SLOW_TESTS = (
     "tests/test_envelope_logic.py::test_a_boulder_dig_with_an_envelope_finishes",
     "tests/test_envelope_logic.py::test_backing_off_the_tick_runs_the_path_back_with_the_bucket_held",
     "tests/test_envelope_logic.py::test_the_tick_with_an_envelope_keeps_the_nominal_plan_inside_the_band",
+)
+
+# Tests of the source text, left out of the mutation run: they call none of the measured code,
+# and mutmut's copy of a mutated module holds all of its mutants, which fails them in the stats
+# run and stops the bench: its length (controller/sensing.py: 60 664 lines, over test_layout's
+# module limit), the mutated kinds in its Reason(...) calls ("XXmissingXX"), the mutated
+# record(...) calls (record(None, ...)).
+SOURCE_TESTS = (
+    "tests/test_layout.py",
+    "tests/test_types.py::test_every_reason_kind_is_one_word_in_the_table",
+    "tests/test_types.py::test_positional_records_name_their_fields_in_order",
 )
 
 # statuses of `mutmut results`, by column
@@ -233,7 +246,7 @@ def write_config(work: Path, modules: list[str]) -> list[str]:
     # everything but the mutated package goes into mutants/ unchanged, so that the tests find
     # the project's other packages (and data files) in the copy, never in the working tree
     also_copy = sorted(p.name for p in work.iterdir() if p.name not in ("controller", "mutants"))
-    deselect = [f"--deselect={t}" if "::" in t else f"--ignore={t}" for t in SLOW_TESTS]
+    deselect = [f"--deselect={t}" if "::" in t else f"--ignore={t}" for t in SLOW_TESTS + SOURCE_TESTS]
     cfg = {
         "source_paths": ["controller"],
         "only_mutate": [MODULES[m][0] for m in modules],
@@ -410,7 +423,7 @@ def main(argv: list[str] | None = None) -> int:
         n = copy_tree(ROOT, work)
         globs = write_config(work, modules)
         print(f"copied {n} files of {ROOT} to {work}; modules: {', '.join(modules)}; jobs: {args.jobs}")
-        print(f"left out of the mutation run: {', '.join(SLOW_TESTS)}")
+        print(f"left out of the mutation run: {', '.join(SLOW_TESTS + SOURCE_TESTS)}")
         run_mutmut(work, globs, args.jobs, work / "mutmut-run.log")
         bench_s = time.perf_counter() - t0
         (work / RUN_FILE).write_text(json.dumps({"modules": modules, "jobs": args.jobs, "bench_s": bench_s}), encoding="utf-8")
