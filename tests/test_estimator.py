@@ -983,3 +983,23 @@ def test_one_transient_at_the_carrys_start_is_not_an_offset():
     ests = run(m, q, held, 3 * settle, seed=14, cfg=cfg, carrying=True, payload_kg=1500.0)
     said = [k for k, e in enumerate(ests) if e.reason is not None]
     assert said and said[0] >= 2 * settle - 1 and "mean Fx" in ests[said[0]].reason.detail, said[:1]
+
+
+def test_the_carry_check_judges_on_the_tick_its_mean_holds_the_settle_window():
+    """The module docstring's rule: the mean F̂x of the carry counts from `WEIGH_SETTLE_S` on and
+    is judged once it holds another `WEIGH_SETTLE_S` of samples — on that tick, not a tick later.
+    A horizontal force of 2× and 5× the limit held from the weighing's settling on is named first
+    on the carry's tick 2·`WEIGH_SETTLE_S`/Δt (index 2·settle − 1), with the mean in the text."""
+    from controller.estimator import WEIGH_SETTLE_S
+
+    m = K.default_machine()
+    cfg = EstimatorConfig(m, sample_period_s=DT_S)
+    q = good_poses(m, (0.0, 0.0, 0.0), 1, seed=13)[0]
+    settle = round(WEIGH_SETTLE_S / DT_S)
+    assert settle == cfg._weighed_ticks  # the premise: the window is whole ticks
+    for times in (2.0, 5.0):
+        held = lambda k, fx=times * cfg._carry_fx_n: (fx, 0.0, 0.0) if k >= settle else (0.0, 0.0, 0.0)
+        ests = run(m, q, held, 2 * settle + 5, seed=14, cfg=cfg, carrying=True, payload_kg=1500.0)
+        said = [k for k, e in enumerate(ests) if e.reason is not None]
+        assert said[:1] == [2 * settle - 1], (times, said[:1])
+        assert "mean Fx" in ests[said[0]].reason.detail, ests[said[0]].reason

@@ -121,6 +121,17 @@ def test_any_joint_angle_not_a_number_makes_the_step_predict_only(bad, model):
     assert e.reason is None  # nothing was computed to be non-finite: predicting is all it did
 
 
+@pytest.mark.parametrize("bad", [math.inf, -math.inf])
+def test_an_infinite_joint_angle_makes_the_step_predict_only(bad):
+    """The step never raises on plain floats (its docstring): an angle of ±inf is not finite, so
+    the step predicts only and makes no pose record of it (the pose kernel's cos(±inf) raises)."""
+    cfg = EstimatorConfig(M, sample_period_s=DT_S)
+    for i in range(3):
+        q = tuple(bad if k == i else v for k, v in enumerate(Q))
+        e, _ = estimator_step(cfg, estimator_init(cfg), _sensed(), q, 0.0, False)
+        assert e.used == (False, False, False) and e.nis_dof == 0 and e.wrench == (0.0, 0.0, 0.0), (i, e)
+
+
 def test_the_tare_is_taken_only_when_the_caller_says_empty():
     """Not passing ``empty`` is not empty: no tare; passing it, the tare counts from
     `TARE_SETTLE_S` on."""
