@@ -464,6 +464,18 @@ def test_a_pressure_jump_across_zero_is_still_a_jump():
     assert texts(out[2].reasons) == ("stick.cap: jump (|Δp| = 3.00 MPa > 2.20 MPa)",)
 
 
+def test_a_stroke_jump_across_zero_is_still_a_jump():
+    """The bound is on |L − L_last|, as for pressures: with a range margin wider than the boom's
+    closed length (which lets a reading below zero through, a sensor's offset), a reading that
+    jumps from −0.3 m to +0.3 m is a jump, not a small change."""
+    cfg = SensingConfig(M, control_period_s=DT_S, length_margin_m=M.cylinders[0].length_min_m + 1.0)
+    ms = quiet(2)
+    ms = [_with(m, length_m=(x, L0[1], L0[2])) for m, x in zip(ms, (-0.3, 0.3))]
+    out = run(ms, cfg)
+    assert kinds(out[0]) == [("boom.length", "not_assemblable")]
+    assert texts(out[1].reasons) == ("boom.length: jump (|ΔL| = 600.0 mm > 6.0 mm)",)
+
+
 def test_a_stroke_below_its_range_does_not_hide_the_next_cylinders():
     """An out-of-range stroke on the boom invalidates the boom only: the stick and bucket
     strokes of the same sample are still checked, converted and valid."""
@@ -1118,3 +1130,22 @@ def test_stroke_jump_and_step_texts_carry_the_bound():
     out = run(ms, cfg)
     assert texts(out[3].reasons) == ("boom.length: jump (|ΔL| = 125.0 mm > 9.9 mm)",)
     assert texts(out[4].reasons) == (f"boom.length: step (stays 125.0 mm from {L0[0]:.4f} m > 10.9 mm)",)
+
+
+def test_pressure_jump_step_and_spike_texts_carry_their_figures():
+    """The pressure jump, step and spike texts: |Δp|, the bound ṗ_max·Δt + allowance and the
+    value returned to, in MPa to two decimals (an allowance of 2.005001 MPa, a jump of
+    7.505001 MPa and a return to 11.005001 MPa put every figure — the jump, the one-period bound
+    2.205001 MPa, the two-period one 2.405001 MPa, the value — a part in 10⁶ past a rounding
+    edge, so that each depends on its scale)."""
+    cfg = SensingConfig(M, control_period_s=DT_S, max_pressure_rate_pa_per_s=200e6, pressure_noise_pa=2.005001e6)
+    ms = quiet(6)
+    ms = ms[:3] + [set_cap(m, 1, CAL.to_v(11e6 + 7.505001e6)) for m in ms[3:]]
+    out = run(ms, cfg)
+    assert texts(out[3].reasons) == ("stick.cap: jump (|Δp| = 7.51 MPa > 2.21 MPa)",)
+    assert texts(out[4].reasons) == ("stick.cap: step (stays 7.51 MPa from 11.00 MPa > 2.41 MPa)",)
+    ms = quiet(5)
+    ms[3] = set_cap(ms[3], 1, CAL.to_v(11e6 + 7.505001e6))
+    ms[4] = set_cap(ms[4], 1, CAL.to_v(11.005001e6))
+    out = run(ms, cfg)
+    assert texts(out[4].reasons) == ("stick.cap: spike (returned to 11.01 MPa after a jump)",) and out[4].cap_ok[1]
