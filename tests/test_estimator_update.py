@@ -197,6 +197,41 @@ def test_the_carry_check_starts_once_the_weighing_has_settled_at_a_long_period()
     assert all(e.reason.where == "pressures" for e in ests[1:])
 
 
+def test_the_carry_checks_force_limit_is_inclusive():
+    """A mean F̂x of exactly ±the limit is inside it (``-limit <= mean <= limit``); a limit one
+    step below |mean F̂x| names it. With a weighing memory of one tick the mean is the tick's own
+    F̂x, so the limit (``carry_force_limit_frac`` × the bucket cylinder's force at the working
+    pressure) is set to exactly |F̂x| on the judging tick (a force found for which some
+    fraction gives that product exactly), for a positive and a negative F̂x."""
+    def exact_frac(fx_n):
+        f = abs(fx_n) / (M.working_pressure_pa * M.cylinders[2].cap_area_m2)
+        for step in range(12):  # f, then its neighbours outward
+            g = f
+            for _ in range(step // 2 + step % 2):
+                g = math.nextafter(g, math.inf if step % 2 else -math.inf)
+            if EstimatorConfig(M, sample_period_s=DT_S, carry_force_limit_frac=g)._carry_fx_n == abs(fx_n):
+                return g
+        return None
+
+    base = EstimatorConfig(M, sample_period_s=DT_S, payload_time_constant_s=DT_S)
+    k = 2 * base._weighed_ticks - 1  # the first tick the check judges
+    for sign in (1.0, -1.0):
+        for size in (4e3, 3.5e3, 2.5e3, 2e3, 3e3, 4.5e3):
+            fx = _carry(base, 1500.0, k + 1, wrench=(sign * size, 0.0, 0.0))[k].wrench[0]
+            frac = exact_frac(fx)
+            if frac is not None and fx * sign > 0.0:
+                break
+        assert frac is not None and fx * sign > 0.0, sign  # the premise: a limit of exactly |F̂x|
+        at = EstimatorConfig(M, sample_period_s=DT_S, payload_time_constant_s=DT_S, carry_force_limit_frac=frac)
+        e = _carry(at, 1500.0, k + 1, wrench=(sign * size, 0.0, 0.0))[k]
+        assert e.wrench[0] == fx and e.reason is None, (sign, e.reason)
+        below = EstimatorConfig(M, sample_period_s=DT_S, payload_time_constant_s=DT_S,
+                                carry_force_limit_frac=math.nextafter(frac, 0.0))
+        assert below._carry_fx_n < abs(fx)
+        e = _carry(below, 1500.0, k + 1, wrench=(sign * size, 0.0, 0.0))[k]
+        assert e.reason is not None and "mean Fx" in e.reason.detail, (sign, e.reason)
+
+
 def test_a_weighing_memory_of_one_tick_is_the_latest_tick():
     """τ_payload of one period: the weighed payload is each tick's own −F̂y/g (no tare)."""
     cfg = EstimatorConfig(M, sample_period_s=DT_S, payload_time_constant_s=DT_S)
