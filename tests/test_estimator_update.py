@@ -232,6 +232,20 @@ def test_the_carry_checks_force_limit_is_inclusive():
         assert e.reason is not None and "mean Fx" in e.reason.detail, (sign, e.reason)
 
 
+def test_the_carry_checks_text_gives_the_mean_and_the_limit_in_kn():
+    """The carry check's detail: the mean F̂x and the limit in kN to one decimal (a mean of
+    ≈ 12.0548 kN — with a one-tick weighing memory the judging tick's own F̂x — and a limit of
+    6.0503 kN, each a few parts in 10⁴ past a rounding edge, so that each figure depends on its
+    scale)."""
+    frac = 6050.3 / (M.working_pressure_pa * M.cylinders[2].cap_area_m2)
+    cfg = EstimatorConfig(M, sample_period_s=DT_S, payload_time_constant_s=DT_S, carry_force_limit_frac=frac)
+    k = 2 * cfg._weighed_ticks - 1  # the first tick the check judges
+    e = _carry(cfg, 1500.0, k + 1, wrench=(11340.0, 0.0, 0.0))[k]
+    assert 12050.0 < e.wrench[0] < 12060.0, e.wrench  # the premise: the mean just past 12.05 kN
+    assert e.reason.detail == ("mean Fx +12.1 kN while carried clear of the soil (> 6.1 kN):"
+                               " a transducer's offset or drift"), e.reason
+
+
 def test_a_weighing_memory_of_one_tick_is_the_latest_tick():
     """τ_payload of one period: the weighed payload is each tick's own −F̂y/g (no tare)."""
     cfg = EstimatorConfig(M, sample_period_s=DT_S, payload_time_constant_s=DT_S)
