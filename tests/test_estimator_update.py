@@ -246,6 +246,37 @@ def test_the_carry_checks_text_gives_the_mean_and_the_limit_in_kn():
                                " a transducer's offset or drift"), e.reason
 
 
+def test_the_payload_range_is_inclusive():
+    """A weighed payload of exactly either end of ``payload_range_kg_per_m3`` × the heaped
+    capacity is plausible; an end one step inside it names the payload. With a one-tick weighing
+    memory the payload is the judging tick's own −F̂y/g, and an end is set to give it exactly (a
+    per-m³ figure found whose product with the capacity is that payload)."""
+    def exact_per_m3(kg):
+        f = kg / M.bucket_capacity_m3
+        for step in range(12):  # f, then its neighbours outward
+            g = f
+            for _ in range(step // 2 + step % 2):
+                g = math.nextafter(g, math.inf if step % 2 else -math.inf)
+            if g * M.bucket_capacity_m3 == kg:
+                return g
+        return None
+
+    base = EstimatorConfig(M, sample_period_s=DT_S, payload_time_constant_s=DT_S)
+    k = 2 * base._weighed_ticks - 1  # the first tick the check judges
+    for load in (1500.0, 1400.0, 1600.0, 1300.0, 1700.0):
+        kg = _carry(base, load, k + 1)[k].payload_kg
+        per_m3 = exact_per_m3(kg)
+        if per_m3 is not None:
+            break
+    assert per_m3 is not None  # the premise: an end of exactly the weighed payload
+    for ends, said in (((per_m3, 2700.0), False), ((-450.0, per_m3), False),
+                       ((math.nextafter(per_m3, math.inf), 2700.0), True), ((-450.0, math.nextafter(per_m3, 0.0)), True)):
+        cfg = EstimatorConfig(M, sample_period_s=DT_S, payload_time_constant_s=DT_S, payload_range_kg_per_m3=ends)
+        e = _carry(cfg, load, k + 1)[k]
+        assert e.payload_kg == kg and (e.reason is not None) == said, (ends, e.reason)
+        assert not said or "weighed payload" in e.reason.detail, e.reason
+
+
 def test_a_weighing_memory_of_one_tick_is_the_latest_tick():
     """τ_payload of one period: the weighed payload is each tick's own −F̂y/g (no tare)."""
     cfg = EstimatorConfig(M, sample_period_s=DT_S, payload_time_constant_s=DT_S)
