@@ -647,6 +647,16 @@ def plan_pass(m: Machine, ground: KnownGround, design: DesignSurface, model: For
         skip |= out if np.any(out) else aimed
 
 
+def _deepen_m(ground: KnownGround, target: DesignSurface, level_m: float, x_from_m: float, x_to_m: float,
+              thickness_m: float) -> float:
+    """How deep the envelope logic may deepen a drag at ``level_m`` from ``x_from_m`` to
+    ``x_to_m``, m: down to 2 cm above the tolerance below the lowest design within 0.5 m of the
+    drag, and at most 0.7 of the layer's ``thickness_m``."""
+    under = (ground.xs_m >= x_to_m - 0.5) & (ground.xs_m <= x_from_m + 0.5)
+    room = level_m - float(np.min(target.heights_m[under] if np.any(under) else target.heights_m)) + target.tolerance_m
+    return float(min(max(room - 0.02, 0.0), 0.7 * thickness_m))
+
+
 def pass_for(m: Machine, ground: KnownGround, design: DesignSurface, cfg: PlannerConfig, level_m: float,
              drag_from_m: float, drag_to_m: float, drag_phi_rad: float | None = None, speed_frac: float = 1.0,
              reason: str = "given") -> PassPlan:
@@ -666,9 +676,7 @@ def pass_for(m: Machine, ground: KnownGround, design: DesignSurface, cfg: Planne
         raise PlanError("drag_length_m", f"the drag from x = {drag_from_m:.3f} m to {drag_to_m:.3f} m is shorter than 0.05 m",
                         "drag")
     thickness = max(ground.at(drag_from_m) - level_m, 0.0)
-    under = (ground.xs_m >= drag_to_m - 0.5) & (ground.xs_m <= drag_from_m + 0.5)
-    room = level_m - float(np.min(design.heights_m[under] if np.any(under) else design.heights_m)) + design.tolerance_m
-    deepen = float(min(max(room - 0.02, 0.0), 0.7 * thickness))
+    deepen = _deepen_m(ground, design, level_m, drag_from_m, drag_to_m, thickness)
     plan = _build(m, ground, design, level_m, drag_from_m, drag_to_m, cfg, deepen, drag_phi_rad, speed_frac)
     lead = cfg.lead_at(drag_from_m - drag_to_m)
     cut, useful = _expected_cut(_path(plan), ground, design, m.bucket_width_m)
@@ -724,9 +732,7 @@ def _fitted_at(m: Machine, ground: KnownGround, target: DesignSurface, cfg: Plan
     longer one does, to `_END_STEP_M`)."""
     x_from0, x_to0, x_from_max = span
     hold = cfg.fill_target * m.bucket_capacity_m3 / cfg.swell
-    under = (ground.xs_m >= x_to0 - 0.5) & (ground.xs_m <= x_from0 + 0.5)
-    room = level - float(np.min(target.heights_m[under])) + target.tolerance_m
-    deepen = float(min(max(room - 0.02, 0.0), 0.7 * d))
+    deepen = _deepen_m(ground, target, level, x_from0, x_to0, d)
 
     def attempt(x_to: float):
         x_from = x_from0 if x_from0 - x_to >= cfg.drag_min_m else min(x_to + cfg.drag_min_m, x_from_max)
