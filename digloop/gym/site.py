@@ -28,7 +28,7 @@ from sim.site import Site, load_site
 
 from ..design_cache import dig_plan
 from ..experiment import scenario_machine
-from ..site import PLANNERS, SiteRun, _pass_seed, planner_config, site_summary
+from ..site import PLANNERS, SiteRun, _design, _pass_seed, _survey, planner_config, site_summary
 from .dig import check_weights
 
 __all__ = ["SiteEnv", "SiteReward"]
@@ -97,17 +97,18 @@ class SiteEnv(gym.Env):
         self.use_envelope = bool(envelope)
         self.max_passes = st.max_passes if max_passes is None else max_passes
         self.reward_weights = reward
-        run = SiteRun(st, self.machine, "adaptive", self.use_envelope)  # the grid, the design
-        xs = run.known.xs_m
-        foot = np.nonzero(run.design.heights_m < run.survey.heights_m - 1e-9)[0]
+        survey = _survey(st)  # the grid and the design, as every episode's SiteRun has them
+        design = _design(st, survey)
+        xs = survey.xs_m
+        self._foot = design.heights_m < survey.heights_m - 1e-9  # the trench's footprint
+        foot = np.nonzero(self._foot)[0]
         x0, x1 = xs[foot[0]], xs[foot[-1]]
         #: the observed nodes: the trench and `_WINDOW_M` either side
         self.window = (xs >= x0 - _WINDOW_M) & (xs <= x1 + _WINDOW_M)
         #: their x, m
         self.grid_x_m = xs[self.window]
-        self._foot = run.design.heights_m < run.survey.heights_m - 1e-9
         n = int(self.window.sum())
-        bottom, top = float(np.min(run.design.heights_m)), float(np.max(run.survey.heights_m))
+        bottom, top = float(np.min(design.heights_m)), float(np.max(survey.heights_m))
         low = np.array([0.0, bottom - 0.5, x0 - _WINDOW_M, x0 - _WINDOW_M, _SPEED_FRAC[0], _PHI_DEG[0]])
         high = np.array([1.0, top + 0.2, x1 + _WINDOW_M, x1 + _WINDOW_M, _SPEED_FRAC[1], _PHI_DEG[1]])
         self.action_space = spaces.Box(low, high, dtype=np.float64)
