@@ -8,6 +8,8 @@ whose floor is shallower than the plan.
 
 from __future__ import annotations
 
+import dataclasses
+
 import math
 
 import numpy as np
@@ -143,8 +145,9 @@ def test_a_flat_profile_gives_the_flat_floors_commands(m):
         n = int(rng.integers(2, 40))
         flat = FloorProfile(x0, dx, (floor,) * n)
         below = FloorProfile(x0, dx, tuple(floor - rng.uniform(0.0, 2.0, n)))
-        want = supervise(SafetyConfig.for_machine(m, floor_y_m=floor), SafetyState(), u, q, qd, lengths, (x, y), 1.0, 1.0)[0]
-        for cfg in (SafetyConfig.for_machine(m, floor_profile=flat), SafetyConfig.for_machine(m, floor_y_m=floor, floor_profile=below)):
+        # the machine's limits derived once (`base`), the floors set on them as for_machine sets them
+        want = supervise(dataclasses.replace(base, floor_y_m=floor), SafetyState(), u, q, qd, lengths, (x, y), 1.0, 1.0)[0]
+        for cfg in (dataclasses.replace(base, floor_profile=flat), dataclasses.replace(base, floor_y_m=floor, floor_profile=below)):
             got = supervise(cfg, SafetyState(), u, q, qd, lengths, (x, y), 1.0, 1.0)[0]
             assert got.valves == want.valves, (q, u, qd, floor)
             assert [(r.where, r.kind) for r in got.reasons] == [(r.where, r.kind) for r in want.reasons]
