@@ -11,6 +11,12 @@ valve command with a fresh alive counter and sends it. What the adapter refuses:
 * a frame whose counter did not step (the same counter as the one before it of that message) or
   whose checksum is wrong (the CRC of `canbus.codec`): its signals invalid until a good frame
   of the message arrives; counted in `CanMachine.counts`;
+* a frame whose counter jumped: the frames between were lost. Up to ``max_lost_frames`` in a
+  row (default 2: 20 ms of a 10 ms message, inside the staleness limit) the frame is fresh and
+  valid, the loss counted (``lost_frames``); a longer jump means the sequence cannot be trusted
+  (a 4-bit counter cannot tell 3 lost frames from 19) and the frame is invalid, counted
+  (``sequence_jumps``), until the next frame whose counter steps by one. This is the rule of
+  the AUTOSAR E2E profiles' alive counter (``MaxDeltaCounter``);
 * a frame from a source address not in ``allowed_sources``: dropped, counted;
 * a frame not of the DBC (another PGN), a remote or a standard frame: ignored, counted;
 * an error frame on the bus, or an error the interface raises (python-can's `can.CanError`,
@@ -123,7 +129,7 @@ class _Latest:
 
     values: dict[str, float]
     rx_s: float  # the adapter's clock when it arrived
-    counter: int
+    counter: int  # of the latest frame whose checksum held; -1: none yet
     good: bool  # checksum right and counter stepped
     seq: int  # frames of this message received so far
     sample_s: float = math.nan  # the sample time of the status frame that followed it
@@ -137,6 +143,8 @@ class _Counts:
     unknown: int = 0
     bad_checksum: int = 0
     frozen_counter: int = 0
+    lost_frames: int = 0
+    sequence_jumps: int = 0
     sent: int = 0
     watchdog: int = 0
     polls: int = 0
@@ -161,6 +169,9 @@ class CanMachine:
         Never send (bring-up): `write` raises `ListenOnlyError`.
     stale_cycles : float
         A frame older than this many of its DBC cycles is stale.
+    max_lost_frames : int
+        The most frames of one message that may be lost between two good ones, 0–14 (module
+        docstring).
     fresh_wait_s : float
         How long `read` waits (wall time) for frames newer than the previous read's, s; 0 does
         not wait.
@@ -178,11 +189,14 @@ class CanMachine:
 
     def __init__(self, bus: can.BusABC, *, imus: tuple[bool, bool, bool] = (False, False, False),
                  allowed_sources: Iterable[int] = (GATEWAY_SA,), source: int = CONTROLLER_SA,
-                 listen_only: bool = False, stale_cycles: float = 3.0, fresh_wait_s: float = 0.05,
+                 listen_only: bool = False, stale_cycles: float = 3.0, max_lost_frames: int = 2,
+                 fresh_wait_s: float = 0.05,
                  watchdog_s: float = 0.05, clock: Callable[[], float] = time.monotonic,
                  poll_s: float = 0.005, codec: FrameCodec | None = None) -> None:
         if not (stale_cycles > 0.0 and fresh_wait_s >= 0.0 and watchdog_s > 0.0 and poll_s > 0.0):
             raise ValueError("stale_cycles, watchdog_s and poll_s must be > 0, fresh_wait_s >= 0")
+        if isinstance(max_lost_frames, bool) or not isinstance(max_lost_frames, int) or not 0 <= max_lost_frames <= 14:
+            raise ValueError(f"max_lost_frames: must be an integer in 0…14, got {max_lost_frames!r}")
         self.bus = bus
         self.codec = codec if codec is not None else FrameCodec()
         self.imus = tuple(bool(f) for f in imus)
@@ -190,6 +204,7 @@ class CanMachine:
         self.source = source
         self.listen_only = listen_only
         self.stale_cycles = stale_cycles
+        self.max_lost_frames = max_lost_frames
         self.fresh_wait_s = fresh_wait_s
         self.watchdog_s = watchdog_s
         self.clock = clock
@@ -268,11 +283,20 @@ class CanMachine:
         now = self.clock()
         with self._cv:
             prev = self._latest.get(name)
-            frozen = prev is not None and prev.counter == d.counter
+            # the counter's step since the message's last frame: 1 is in sequence, 0 frozen,
+            # more the frames lost between (module docstring)
+            last = prev.counter if prev is not None else -1  # -1: no frame with a trusted counter yet
+            step = (d.counter - last) & 0xF if last >= 0 else 1
+            frozen, jumped = step == 0, step > 1 + self.max_lost_frames
+            if d.checksum_ok and not frozen and not jumped:
+                self.counts.lost_frames += step - 1
             self.counts.bad_checksum += not d.checksum_ok
             self.counts.frozen_counter += frozen and d.checksum_ok
+            self.counts.sequence_jumps += jumped and d.checksum_ok
             seq = prev.seq + 1 if prev is not None else 1
-            latest = _Latest(d.values, now, d.counter, d.checksum_ok and not frozen, seq)
+            # a frame whose checksum failed has no counter to trust: the next one steps from the last good one
+            latest = _Latest(d.values, now, d.counter if d.checksum_ok else last,
+                             d.checksum_ok and not frozen and not jumped, seq)
             self.counts.by_message[name] = seq
             self._latest[name] = latest
             if name == "GatewayStatus":

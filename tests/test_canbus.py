@@ -228,6 +228,65 @@ def test_a_frozen_counter_invalidates_its_frame(rig):
     assert m.read().length_valid == (True, True, True)
 
 
+def test_lost_frames_within_the_limit_are_counted_and_the_frame_kept(rig):
+    """Injected: the stroke frame's counter jumps 14 → 1 across its wrap (frames 15 and 0 lost:
+    2, the default limit). Its signals are valid and the two lost frames counted; no sequence
+    jump."""
+    m, gw, _ = rig
+    send_sample(gw, 14, 1.0)
+    for name in ("CapPressures", "RodPressures"):
+        send(gw, name, SAMPLE[name], 15)
+    send(gw, "Strokes", SAMPLE["Strokes"], 1)  # 15 and 0 never sent
+    send(gw, "GatewayStatus", _status(1.01), 15)
+    sample_arrived(m, 2)
+    meas = m.read()
+    assert meas.length_valid == meas.cap_valid == (True, True, True)
+    assert (m.counts.lost_frames, m.counts.sequence_jumps) == (2, 0)
+
+
+def test_a_counter_jump_beyond_the_limit_invalidates_the_frame_until_it_steps_by_one(rig):
+    """Injected: the stroke frame's counter jumps 4 → 8 (3 frames lost, the limit 2). Its
+    signals are invalid, the jump counted; the next frame (9, one step) makes them valid."""
+    m, gw, _ = rig
+    send_sample(gw, 4, 1.0)
+    for name in ("CapPressures", "RodPressures"):
+        send(gw, name, SAMPLE[name], 5)
+    send(gw, "Strokes", SAMPLE["Strokes"], 8)
+    send(gw, "GatewayStatus", _status(1.01), 5)
+    sample_arrived(m, 2)
+    meas = m.read()
+    assert meas.length_valid == (False, False, False) and meas.cap_valid == (True, True, True)
+    assert (m.counts.lost_frames, m.counts.sequence_jumps) == (0, 1)
+    for name in ("CapPressures", "RodPressures"):
+        send(gw, name, SAMPLE[name], 6)
+    send(gw, "Strokes", SAMPLE["Strokes"], 9)
+    send(gw, "GatewayStatus", _status(1.02), 6)
+    sample_arrived(m, 3)
+    assert m.read().length_valid == (True, True, True)
+    assert (m.counts.lost_frames, m.counts.sequence_jumps) == (0, 1)
+
+
+def test_a_frame_after_a_bad_checksum_steps_from_the_last_good_counter(rig):
+    """Injected: stroke frames 1 (good), 2 with a flipped bit, 3 (good). The corrupted frame's
+    counter is not trusted: frame 3 is one frame lost after frame 1, valid."""
+    m, gw, _ = rig
+    send_sample(gw, 1, 1.0)
+    send(gw, "Strokes", SAMPLE["Strokes"], 2, corrupt=True)
+    send(gw, "Strokes", SAMPLE["Strokes"], 3)
+    for name in ("CapPressures", "RodPressures"):
+        send(gw, name, SAMPLE[name], 2)
+    send(gw, "GatewayStatus", _status(1.01), 2)
+    sample_arrived(m, 2)
+    assert m.read().length_valid == (True, True, True)
+    assert (m.counts.bad_checksum, m.counts.lost_frames, m.counts.sequence_jumps) == (1, 1, 0)
+
+
+@pytest.mark.parametrize("bad", [-1, 15, 2.0, True, None])
+def test_a_bad_lost_frame_limit_is_refused(buses, bad):
+    with pytest.raises(ValueError, match=r"max_lost_frames: must be an integer in 0…14"):
+        CanMachine(buses[0], max_lost_frames=bad)
+
+
 def test_a_bad_checksum_invalidates_its_frame(rig):
     """Injected: one bit of the cap frame flipped after encoding. The cap signals are invalid
     and the frame is counted; the next good frame makes them valid again."""
