@@ -41,8 +41,9 @@ a signal whose frame belongs to another sample than the status frame's is invali
 ``imu_stamp_s`` is that sample time less the frame's ``Age_s``. Transducer outputs travel in mV
 and are delivered in volts, as `Measurement` wants them.
 
-`read` first waits, up to ``fresh_wait_s`` (wall time), for a frame of every message it needs
-that is newer than the previous read's: the loop runs at the frame rate, and a gateway that
+`read` first waits, up to ``fresh_wait_s`` (wall time), for a status frame newer than the
+previous read's, the close of the next sample (a frame missing from that sample is missing:
+its signals invalid, without a wait): the loop runs at the frame rate, and a gateway that
 steps its plant once per command frame (`canbus.gateway`) runs in lock-step with the
 controller.
 """
@@ -211,7 +212,6 @@ class CanMachine:
         self.poll_s = poll_s
         self.fault: BusFault | None = None
         self.counts = _Counts()
-        self._needed = CORE_FRAMES + tuple(n for n, f in zip(IMU_FRAMES, self.imus) if f)
         self._max_age = {n: stale_cycles * self.codec.cycle_s(n) for n in CORE_FRAMES + IMU_FRAMES}
         self._latest: dict[str, _Latest] = {}
         self._pending: list[_Latest] = []  # frames since the last status frame
@@ -361,11 +361,13 @@ class CanMachine:
         return Measurement.checked(self._assemble(latest, self.clock()))
 
     def _fresh(self) -> bool:
-        """Every needed message has a frame newer than the previous read's (or a fault)."""
+        """A status frame newer than the previous read's has closed a sample (or a fault). The
+        sample's other frames precede it; one that is missing then is missing from the sample,
+        and waiting longer for it would only hold the loop up."""
         if self.fault is not None:
             return True
-        seen, latest = self._seen_at_read, self._latest
-        return all(n in latest and latest[n].seq > seen.get(n, 0) for n in self._needed)
+        status = self._latest.get("GatewayStatus")
+        return status is not None and status.seq > self._seen_at_read.get("GatewayStatus", 0)
 
     def _usable(self, latest: dict[str, _Latest], name: str, now_s: float, stamp_s: float) -> dict[str, float] | None:
         """The values of message ``name`` if its latest frame is good, fresh and of the sample
