@@ -39,6 +39,8 @@ from bisect import bisect_left
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
+import numpy as np
+
 from kinematics.geometry import fk_jac, ik_linkage, joint_angle_linkage, lengths_and_arms_linkage, ram_length_linkage
 from kinematics.linalg import solve3
 from kinematics.machine import Linkage, Machine
@@ -714,7 +716,9 @@ def _check_reachable(p: DigPlan, depth_offset_m: float, phases: tuple[int, ...] 
     for i in phases:
         s0, s1 = (p.s_ends[i - 1] if i > 0 else 0.0), p.s_ends[i]
         n = max(2, int(math.ceil(p.lengths_m[i] / _CHECK_STEP_M)) + 1)
-        for k in range(n):
+        ss = s0 + (s1 - s0) * np.arange(n) / (n - 1)  # as the scalar s0 + (s1 - s0) * k / (n - 1)
+        # `sample`'s own verdict decides every sample the vectorised pass cannot vouch for
+        for k in np.flatnonzero(~_clearly_reachable(p, ss, depth_offset_m)).tolist():
             s = s0 + (s1 - s0) * k / (n - 1)
             sp = _raw_sample(p, s, depth_offset_m, 1.0)
             if not sp.ik_ok:
@@ -729,6 +733,93 @@ def _check_reachable(p: DigPlan, depth_offset_m: float, phases: tuple[int, ...] 
                     f"tool pose ({sp.x_m:.3f} m, {sp.y_m:.3f} m, {sp.phi_rad:.3f} rad) at s = {s:.4f}: {why}",
                     PHASES[i],
                 )
+
+
+#: `_clearly_reachable`'s margins: a sample it vouches for is this far inside every limit, so
+#: that the few ulps by which numpy's and libm's sin, cos and atan2 may differ cannot change
+#: `sample`'s verdict there (relative to each quantity's scale; rad for the joint angles)
+_CLEAR_REL = 1e-9
+
+
+def _clearly_reachable(p: DigPlan, s: np.ndarray, depth_offset_m: float) -> np.ndarray:
+    """For each progress in ``s``: True where `_raw_sample` (speed scale 1) is surely ``ik_ok``.
+
+    The same arithmetic as `_raw_sample`, vectorised: the phase and its nodes, the tool pose,
+    the IK (`kinematics.geometry.ik_linkage`), the stroke-limited range, the four-bar's closure
+    and rates (`lengths_and_arms_linkage`) and the Jacobian's determinant (`solve3`), each
+    required to hold by `_CLEAR_REL` of its scale. False means "not sure" (near a limit, or
+    outside it): the caller asks `_raw_sample` itself. The plan's reachability check is the
+    scalar check's, verdicts and messages alike (tests/test_trajectory.py), at a hundredth of
+    its cost.
+    """
+    lk, a3, eps = p.linkage, p.linkage.a3, _CLEAR_REL
+    ends = np.asarray(p.s_ends)
+    i = np.minimum(np.searchsorted(ends, s, side="left"), 4)  # `_phase_at`: bisect_left, capped
+    s0 = np.where(i > 0, ends[np.maximum(i - 1, 0)], 0.0)
+    s1 = ends[i]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = np.clip(np.where(s1 > s0, (s - s0) / (s1 - s0), 0.0), 0.0, 1.0)
+        nodes = np.asarray(p._nodes0 if depth_offset_m == 0.0 else _nodes(p, p.depth_m + depth_offset_m))
+        na, nb = nodes[i], nodes[i + 1]
+        phi = na[:, 2] + u * (nb[:, 2] - na[:, 2])
+        x = na[:, 0] + u * (nb[:, 0] - na[:, 0]) + a3 * np.cos(phi)
+        y = na[:, 1] + u * (nb[:, 1] - na[:, 1]) + a3 * np.sin(phi)
+        q, ok = _ik_clear(lk, x, y, phi, p.q_ref)
+        for j in range(3):
+            lo, hi = p.q_min[j] - _Q_TOL_RAD, p.q_max[j] + _Q_TOL_RAD
+            ok &= (q[j] >= lo + eps) & (q[j] <= hi - eps)
+        ok &= _fourbar_clear(lk, q[2])
+        # solve3's determinant for J's rows (j00 j01 j02), (j10 j11 j12), (1 1 1) (fk_jac)
+        t12 = q[0] + q[1]
+        x3, y3 = a3 * np.cos(t12 + q[2]), a3 * np.sin(t12 + q[2])
+        x2, y2 = lk.a2 * np.cos(t12) + x3, lk.a2 * np.sin(t12) + y3
+        x1, y1 = lk.a1 * np.cos(q[0]) + x2, lk.a1 * np.sin(q[0]) + y2
+        det = -y1 * (x2 - x3) - y2 * (x3 - x1) - y3 * (x1 - x2)
+        ok &= np.abs(det) > eps * (lk.a1 + lk.a2 + a3) ** 2
+    return ok
+
+
+def _wrap_clear(a: np.ndarray, centre: float) -> tuple[np.ndarray, np.ndarray]:
+    """`kinematics.linkage.wrap_near` vectorised, and where it is surely the same (not within
+    `_CLEAR_REL` of the ±π seam, where math.remainder and the floor remainder part)."""
+    r = np.remainder(a - centre + math.pi, 2.0 * math.pi) - math.pi
+    return centre + r, (np.abs(r) < math.pi - _CLEAR_REL)
+
+
+def _ik_clear(lk: Linkage, x, y, phi, q_ref) -> tuple[list[np.ndarray], np.ndarray]:
+    """`kinematics.geometry.ik_linkage` vectorised, and where it surely has the scalar's branch."""
+    a1, a2, a3 = lk.a1, lk.a2, lk.a3
+    hx = x - lk.x0 - a3 * np.cos(phi)
+    hy = y - lk.y0 - a3 * np.sin(phi)
+    h_ = (hx * hx + hy * hy + a1 * a1 - a2 * a2) / (2.0 * a1)
+    scale = hx * hx + hy * hy
+    disc = scale - h_ * h_
+    ok = disc > _CLEAR_REL * scale
+    branch = 1.0 if q_ref[1] >= 0.0 else -1.0
+    q1, ok1 = _wrap_clear(np.arctan2(h_, branch * np.sqrt(disc)) - np.arctan2(hx, hy), q_ref[0])
+    q12 = np.arctan2(hy - a1 * np.sin(q1), hx - a1 * np.cos(q1))
+    q2, ok2 = _wrap_clear(q12 - q1, q_ref[1])
+    q3, ok3 = _wrap_clear(phi - q1 - q2, q_ref[2])
+    return [q1, q2, q3], ok & ok1 & ok2 & ok3
+
+
+def _fourbar_clear(lk: Linkage, q3: np.ndarray) -> np.ndarray:
+    """Where the bucket four-bar surely closes at ``q3`` with finite rates (`fourbar_rates`)."""
+    ang = q3 + lk.n_ang
+    nx, ny = lk.a2 + lk.n_r * np.cos(ang), lk.n_r * np.sin(ang)
+    dx, dy = nx - lk.gx, ny - lk.gy
+    d2 = dx * dx + dy * dy
+    d = np.sqrt(d2)
+    a = (lk.rocker_m * lk.rocker_m - lk.link_m * lk.link_m + d2) / (2.0 * d)
+    h2 = lk.rocker_m * lk.rocker_m - a * a
+    ok = (h2 > _CLEAR_REL * lk.rocker_m * lk.rocker_m) & (d > _CLEAR_REL * lk.rocker_m)
+    h = lk.br_k * np.sqrt(np.maximum(h2, 0.0))
+    kx, ky = lk.gx + (a * dx - h * dy) / d, lk.gy + (a * dy + h * dx) / d
+    lx, ly = kx - nx, ky - ny
+    den = lx * -(ky - lk.gy) + ly * (kx - lk.gx)
+    scale = lk.link_m * lk.rocker_m
+    ok &= (np.abs(den) > _CLEAR_REL * scale) & (np.hypot(kx - lk.fx, ky - lk.fy) > _CLEAR_REL * lk.rocker_m)
+    return ok
 
 
 __all__ = ["PHASES", "DigPlan", "PlanError", "Setpoint", "advance", "duration_s", "progress_at", "sample"]

@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import kinematics as K
 from controller.trajectory import PHASES, DigPlan, advance, duration_s, sample
@@ -312,3 +314,56 @@ def test_a_plan_from_another_ground_is_the_same_path_lower():
     for s in (0.0, 0.1, 0.3, 0.5, 0.7, 0.95):
         a, b = _sample(top, s), _sample(low, s)
         assert abs(a.x_m - b.x_m) <= 1e-9 and abs((a.y_m - 0.2) - b.y_m) <= 1e-9
+
+
+def _scalar_check_reachable(p, depth_offset_m, phases):
+    """The reachability check as it was written before its vectorised pass: every sample through
+    `_raw_sample`; the first that is not ``ik_ok`` raises (the message's figures aside, which
+    are `_check_reachable`'s own)."""
+    from controller.trajectory import _CHECK_STEP_M, _raw_sample
+
+    for i in phases:
+        s0, s1 = (p.s_ends[i - 1] if i > 0 else 0.0), p.s_ends[i]
+        n = max(2, int(math.ceil(p.lengths_m[i] / _CHECK_STEP_M)) + 1)
+        for k in range(n):
+            s = s0 + (s1 - s0) * k / (n - 1)
+            if not _raw_sample(p, s, depth_offset_m, 1.0).ik_ok:
+                return (i, s)
+    return None
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(name=st.sampled_from(MACHINES), ground=st.floats(-1.5, 0.5), offset=st.floats(-3.0, 4.0))
+def test_the_vectorised_reach_check_is_the_scalar_check(name, ground, offset):
+    """Plans on grounds from 1.5 m below to 0.5 m above the machine's (scaled by its boom),
+    probed at depth offsets far beyond their validated range (a third of these examples leave
+    reach, in the penetrate, drag and lift phases): where the vectorised pass vouches for a
+    sample, `_raw_sample` finds it ``ik_ok``; and `_check_reachable` fails exactly where the
+    all-scalar check finds its first bad sample, naming that sample's phase and progress."""
+    from controller.trajectory import PlanError, _check_reachable, _clearly_reachable, _raw_sample
+
+    m = K.shipped_machine(name)
+    scale = m.linkage.a1 / K.default_machine().linkage.a1
+    p = DigPlan.for_machine(m, ground_y_m=ground * scale)
+    off = offset * scale
+    ss = np.linspace(0.0, 1.0, 801)
+    clear = _clearly_reachable(p, ss, off)
+    assert all(_raw_sample(p, float(s), off, 1.0).ik_ok for s in ss[clear])
+    first = _scalar_check_reachable(p, off, (1, 2, 3, 4, 0))
+    if first is None:
+        _check_reachable(p, off)
+    else:
+        with pytest.raises(PlanError, match=rf"at s = {first[1]:.4f}:") as e:
+            _check_reachable(p, off)
+        assert e.value.phase == PHASES[first[0]]
+
+
+def test_the_vectorised_reach_check_vouches_for_the_nominal_path():
+    """On the shipped machines' default plans every checked sample is vouched for: the scalar
+    path runs only where a limit is near (the speed-up depends on it)."""
+    from controller.trajectory import _clearly_reachable
+
+    for name in MACHINES:
+        p = DigPlan.for_machine(K.shipped_machine(name))
+        for off in (0.0, p.deepen_max_m, -p.raise_max_m):
+            assert _clearly_reachable(p, np.linspace(0.0, 1.0, 2001), off).all()
