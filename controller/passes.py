@@ -43,7 +43,7 @@ import numpy as np
 from kinematics.machine import Machine
 
 from .fill import _SWELL
-from .trajectory import DigPlan, PlanError, sample
+from .trajectory import DigPlan, PlanError, sample_xy
 
 __all__ = ["DesignSurface", "ForceModel", "KnownGround", "PassOutcome", "PassPlan", "PlannerConfig", "measured_lead", "pass_for", "plan_pass"]
 
@@ -517,8 +517,7 @@ def _drag_span(ground: KnownGround, design: DesignSurface, level_m: float, cfg: 
 
 def _path(plan: DigPlan, offset_m: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """The plan's tool path at depth offset ``offset_m``, `_CHECK_STEPS` points evenly in s, m."""
-    pts = [sample(plan, float(s), depth_offset_m=offset_m) for s in np.linspace(0.0, 1.0, _CHECK_STEPS)]
-    return np.array([p.x_m for p in pts]), np.array([p.y_m for p in pts])
+    return sample_xy(plan, np.linspace(0.0, 1.0, _CHECK_STEPS), offset_m)
 
 
 def _fits(path: tuple[np.ndarray, np.ndarray], ground: KnownGround, design: DesignSurface, lead_m: float = 0.0,

@@ -415,12 +415,29 @@ def _largest_curl_plan(cls: type[DigPlan], m: Machine, common: dict, q: tuple[fl
                 raise
             error = e
             continue
-        if _lowest_bucket_angle(plan) >= q3_end:
+        if _keeps_bucket_clear(plan, q3_end):
             return plan
         fallback = fallback or plan
     if fallback is not None:  # no curl keeps the clearance: the largest that fits the stroke
         return fallback
     raise error if error is not None else PlanError("curl_rad", "no curl angle fits the bucket stroke")
+
+
+def _keeps_bucket_clear(p: DigPlan, q3_end: float) -> bool:
+    """``_lowest_bucket_angle(p) >= q3_end``, with the bucket angles of one numpy pass
+    (`_poses_clear`) where every sample is surely reachable and the lowest is not within
+    `_CLEAR_REL` of ``q3_end``; else the scalar function decides."""
+    s0 = p.s_ends[2]
+    ss = s0 + (1.0 - s0) * np.arange(101) / 100  # as _lowest_bucket_angle's s0 + (1 − s0)·k/100
+    lo = math.inf
+    for off in (0.0, p.depth_offset_max_m, -p.depth_offset_max_m):
+        q3, clear = _poses_clear(p, ss, off)[3:]
+        if not clear.all():
+            return _lowest_bucket_angle(p) >= q3_end
+        lo = min(lo, float(np.min(q3)))
+    if abs(lo - q3_end) <= _CLEAR_REL:
+        return _lowest_bucket_angle(p) >= q3_end
+    return lo >= q3_end
 
 
 def _lowest_bucket_angle(p: DigPlan) -> float:
@@ -752,6 +769,13 @@ def _clearly_reachable(p: DigPlan, s: np.ndarray, depth_offset_m: float) -> np.n
     scalar check's, verdicts and messages alike (tests/test_trajectory.py), at a hundredth of
     its cost.
     """
+    return _poses_clear(p, s, depth_offset_m)[4]
+
+
+def _poses_clear(p: DigPlan, s: np.ndarray, depth_offset_m: float) -> tuple[np.ndarray, ...]:
+    """``(x, y, φ, q3, clear)``: `_raw_sample`'s tool poses and bucket angles at the progresses
+    ``s`` (its arithmetic, in its order: with numpy's sin and cos, which are libm's on most
+    CPUs) and `_clearly_reachable`'s verdict."""
     lk, a3, eps = p.linkage, p.linkage.a3, _CLEAR_REL
     ends = np.asarray(p.s_ends)
     i = np.minimum(np.searchsorted(ends, s, side="left"), 4)  # `_phase_at`: bisect_left, capped
@@ -776,7 +800,33 @@ def _clearly_reachable(p: DigPlan, s: np.ndarray, depth_offset_m: float) -> np.n
         x1, y1 = lk.a1 * np.cos(q[0]) + x2, lk.a1 * np.sin(q[0]) + y2
         det = -y1 * (x2 - x3) - y2 * (x3 - x1) - y3 * (x1 - x2)
         ok &= np.abs(det) > eps * (lk.a1 + lk.a2 + a3) ** 2
-    return ok
+    return x, y, phi, q[2], ok
+
+
+def sample_xy(plan: DigPlan, s: np.ndarray, depth_offset_m: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """The tool points `sample` gives at the progresses ``s`` (no ``last``), m, vectorised:
+    offline, for a planner that looks at whole paths (`controller.passes`).
+
+    Parameters
+    ----------
+    plan : DigPlan
+    s : array of float
+        Progresses in [0, 1].
+    depth_offset_m : float
+        As `sample`'s.
+
+    Returns
+    -------
+    tuple of 2 arrays
+        x and y, m; where the pose is not surely reachable, `sample`'s own (which falls back to
+        the nominal path there).
+    """
+    s = np.clip(np.asarray(s, dtype=float), 0.0, 1.0)
+    x, y, _, _, clear = _poses_clear(plan, s, depth_offset_m)
+    for k in np.flatnonzero(~clear).tolist():
+        sp = sample(plan, float(s[k]), depth_offset_m=depth_offset_m)
+        x[k], y[k] = sp.x_m, sp.y_m
+    return x, y
 
 
 def _wrap_clear(a: np.ndarray, centre: float) -> tuple[np.ndarray, np.ndarray]:
@@ -822,4 +872,4 @@ def _fourbar_clear(lk: Linkage, q3: np.ndarray) -> np.ndarray:
     return ok
 
 
-__all__ = ["PHASES", "DigPlan", "PlanError", "Setpoint", "advance", "duration_s", "progress_at", "sample"]
+__all__ = ["PHASES", "DigPlan", "PlanError", "Setpoint", "advance", "duration_s", "progress_at", "sample", "sample_xy"]

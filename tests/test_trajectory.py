@@ -367,3 +367,38 @@ def test_the_vectorised_reach_check_vouches_for_the_nominal_path():
         p = DigPlan.for_machine(K.shipped_machine(name))
         for off in (0.0, p.deepen_max_m, -p.raise_max_m):
             assert _clearly_reachable(p, np.linspace(0.0, 1.0, 2001), off).all()
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(name=st.sampled_from(MACHINES), ground=st.floats(-1.5, 0.5), offset=st.floats(-3.0, 4.0))
+def test_sample_xy_gives_sample_s_tool_points(name, ground, offset):
+    """On plans in and far out of reach (as above): `sample_xy` is `sample`'s tool point at
+    each progress, its fallback where IK fails included, to within the few ulps by which
+    numpy's sin and cos may differ from libm's."""
+    from controller.trajectory import sample_xy
+
+    m = K.shipped_machine(name)
+    scale = m.linkage.a1 / K.default_machine().linkage.a1
+    p = DigPlan.for_machine(m, ground_y_m=ground * scale)
+    ss = np.linspace(0.0, 1.0, 301)
+    x, y = sample_xy(p, ss, offset * scale)
+    want = [sample(p, float(s), depth_offset_m=offset * scale) for s in ss]
+    assert_close(x, [w.x_m for w in want], rtol=0.0, atol=1e-12)
+    assert_close(y, [w.y_m for w in want], rtol=0.0, atol=1e-12)
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(name=st.sampled_from(MACHINES), ground=st.floats(-1.5, 0.5), dq=st.floats(-0.3, 0.3), exact=st.booleans())
+def test_the_vectorised_bucket_clearance_is_the_scalar_one(name, ground, dq, exact):
+    """`_keeps_bucket_clear(p, t)` is ``_lowest_bucket_angle(p) >= t`` for thresholds around
+    the lowest angle, the lowest angle itself included (where only the scalar can decide)."""
+    from controller.trajectory import PlanError, _keeps_bucket_clear, _lowest_bucket_angle
+
+    m = K.shipped_machine(name)
+    try:
+        p = DigPlan.for_machine(m, ground_y_m=ground * m.linkage.a1 / K.default_machine().linkage.a1)
+    except PlanError:
+        p = DigPlan.for_machine(m)
+    lo = _lowest_bucket_angle(p)
+    for t in ((lo, math.nextafter(lo, math.inf), math.nextafter(lo, -math.inf)) if exact else (lo + dq,)):
+        assert _keeps_bucket_clear(p, t) == (lo >= t)
