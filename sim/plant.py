@@ -841,7 +841,7 @@ class SimMachine:
         f = self.hydraulics.force_n
         soil_w = self._soil_w
         probe_w = self._probe_w if self._probes else (0.0, 0.0, 0.0)
-        heights = tuple(self.terrain.heights_m.tolist())
+        heights = self.terrain.heights_tuple()
         fill = self.fill
         return GroundTruth(
             time_s=self.time_s,

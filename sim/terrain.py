@@ -216,6 +216,11 @@ class Terrain:
         """Node heights, m, shape (n + 1,) (a new array; the terrain's own heights are private)."""
         return np.array(self._h)
 
+    def heights_tuple(self) -> tuple[float, ...]:
+        """Node heights, m, as a tuple (one copy of the terrain's own; `heights_m` makes three
+        on the way to a tuple)."""
+        return tuple(self._h)
+
     def area_m2(self) -> float:
         """Σ h_i · cell_m, m² — the profile's area above y = 0 in the rectangle rule that
         :meth:`cut` uses (times a width it is a bank volume)."""
