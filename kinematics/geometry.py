@@ -168,10 +168,12 @@ def _circle_meet(px: float, py: float, r0: float, qx: float, qy: float, r1: floa
     """
     dx, dy = qx - px, qy - py
     d2 = dx * dx + dy * dy
+    if not d2 > 0.0:  # concentric (or NaN): no single meeting point, and no division by zero
+        return (math.nan, math.nan)
     d = math.sqrt(d2)
     a = (r0 * r0 - r1 * r1 + d2) / (2.0 * d)
     h2 = r0 * r0 - a * a
-    if h2 < 0.0 or d == 0.0:
+    if h2 < 0.0:
         return (math.nan, math.nan)
     h = side * math.sqrt(h2)
     ux, uy = dx / d, dy / d

@@ -128,3 +128,16 @@ def test_batch_joint_angles_equal_scalar(machine):
     bad = lengths.copy()
     bad[0, 2] = 100.0
     assert np.isnan(batch.joint_angles(machine, bad)[0, 2])
+
+
+def test_circles_about_one_centre_meet_nowhere_without_raising():
+    """Regression: `_circle_meet` divided by the centres' distance before testing it for zero,
+    so two circles about one centre raised ZeroDivisionError instead of giving NaN (no single
+    meeting point), as the four-bar's other failures do: a four-bar closed from a measured link
+    angle rather than a stroke can put one circle's centre on the other's."""
+    from kinematics.geometry import _circle_meet
+
+    for side in (1.0, -1.0):
+        assert all(math.isnan(v) for v in _circle_meet(1.0, 2.0, 0.5, 1.0, 2.0, 0.5, side))
+        assert all(math.isnan(v) for v in _circle_meet(1.0, 2.0, 0.5, math.nan, 2.0, 0.5, side))
+    assert _circle_meet(0.0, 0.0, 1.0, 1.0, 0.0, 1.0, 1.0) == pytest.approx((0.5, math.sqrt(0.75)))
