@@ -9,6 +9,7 @@ ratings (ISO 6015 / SAE J1179). Arrays are ordered boom, stick, bucket; units SI
 
 from .geometry import (
     KinematicsError,
+    LinkAngles,
     PinPositions,
     Pose,
     check_joint_range,
@@ -17,11 +18,15 @@ from .geometry import (
     inverse,
     jacobian,
     joint_angles,
+    joint_angles_from_link_angles,
+    link_angles,
     moment_arms,
     pin_positions,
     ram_lengths,
 )
 from .machine import (
+    ANGLE_BODIES,
+    AngleSensors,
     PressureCalibration,
     CYLINDER_NAMES,
     Body,
@@ -53,12 +58,15 @@ from .statics import (
 )
 
 __all__ = [
+    "ANGLE_BODIES",
+    "AngleSensors",
     "CYLINDER_NAMES",
     "G_ACC",
     "Body",
     "Cylinder",
     "JointReactions",
     "KinematicsError",
+    "LinkAngles",
     "Machine",
     "MachineError",
     "MachineRatings",
@@ -74,7 +82,9 @@ __all__ = [
     "gravity_torques",
     "inverse",
     "jacobian",
+    "link_angles",
     "joint_angles",
+    "joint_angles_from_link_angles",
     "joint_reactions",
     "joint_residuals",
     "load_machine",

@@ -7,8 +7,10 @@ linkage cannot assemble give NaN rows, never an exception.
 
 For offline logs (`digloop.offline`) there are also `forward` (tool-point pose),
 `digging_force` (P and γ, seed 000 eq. 19–25) and `joint_reactions` (pin forces, seed 000
-eq. 26), each the twin of the scalar function of the same name, and `chain_from_sensors`, which
-gives angles, pose, wrench and pin forces from the sensors in one pass.
+eq. 26), each the twin of the scalar function of the same name, `chain_from_sensors`, which
+gives angles, pose, wrench and pin forces from the sensors in one pass, and
+`ram_lengths_from_angles`, the strokes of a log whose joints were sensed as link angles
+(`kinematics.AngleSensors`), the twin of `geometry.ram_lengths_from_angles_linkage`.
 """
 
 from __future__ import annotations
@@ -58,6 +60,73 @@ def joint_angles(m: Machine, lengths: np.ndarray) -> np.ndarray:
     nx, ny = _circle_meet(lk.a2, 0.0, lk.n_r, kx, ky, lk.link_m, lk.br_n)
     q[:, 2] = _wrap_near(np.arctan2(ny, nx - lk.a2) - lk.n_ang, m.q_ref[2])
     return q
+
+
+def _tri_length(rf: float, rm: float, off: float, sgn: float, q: np.ndarray) -> np.ndarray:
+    # as geometry._tri_length: Hemami eq. (11)/(14), NaN off the machine's branch (sgn·sin(q + off) ≤ 0,
+    # where `_tri_angle` would give the mirror pose) and where q is not finite
+    a = q + off
+    with np.errstate(invalid="ignore"):
+        return np.where(sgn * np.sin(a) > 0.0, np.sqrt(rf * rf + rm * rm - 2.0 * rf * rm * np.cos(a)), np.nan)
+
+
+def ram_lengths_from_angles(m: Machine, angles: np.ndarray, house_rad: np.ndarray | None = None) -> np.ndarray:
+    """(N, 3) readings of the machine's angle sensors (boom, stick, bucket; rad) → (N, 3) ram
+    lengths, m: the batch twin of `geometry.ram_lengths_from_angles_linkage` (NaN where the
+    angles are not finite or the linkage cannot reach them on its branch; a length off the
+    stroke as it is).
+
+    Parameters
+    ----------
+    m : Machine
+        A machine with angle sensors (`Machine.angle_sensors`).
+    angles : array_like, shape (N, 3)
+        What the boom, stick and bucket joint's sensors read, rad (pitch + mounting offset).
+    house_rad : array_like of shape (N,), optional
+        What the house sensor reads, rad: required on a machine with one, not read otherwise.
+
+    Raises
+    ------
+    ValueError
+        If the machine has no angle sensors, or has a house sensor and ``house_rad`` is None.
+    """
+    s, lk = m.angle_sensors, m.linkage
+    if s is None:
+        raise ValueError(f"machine {m.name!r} senses its joints by strokes: its file has no [angle_sensors]")
+    if s.house_offset_rad is not None and house_rad is None:
+        raise ValueError(f"house_rad: machine {m.name!r} has a house sensor; its readings are needed")
+    a = np.asarray(angles, dtype=float)
+    th0 = 0.0 if s.house_offset_rad is None else np.asarray(house_rad, dtype=float) - s.house_offset_rad
+    th1 = a[:, 0] - s.boom_offset_rad
+    th2 = a[:, 1] - s.stick_offset_rad
+    out = np.empty_like(a)
+    with np.errstate(invalid="ignore"):
+        out[:, 0] = _tri_length(lk.b_rf, lk.b_rm, lk.b_off, lk.b_sgn, th1 - th0)
+        out[:, 1] = _tri_length(lk.s_rf, lk.s_rm, lk.s_off, lk.s_sgn, th2 - th1)
+        out[:, 2] = _bucket_length(lk, s.bucket_body, s.link_side, a[:, 2] - s.bucket_offset_rad - th2)
+    return out
+
+
+def _bucket_length(lk, body: str, link_side: float, beta: np.ndarray) -> np.ndarray:
+    """The bucket cylinder's length for the sensed line's direction β in the stick frame, as
+    `geometry.ram_lengths_from_angles_linkage` (the four-bar closed from that line)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c, s = np.cos(beta), np.sin(beta)
+        if body == "bucket":
+            nx, ny = lk.a2 + lk.n_r * np.cos(beta + lk.n_ang), lk.n_r * np.sin(beta + lk.n_ang)
+            kx, ky = _circle_meet(lk.gx, lk.gy, lk.rocker_m, nx, ny, lk.link_m, lk.br_k)
+        elif body == "rocker":
+            kx, ky = lk.gx + lk.rocker_m * c, lk.gy + lk.rocker_m * s
+            nx, ny = _circle_meet(lk.a2, 0.0, lk.n_r, kx, ky, lk.link_m, lk.br_n)
+        else:  # N = K + |KN|·u, |N − H| = |HN|
+            kx, ky = _circle_meet(lk.gx, lk.gy, lk.rocker_m, lk.a2 - lk.link_m * c, -lk.link_m * s, lk.n_r, link_side)
+            nx, ny = kx + lk.link_m * c, ky + lk.link_m * s
+        # on the machine's assembly branches (geometry._on_branch): False for NaN
+        hx = lk.a2
+        ok = ((((nx - lk.gx) * (ky - lk.gy) - (ny - lk.gy) * (kx - lk.gx)) * lk.br_k > 0.0)
+              & (((lk.gx - lk.fx) * (ky - lk.fy) - (lk.gy - lk.fy) * (kx - lk.fx)) * lk.br_f > 0.0)
+              & (((kx - hx) * ny - ky * (nx - hx)) * lk.br_n > 0.0))
+        return np.where(ok, np.hypot(kx - lk.fx, ky - lk.fy), np.nan)
 
 
 def ram_forces(m: Machine, p_cap: np.ndarray, p_rod: np.ndarray | None = None) -> np.ndarray:

@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from math import isfinite
 from typing import TYPE_CHECKING, NamedTuple, Sequence
 
 from .linkage import Linkage, wrap_near
 
 if TYPE_CHECKING:  # for annotations only: machine.py imports this module
-    from .machine import Machine
+    from .machine import AngleSensors, Machine
 
 TWO_PI = 2.0 * math.pi
 # Joint-range checks accept this much beyond the stroke-limited range (round-off of a round trip).
@@ -444,3 +445,177 @@ def default_x_m(linkage: Linkage, body: str) -> float:
     if body == "rocker":
         return 0.5 * linkage.rocker_m
     raise ValueError(f"body: must be one of boom, stick, rocker, got {body!r}")
+
+
+# ---------------------------------------------------------------------------------------------
+# Link angles ↔ joint angles ↔ ram lengths (joints sensed by inclinometers or IMUs' pitch)
+#
+# A link's pitch relative to gravity is the direction of a line of the link in the plane, from
+# the horizontal. Along the D-H chain the pitches are sums of joint angles (docs/architecture.md,
+# the conventions), with the house's own pitch θ0 first:
+#     θ_boom = θ0 + q1,   θ_stick = θ_boom + q2,   θ_bucket = θ_stick + q3,
+# so each joint angle is a difference of two pitches. A sensor on the rocker or the link reads
+# θ_stick + β, β the direction of its line in the stick frame, which the four-bar ties to q3
+# (seed 000 eq. 15); its inverse closes the four-bar from that line instead of from the
+# cylinder. The machine file's `AngleSensors` give each sensor's mounting offset: a reading
+# is the pitch + the offset.
+
+
+class LinkAngles(NamedTuple):
+    """What a machine's angle sensors read (`AngleSensors`), rad: the pitch of each sensed line
+    plus the sensor's mounting offset. ``house_rad`` is NaN on a machine without a house
+    sensor."""
+
+    house_rad: float
+    boom_rad: float
+    stick_rad: float
+    bucket_rad: float
+
+
+def body_direction_linkage(lk: Linkage, body: str, q3: float) -> float:
+    """Direction in the stick frame, rad, of the line the bucket joint's sensor sits on, at
+    bucket angle q3: q3 itself on the bucket (bucket joint → tool point), ψ on the rocker (rocker
+    pivot → linkage pin), λ on the link (linkage pin → link pin); NaN where the four-bar does not
+    close. Not wrapped."""
+    if body == "bucket":
+        return q3
+    kx, ky, nx, ny = fourbar_points(lk, q3)
+    if body == "rocker":
+        return math.atan2(ky - lk.gy, kx - lk.gx)
+    return math.atan2(ny - ky, nx - kx)
+
+
+def link_side_linkage(lk: Linkage, q3: float) -> float:
+    """The assembly branch of the four-bar closed from the link's direction (`AngleSensors`'s
+    ``link_side``): the side of the line G → (H − |KN|·u) that K lies on at q3, u the link's
+    direction (+1 left)."""
+    kx, ky, nx, ny = fourbar_points(lk, q3)
+    ln = math.hypot(nx - kx, ny - ky)
+    px, py = lk.a2 - (nx - kx) / ln * lk.link_m, -(ny - ky) / ln * lk.link_m
+    return 1.0 if (px - lk.gx) * (ky - lk.gy) - (py - lk.gy) * (kx - lk.gx) >= 0.0 else -1.0
+
+
+def _fourbar_from_direction(lk: Linkage, body: str, link_side: float, beta: float) -> tuple[float, float, float, float]:
+    """The linkage pin K and the link pin N (stick frame) with the sensed line at direction
+    ``beta`` (finite); NaNs where the four-bar does not close."""
+    if body == "bucket":
+        return fourbar_points(lk, beta)
+    c, s = math.cos(beta), math.sin(beta)
+    if body == "rocker":
+        # K on the rocker; N where the link (K, |KN|) meets the bucket's arm (H, |HN|)
+        kx, ky = lk.gx + lk.rocker_m * c, lk.gy + lk.rocker_m * s
+        nx, ny = _circle_meet(lk.a2, 0.0, lk.n_r, kx, ky, lk.link_m, lk.br_n)
+        return kx, ky, nx, ny
+    # the link: N = K + |KN|·u and |N − H| = |HN|, so K is where the rocker's circle meets the
+    # circle of radius |HN| about H − |KN|·u
+    kx, ky = _circle_meet(lk.gx, lk.gy, lk.rocker_m, lk.a2 - lk.link_m * c, -lk.link_m * s, lk.n_r, link_side)
+    return kx, ky, kx + lk.link_m * c, ky + lk.link_m * s
+
+
+def _on_branch(lk: Linkage, kx: float, ky: float, nx: float, ny: float) -> bool:
+    """K and N on the machine's assembly branches (`Linkage`'s ``br_k``, ``br_f``, ``br_n``): the
+    four-bar the forward map closes from q3, and the one the inverse closes from the cylinder's
+    length, are then this one, so the length maps back to the same bucket angle. False for NaN."""
+    hx = lk.a2
+    return ((nx - lk.gx) * (ky - lk.gy) - (ny - lk.gy) * (kx - lk.gx)) * lk.br_k > 0.0 and (
+        ((lk.gx - lk.fx) * (ky - lk.fy) - (lk.gy - lk.fy) * (kx - lk.fx)) * lk.br_f > 0.0) and (
+        ((kx - hx) * ny - ky * (nx - hx)) * lk.br_n > 0.0)
+
+
+def _tri_length(rf: float, rm: float, off: float, sgn: float, q: float) -> float:
+    # Hemami eq. (11)/(14), on the machine's branch: sgn·sin(q + off) > 0 is what makes
+    # `_tri_angle` of the length give q back; beyond a dead point it would give the mirror pose
+    if not isfinite(q):  # NaN, or ±inf (whose cos raises)
+        return math.nan
+    a = q + off
+    if not sgn * math.sin(a) > 0.0:
+        return math.nan
+    return math.sqrt(rf * rf + rm * rm - 2.0 * rf * rm * math.cos(a))
+
+
+def ram_lengths_from_angles_linkage(lk: Linkage, s: AngleSensors, house: float, boom: float, stick: float,
+                                    bucket: float) -> tuple[float, float, float]:
+    """Ram lengths, m, for the readings of the angle sensors ``s`` (rad; the tick's kernel):
+    NaN for a joint whose angles are not finite, or that the linkage cannot reach on its
+    assembly branch (beyond a dead point, or a four-bar that does not close), never raising.
+    ``house`` is not read on a machine without a house sensor (the house is then level).
+
+    A length off the cylinder's stroke is returned as it is: the sensor checks refuse it by the
+    stroke's range, as a stroke sensor's (`controller.sensing`).
+    """
+    th0 = 0.0 if s.house_offset_rad is None else house - s.house_offset_rad
+    th1 = boom - s.boom_offset_rad
+    th2 = stick - s.stick_offset_rad
+    # q1 = θ_boom − θ0, q2 = θ_stick − θ_boom (the chain of pitches above)
+    l1 = _tri_length(lk.b_rf, lk.b_rm, lk.b_off, lk.b_sgn, th1 - th0)
+    l2 = _tri_length(lk.s_rf, lk.s_rm, lk.s_off, lk.s_sgn, th2 - th1)
+    beta = bucket - s.bucket_offset_rad - th2  # the sensed line in the stick frame
+    if not isfinite(beta):
+        return l1, l2, math.nan
+    kx, ky, nx, ny = _fourbar_from_direction(lk, s.bucket_body, s.link_side, beta)
+    # Hemami eq. (17): the bucket cylinder from its base F to the linkage pin K
+    l3 = math.hypot(kx - lk.fx, ky - lk.fy) if _on_branch(lk, kx, ky, nx, ny) else math.nan
+    return l1, l2, l3
+
+
+def bucket_angle_from_direction_linkage(lk: Linkage, s: AngleSensors, beta: float, centre: float) -> float:
+    """The bucket angle q3, rad, at which the sensed line of ``s.bucket_body`` has direction
+    ``beta`` in the stick frame (`body_direction_linkage`'s inverse), near ``centre``; NaN where
+    the four-bar does not close on the machine's branch."""
+    if not isfinite(beta):
+        return math.nan
+    kx, ky, nx, ny = _fourbar_from_direction(lk, s.bucket_body, s.link_side, beta)
+    if not _on_branch(lk, kx, ky, nx, ny):
+        return math.nan
+    return wrap_near(math.atan2(ny, nx - lk.a2) - lk.n_ang, centre)
+
+
+def _sensors(m: Machine) -> AngleSensors:
+    if m.angle_sensors is None:
+        raise KinematicsError(f"machine {m.name!r} senses its joints by strokes: its file has no [angle_sensors]")
+    return m.angle_sensors
+
+
+def link_angles(m: Machine, q: Sequence[float], house_rad: float = 0.0) -> LinkAngles:
+    """What the machine's angle sensors read at joint angles q with the house pitched
+    ``house_rad`` (rad; the house level: 0): each sensed line's pitch plus its offset.
+
+    Raises
+    ------
+    KinematicsError
+        If the machine has no angle sensors, or the bucket four-bar cannot be assembled at q3.
+    """
+    s = _sensors(m)
+    if not (isfinite(q[0]) and isfinite(q[1]) and isfinite(q[2]) and isfinite(house_rad)):
+        raise KinematicsError(f"joint angles {tuple(q)!r} and house pitch {house_rad!r} rad: must be finite")
+    beta = body_direction_linkage(m.linkage, s.bucket_body, q[2])
+    if math.isnan(beta):
+        raise KinematicsError(f"the bucket four-bar cannot be assembled at bucket angle {q[2]:.4f} rad")
+    th1 = house_rad + q[0]
+    th2 = th1 + q[1]
+    house = math.nan if s.house_offset_rad is None else house_rad + s.house_offset_rad
+    return LinkAngles(house, th1 + s.boom_offset_rad, th2 + s.stick_offset_rad, th2 + beta + s.bucket_offset_rad)
+
+
+def joint_angles_from_link_angles(m: Machine, angles: LinkAngles) -> tuple[float, float, float]:
+    """Joint angles, rad, from what the angle sensors read (`link_angles`' inverse), each on the
+    branch of the reference pose.
+
+    Raises
+    ------
+    KinematicsError
+        If the machine has no angle sensors, or naming the joint whose angles the linkage
+        cannot reach on its assembly branch.
+    """
+    s = _sensors(m)
+    lk, q_ref = m.linkage, m.q_ref
+    lengths = ram_lengths_from_angles_linkage(lk, s, angles.house_rad, angles.boom_rad, angles.stick_rad, angles.bucket_rad)
+    for c, length in zip(m.cylinders, lengths):
+        if not isfinite(length):
+            raise KinematicsError(f"{c.name} joint: the link angles {tuple(angles)!r} rad put it where the linkage "
+                                  "cannot reach (not finite, beyond a dead point, or the four-bar open)")
+    th0 = 0.0 if s.house_offset_rad is None else angles.house_rad - s.house_offset_rad
+    th1 = angles.boom_rad - s.boom_offset_rad
+    th2 = angles.stick_rad - s.stick_offset_rad
+    return (wrap_near(th1 - th0, q_ref[0]), wrap_near(th2 - th1, q_ref[1]),
+            bucket_angle_from_direction_linkage(lk, s, angles.bucket_rad - s.bucket_offset_rad - th2, q_ref[2]))

@@ -31,6 +31,27 @@ is the machine's configuration, not part of a measurement::
     v_short = 4.8          # V; a reading above it is a short
 
 Absent keys take these values (a 400 bar, 0.5–4.5 V ratiometric transducer, Hemami et al.).
+
+The optional ``[angle_sensors]`` table says the joints are sensed as link angles instead of
+strokes (`AngleSensors`): inclinometers, or IMUs' pitch relative to gravity. All three joints
+are then sensed so, the bucket joint's sensor on the body its table names::
+
+    [angle_sensors.boom]
+    offset_rad = 0.012     # the reading with the line boom joint → stick joint level, rad
+    [angle_sensors.stick]
+    offset_rad = -0.004    # … with stick joint → bucket joint level
+    [angle_sensors.bucket]
+    body = "rocker"        # bucket (bucket joint → tool point) | rocker (rocker pivot →
+    offset_rad = 0.35      #   linkage pin) | link (linkage pin → link pin)
+    [angle_sensors.house]  # optional: the house's pitch (its x axis); absent: the house level
+    offset_rad = 0.0
+
+Every table needs its ``offset_rad`` (0 included: an offset left out by mistake would be a
+constant error on the joint), within ±π. The bucket joint's sensor must tell one bucket angle
+from another over the whole stroke: its line's direction β(q3) must move one way, by at least
+`MIN_BUCKET_SENSOR_RATE` per rad of bucket, and closing the four-bar from β must give q3 back.
+On the shipped machines the link's angle turns back within the stroke, so a sensor there is
+refused; the rocker (β′ ≥ 0.27) and the bucket itself (β′ = 1) are accepted.
 """
 
 from __future__ import annotations
@@ -205,6 +226,51 @@ DEFAULT_CALIBRATION = PressureCalibration(40e6)
 _DEFAULT_CALS = (DEFAULT_CALIBRATION, DEFAULT_CALIBRATION, DEFAULT_CALIBRATION)
 _SENSOR_KEYS = ("full_scale", "v_zero", "v_full", "v_wire_break", "v_short")
 
+#: The bodies the bucket joint's angle sensor may sit on (`AngleSensors.bucket_body`).
+ANGLE_BODIES = ("bucket", "rocker", "link")
+#: The smallest |dβ/dq3| a bucket joint's sensor may have anywhere in the stroke, β its line's
+#: direction: below it the bucket angle magnifies the sensor's noise more than tenfold (a
+#: 0.05° inclinometer noise becomes 0.5° of bucket, ≈ 13 mm at the 20-t machine's 1.5 m
+#: bucket). The shipped machines' rockers keep above 0.27 (tests/test_link_angles.py).
+MIN_BUCKET_SENSOR_RATE = 0.1
+_ANGLE_TABLES = ("boom", "stick", "bucket", "house")
+
+
+@dataclass(frozen=True, slots=True)
+class AngleSensors:
+    """Joints sensed as link angles instead of strokes (the machine file's ``[angle_sensors]``):
+    inclinometers, or IMUs' pitch relative to gravity, one on the boom, one on the stick and
+    one for the bucket joint on the body ``bucket_body`` (`ANGLE_BODIES`), and optionally one
+    on the house.
+
+    A sensor reads the pitch of a line of its body in the plane of the linkage (from the
+    horizontal, counter-clockwise positive with x forward and y up, as every angle of the
+    machine) plus its mounting offset: reading = pitch + offset. The lines are those the
+    geometry already has: boom joint → stick joint (boom), stick joint → bucket joint (stick),
+    bucket joint → tool point (bucket), rocker pivot → linkage pin (rocker), linkage pin →
+    link pin (link), and the x axis of the machine file's frame (house). An offset is what the
+    sensor reads with its line level, in radians (the machine file is SI).
+
+    Attributes
+    ----------
+    bucket_body : str
+        The body the bucket joint's sensor sits on: ``"bucket"``, ``"rocker"`` or ``"link"``.
+    boom_offset_rad, stick_offset_rad, bucket_offset_rad : float
+        Mounting offsets, rad.
+    house_offset_rad : float or None
+        The house sensor's offset, rad; None: no house sensor, the house taken as level.
+    link_side : float
+        Derived on load for a sensor on the link: the assembly branch of the four-bar closed
+        from the link's direction (`kinematics.geometry.link_side_linkage`); 0.0 otherwise.
+    """
+
+    bucket_body: str
+    boom_offset_rad: float
+    stick_offset_rad: float
+    bucket_offset_rad: float
+    house_offset_rad: float | None = None
+    link_side: float = 0.0
+
 
 @dataclass(frozen=True, slots=True)
 class Cylinder:
@@ -320,6 +386,8 @@ class Machine:
     #: pressure transducers of the cap and rod sides, boom, stick, bucket (``[sensors]``)
     cap_cal: tuple[PressureCalibration, PressureCalibration, PressureCalibration] = _DEFAULT_CALS
     rod_cal: tuple[PressureCalibration, PressureCalibration, PressureCalibration] = _DEFAULT_CALS
+    #: the joints' angle sensors (``[angle_sensors]``); None: the joints are sensed by strokes
+    angle_sensors: AngleSensors | None = None
 
     @property
     def a(self) -> tuple[float, float, float]:
@@ -425,7 +493,7 @@ def machine_from_dict(data: dict, src: str = "<machine>") -> Machine:
         "",
         data,
         ("schema", "name", "source", "origin", "ground_y", "slew_axis_x", "pins", "cylinders", "bodies", "bucket", "hydraulics",
-         "sensors"),
+         "sensors", "angle_sensors"),
         ("schema", "name", "pins", "cylinders", "bodies", "bucket", "hydraulics"),
     )
     if data["schema"] != 1 or isinstance(data["schema"], bool):
@@ -455,6 +523,7 @@ def machine_from_dict(data: dict, src: str = "<machine>") -> Machine:
     _check_reference_strokes(src, linkage, q_ref, cyls)
     q_min, q_max = _joint_ranges(src, linkage, q_ref, cyls)
     mass = _derive_mass(pins, q_ref, bodies, cyls)
+    angles = None if "angle_sensors" not in data else _read_angle_sensors(src, data["angle_sensors"], linkage, q_ref, q_min, q_max)
 
     return Machine(
         name=name,
@@ -476,6 +545,7 @@ def machine_from_dict(data: dict, src: str = "<machine>") -> Machine:
         q_max=q_max,
         cap_cal=cals,
         rod_cal=cals,
+        angle_sensors=angles,
     )
 
 
@@ -626,6 +696,59 @@ def _read_sensors(src: str, st: Any) -> tuple[PressureCalibration, PressureCalib
             key = "full_scale" + (f"[{i}]" if isinstance(fs, list) else "") if field == "full_scale_pa" else field
             raise _err(src, f"sensors.{key}", why) from None
     return (out[0], out[1], out[2])
+
+
+def _read_angle_sensors(src: str, t: Any, lk: Linkage, q_ref, q_min, q_max) -> AngleSensors:
+    """``[angle_sensors]``: a table per sensor (boom, stick, bucket; house optional), each with
+    its ``offset_rad``, the bucket's with its ``body``; checked over the bucket's stroke."""
+    if not isinstance(t, dict):
+        raise _err(src, "angle_sensors", "expected a table")
+    _check_keys(src, "angle_sensors", t, _ANGLE_TABLES, _ANGLE_TABLES[:3])
+    offsets = {}
+    for name in _ANGLE_TABLES:
+        if name not in t:
+            continue
+        where = f"angle_sensors.{name}"
+        if not isinstance(t[name], dict):
+            raise _err(src, where, "expected a table")
+        keys = ("body", "offset_rad") if name == "bucket" else ("offset_rad",)
+        _check_keys(src, where, t[name], keys, keys)
+        v = _number(src, f"{where}.offset_rad", t[name]["offset_rad"])
+        if not -math.pi <= v <= math.pi:
+            raise _err(src, f"{where}.offset_rad", f"must be within ±π, got {v!r} (radians, not degrees)")
+        offsets[name] = v
+    body = t["bucket"]["body"]
+    if not isinstance(body, str) or body not in ANGLE_BODIES:
+        raise _err(src, "angle_sensors.bucket.body", f"must be one of {', '.join(ANGLE_BODIES)}, got {body!r}")
+    side = geometry.link_side_linkage(lk, q_ref[2]) if body == "link" else 0.0
+    s = AngleSensors(body, offsets["boom"], offsets["stick"], offsets["bucket"], offsets.get("house"), side)
+    _check_bucket_sensor(src, lk, s, q_ref[2], q_min[2], q_max[2])
+    return s
+
+
+def _check_bucket_sensor(src: str, lk: Linkage, s: AngleSensors, q_ref: float, lo: float, hi: float) -> None:
+    """The bucket joint's sensor must tell one bucket angle from another over the whole stroke:
+    its line's direction β(q3) changes one way, by at least `MIN_BUCKET_SENSOR_RATE` per rad,
+    and closing the four-bar from β gives q3 back (to 1e-6 rad, as `_joint_ranges`' branch)."""
+    if s.bucket_body == "bucket":
+        return  # β = q3
+    rates, misses = [], []
+    for k in range(_STROKE_SAMPLES):
+        q3 = lo + (hi - lo) * k / (_STROKE_SAMPLES - 1)
+        rates.append(geometry.fourbar_rates(lk, q3)[2 if s.bucket_body == "rocker" else 5])
+        back = geometry.bucket_angle_from_direction_linkage(lk, s, geometry.body_direction_linkage(lk, s.bucket_body, q3), q_ref)
+        if not abs(back - q3) <= 1e-6:
+            misses.append(q3)
+    if not (min(rates) >= MIN_BUCKET_SENSOR_RATE or max(rates) <= -MIN_BUCKET_SENSOR_RATE):
+        turns = min(rates) < 0.0 < max(rates)
+        raise _err(src, "angle_sensors.bucket.body", (
+            f"the {s.bucket_body}'s angle turns back within the bucket's stroke" if turns else
+            f"the {s.bucket_body}'s angle moves less than {MIN_BUCKET_SENSOR_RATE} rad per rad of bucket somewhere in the stroke")
+            + f" (dβ/dq3 from {min(rates):.3f} to {max(rates):.3f}): it cannot sense the bucket; put it on "
+            + " or ".join(b for b in ANGLE_BODIES if b != s.bucket_body))
+    if misses:
+        raise _err(src, "angle_sensors.bucket.body", f"closing the four-bar from the {s.bucket_body}'s angle does not "
+                   f"give the bucket angle back at q3 = {misses[0]:.4f} rad")
 
 
 def _tri(fixed: Vec, moving: Vec, q: float) -> tuple[float, float, float, float]:

@@ -1,0 +1,248 @@
+"""Joints sensed as link angles (`kinematics.AngleSensors`, the machine file's
+``[angle_sensors]``): the geometry's round trips over the joint ranges, its batch twin, the
+machine file's checks, the tick's stage before sensing (`controller.link_angles`), the offline
+estimate of a log in angles, and a closed-loop dig whose joints are sensed as angles.
+
+Tolerances are the float budgets of the chains they test (`_budget`): a joint angle comes back
+from a ram length through an arccos (or the four-bar's circle intersections), so its error is a
+few roundings of the length over the moment arm, δq ≈ k·ε·L/|dL/dq|, plus the roundings of the
+pitches' differences, ε·|θ| each.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from importlib import resources
+
+import numpy as np
+import pytest
+from conftest import MACHINES, assert_close, examples, joint_fractions, pose_at, run_cli, seeded_poses
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import kinematics as K
+from kinematics import batch
+from kinematics import geometry as G
+
+EPS = float(np.finfo(float).eps)
+JOINTS = ("boom", "stick", "bucket")
+#: mounting offsets of the test machines' sensors, rad (boom, stick, bucket's body): a bracket a
+#: degree or so off on boom and stick, the rocker's sensor along the rocker's own face
+OFFSETS = (0.021, -0.013, 0.35)
+
+
+def _data(name: str) -> dict:
+    return tomllib.loads(resources.files("kinematics").joinpath("machines", f"{name}.toml").read_text())
+
+
+def angle_machine(name: str = "default", body: str = "rocker", offsets=OFFSETS, house: float | None = None,
+                  bucket_length_min: float | None = None) -> K.Machine:
+    """A shipped machine with its joints sensed as link angles (``[angle_sensors]`` added)."""
+    d = _data(name)
+    d["angle_sensors"] = {"boom": {"offset_rad": offsets[0]}, "stick": {"offset_rad": offsets[1]},
+                          "bucket": {"body": body, "offset_rad": offsets[2]}}
+    if house is not None:
+        d["angle_sensors"]["house"] = {"offset_rad": house}
+    if bucket_length_min is not None:
+        d["cylinders"]["bucket"]["length_min"] = bucket_length_min
+    return K.machine_from_dict(d, f"{name}+angles")
+
+
+#: the default machine with a bucket stroke short enough (1.75 m of 1.484–2.588 m) that its
+#: link's angle turns one way over it: the shipped strokes take the link past its turning point
+LINK_STROKE_MIN_M = 1.75
+
+
+def _budget(m: K.Machine, q) -> np.ndarray:
+    """Per joint, the round trip's float budget, rad (module docstring): k = 64 roundings of
+    the length over the moment arm, and of the pitches' differences (|θ| ≤ 2π)."""
+    lengths = np.array(K.ram_lengths(m, q))
+    arms = np.abs(np.array(K.moment_arms(m, q)))
+    return 64 * EPS * (2 * math.pi + lengths / arms)
+
+
+def _wrapped(a, b) -> np.ndarray:
+    return np.abs(np.remainder(np.asarray(a) - np.asarray(b) + math.pi, 2 * math.pi) - math.pi)
+
+
+@pytest.fixture(scope="module", params=[(n, b) for n in MACHINES for b in ("bucket", "rocker")] + [("default", "link")],
+                ids=lambda p: f"{p[0]}-{p[1]}")
+def sensed(request) -> K.Machine:
+    name, body = request.param
+    return angle_machine(name, body, house=-0.04, bucket_length_min=LINK_STROKE_MIN_M if body == "link" else None)
+
+
+# ------------------------------------------------------------------------------- geometry
+
+
+@settings(max_examples=examples(60))
+@given(frac=joint_fractions(), house=st.floats(-0.3, 0.3))
+def test_angles_to_lengths_to_angles_round_trip_over_the_joint_ranges(sensed, frac, house):
+    """q → what the sensors read (house pitched) → ram lengths → q, by the strokes' inverse and
+    by the angles' own; both within the float budget, over the whole stroke-limited range."""
+    m = sensed
+    q = pose_at(m, frac)
+    a = K.link_angles(m, q, house_rad=house)
+    lengths = G.ram_lengths_from_angles_linkage(m.linkage, m.angle_sensors, *a)
+    budget = _budget(m, q)
+    assert (_wrapped(K.joint_angles(m, lengths), q) <= budget).all(), (q, lengths)
+    assert (_wrapped(K.joint_angles_from_link_angles(m, a), q) <= budget).all()
+    assert_close(lengths, K.ram_lengths(m, q), rtol=64 * EPS, what="lengths")
+
+
+def test_the_round_trip_error_is_well_inside_its_budget(sensed):
+    """The budget is not loose by orders of magnitude: over 2000 seeded poses the worst error is
+    within 1/8 of it … and above 1/2000 of it (the chain does round)."""
+    m = sensed
+    worst = 0.0
+    for q in seeded_poses(m, 2000, seed=3):
+        a = K.link_angles(m, q, house_rad=0.05)
+        back = K.joint_angles(m, G.ram_lengths_from_angles_linkage(m.linkage, m.angle_sensors, *a))
+        worst = max(worst, float(np.max(_wrapped(back, q) / _budget(m, q))))
+    assert 1 / 2000 < worst <= 1 / 8, worst
+
+
+def test_the_batch_twin_gives_the_scalar_lengths(sensed):
+    """`kinematics.batch.ram_lengths_from_angles` against the tick's kernel, row by row, on
+    seeded poses and on readings it must refuse (NaN, ±inf, beyond a dead point, a four-bar
+    that does not close); a huge finite reading is a direction like any other (mod 2π)."""
+    m = sensed
+    rows = [K.link_angles(m, q, house_rad=h) for q, h in zip(seeded_poses(m, 300, seed=5), np.linspace(-0.2, 0.2, 300))]
+    good = rows[0]
+    rows += [good._replace(boom_rad=math.nan), good._replace(stick_rad=math.inf), good._replace(house_rad=-math.inf),
+             good._replace(boom_rad=good.boom_rad + math.pi), good._replace(bucket_rad=good.bucket_rad + 2.5),
+             good._replace(stick_rad=1e300)]
+    scalar = np.array([G.ram_lengths_from_angles_linkage(m.linkage, m.angle_sensors, *r) for r in rows])
+    arr = np.array(rows)
+    vec = batch.ram_lengths_from_angles(m, arr[:, 1:], arr[:, 0])
+    assert np.array_equal(np.isnan(vec), np.isnan(scalar))
+    assert np.isnan(scalar[300:305]).any(axis=1).all()  # each refused row loses a joint
+    assert not np.isnan(scalar[:300]).any()
+    assert_close(vec[~np.isnan(vec)], scalar[~np.isnan(scalar)], rtol=16 * EPS, what="lengths")
+
+
+@settings(max_examples=examples(200))
+@given(readings=st.tuples(*[st.floats(allow_nan=True, allow_infinity=True)] * 4))
+def test_any_readings_give_a_length_the_strokes_map_back_or_nan(readings):
+    """Whatever the sensors say, the kernel never raises, and each length it gives is one the
+    stroke path (`joint_angle_linkage`, what sensing uses) maps back to the joint angle the
+    readings imply: never the mirror pose beyond a dead point."""
+    m = angle_machine("default", "rocker", house=0.01)
+    s, lk = m.angle_sensors, m.linkage
+    house, boom, stick, bucket = readings
+    lengths = G.ram_lengths_from_angles_linkage(lk, s, house, boom, stick, bucket)
+    with np.errstate(invalid="ignore", over="ignore"):
+        th0, th1, th2 = house - s.house_offset_rad, boom - s.boom_offset_rad, stick - s.stick_offset_rad
+        implied = (th1 - th0, th2 - th1, G.bucket_angle_from_direction_linkage(lk, s, bucket - s.bucket_offset_rad - th2, 0.0))
+    for i, (length, q) in enumerate(zip(lengths, implied)):
+        assert isinstance(length, float)
+        if math.isnan(length):
+            continue
+        arm = abs(G.moment_arm_linkage(lk, i, q))
+        back = G.joint_angle_linkage(lk, i, length, m.q_ref[i])
+        assert _wrapped(back, q) <= 64 * EPS * (abs(q) + 2 * math.pi + length / arm), (i, readings)
+
+
+def test_the_shipped_rockers_sense_the_bucket_with_margin():
+    """`kinematics.machine.MIN_BUCKET_SENSOR_RATE` (0.1) against the shipped machines: a
+    rocker's angle moves ≥ 0.27 rad per rad of bucket over the whole stroke."""
+    from kinematics.machine import MIN_BUCKET_SENSOR_RATE
+
+    for name in MACHINES:
+        m = K.shipped_machine(name)
+        rates = [G.fourbar_rates(m.linkage, q)[2] for q in np.linspace(m.q_min[2], m.q_max[2], 401)]
+        assert min(rates) >= 0.26 > MIN_BUCKET_SENSOR_RATE, (name, min(rates))
+
+
+# ------------------------------------------------------------------------- the machine file
+
+
+def _angle_table(**changes) -> dict:
+    t = {"boom": {"offset_rad": 0.0}, "stick": {"offset_rad": 0.0}, "bucket": {"body": "rocker", "offset_rad": 0.0}}
+    for path, value in changes.items():
+        *head, last = path.split("__")
+        d = t
+        for k in head:
+            d = d.setdefault(k, {})
+        if value is None:
+            del d[last]
+        else:
+            d[last] = value
+    return t
+
+
+def _toml(text: str, table) -> str:
+    """The machine file ``text`` with ``[angle_sensors]`` (numbers, strings, lists of strings)."""
+    if not isinstance(table, dict):  # a top-level key goes before the first table
+        return f"angle_sensors = {table!r}\n".replace("'", '"') + text
+
+    def value(v) -> str:
+        return ("nan" if isinstance(v, float) and math.isnan(v) else repr(v)).replace("'", '"')
+
+    lines = ["[angle_sensors]"] + [f"{k} = {value(v)}" for k, v in table.items() if not isinstance(v, dict)]
+    for name, sub in table.items():
+        if isinstance(sub, dict):
+            lines += [f"[angle_sensors.{name}]"] + [f"{k} = {value(v)}" for k, v in sub.items()]
+    return text + "\n" + "\n".join(lines) + "\n"
+
+
+@pytest.mark.parametrize("table, message", [
+    ("x", r"angle_sensors: expected a table"),
+    (_angle_table(arm={"offset_rad": 0.0}), r"angle_sensors\.arm: unknown key \(allowed: boom, stick, bucket, house\)"),
+    (_angle_table(stick=None), r"angle_sensors\.stick: missing"),
+    (_angle_table(boom=0.0), r"angle_sensors\.boom: expected a table"),
+    (_angle_table(boom__offset_rad=None), r"angle_sensors\.boom\.offset_rad: missing"),
+    (_angle_table(boom__offset=0.0), r"angle_sensors\.boom\.offset: unknown key \(allowed: offset_rad\)"),
+    (_angle_table(stick__offset_rad="1°"), r"angle_sensors\.stick\.offset_rad: expected a number, got '1°'"),
+    (_angle_table(stick__offset_rad=math.nan), r"angle_sensors\.stick\.offset_rad: must be finite"),
+    (_angle_table(house__offset_rad=5.0), r"angle_sensors\.house\.offset_rad: must be within ±π, got 5\.0 \(radians, not degrees\)"),
+    (_angle_table(bucket__body=None), r"angle_sensors\.bucket\.body: missing"),
+    (_angle_table(bucket__body="stick"), r"angle_sensors\.bucket\.body: must be one of bucket, rocker, link, got 'stick'"),
+    (_angle_table(bucket__body=["rocker"]), r"angle_sensors\.bucket\.body: must be one of bucket, rocker, link, got \['rocker'\]"),
+    (_angle_table(boom__body="boom"), r"angle_sensors\.boom\.body: unknown key"),
+    (_angle_table(bucket__body="link"), r"angle_sensors\.bucket\.body: the link's angle turns back within the bucket's "
+                                        r"stroke \(dβ/dq3 from -0\.023 to 0\.663\): it cannot sense the bucket; put it on "
+                                        r"bucket or rocker"),
+])
+def test_a_bad_angle_sensors_table_names_the_field(tmp_path, table, message):
+    d = _data("default")
+    d["angle_sensors"] = table
+    with pytest.raises(K.MachineError, match=rf"^<machine>: {message}"):
+        K.machine_from_dict(d)
+    path = tmp_path / "m.toml"
+    path.write_text(_toml(resources.files("kinematics").joinpath("machines", "default.toml").read_text(), table))
+    code, out, err = run_cli(["rate", "--machine", str(path)])
+    assert code == 2 and out == "" and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert f"{path}: angle_sensors" in err
+
+
+def test_a_link_sensor_that_barely_turns_is_refused_and_one_that_turns_is_taken():
+    """With a bucket stroke from 1.70 m the link still turns one way, but by 0.09 rad per rad of
+    bucket at its short end (below `MIN_BUCKET_SENSOR_RATE`); from `LINK_STROKE_MIN_M` it is
+    accepted, its four-bar branch derived on load."""
+    with pytest.raises(K.MachineError, match=r"angle_sensors\.bucket\.body: the link's angle moves less than 0\.1 rad "
+                                             r"per rad of bucket somewhere in the stroke \(dβ/dq3 from 0\.0"):
+        angle_machine("default", "link", bucket_length_min=1.70)
+    s = angle_machine("default", "link", bucket_length_min=LINK_STROKE_MIN_M).angle_sensors
+    assert s.bucket_body == "link" and s.link_side in (1.0, -1.0)
+    assert angle_machine("default", "rocker").angle_sensors.link_side == 0.0
+
+
+def test_a_machine_without_the_table_senses_strokes():
+    m = K.default_machine()
+    assert m.angle_sensors is None
+    with pytest.raises(K.KinematicsError, match=r"senses its joints by strokes: its file has no \[angle_sensors\]"):
+        K.link_angles(m, m.q_ref)
+    s = angle_machine(house=0.02).angle_sensors
+    assert (s.bucket_body, s.boom_offset_rad, s.stick_offset_rad, s.bucket_offset_rad, s.house_offset_rad) == \
+        ("rocker", *OFFSETS, 0.02)
+
+
+def test_joint_angles_from_unreachable_link_angles_name_the_joint():
+    m = angle_machine()
+    a = K.link_angles(m, m.q_ref)
+    with pytest.raises(K.KinematicsError, match=r"^boom joint: the link angles .* cannot reach"):
+        K.joint_angles_from_link_angles(m, a._replace(boom_rad=a.boom_rad + math.pi))
+    with pytest.raises(K.KinematicsError, match=r"^bucket joint"):
+        K.joint_angles_from_link_angles(m, a._replace(bucket_rad=math.inf))
