@@ -2,8 +2,9 @@
 
 One pure function composes the blocks in the order of the data flow (docs/architecture.md):
 
-    measurement → sensing (volts → Pa → ram forces, checks) → one pose record (tool pose,
-    Jacobian, moment arms, gravity: `kinematics.fused`) → mode and path (`controller.path`:
+    measurement → link angles → ram lengths (only on a machine that senses its joints so:
+    `controller.link_angles`) → sensing (volts → Pa → ram forces, checks) → one pose record
+    (tool pose, Jacobian, moment arms, gravity: `kinematics.fused`) → mode and path (`controller.path`:
     positioning, progress with its lag limit, setpoint, the bucket held while backing off) →
     contents (`controller.fill`) → force estimate (Kalman, with the arm's inertia) → servo
     (ram-length loops) → valve-velocity residual and sensor faults → safety (last word) →
@@ -64,6 +65,7 @@ from envelope import Envelope
 from . import envelope_logic as _envelope_logic
 from . import estimator as _estimator
 from . import fill as _fill
+from . import link_angles as _link_angles
 from . import path as _path
 from . import residuals as _residuals
 from . import safety as _safety
@@ -444,6 +446,8 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
     no block raises, and a bug in a block propagates (the tests must see it).
     """
     now = state.tick * config.control_period_s
+    if config.machine.angle_sensors is not None:  # joints sensed as link angles: their ram lengths first
+        measurement = _link_angles.to_lengths(config.machine, measurement)
     sensed, sensing_state = _sensing.step(config.sensing, state.sensing, measurement)
     q, lengths = sensed.q_rad, sensed.length_m
     # one pose record for the estimator and the supervisor (tool pose, J, moment arms, gravity)

@@ -15,6 +15,13 @@ transducers' calibrations (`PressureCalibration`) are the machine's configuratio
 Cylinders are always three, in the order of `CYLINDER_NAMES` (index 0, 1, 2). Each has a
 cap-side and a rod-side pressure transducer and a stroke (ram length) sensor.
 
+A machine whose file says its joints are sensed as link angles (`kinematics.AngleSensors`,
+the ``[angle_sensors]`` table) sends what its inclinometers or IMUs read instead of the
+strokes: ``link_angle_rad`` (boom, stick, and the bucket joint's sensor on the body the file
+names) and ``house_angle_rad`` where the house has one; the tick turns them into ram lengths
+before its checks (`controller.link_angles`), and the strokes of such a measurement are not
+read.
+
 Link IMUs are optional and three at most, in the order of `IMU_NAMES`: on the boom, on the stick
 and on the bucket linkage's rocker (real machines carry the bucket sensor on the linkage, not on
 the wear part). Each gives its angular rate about the plane's normal (counter-clockwise
@@ -83,6 +90,16 @@ class Measurement:
         The machine's stop is on (an E-stop its adapter reads, `canbus`): the tick latches a
         safe stop with the ``operator_stop`` fault. `checked` fails safe: anything but False
         (or a numpy false) is a stop.
+    link_angle_rad : tuple of 3 float
+        What the joints' angle sensors read, rad, ordered boom, stick, bucket (pitch relative to
+        gravity plus the mounting offset, `kinematics.AngleSensors`); NaN on a machine sensed by
+        strokes.
+    link_angle_valid : tuple of 3 bool
+        Whether each angle sample arrived.
+    house_angle_rad : float
+        What the house's angle sensor reads, rad (NaN where none is fitted).
+    house_angle_valid : bool
+        Whether it arrived.
 
     The plain constructor trusts its input (the simulator builds it from floats); build from
     untrusted values with `checked`.
@@ -102,6 +119,10 @@ class Measurement:
     imu_stamp_s: Triple = _NAN3
     imu_valid: BoolTriple = _FALSE3
     operator_stop: bool = False
+    link_angle_rad: Triple = _NAN3
+    link_angle_valid: BoolTriple = _FALSE3
+    house_angle_rad: float = math.nan
+    house_angle_valid: bool = False
 
     @classmethod
     def checked(cls, raw: object) -> Measurement:
@@ -126,6 +147,8 @@ class Measurement:
             _flags(raw.cap_valid), _flags(raw.rod_valid), _flags(raw.length_valid),
             _reals(raw.gyro_rad_s), _reals(raw.accel_x_m_s2), _reals(raw.accel_y_m_s2),
             _reals(raw.imu_stamp_s), _flags(raw.imu_valid), not _false(raw.operator_stop),
+            _reals(raw.link_angle_rad), _flags(raw.link_angle_valid), _real(raw.house_angle_rad),
+            _true(raw.house_angle_valid),
         )
 
     def cap_pa(self, cal: Sequence[PressureCalibration]) -> Triple:

@@ -22,6 +22,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import kinematics as K
+from controller import link_angles as LA
+from controller.loop import ControllerConfig, controller_init, step
+from controller.types import Measurement
 from kinematics import batch
 from kinematics import geometry as G
 
@@ -246,3 +249,137 @@ def test_joint_angles_from_unreachable_link_angles_name_the_joint():
         K.joint_angles_from_link_angles(m, a._replace(boom_rad=a.boom_rad + math.pi))
     with pytest.raises(K.KinematicsError, match=r"^bucket joint"):
         K.joint_angles_from_link_angles(m, a._replace(bucket_rad=math.inf))
+
+
+# ----------------------------------------------------------------- the measurement and the tick
+
+NAN3, TRUE3, FALSE3 = (math.nan,) * 3, (True,) * 3, (False,) * 3
+
+
+def in_angles(m: K.Machine, meas: Measurement, q=None, house_rad: float = 0.0) -> Measurement:
+    """``meas`` as a machine sensed by link angles sends it: what ``m``'s sensors read at the
+    joint angles of its strokes (or at ``q``), the strokes themselves not sent."""
+    q = K.joint_angles(m, meas.length_m) if q is None else q
+    a = K.link_angles(m, q, house_rad=house_rad)
+    return Measurement(
+        meas.tick, meas.stamp_s, meas.cap_v, meas.rod_v, NAN3, meas.cap_valid, meas.rod_valid, FALSE3,
+        meas.gyro_rad_s, meas.accel_x_m_s2, meas.accel_y_m_s2, meas.imu_stamp_s, meas.imu_valid, meas.operator_stop,
+        link_angle_rad=(a.boom_rad, a.stick_rad, a.bucket_rad), link_angle_valid=TRUE3,
+        house_angle_rad=a.house_rad, house_angle_valid=m.angle_sensors.house_offset_rad is not None)
+
+
+def test_checked_cleans_the_angle_fields_like_the_others():
+    """The link-angle fields (NaN / False when not given) go through `Measurement.checked` as
+    every other: plain floats or NaN, flags True only for True, three entries."""
+    m = Measurement(1, 0.0, NAN3, NAN3, NAN3, FALSE3, FALSE3, FALSE3)
+    assert m.link_angle_valid == FALSE3 and m.house_angle_valid is False and math.isnan(m.house_angle_rad)
+    raw = Measurement(1, 0.0, NAN3, NAN3, NAN3, FALSE3, FALSE3, FALSE3, link_angle_rad=[np.float64(0.1), "x"],
+                      link_angle_valid=(np.bool_(True), 1, True), house_angle_rad=np.float32(0.5),
+                      house_angle_valid=1)  # type: ignore[arg-type]
+    c = Measurement.checked(raw)
+    assert c.link_angle_rad[0] == 0.1 and type(c.link_angle_rad[0]) is float and math.isnan(c.link_angle_rad[1])
+    assert math.isnan(c.link_angle_rad[2]) and c.link_angle_valid == (True, False, True)
+    assert c.house_angle_rad == 0.5 and type(c.house_angle_rad) is float and c.house_angle_valid is False
+    assert Measurement.checked(object()).link_angle_valid == FALSE3
+
+
+@pytest.fixture(scope="module")
+def recorded():
+    """``(strokes config, angles config, measurements)``: 9 s of a closed-loop loam dig at
+    100 Hz on the default machine's strokes; the angles' config is the same machine with
+    `OFFSETS` and a house sensor, sharing the servo design."""
+    from controller.loop import Controller
+    from controller.trajectory import sample
+    from sim.plant import SimMachine
+
+    m = K.default_machine()
+    cfg = ControllerConfig.build(m, 0.01)
+    cfg_angles = ControllerConfig.build(angle_machine(house=0.002), 0.01, servo=cfg.servo)
+    plant = SimMachine("loam", m, q0=sample(cfg.plan, 0.0).q_rad)
+    ctl = Controller(cfg)
+    meas = []
+    for _ in range(900):
+        meas.append(plant.read())
+        plant.write(ctl.step(meas[-1]))
+        plant.advance(plant.scenario.control_every_steps)
+    return cfg, cfg_angles, meas
+
+
+def test_a_dig_replayed_in_angles_gives_the_commands_of_its_strokes(recorded):
+    """The tick on a machine sensed by link angles, fed a recorded dig's strokes turned into
+    what its sensors read, does what the strokes' tick did: the same modes, reasons and faults
+    every tick, lengths within 64 ε, valve commands within 1e-9 (the lengths' ≈ 4e-14 m
+    through the servo's gains, < 1e3 per m, and the observers' 1/Δt of 100 per s; measured
+    5e-13)."""
+    cfg, cfg_angles, meas = recorded
+    a, b = controller_init(cfg), controller_init(cfg_angles)
+    for mm in meas:
+        ca, a, ia = step(cfg, a, mm)
+        cb, b, ib = step(cfg_angles, b, in_angles(cfg_angles.machine, mm))
+        assert (ib.mode, ib.phase, ib.faults, ib.sensing_reasons) == (ia.mode, ia.phase, ia.faults, ia.sensing_reasons)
+        assert_close(ib.ram_length_m, ia.ram_length_m, rtol=64 * EPS, what=f"tick {mm.tick}")
+        assert_close(cb.valve, ca.valve, atol=1e-9, what=f"tick {mm.tick}")
+    assert ia.mode == "done" and ia.faults == ()
+
+
+def test_a_failed_stick_sensor_takes_the_bucket_joint_with_it_and_stops_the_machine(recorded):
+    """A pitch enters two joints: an invalid stick angle leaves the stick and the bucket joint
+    without lengths (sensing's ``missing``), a length_sensor fault and a latched stop; a house
+    sensor's takes the boom."""
+    _, cfg, meas = recorded
+    state = controller_init(cfg)
+    for mm in meas[:50]:
+        _, state, info = step(cfg, state, in_angles(cfg.machine, mm))
+    good = in_angles(cfg.machine, meas[50])
+    for field, value, lost in (("link_angle_valid", (True, False, True), ("stick", "bucket")),
+                               ("house_angle_valid", False, ("boom",))):
+        bad = Measurement(**{**{f: getattr(good, f) for f in Measurement.__dataclass_fields__}, field: value})
+        cmd, after, info = step(cfg, state, bad)
+        assert [str(r) for r in info.sensing_reasons] == [f"{j}.length: missing (nan)" for j in lost]
+        assert info.faults == ("length_sensor",) and after.safety.latched and cmd.valve == (0.0, 0.0, 0.0)
+
+
+def test_an_angle_past_the_stroke_is_refused_with_its_length_and_one_past_a_dead_point_is_missing(recorded):
+    """Within the linkage's reach but off the cylinder: the length it implies, refused by the
+    stroke's range with the figure. Past the boom cylinder's dead point: no length at all."""
+    _, cfg, meas = recorded
+    m = cfg.machine
+    q = K.joint_angles(m, meas[0].length_m)
+    past = (m.q_max[0] + 0.2, q[1], q[2])
+    sample = LA.to_lengths(m, in_angles(m, meas[0], q=past))
+    assert sample.length_valid == TRUE3 and sample.length_m[0] > m.cylinders[0].length_max_m + 0.03
+    _, _, info = step(cfg, controller_init(cfg), sample)
+    assert str(info.sensing_reasons[0]).startswith("boom.length: out_of_range (") and info.faults == ("length_sensor",)
+    mirror = LA.to_lengths(m, in_angles(m, meas[0], q=(-q[0] - 2 * m.linkage.b_off, q[1], q[2])))
+    assert mirror.length_valid == (False, True, True) and math.isnan(mirror.length_m[0])
+
+
+@settings(max_examples=examples(200))
+@given(angles=st.tuples(*[st.floats(allow_nan=True, allow_infinity=True)] * 4),
+       valid=st.tuples(*[st.sampled_from([True, False, None, 1])] * 4))
+def test_the_stage_never_raises_and_an_invalid_angle_is_an_invalid_length(angles, valid):
+    m = angle_machine(house=0.0)
+    raw = Measurement(3, 0.03, (1.0,) * 3, (1.0,) * 3, (2.5,) * 3, TRUE3, TRUE3, TRUE3, link_angle_rad=angles[:3],
+                      link_angle_valid=valid[:3], house_angle_rad=angles[3], house_angle_valid=valid[3])
+    checked = Measurement.checked(raw)
+    out = LA.to_lengths(m, checked)
+    ok = [v is True and math.isfinite(a) for v, a in zip(valid, angles)]
+    needs = ((3, 0), (0, 1), (1, 2))  # each joint's two pitches (house, boom, stick, bucket)
+    for i, (j, k) in enumerate(needs):
+        assert out.length_valid[i] == (out.length_m[i] == out.length_m[i])
+        if not (ok[j] and ok[k]):
+            assert not out.length_valid[i]
+    assert (out.tick, out.cap_v, out.link_angle_rad, out.house_angle_valid) == \
+        (checked.tick, checked.cap_v, checked.link_angle_rad, checked.house_angle_valid)  # the rest as it came
+
+
+def test_the_stage_builds_the_measurement_field_by_field_in_order():
+    """`to_lengths` builds its `Measurement` positionally (the tick's speed), one field per line
+    with its name as a comment: the comments are the dataclass's fields in their order."""
+    import re
+    from pathlib import Path
+
+    text = Path(LA.__file__).read_text(encoding="utf-8")
+    body = re.search(r"return Measurement\(\n((?:[^\n]*\n)*?)\s*\)\n", text).group(1)
+    names = re.findall(r",\s*#\s*(\w+)\s*$", body, flags=re.M)
+    assert tuple(names) == tuple(Measurement.__dataclass_fields__)
