@@ -26,6 +26,8 @@ signal                                           units
 ``time``                                         s, ms
 ``boom_length``, ``stick_length``,               m, mm (ram pin-to-pin lengths)
 ``bucket_length``
+``boom_angle``, ``stick_angle``,                 rad, deg (what the joints' angle sensors read,
+``bucket_angle``, ``house_angle``                on a machine whose file has ``[angle_sensors]``)
 ``boom_cap``, ``boom_rod``, ``stick_cap`` …      Pa, kPa, bar, MPa, psi (gauge) — or V, mV:
 ``bucket_rod``                                   transducer outputs, converted with the
                                                  machine's ``[sensors]`` calibration
@@ -34,6 +36,8 @@ signal                                           units
 
 The six pressures of one log are all pressures or all transducer outputs: the pressures the
 map leaves out are read from their standard columns of the same kind (``*_pa`` or ``*_v``).
+An angle's ``offset`` is the log's own zero, in its unit; the sensor's mounting offset is the
+machine file's (`kinematics.AngleSensors`), applied after it.
 Loading a map reads at most `MAX_MAP_BYTES` and parses it with `tomllib` (data only: nothing in
 it runs). Every problem is a `ColumnMapError` naming the file, the table and the key.
 """
@@ -57,6 +61,7 @@ _JOINTS = ("boom", "stick", "bucket")
 SIGNALS: dict[str, str] = {
     "time": "time",
     **{f"{j}_length": "length" for j in _JOINTS},
+    **{f"{j}_angle": "angle" for j in _JOINTS + ("house",)},
     **{f"{j}_{side}": "pressure" for side in ("cap", "rod") for j in _JOINTS},
     "payload": "mass",
 }
@@ -64,6 +69,7 @@ SIGNALS: dict[str, str] = {
 UNITS: dict[str, dict[str, float]] = {
     "time": {"s": 1.0, "ms": 1e-3},
     "length": {"m": 1.0, "mm": 1e-3},
+    "angle": {"rad": 1.0, "deg": math.pi / 180.0},
     "pressure": {"Pa": 1.0, "kPa": 1e3, "bar": 1e5, "MPa": 1e6, "psi": 6894.757293168361},  # psi: lbf/in²
     "voltage": {"V": 1.0, "mV": 1e-3},
     "mass": {"kg": 1.0, "t": 1e3},

@@ -7,8 +7,12 @@ chosen by the file's suffix (``.csv`` / ``.parquet``). Columns (extra columns ar
 column                                     unit
 =========================================  ====  ==========================================
 ``time_s``                                 s     required; finite and strictly increasing
-``boom_length_m``, ``stick_length_m``,     m     required; ram pin-to-pin lengths (strokes)
+``boom_length_m``, ``stick_length_m``,     m     required; ram pin-to-pin lengths (strokes) …
 ``bucket_length_m``
+``boom_angle_rad``, ``stick_angle_rad``,   rad   … or, for a machine whose joints are sensed as
+``bucket_angle_rad``, ``house_angle_rad``        link angles (``[angle_sensors]``), what its
+                                                 angle sensors read (the house's where it has
+                                                 one)
 ``boom_cap_pa``, ``boom_rod_pa``,          Pa    chamber pressures (gauge), all six …
 ``stick_cap_pa`` … ``bucket_rod_pa``
 ``boom_cap_v``, ``boom_rod_v``,            V     … or the transducer outputs, all six,
@@ -16,6 +20,13 @@ column                                     unit
                                                  calibration (`Machine.cap_cal`/``rod_cal``)
 ``payload_kg``                             kg    optional (default 0), at the bucket's CoG
 =========================================  ====  ==========================================
+
+A machine with angle sensors has its log's angle columns read when the log has one (or the
+column map maps one), or lacks a stroke; each row's angles become the ram lengths the linkage
+has there (`kinematics.batch.ram_lengths_from_angles`: the sensors' mounting offsets off, each
+joint angle a difference of two pitches, the bucket's by the four-bar), and the estimate goes
+on from those lengths as from strokes. A row whose angles are missing or out of the linkage's
+reach has no estimate.
 
 Every name may also carry the prefix ``meas_`` (``meas_boom_cap_v``, ``meas_boom_length_m``, …),
 as a run log of the simulator records the raw `controller.types.Measurement`; the plain name
@@ -62,7 +73,7 @@ import kinematics as K
 from envelope.store import atomic_write
 from kinematics import batch
 
-from .column_map import ColumnMap, ColumnMapError, load_column_map
+from .column_map import SIGNALS, ColumnMap, ColumnMapError, load_column_map
 
 #: Below this tool-point speed, m/s, the path has no tangent and γ is NaN.
 MIN_SPEED_MPS = 1e-3
@@ -95,6 +106,8 @@ OUTPUT_COLUMNS: dict[str, str] = {
 
 _JOINTS = ("boom", "stick", "bucket")
 _STROKES = tuple(f"{j}_length_m" for j in _JOINTS)
+_ANGLES = tuple(f"{j}_angle_rad" for j in _JOINTS)
+_HOUSE = "house_angle_rad"
 _PRESSURES = {
     "Pa": (tuple(f"{j}_cap_pa" for j in _JOINTS), tuple(f"{j}_rod_pa" for j in _JOINTS)),
     "V": (tuple(f"{j}_cap_v" for j in _JOINTS), tuple(f"{j}_rod_v" for j in _JOINTS)),
@@ -113,7 +126,10 @@ class Log(NamedTuple):
 
     ``time_s`` has shape (N,); ``lengths_m``, ``cap`` and ``rod`` (N, 3), ordered boom, stick,
     bucket; ``cap``/``rod`` are in ``pressure_unit`` ("Pa" or "V", as recorded);
-    ``payload_kg`` has shape (N,) (zeros without the column).
+    ``payload_kg`` has shape (N,) (zeros without the column). A log of link angles has them
+    in ``angles_rad`` (N, 3) and, with a house sensor, ``house_angle_rad`` (N,), as read (in
+    rad); its ``lengths_m`` are the ram lengths at those angles
+    (`kinematics.batch.ram_lengths_from_angles`, NaN where not reached).
     """
 
     time_s: np.ndarray
@@ -122,6 +138,8 @@ class Log(NamedTuple):
     rod: np.ndarray
     pressure_unit: str
     payload_kg: np.ndarray
+    angles_rad: np.ndarray | None = None
+    house_angle_rad: np.ndarray | None = None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -144,10 +162,11 @@ def _signal(column: str) -> str:
     return "payload" if column == "payload_kg" else ("time" if column == "time_s" else column.rsplit("_", 1)[0])
 
 
-def _resolve(path: Path, names: list[str], cmap: ColumnMap | None = None) -> tuple[dict[str, str], str]:
-    """Standard column → the name in the file, and the pressure unit; LogError naming every
-    missing column at once. A signal ``cmap`` maps is at its column, and its kind fixes the
-    pressure unit."""
+def _resolve(path: Path, names: list[str], cmap: ColumnMap | None = None,
+             machine: K.Machine | None = None) -> tuple[dict[str, str], str, tuple[str, ...]]:
+    """Standard column → the name in the file, the pressure unit, and the joints' columns (the
+    strokes, or the link angles: `_joint_columns`); LogError naming every missing column at
+    once. A signal ``cmap`` maps is at its column, and its kind fixes the pressure unit."""
     present = set(names)
     mapped = {} if cmap is None else cmap.signals
 
@@ -161,7 +180,8 @@ def _resolve(path: Path, names: list[str], cmap: ColumnMap | None = None) -> tup
             return f"{mapped[_signal(c)].column!r} ([{_signal(c)}] column of {cmap.path})"  # type: ignore[union-attr]
         return f"{c!r} (or {_PREFIX + c!r})"
 
-    missing = [c for c in ("time_s",) + _STROKES if find(c) is None]
+    joints, joints_why = _joint_columns(find, cmap, machine)
+    missing = [c for c in ("time_s",) + joints if find(c) is None]
     kind = None if cmap is None else cmap.pressure_kind()
     sets = {unit: cap + rod for unit, (cap, rod) in _PRESSURES.items() if kind in (None, unit)}
     complete = [unit for unit in sets if all(find(c) is not None for c in sets[unit])]
@@ -169,18 +189,39 @@ def _resolve(path: Path, names: list[str], cmap: ColumnMap | None = None) -> tup
     pressures = [] if complete else [c for c in sets[unit] if find(c) is None]
     payload = ["payload_kg"] if "payload" in mapped and find("payload_kg") is None else []
     if missing or pressures or payload:
-        why = ""
+        why = joints_why if any(c in joints[:3] or c == _HOUSE for c in missing) else ""
         if pressures:
             why = ": the pressures need all six *_pa columns or all six *_v columns" if kind is None else \
                 f": the pressures not in {cmap.path} need their *_{unit.lower()} columns"  # type: ignore[union-attr]
         names_ = missing + pressures + payload
         raise LogError(f"{path}: missing column{'s' if len(names_) > 1 else ''} {', '.join(map(listed, names_))}{why}")
-    use = {c: find(c) for c in ("time_s",) + _STROKES + sets[unit]}
+    use = {c: find(c) for c in ("time_s",) + joints + sets[unit]}
     if find("payload_kg") is not None:
         use["payload_kg"] = find("payload_kg")
     if cmap is not None:
         _one_signal_a_column(use, mapped, cmap.path)
-    return use, unit  # type: ignore[return-value]
+    return use, unit, joints  # type: ignore[return-value]
+
+
+def _joint_columns(find, cmap: ColumnMap | None, machine: K.Machine | None) -> tuple[tuple[str, ...], str]:
+    """The joints' columns and what to add to a missing one's error: the link angles (and the
+    house's, with a house sensor) where the machine has angle sensors and the log has an angle
+    column, the map maps one, or the log lacks a stroke; the strokes otherwise. LogError for a
+    mapped angle the machine has no sensor for."""
+    sensors = None if machine is None else machine.angle_sensors
+    mapped = [] if cmap is None else [s for s in cmap.signals if SIGNALS[s] == "angle"]
+    for s in mapped:
+        if sensors is None or (s == "house_angle" and sensors.house_offset_rad is None):
+            what = ("its joints by strokes (its file has no [angle_sensors])" if sensors is None
+                    else "no house angle (its file has no [angle_sensors.house])")
+            name = "the default machine" if machine is None else f"machine {machine.name!r}"
+            raise LogError(f"{cmap.path}: [{s}]: {name} senses {what}")  # type: ignore[union-attr]
+    if sensors is None:
+        return _STROKES, ""
+    angles = _ANGLES + ((_HOUSE,) if sensors.house_offset_rad is not None else ())
+    if mapped or any(find(c) is not None for c in angles) or any(find(c) is None for c in _STROKES):
+        return angles, f": machine {machine.name!r} senses its joints as link angles ([angle_sensors])"  # type: ignore[union-attr]
+    return _STROKES, ""
 
 
 def _one_signal_a_column(use: dict, mapped: dict, map_path: str) -> None:
@@ -227,7 +268,7 @@ def _read_csv(path: Path, use: dict[str, str]):
         raise LogError(f"{path}: not a readable CSV file ({e})") from None
 
 
-def _read_parquet(path: Path, cmap: ColumnMap | None):
+def _read_parquet(path: Path, cmap: ColumnMap | None, machine: K.Machine | None):
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -235,7 +276,7 @@ def _read_parquet(path: Path, cmap: ColumnMap | None):
         pf = pq.ParquetFile(path)
         if pf.metadata.num_rows > MAX_LOG_ROWS:
             raise LogError(f"{path}: {pf.metadata.num_rows} rows, more than a log can have ({MAX_LOG_ROWS})")
-        use, unit = _resolve(path, pf.schema_arrow.names, cmap)
+        use, unit, joints = _resolve(path, pf.schema_arrow.names, cmap, machine)
         table = pf.read(columns=sorted(set(use.values())))
     except (pa.ArrowException, OSError) as e:
         raise LogError(f"{path}: not a readable Parquet file ({e})") from None
@@ -251,10 +292,10 @@ def _read_parquet(path: Path, cmap: ColumnMap | None):
         elif not (pa.types.is_floating(col.type) or pa.types.is_integer(col.type)):
             raise LogError(f"{path}: column {n!r}: expected numbers, the file holds {col.type}")
         cols[n] = col.cast(pa.float64())
-    return use, unit, pa.table(cols)
+    return use, unit, joints, pa.table(cols)
 
 
-def read_log(path: str | os.PathLike, columns: ColumnMap | None = None) -> Log:
+def read_log(path: str | os.PathLike, columns: ColumnMap | None = None, machine: K.Machine | None = None) -> Log:
     """Read and check a log (the columns of the module docstring).
 
     Parameters
@@ -264,6 +305,10 @@ def read_log(path: str | os.PathLike, columns: ColumnMap | None = None) -> Log:
     columns : digloop.column_map.ColumnMap, optional
         Where the log holds the signals it maps, in which unit (converted to the standard
         units once, after reading); the other signals are at their standard columns.
+    machine : kinematics.Machine, optional
+        The machine that recorded it: one whose joints are sensed as link angles
+        (`kinematics.AngleSensors`) has its log's angle columns read and turned into ram
+        lengths. None: a log of strokes.
 
     Returns
     -------
@@ -275,7 +320,8 @@ def read_log(path: str | os.PathLike, columns: ColumnMap | None = None) -> Log:
         Naming the file, and the column and row at fault: an unknown suffix, an unreadable,
         empty or corrupt file, a missing column, text in a number column, a missing or
         non-finite time, time that does not increase (the first row that does not), more
-        than `MAX_LOG_ROWS` rows or a CSV file larger than `MAX_CSV_BYTES`.
+        than `MAX_LOG_ROWS` rows or a CSV file larger than `MAX_CSV_BYTES`; or naming the
+        map's table of an angle the machine has no sensor for.
     """
     path = Path(path)
     suffix = _suffix(path, "log")
@@ -290,10 +336,10 @@ def read_log(path: str | os.PathLike, columns: ColumnMap | None = None) -> Log:
             raise LogError(f"{path}: cannot read ({getattr(e, 'strerror', None) or e})") from None
         if header is None:
             raise LogError(f"{path}: empty file (no header line, no data rows)")
-        use, unit = _resolve(path, header, columns)
+        use, unit, joints = _resolve(path, header, columns, machine)
         table = _read_csv(path, use)
     else:
-        use, unit, table = _read_parquet(path, columns)
+        use, unit, joints, table = _read_parquet(path, columns, machine)
     if table.num_rows == 0:
         raise LogError(f"{path}: no data rows")
     if table.num_rows > MAX_LOG_ROWS:
@@ -313,23 +359,37 @@ def read_log(path: str | os.PathLike, columns: ColumnMap | None = None) -> Log:
         return out.T
 
     t = cols(["time_s"])[:, 0]
-    bad = np.flatnonzero(~np.isfinite(t))
-    if bad.size:
-        raise LogError(f"{path}: column {use['time_s']!r}, {_where(suffix, bad[0])}: time is missing or not finite")
-    back = np.flatnonzero(~(np.diff(t) > 0.0))
-    if back.size:
-        i = int(back[0]) + 1
-        raise LogError(f"{path}: column {use['time_s']!r}, {_where(suffix, i)}: time {float(t[i])!r} s does not "
-                       f"increase (the row before has {float(t[i - 1])!r} s)")
+    _check_time(path, suffix, use["time_s"], t)
+    angles = house = None
+    if joints == _STROKES:
+        lengths = cols(_STROKES)
+    else:  # link angles: the ram lengths at them (with the house's pitch, where it has a sensor)
+        angles = cols(_ANGLES)
+        house = cols([_HOUSE])[:, 0] if _HOUSE in joints else None
+        lengths = np.asfortranarray(batch.ram_lengths_from_angles(machine, angles, house))  # type: ignore[arg-type]
     cap_names, rod_names = _PRESSURES[unit]
     return Log(
         time_s=t,
-        lengths_m=cols(_STROKES),
+        lengths_m=lengths,
         cap=cols(cap_names),
         rod=cols(rod_names),
         pressure_unit=unit,
         payload_kg=cols(["payload_kg"])[:, 0] if "payload_kg" in use else np.zeros(t.shape[0]),
+        angles_rad=angles,
+        house_angle_rad=house,
     )
+
+
+def _check_time(path: Path, suffix: str, column: str, t: np.ndarray) -> None:
+    """LogError naming the first row whose time is missing, not finite, or not increasing."""
+    bad = np.flatnonzero(~np.isfinite(t))
+    if bad.size:
+        raise LogError(f"{path}: column {column!r}, {_where(suffix, bad[0])}: time is missing or not finite")
+    back = np.flatnonzero(~(np.diff(t) > 0.0))
+    if back.size:
+        i = int(back[0]) + 1
+        raise LogError(f"{path}: column {column!r}, {_where(suffix, i)}: time {float(t[i])!r} s does not "
+                       f"increase (the row before has {float(t[i - 1])!r} s)")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -473,8 +533,11 @@ def _write(groups, out: Path, suffix: str, metadata: dict[str, str]) -> tuple[fl
 
 
 #: Why a row has no estimate, in the order `rows_without_estimate` asks (a row counts once,
-#: for the first that applies), and what the report says.
+#: for the first that applies), and what the report says. A log of strokes is asked the
+#: stroke's first, one of link angles the angles' instead.
 NO_ESTIMATE_REASONS: dict[str, str] = {
+    "angle_missing": "a link angle is missing",
+    "angle_out_of_reach": "link angles the linkage cannot reach (beyond a dead point, or the four-bar open)",
     "stroke_missing": "a stroke is missing",
     "stroke_out_of_range": "a stroke outside its cylinder's range",
     "not_assemblable": "the linkage does not assemble at its strokes",
@@ -485,7 +548,8 @@ NO_ESTIMATE_REASONS: dict[str, str] = {
 
 
 def rows_without_estimate(m: K.Machine, nan_rows: np.ndarray, lengths_m: np.ndarray, p_cap_pa: np.ndarray,
-                          p_rod_pa: np.ndarray, payload_kg: np.ndarray) -> dict[str, int]:
+                          p_rod_pa: np.ndarray, payload_kg: np.ndarray,
+                          angles_rad: np.ndarray | None = None) -> dict[str, int]:
     """How many of the rows without an estimate (``nan_rows``, shape (N,)) are so for each of
     `NO_ESTIMATE_REASONS`: the first reason that applies to a row counts it.
 
@@ -496,13 +560,21 @@ def rows_without_estimate(m: K.Machine, nan_rows: np.ndarray, lengths_m: np.ndar
     lengths_m : numpy.ndarray, shape (N, 3)
     p_cap_pa, p_rod_pa : numpy.ndarray, shape (N, 3)
     payload_kg : numpy.ndarray, shape (N,)
+    angles_rad : numpy.ndarray of shape (N, k), optional
+        A log of link angles: its angle columns (the house's too, where it has one), which the
+        lengths come from; the angles' reasons then take the place of ``stroke_missing``.
     """
     L = lengths_m[nan_rows]
     lo = np.array([c.length_min_m for c in m.cylinders])
     hi = np.array([c.length_max_m for c in m.cylinders])
     with np.errstate(invalid="ignore"):
+        if angles_rad is None:
+            joints = {"stroke_missing": np.isnan(L).any(axis=1)}
+        else:
+            joints = {"angle_missing": ~np.isfinite(angles_rad[nan_rows]).all(axis=1),
+                      "angle_out_of_reach": np.isnan(L).any(axis=1)}
         tests = {
-            "stroke_missing": np.isnan(L).any(axis=1),
+            **joints,
             "stroke_out_of_range": ((L < lo) | (L > hi)).any(axis=1),
             "not_assemblable": np.isnan(batch.joint_angles(m, L)).any(axis=1) if L.size else np.zeros(0, dtype=bool),
             "pressure_missing": np.isnan(p_cap_pa[nan_rows]).any(axis=1) | np.isnan(p_rod_pa[nan_rows]).any(axis=1),
@@ -537,7 +609,8 @@ def estimate_log(log_path: str | os.PathLike, machine: K.Machine, out_path: str 
     dict
         ``rows``; ``rows_nan`` (rows without a wrench: strokes not assemblable or a pressure
         missing) and ``rows_nan_by_reason`` (how many of them for each reason,
-        `rows_without_estimate`); ``pressures`` ("Pa" or "V", the columns used); ``seconds`` end to end;
+        `rows_without_estimate`); ``pressures`` ("Pa" or "V", the columns used); ``joints``
+        ("strokes" or "link angles", the columns used); ``seconds`` end to end;
         ``read_s`` (reading and checking the log), ``compute_s`` and ``write_s`` (estimating
         and writing, which overlap: they add up to more than the rest of ``seconds``); ``log``,
         ``output``, ``machine`` and ``columns`` (the column map's file, or None).
@@ -552,7 +625,7 @@ def estimate_log(log_path: str | os.PathLike, machine: K.Machine, out_path: str 
     suffix = _suffix(out, "output")
     if not out.parent.is_dir():
         raise LogError(f"{out}: the directory {str(out.parent)!r} does not exist")
-    log = read_log(log_path, columns)
+    log = read_log(log_path, columns, machine)
     cap, rod = log.cap, log.rod
     if log.pressure_unit == "V":
         cap, rod = np.empty_like(cap), np.empty_like(rod)  # keeps the columns contiguous
@@ -576,8 +649,10 @@ def estimate_log(log_path: str | os.PathLike, machine: K.Machine, out_path: str 
     return {
         "rows": int(log.time_s.shape[0]),
         "rows_nan": int(np.count_nonzero(nan_rows)),
-        "rows_nan_by_reason": rows_without_estimate(machine, nan_rows, log.lengths_m, cap, rod, log.payload_kg),
+        "rows_nan_by_reason": rows_without_estimate(machine, nan_rows, log.lengths_m, cap, rod, log.payload_kg,
+                                                    _angle_columns(log)),
         "pressures": log.pressure_unit,
+        "joints": "strokes" if log.angles_rad is None else "link angles",
         "seconds": time.perf_counter() - t0,
         "read_s": t1 - t0,
         "compute_s": compute_s,
@@ -589,6 +664,13 @@ def estimate_log(log_path: str | os.PathLike, machine: K.Machine, out_path: str 
     }
 
 
+def _angle_columns(log: Log) -> np.ndarray | None:
+    """A log of link angles: its angle columns, the house's after them where it has one."""
+    if log.angles_rad is None or log.house_angle_rad is None:
+        return log.angles_rad
+    return np.column_stack([log.angles_rad, log.house_angle_rad])
+
+
 # ---------------------------------------------------------------------------------------------
 # The command line:
 # ``digloop estimate LOG [--machine FILE] [--calibration FILE] [--columns MAP.toml] -o OUT [--json]``
@@ -597,8 +679,10 @@ def estimate_log(log_path: str | os.PathLike, machine: K.Machine, out_path: str 
 COLUMNS_HELP = """\
 the log's columns (extra columns are ignored; every name may carry the prefix meas_):
   time_s                                   s    required; finite and strictly increasing
-  boom_length_m, stick_length_m,           m    required; ram pin-to-pin lengths (strokes)
+  boom_length_m, stick_length_m,           m    required; ram pin-to-pin lengths (strokes) ...
     bucket_length_m
+  boom_angle_rad, stick_angle_rad,         rad  ... or, for a machine with [angle_sensors], what
+    bucket_angle_rad, house_angle_rad           its angle sensors read (house: where it has one)
   boom_cap_pa, boom_rod_pa, stick_cap_pa,  Pa   the six chamber pressures (gauge) ...
     stick_rod_pa, bucket_cap_pa, bucket_rod_pa
   boom_cap_v, boom_rod_v, ... bucket_rod_v V    ... or the six transducer outputs, converted
@@ -612,11 +696,11 @@ per signal it maps (the others keep the names above), with column and unit, and 
 scale (finite, non-zero; default 1) and offset (default 0): (scale * value + offset) in unit.
   [time]                     time: s, ms
   column = "t"               boom_length, stick_length, bucket_length: m, mm
-  unit = "ms"                boom_cap, boom_rod, ... bucket_rod: Pa, kPa, bar, MPa, psi,
-  [boom_cap]                   or V, mV (transducer outputs: the [sensors] calibration);
-  column = "P_boom_head"       all six pressures of a log of one kind
-  unit = "bar"               payload: kg, t
-  [boom_length]
+  unit = "ms"                boom_angle, stick_angle, bucket_angle, house_angle: rad, deg
+  [boom_cap]                 boom_cap, boom_rod, ... bucket_rod: Pa, kPa, bar, MPa, psi,
+  column = "P_boom_head"       or V, mV (transducer outputs: the [sensors] calibration);
+  unit = "bar"                 all six pressures of a log of one kind
+  [boom_length]              payload: kg, t
   column = "boom_stroke"
   unit = "mm"
   offset = 1850.0            # the stroke sensor's zero, mm"""
@@ -685,8 +769,9 @@ def _print_report(r: dict) -> None:
     rate = r["rows"] / r["seconds"] if r["seconds"] > 0 else math.inf
     cal = "" if r["calibration"] is None else f", calibrated with {r['calibration']}"
     cal += "" if r.get("columns") is None else f", columns of {r['columns']}"
-    print(f"estimate: {r['rows']} samples of {r['log']} (machine {r['machine']}{cal}, pressures in {r['pressures']}) "
-          f"written to {r['output']}")
+    joints = ", joints from link angles" if r.get("joints") == "link angles" else ""
+    print(f"estimate: {r['rows']} samples of {r['log']} (machine {r['machine']}{cal}, pressures in {r['pressures']}"
+          f"{joints}) written to {r['output']}")
     print(f"  rows without an estimate  {r['rows_nan']}")
     for reason, n in r["rows_nan_by_reason"].items():
         if n:

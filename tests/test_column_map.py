@@ -175,6 +175,8 @@ _CHOICES = {
 def test_any_choice_of_units_gives_the_same_wrench(machine, std, data):
     spec = {}
     for signal, kind in CM.SIGNALS.items():
+        if kind == "angle":
+            continue  # a log of strokes (a log of link angles: tests/test_link_angles.py)
         if data.draw(st.booleans(), label=f"map {signal}"):
             unit, per_si = data.draw(st.sampled_from(_CHOICES[kind]), label=signal)
             scales = [None, 2.0] if kind == "time" else [None, 2.0, -0.5]  # time must still increase

@@ -12,6 +12,7 @@ pitches' differences, ε·|θ| each.
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from importlib import resources
 
@@ -383,3 +384,181 @@ def test_the_stage_builds_the_measurement_field_by_field_in_order():
     body = re.search(r"return Measurement\(\n((?:[^\n]*\n)*?)\s*\)\n", text).group(1)
     names = re.findall(r",\s*#\s*(\w+)\s*$", body, flags=re.M)
     assert tuple(names) == tuple(Measurement.__dataclass_fields__)
+
+
+# ---------------------------------------------------------------------- the offline estimate
+
+N_LOG = 24
+HOUSE_OFFSET = -0.015  # rad, the house sensor's mounting offset in the log tests
+#: the angle log's own names and units: degrees, a stick sensor mounted facing the other way
+#: (it reads the pitch negated: scale −1), a logger that wrote the bucket sensor less 90°
+#: (offset 90), the house in rad; bar and ms
+ANGLE_MAP = """\
+[time]
+column = "t_ms"
+unit = "ms"
+[boom_angle]
+column = "imu_boom_pitch"
+unit = "deg"
+[stick_angle]
+column = "imu_arm_pitch"
+unit = "deg"
+scale = -1.0
+[bucket_angle]
+column = "dogbone_pitch"
+unit = "deg"
+offset = 90.0
+[house_angle]
+column = "chassis_pitch"
+unit = "rad"
+""" + "".join(f'[{j}_{s}]\ncolumn = "p_{j}_{s}"\nunit = "bar"\n' for j in JOINTS for s in ("cap", "rod"))
+
+
+def _logs(m: K.Machine) -> tuple[dict, dict]:
+    """(the strokes' log, standard names; the angles' log, `ANGLE_MAP`'s names) of the same
+    poses, pressures and payload: a sweep of the three cylinders, the house pitching from
+    −0.05 to 0.05 rad, time at 100 Hz."""
+    s = np.linspace(0.15, 0.85, N_LOG)
+    house = np.linspace(-0.05, 0.05, N_LOG)
+    strokes: dict[str, np.ndarray] = {"time_s": 0.5 + 0.01 * np.arange(N_LOG)}
+    q = np.array([pose_at(m, (u, 1.0 - u, u)) for u in s])
+    lengths = np.array([K.ram_lengths(m, qi) for qi in q])
+    readings = np.array([K.link_angles(m, qi, house_rad=h) for qi, h in zip(q, house)])
+    for k, j in enumerate(JOINTS):
+        strokes[f"{j}_length_m"] = lengths[:, k]
+    for k, j in enumerate(JOINTS):
+        strokes[f"{j}_cap_pa"] = 4e6 + 8e6 * s * (k + 1) / 3
+        strokes[f"{j}_rod_pa"] = 1.5e6 + 1e6 * s[::-1]
+    angles = {"t_ms": strokes["time_s"] * 1e3, "imu_boom_pitch": np.degrees(readings[:, 1]),
+              "imu_arm_pitch": -np.degrees(readings[:, 2]), "dogbone_pitch": np.degrees(readings[:, 3]) - 90.0,
+              "chassis_pitch": readings[:, 0],
+              **{f"p_{j}_{sd}": strokes[f"{j}_{sd}_pa"] / 1e5 for j in JOINTS for sd in ("cap", "rod")}}
+    return strokes, angles
+
+
+def _write_csv(path, cols: dict):
+    import csv
+
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(list(cols))
+        w.writerows([["" if v != v else repr(float(v)) for v in row] for row in zip(*cols.values())])
+    return path
+
+
+def _read(path) -> dict:
+    import pyarrow.parquet as pq
+
+    t = pq.read_table(path)
+    return {n: t.column(n).to_numpy() for n in t.column_names}
+
+
+@pytest.fixture(scope="module")
+def angles_file(tmp_path_factory):
+    """The default machine's file with the rocker-mounted sensors of `OFFSETS` and a house
+    sensor: ``(path, machine)``."""
+    text = resources.files("kinematics").joinpath("machines", "default.toml").read_text()
+    table = {"boom": {"offset_rad": OFFSETS[0]}, "stick": {"offset_rad": OFFSETS[1]},
+             "bucket": {"body": "rocker", "offset_rad": OFFSETS[2]}, "house": {"offset_rad": HOUSE_OFFSET}}
+    path = tmp_path_factory.mktemp("machine") / "angles.toml"
+    path.write_text(_toml(text, table))
+    return path, K.load_machine(path)
+
+
+def test_a_log_in_degrees_through_a_map_gives_the_wrench_of_its_strokes(angles_file, tmp_path):
+    """The same poses logged as strokes (standard names) and as link angles in degrees, with
+    mounting offsets, a negated sensor, a logger's zero and a pitching house, through a column
+    map: ``digloop estimate`` gives the same joint angles, pose, wrench, P, γ and pin forces.
+    Tolerance: the angles' round trip is ≈ 1e-14 rad (`_budget`), and deg → rad, the scale and
+    the offsets round a few times more; the wrench moves by ∂F/∂q · δq, far inside 1e-9 of each
+    record's largest component (as tests/test_column_map.py's conversions)."""
+    from digloop import offline
+
+    path, m = angles_file
+    strokes, angles = _logs(m)
+    (tmp_path / "map.toml").write_text(ANGLE_MAP)
+    _write_csv(tmp_path / "strokes.csv", strokes)
+    _write_csv(tmp_path / "angles.csv", angles)
+    code, out, err = run_cli(["estimate", str(tmp_path / "strokes.csv"), "-o", str(tmp_path / "s.parquet")])
+    assert code == 0 and err == ""
+    code, out, err = run_cli(["estimate", str(tmp_path / "angles.csv"), "--machine", str(path), "--columns",
+                              str(tmp_path / "map.toml"), "-o", str(tmp_path / "a.parquet"), "--json"])
+    assert code == 0 and err == "", err
+    import json
+
+    r = json.loads(out)
+    assert (r["joints"], r["rows_nan"], r["pressures"]) == ("link angles", 0, "Pa")
+    a, b = _read(tmp_path / "a.parquet"), _read(tmp_path / "s.parquet")
+    for n in offline.OUTPUT_COLUMNS:
+        assert_close(a[n], b[n], rtol=1e-9, atol=1e-9 * float(np.nanmax(np.abs(b[n]))), what=n)
+    assert np.isfinite(a["gamma_rad"]).all()
+    # the strokes' log read for the angles' machine: its strokes, since it has no angle column
+    assert offline.read_log(tmp_path / "strokes.csv", machine=m).angles_rad is None
+
+
+def test_rows_whose_angles_are_missing_or_out_of_reach_are_counted_apart(angles_file, tmp_path):
+    path, m = angles_file
+    strokes, angles = _logs(m)
+    std = {"time_s": strokes["time_s"], **{f"{j}_angle_rad": np.radians(angles[c]) for j, c in
+                                          zip(JOINTS, ("imu_boom_pitch", "imu_arm_pitch", "dogbone_pitch"))}}
+    std["stick_angle_rad"] *= -1.0
+    std["bucket_angle_rad"] += math.pi / 2
+    std["meas_house_angle_rad"] = angles["chassis_pitch"]
+    std.update({k: v for k, v in strokes.items() if k.endswith("_pa")})
+    std["boom_angle_rad"][3] = math.nan
+    std["meas_house_angle_rad"][5] = math.nan
+    std["boom_angle_rad"][7] += math.pi  # past the boom cylinder's dead point: the mirror pose
+    std["boom_cap_pa"][9] = math.nan
+    _write_csv(tmp_path / "log.csv", std)
+    code, out, err = run_cli(["estimate", str(tmp_path / "log.csv"), "--machine", str(path), "-o",
+                              str(tmp_path / "e.csv")])
+    assert code == 0, err
+    assert "joints from link angles" in out
+    assert "       2 rows: a link angle is missing" in out and "       1 rows: a pressure is missing" in out
+    assert "       1 rows: link angles the linkage cannot reach (beyond a dead point, or the four-bar open)" in out
+    from digloop import offline
+
+    r = offline.estimate_log(tmp_path / "log.csv", m, tmp_path / "e.parquet")
+    assert r["rows_nan_by_reason"] == {"angle_missing": 2, "angle_out_of_reach": 1, "stroke_out_of_range": 0,
+                                       "not_assemblable": 0, "pressure_missing": 1, "payload_missing": 0, "other": 0}
+
+
+@pytest.mark.parametrize("map_text, machine, message", [
+    ('[boom_angle]\ncolumn = "a"\nunit = "grad"\n', "angles",
+     r"\[boom_angle\] unit: unknown unit 'grad' \(for boom_angle: rad, deg\)"),
+    ('[boom_angle]\ncolumn = "a"\nunit = "mm"\n', "angles",
+     r"\[boom_angle\] unit: a unit of the wrong kind 'mm' \(for boom_angle: rad, deg\)"),
+    ('[stick_angle]\ncolumn = "a"\nunit = "deg"\nscale = 0\n', "angles", r"\[stick_angle\] scale: must be a finite non-zero"),
+    ('[bucket_angle]\ncolumn = "a"\nunit = "deg"\noffset = "90"\n', "angles", r"\[bucket_angle\] offset: must be a finite"),
+    ('[boom_angle]\ncolumn = "a"\nunit = "deg"\n', "default",
+     r"\[boom_angle\]: machine '20-t class backhoe \(Caterpillar 320 figures\)' senses its joints by strokes \(its file "
+     r"has no \[angle_sensors\]\)"),
+    ('[house_angle]\ncolumn = "a"\nunit = "deg"\n', "no house",
+     r"\[house_angle\]: machine '.*' senses no house angle \(its file has no \[angle_sensors\.house\]\)"),
+])
+def test_a_map_of_angles_the_estimate_cannot_use_is_one_line(angles_file, tmp_path, map_text, machine, message):
+    path, m = angles_file
+    if machine == "no house":
+        path = tmp_path / "nohouse.toml"
+        path.write_text(angles_file[0].read_text().replace("[angle_sensors.house]\noffset_rad = -0.015\n", ""))
+    strokes, angles = _logs(m)
+    _write_csv(tmp_path / "log.csv", {"a": np.degrees(angles["imu_boom_pitch"]), **strokes})
+    (tmp_path / "map.toml").write_text(map_text)
+    code, out, err = run_cli(["estimate", str(tmp_path / "log.csv"), "--machine", "default" if machine == "default" else
+                              str(path), "--columns", str(tmp_path / "map.toml"), "-o", str(tmp_path / "e.csv")])
+    assert code == 2 and out == "" and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert re.search(rf"{re.escape(str(tmp_path / 'map.toml'))}: {message}", err), err
+    assert not (tmp_path / "e.csv").exists()
+
+
+def test_a_log_of_angles_without_all_its_columns_names_them(angles_file, tmp_path):
+    path, m = angles_file
+    strokes, angles = _logs(m)
+    cols = {"time_s": strokes["time_s"], "boom_angle_rad": np.radians(angles["imu_boom_pitch"]),
+            **{k: v for k, v in strokes.items() if k.endswith("_pa")}}
+    _write_csv(tmp_path / "log.csv", cols)
+    code, out, err = run_cli(["estimate", str(tmp_path / "log.csv"), "--machine", str(path), "-o", str(tmp_path / "e.csv")])
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert ("missing columns 'stick_angle_rad' (or 'meas_stick_angle_rad'), 'bucket_angle_rad' (or "
+            "'meas_bucket_angle_rad'), 'house_angle_rad' (or 'meas_house_angle_rad'): machine '20-t class backhoe "
+            "(Caterpillar 320 figures)' senses its joints as link angles ([angle_sensors])") in err
