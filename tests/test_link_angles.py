@@ -562,3 +562,110 @@ def test_a_log_of_angles_without_all_its_columns_names_them(angles_file, tmp_pat
     assert ("missing columns 'stick_angle_rad' (or 'meas_stick_angle_rad'), 'bucket_angle_rad' (or "
             "'meas_bucket_angle_rad'), 'house_angle_rad' (or 'meas_house_angle_rad'): machine '20-t class backhoe "
             "(Caterpillar 320 figures)' senses its joints as link angles ([angle_sensors])") in err
+
+
+# ----------------------------------------------------------------------- a closed-loop dig
+
+#: the figures of a dig's summary compared (`digloop.experiment.DigSummary`)
+FIGURES = ("fill_frac", "payload_kg", "peak_digging_force_n", "peak_digging_force_est_n", "estimator_rms_error_n",
+           "direction_error_deg", "tracking_rms_m", "tracking_max_m", "payload_est_kg", "dig_time_s")
+#: an inclinometer's resolution in the closed loop, rad: 0.01° moves a ram by at most 0.14 mm
+#: on the boom (|dL/dq| ≤ 0.81 m/rad), 0.16 mm on the stick and 0.11 mm on the bucket through
+#: the rocker (|dL3/dψ| ≤ 0.62 m/rad): about the stroke sensors' 0.1 mm
+ANGLE_RESOLUTION_RAD = math.radians(0.01)
+
+
+class _Link:
+    """The plant behind a conversion of its samples (`digloop.experiment.run_dig`'s ``link``)."""
+
+    def __init__(self, plant, convert) -> None:
+        self.plant, self.convert, self.dt_s = plant, convert, plant.dt_s
+
+    def read(self) -> Measurement:
+        return self.convert(self.plant.read())
+
+    def write(self, command) -> None:
+        self.plant.write(command)
+
+    def advance(self, n_steps: int) -> None:
+        self.plant.advance(n_steps)
+
+
+def _strokes_at(res_m: float, shift: float = 0.0):
+    """Stroke sensors of resolution ``res_m`` on the plant's true strokes, their grid shifted by
+    ``shift`` counts."""
+    import dataclasses
+
+    def convert(mm: Measurement) -> Measurement:
+        return dataclasses.replace(mm, length_m=tuple(res_m * (round(x / res_m - shift) + shift) for x in mm.length_m))
+
+    return lambda plant: _Link(plant, convert)
+
+
+def _angles_at(m: K.Machine, res_rad: float | None):
+    """``m``'s angle sensors on the plant's true pose (its strokes' joint angles, the house
+    level), read at resolution ``res_rad`` (None: exact); the strokes not sent."""
+    def convert(mm: Measurement) -> Measurement:
+        out = in_angles(m, mm)
+        if res_rad is None:
+            return out
+        a = [res_rad * round(v / res_rad) for v in (*out.link_angle_rad, out.house_angle_rad)]
+        return Measurement(**{**{f: getattr(out, f) for f in Measurement.__dataclass_fields__},
+                              "link_angle_rad": tuple(a[:3]), "house_angle_rad": a[3]})
+
+    return lambda plant: _Link(plant, convert)
+
+
+@pytest.fixture(scope="module")
+def digs() -> dict:
+    """loam, seed 1 (the bus test's), the scenario's stroke sensors without noise or
+    quantisation so that the plant's samples carry its true strokes; then sensed as: the truth,
+    strokes at 0.1 mm (the shipped resolution) and on a grid shifted half a count, and the
+    rocker-mounted angle sensors of `angle_machine` (a house sensor too) exact and at
+    `ANGLE_RESOLUTION_RAD`. The pressures are the scenario's, sample for sample."""
+    import dataclasses
+
+    from digloop.experiment import run_dig
+    from sim.scenario import load_scenario
+
+    sc = load_scenario("loam")
+    sc = dataclasses.replace(sc, seed=1, sensors=dataclasses.replace(sc.sensors, length_noise_m=0.0, length_resolution_m=0.0))
+    m = angle_machine(house=HOUSE_OFFSET)
+    return {
+        "truth": run_dig(sc),
+        "strokes": run_dig(sc, link=_strokes_at(1e-4)),
+        "strokes_shifted": run_dig(sc, link=_strokes_at(1e-4, 0.5)),
+        "angles_exact": run_dig(sc, machine=m, link=_angles_at(m, None)),
+        "angles": run_dig(sc, machine=m, link=_angles_at(m, ANGLE_RESOLUTION_RAD)),
+    }
+
+
+def test_a_dig_sensed_by_exact_link_angles_is_the_dig_of_its_strokes(digs):
+    """The angles of the true pose, converted back to lengths in the tick, dig the dig the true
+    strokes dig: every figure within 1e-9 of itself (the lengths differ by the round trip's
+    ≈ 1e-14 rad, and no decision flips on it; measured ≤ 1.3e-13)."""
+    a, t = digs["angles_exact"], digs["truth"]
+    assert (a.finished, a.stopped, a.sensor_faults, a.sim_time_s) == (t.finished, t.stopped, t.sensor_faults, t.sim_time_s)
+    assert a.finished and not a.stopped and a.sensor_faults == ()
+    for k in FIGURES:
+        assert_close(getattr(a, k), getattr(t, k), rtol=1e-9, what=k)
+
+
+def test_a_dig_sensed_by_quantised_link_angles_differs_from_its_strokes_as_quantisation_does(digs):
+    """Angles at 0.01° against strokes at 0.1 mm: the same run (finished, no faults, the same
+    dig time), each figure apart by no more than 10× what the strokes' own quantisation moves
+    it (the most apart of the truth, 0.1 mm, and 0.1 mm shifted half a count): the angles'
+    quantisation is of the strokes' size in length (`ANGLE_RESOLUTION_RAD`), so it explains a
+    change of that order. Measured, loam seed 1: the ratio ≤ 1.4 for every figure but the
+    tracking error's RMS (4.5: 0.106 mm of 86 mm) and maximum (1.7); fill 0.8932 against
+    0.8931, the peak force estimate 129.06 kN against 129.08 kN, the estimate's RMS error
+    8.599 kN against 8.605 kN."""
+    a, s = digs["angles"], digs["strokes"]
+    assert (a.finished, a.stopped, a.sensor_faults) == (s.finished, s.stopped, s.sensor_faults) == (True, False, ())
+    runs = [digs["truth"], s, digs["strokes_shifted"]]
+    for k in FIGURES:
+        spread = max(abs(getattr(x, k) - getattr(y, k)) for x in runs for y in runs)
+        assert abs(getattr(a, k) - getattr(s, k)) <= 10 * spread, (k, getattr(a, k), getattr(s, k), spread)
+    assert abs(a.fill_frac - s.fill_frac) <= 0.005  # and the bus test's bounds (tests/test_canbus.py)
+    assert a.peak_digging_force_est_n == pytest.approx(s.peak_digging_force_est_n, rel=0.005)
+    assert a.estimator_rms_error_n == pytest.approx(s.estimator_rms_error_n, rel=0.02)
