@@ -20,6 +20,11 @@
   observers; `controller.inertial`, `controller.motion`), interleaved with the plain tick on
   its own recording, and what the IMUs add (``tick_imu_median_us``, ``tick_imu_p99_us``,
   ``imu_added_us``);
+* the full tick on the same recorded dig with the joints sensed as link angles (the default
+  machine with rocker-mounted angle sensors and a house sensor, `kinematics.AngleSensors`; the
+  recorded strokes turned into what those sensors read), interleaved with the plain tick, and
+  what the conversion before sensing adds (``tick_angles_median_us``, ``angles_added_us``;
+  `controller.link_angles`);
 * the CAN adapter's read and write per tick (``can_read_us``, ``can_write_us``; with the can
   extra): `canbus.CanMachine` on a closed-loop ``loam_mismatch`` dig with the simulator behind
   the digloop gateway on python-can's virtual bus, the frames arrived before the read is timed;
@@ -187,6 +192,29 @@ def time_full_tick(cfg, meas, n_min: int = N_TICKS) -> tuple[float, float]:
             ns.append(clock() - t0)
     arr = np.array(ns) / 1e3
     return float(np.median(arr)), float(np.percentile(arr, 99))
+
+
+def angles_config(cfg, meas):
+    """``(config, measurements)``: ``cfg``'s machine with its joints sensed as link angles
+    (rocker-mounted sensors, offsets of a degree or so, a house sensor) and ``meas`` as that
+    machine sends it (what its sensors read at the strokes' joint angles, no strokes)."""
+    import tomllib
+    from importlib import resources
+
+    from controller.loop import ControllerConfig
+
+    d = tomllib.loads(resources.files("kinematics").joinpath("machines", "default.toml").read_text())
+    d["angle_sensors"] = {"boom": {"offset_rad": 0.021}, "stick": {"offset_rad": -0.013},
+                          "bucket": {"body": "rocker", "offset_rad": 0.35}, "house": {"offset_rad": -0.015}}
+    m = K.machine_from_dict(d, "default+angles")
+    nan3, no, yes = (math.nan,) * 3, (False,) * 3, (True,) * 3
+    out = []
+    for mm in meas:
+        a = K.link_angles(m, K.joint_angles(m, mm.length_m))
+        out.append(Measurement(mm.tick, mm.stamp_s, mm.cap_v, mm.rod_v, nan3, mm.cap_valid, mm.rod_valid, no,
+                               link_angle_rad=(a.boom_rad, a.stick_rad, a.bucket_rad), link_angle_valid=yes,
+                               house_angle_rad=a.house_rad, house_angle_valid=True))
+    return ControllerConfig.build(m, cfg.control_period_s, servo=cfg.servo), out
 
 
 BLOCKS = (
@@ -385,6 +413,14 @@ def main() -> None:
             with_imu.append(med)
             imu_p99.append(p99)
     imu_med, imu_added = min(with_imu), min(with_imu) - min(plain)
+    ang_cfg, recorded_ang = angles_config(cfg, recorded)
+    time_full_tick(ang_cfg, recorded_ang, 2000)  # warm-up
+    with quiet_gc():  # what the angles' conversion adds: interleaved, the lower of three medians each
+        plain, with_ang = [], []
+        for _ in range(3):
+            plain.append(time_full_tick(cfg, recorded, 9000)[0])
+            with_ang.append(time_full_tick(ang_cfg, recorded_ang, 9000)[0])
+    ang_med, ang_added = min(with_ang), min(with_ang) - min(plain)
     step_inside, step_backing = time_envelope_step(env_cfg)
     blocks = time_blocks(cfg, recorded)
     rt_p99, rt_p999, rt_max, rt_over = realtime_jitter(m, args.realtime_s)
@@ -406,6 +442,7 @@ def main() -> None:
     print(f"full tick with the envelope logic:     median {env_med:7.1f} µs ({env_added:+.1f} µs); "
           f"its step alone {step_inside:.1f} µs inside the band, {step_backing:.1f} µs backing off")
     print(f"full tick with three link IMUs:        median {imu_med:7.1f} µs ({imu_added:+.1f} µs), p99 {min(imu_p99):7.1f} µs")
+    print(f"full tick with link angles:           median {ang_med:7.1f} µs ({ang_added:+.1f} µs)")
     print(f"real-time loop at 1 kHz for {args.realtime_s:.0f} s: p99 {rt_p99:.1f} µs, p99.9 {rt_p999:.1f} µs, "
           f"max {rt_max:.1f} µs, {rt_over} overruns")
     if can_us:
@@ -424,6 +461,8 @@ def main() -> None:
         "tick_imu_median_us": round(imu_med, 2),
         "tick_imu_p99_us": round(min(imu_p99), 2),
         "imu_added_us": round(imu_added, 2),
+        "tick_angles_median_us": round(ang_med, 2),
+        "angles_added_us": round(ang_added, 2),
         "tick_max_us": round(rt_max, 2),
         "realtime_p99_us": round(rt_p99, 2),
         "realtime_overruns": rt_over,

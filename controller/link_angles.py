@@ -32,8 +32,10 @@ Why lengths, and why here:
   that fails takes the stick and the bucket joint with it, a house sensor the boom's.
 
 The cost on the tick (`bench/controller.py`'s ``angles_added_us``): the geometry (two
-law-of-cosines lengths and one circle intersection) and a second `Measurement`; a machine
-sensed by strokes pays one attribute test (`controller.loop.step`).
+law-of-cosines lengths and one circle intersection) and a second `Measurement`, which costs
+more than the geometry (a frozen dataclass of 18 fields, each set through
+``object.__setattr__``); a machine sensed by strokes pays one attribute test
+(`controller.loop.step`).
 
 The rest of the controller still takes the machine as standing level: the house's pitch
 corrects the joint angles, not the direction of gravity in the estimator's model.
