@@ -636,6 +636,9 @@ def plan_pass(m: Machine, ground: KnownGround, design: DesignSurface, model: For
             out = aimed & (target.heights_m > level)
         else:
             reason = "last" if last and kind not in ("fixed", "finish") else kind
+            if span[0] - span[1] < cfg.drag_min_m and kind != "fixed":
+                # a wall's sliver: the curl cuts it, along the wall, at the finishing speed
+                speed, reason = cfg.finish_speed_frac, "finish"
             pp = _fitted(m, ground, target, cfg, level, span, d, drag_phi_rad, speed, reason, skip)
             if pp is not None:
                 return pp
@@ -754,7 +757,9 @@ def _fitted_at(m: Machine, ground: KnownGround, target: DesignSurface, cfg: Plan
     if found is None:
         # the first end that fits on a coarse scan towards the start (a short drag slides back,
         # `attempt`), then bisection back towards the failing one
-        lo, last = x_to0, x_from0 - 0.05  # the drag must end short of the ground's far end
+        # the drag must end short of where it starts: a short span's drag starts further out
+        # (`attempt`), so its end may move out as far, for the curl to take a wall's sliver
+        lo, last = x_to0, max(x_from0, min(x_to0 + cfg.drag_min_m, x_from_max)) - 0.05
         step = min(_SCAN_STEP_M, max((last - x_to0) / 4.0, _END_STEP_M))
         for hi in np.arange(x_to0 + step, last + 1e-9, step):
             found = attempt(float(hi))
