@@ -178,6 +178,22 @@ def time_envelope_step(cfg) -> tuple[float, float]:
     return out[0], out[1]
 
 
+def interleaved(cfg, recorded, other_cfg, other_recorded, rounds: int = 3, n: int = 9000) -> tuple[float, float, float]:
+    """A variant's tick against the plain one, interleaved so that the host's drift hits both:
+    (the variant's median, what it adds to the plain tick's, its p99), each the lowest of
+    ``rounds`` runs of ``n`` ticks, µs."""
+    from controller.runner import quiet_gc
+
+    plain, other, p99 = [], [], []
+    with quiet_gc():  # as the runners run the tick
+        for _ in range(rounds):
+            plain.append(time_full_tick(cfg, recorded, n)[0])
+            med, q = time_full_tick(other_cfg, other_recorded, n)
+            other.append(med)
+            p99.append(q)
+    return min(other), min(other) - min(plain), min(p99)
+
+
 def time_full_tick(cfg, meas, n_min: int = N_TICKS) -> tuple[float, float]:
     """Median and p99 of `step` on the measurements of a recorded closed-loop dig."""
     from controller.loop import controller_init, step
@@ -396,31 +412,14 @@ def main() -> None:
         full_med, full_p99 = time_full_tick(cfg, recorded)
     env_cfg = with_envelope(cfg)
     time_full_tick(env_cfg, recorded, 2000)  # warm-up
-    with quiet_gc():  # the envelope logic's cost: interleaved, the lower of three medians each
-        plain, with_env = [], []
-        for _ in range(3):
-            plain.append(time_full_tick(cfg, recorded, 9000)[0])
-            with_env.append(time_full_tick(env_cfg, recorded, 9000)[0])
-    env_med, env_added = min(with_env), min(with_env) - min(plain)
+    env_med, env_added, _ = interleaved(cfg, recorded, env_cfg, recorded)  # the envelope logic's cost
     _, recorded_imu = recorded_dig(m, "loam_mismatch")
     assert all(mm.imu_valid == (True, True, True) for mm in recorded_imu)
     time_full_tick(cfg, recorded_imu, 2000)  # warm-up
-    with quiet_gc():  # what the IMUs add: interleaved, the lower of three medians each
-        plain, with_imu, imu_p99 = [], [], []
-        for _ in range(3):
-            plain.append(time_full_tick(cfg, recorded, 9000)[0])
-            med, p99 = time_full_tick(cfg, recorded_imu, 9000)
-            with_imu.append(med)
-            imu_p99.append(p99)
-    imu_med, imu_added = min(with_imu), min(with_imu) - min(plain)
+    imu_med, imu_added, imu_p99 = interleaved(cfg, recorded, cfg, recorded_imu)  # what the IMUs add
     ang_cfg, recorded_ang = angles_config(cfg, recorded)
     time_full_tick(ang_cfg, recorded_ang, 2000)  # warm-up
-    with quiet_gc():  # what the angles' conversion adds: interleaved, the lower of three medians each
-        plain, with_ang = [], []
-        for _ in range(3):
-            plain.append(time_full_tick(cfg, recorded, 9000)[0])
-            with_ang.append(time_full_tick(ang_cfg, recorded_ang, 9000)[0])
-    ang_med, ang_added = min(with_ang), min(with_ang) - min(plain)
+    ang_med, ang_added, _ = interleaved(cfg, recorded, ang_cfg, recorded_ang)  # what the angles' conversion adds
     step_inside, step_backing = time_envelope_step(env_cfg)
     blocks = time_blocks(cfg, recorded)
     rt_p99, rt_p999, rt_max, rt_over = realtime_jitter(m, args.realtime_s)
@@ -441,7 +440,7 @@ def main() -> None:
     print(f"filterpy KalmanFilter predict+update (dim_x=6, dim_z=3): median {kf_us:.1f} µs")
     print(f"full tick with the envelope logic:     median {env_med:7.1f} µs ({env_added:+.1f} µs); "
           f"its step alone {step_inside:.1f} µs inside the band, {step_backing:.1f} µs backing off")
-    print(f"full tick with three link IMUs:        median {imu_med:7.1f} µs ({imu_added:+.1f} µs), p99 {min(imu_p99):7.1f} µs")
+    print(f"full tick with three link IMUs:        median {imu_med:7.1f} µs ({imu_added:+.1f} µs), p99 {imu_p99:7.1f} µs")
     print(f"full tick with link angles:           median {ang_med:7.1f} µs ({ang_added:+.1f} µs)")
     print(f"real-time loop at 1 kHz for {args.realtime_s:.0f} s: p99 {rt_p99:.1f} µs, p99.9 {rt_p999:.1f} µs, "
           f"max {rt_max:.1f} µs, {rt_over} overruns")
@@ -459,7 +458,7 @@ def main() -> None:
         "envelope_step_inside_us": round(step_inside, 2),
         "envelope_step_backing_us": round(step_backing, 2),
         "tick_imu_median_us": round(imu_med, 2),
-        "tick_imu_p99_us": round(min(imu_p99), 2),
+        "tick_imu_p99_us": round(imu_p99, 2),
         "imu_added_us": round(imu_added, 2),
         "tick_angles_median_us": round(ang_med, 2),
         "angles_added_us": round(ang_added, 2),
