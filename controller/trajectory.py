@@ -766,8 +766,7 @@ def _clearly_reachable(p: DigPlan, s: np.ndarray, depth_offset_m: float) -> np.n
     and rates (`lengths_and_arms_linkage`) and the Jacobian's determinant (`solve3`), each
     required to hold by `_CLEAR_REL` of its scale. False means "not sure" (near a limit, or
     outside it): the caller asks `_raw_sample` itself. The plan's reachability check is the
-    scalar check's, verdicts and messages alike (tests/test_trajectory.py), at a hundredth of
-    its cost.
+    scalar check's, verdicts and messages alike (tests/test_trajectory.py).
     """
     return _poses_clear(p, s, depth_offset_m)[4]
 
