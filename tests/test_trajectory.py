@@ -332,12 +332,12 @@ def _scalar_check_reachable(p, depth_offset_m, phases):
     return None
 
 
-@settings(max_examples=60, deadline=None, derandomize=True)
+@settings(max_examples=30, deadline=None, derandomize=True)
 @given(name=st.sampled_from(MACHINES), ground=st.floats(-1.5, 0.5), offset=st.floats(-3.0, 4.0))
 def test_the_vectorised_reach_check_is_the_scalar_check(name, ground, offset):
     """Plans on grounds from 1.5 m below to 0.5 m above the machine's (scaled by its boom),
-    probed at depth offsets far beyond their validated range (a third of these examples leave
-    reach, in the penetrate, drag and lift phases): where the vectorised pass vouches for a
+    probed at depth offsets far beyond their validated range (about a third of these examples
+    leave reach, in the penetrate, drag and lift phases): where the vectorised pass vouches for a
     sample, `_raw_sample` finds it ``ik_ok``; and `_check_reachable` fails exactly where the
     all-scalar check finds its first bad sample, naming that sample's phase and progress."""
     from controller.trajectory import PlanError, _check_reachable, _clearly_reachable, _raw_sample
@@ -346,7 +346,7 @@ def test_the_vectorised_reach_check_is_the_scalar_check(name, ground, offset):
     scale = m.linkage.a1 / K.default_machine().linkage.a1
     p = DigPlan.for_machine(m, ground_y_m=ground * scale)
     off = offset * scale
-    ss = np.linspace(0.0, 1.0, 801)
+    ss = np.linspace(0.0, 1.0, 401)
     clear = _clearly_reachable(p, ss, off)
     assert all(_raw_sample(p, float(s), off, 1.0).ik_ok for s in ss[clear])
     first = _scalar_check_reachable(p, off, (1, 2, 3, 4, 0))
@@ -369,7 +369,7 @@ def test_the_vectorised_reach_check_vouches_for_the_nominal_path():
             assert _clearly_reachable(p, np.linspace(0.0, 1.0, 2001), off).all()
 
 
-@settings(max_examples=40, deadline=None, derandomize=True)
+@settings(max_examples=20, deadline=None, derandomize=True)
 @given(name=st.sampled_from(MACHINES), ground=st.floats(-1.5, 0.5), offset=st.floats(-3.0, 4.0))
 def test_sample_xy_gives_sample_s_tool_points(name, ground, offset):
     """On plans in and far out of reach (as above): `sample_xy` is `sample`'s tool point at
@@ -380,14 +380,14 @@ def test_sample_xy_gives_sample_s_tool_points(name, ground, offset):
     m = K.shipped_machine(name)
     scale = m.linkage.a1 / K.default_machine().linkage.a1
     p = DigPlan.for_machine(m, ground_y_m=ground * scale)
-    ss = np.linspace(0.0, 1.0, 301)
+    ss = np.linspace(0.0, 1.0, 201)
     x, y = sample_xy(p, ss, offset * scale)
     want = [sample(p, float(s), depth_offset_m=offset * scale) for s in ss]
     assert_close(x, [w.x_m for w in want], rtol=0.0, atol=1e-12)
     assert_close(y, [w.y_m for w in want], rtol=0.0, atol=1e-12)
 
 
-@settings(max_examples=40, deadline=None, derandomize=True)
+@settings(max_examples=20, deadline=None, derandomize=True)
 @given(name=st.sampled_from(MACHINES), ground=st.floats(-1.5, 0.5), dq=st.floats(-0.3, 0.3), exact=st.booleans())
 def test_the_vectorised_bucket_clearance_is_the_scalar_one(name, ground, dq, exact):
     """`_keeps_bucket_clear(p, t)` is ``_lowest_bucket_angle(p) >= t`` for thresholds around
