@@ -174,8 +174,8 @@ class CanMachine:
         The most frames of one message that may be lost between two good ones, 0–14 (module
         docstring).
     fresh_wait_s : float
-        How long `read` waits (wall time) for frames newer than the previous read's, s; 0 does
-        not wait.
+        How long `read` waits (wall time) for the status frame that closes the next sample, s;
+        0 does not wait.
     watchdog_s : float
         After this long without a write (by ``clock``), s, the adapter sends neutral with the
         enable bits off once.
