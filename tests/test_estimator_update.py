@@ -109,6 +109,18 @@ def test_the_prediction_adds_q_per_state(backend):
     assert e1.wrench == e0.wrench == (0.0, 0.0, 0.0) and e1.nis_dof == 0 and math.isnan(e1.nis)
 
 
+def test_the_scalar_prediction_adds_each_entry_of_q_to_its_own_state():
+    """P ← P + diag(q) on a full symmetric P with three different entries of q (the filter's own
+    Q has q_F²Δt for both Fx and Fy, which cannot tell their entries apart); the off-diagonal
+    entries are kept, P stays symmetric."""
+    a = np.random.default_rng(7).normal(size=(3, 3))
+    P = a @ a.T
+    qd = (1.5, 20.0, 300.0)
+    got = E._predict_scalar(tuple(P.ravel().tolist()), qd)
+    assert_close(got, (P + np.diag(qd)).ravel(), rtol=1e-15, what="predicted P")
+    assert (got[1], got[2], got[5]) == (got[3], got[6], got[7])
+
+
 @pytest.mark.parametrize("bad", [0, 1, 2])
 @pytest.mark.parametrize("model", [True, False])
 def test_any_joint_angle_not_a_number_makes_the_step_predict_only(bad, model):
