@@ -701,7 +701,8 @@ def _imu_motion(config: EstimatorConfig, state: EstimatorState, sensed_sample: S
                                 f"specific force {parity[j]:+.2f} m/s² off the rigid body's along its radius"
                                 f" (> {hi:g} m/s²)")
     t0, t1, t2 = sensed_sample.imu_stamp_s
-    age = sensed_sample.stamp_s - min(t for t in (t0, t1, t2) if t == t)
+    # the oldest IMU sample's age (0 without a stamp: a caller's sample may give rates without)
+    age = sensed_sample.stamp_s - min((t for t in (t0, t1, t2) if t == t), default=_NAN)
     motion, _ = _motion.step(config.motion, state.motion, q, rates, age if age > 0.0 else 0.0, acc)
     return motion, parity, refused, imu_reason
 

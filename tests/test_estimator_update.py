@@ -430,3 +430,14 @@ def test_without_a_path_tangent_the_digging_force_is_taken_along_x():
     cfg = EstimatorConfig(M, sample_period_s=DT_S)
     e, _ = estimator_step(cfg, estimator_init(cfg), _sensed(), Q, math.nan, False)
     assert (e.digging_force_n, e.digging_angle_rad) == digging_force(e.wrench, 0.0)
+
+
+def test_imu_rates_without_stamps_do_not_raise():
+    """A sensed sample built by a caller with finite IMU rates and no IMU stamps (sensing
+    itself gives a finite rate only with its stamp): the estimator steps, the motion observer
+    taking the samples as of the tick (age 0), and the wrench stays finite."""
+    cfg = EstimatorConfig(M, sample_period_s=DT_S)
+    s = _sensed()._replace(imu_rate_rad_s=(0.0, 0.0, 0.0))
+    assert all(math.isnan(t) for t in s.imu_stamp_s)
+    est, _ = estimator_step(cfg, estimator_init(cfg), s, Q, 0.0, False)
+    assert all(math.isfinite(v) for v in est.wrench)
