@@ -431,7 +431,7 @@ def _keeps_bucket_clear(p: DigPlan, q3_end: float) -> bool:
     ss = s0 + (1.0 - s0) * np.arange(101) / 100  # as _lowest_bucket_angle's s0 + (1 − s0)·k/100
     lo = math.inf
     for off in (0.0, p.depth_offset_max_m, -p.depth_offset_max_m):
-        q3, clear = _poses_clear(p, ss, off)[3:]
+        q3, clear = _poses_clear(p, ss, off)[2:]
         if not clear.all():
             return _lowest_bucket_angle(p) >= q3_end
         lo = min(lo, float(np.min(q3)))
@@ -768,11 +768,11 @@ def _clearly_reachable(p: DigPlan, s: np.ndarray, depth_offset_m: float) -> np.n
     outside it): the caller asks `_raw_sample` itself. The plan's reachability check is the
     scalar check's, verdicts and messages alike (tests/test_trajectory.py).
     """
-    return _poses_clear(p, s, depth_offset_m)[4]
+    return _poses_clear(p, s, depth_offset_m)[3]
 
 
 def _poses_clear(p: DigPlan, s: np.ndarray, depth_offset_m: float) -> tuple[np.ndarray, ...]:
-    """``(x, y, φ, q3, clear)``: `_raw_sample`'s tool poses and bucket angles at the progresses
+    """``(x, y, q3, clear)``: `_raw_sample`'s tool points and bucket angles at the progresses
     ``s`` (its arithmetic, in its order: with numpy's sin and cos, which are libm's on most
     CPUs) and `_clearly_reachable`'s verdict."""
     lk, a3, eps = p.linkage, p.linkage.a3, _CLEAR_REL
@@ -799,7 +799,7 @@ def _poses_clear(p: DigPlan, s: np.ndarray, depth_offset_m: float) -> tuple[np.n
         x1, y1 = lk.a1 * np.cos(q[0]) + x2, lk.a1 * np.sin(q[0]) + y2
         det = -y1 * (x2 - x3) - y2 * (x3 - x1) - y3 * (x1 - x2)
         ok &= np.abs(det) > eps * (lk.a1 + lk.a2 + a3) ** 2
-    return x, y, phi, q[2], ok
+    return x, y, q[2], ok
 
 
 def sample_xy(plan: DigPlan, s: np.ndarray, depth_offset_m: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -821,7 +821,7 @@ def sample_xy(plan: DigPlan, s: np.ndarray, depth_offset_m: float = 0.0) -> tupl
         the nominal path there).
     """
     s = np.clip(np.asarray(s, dtype=float), 0.0, 1.0)
-    x, y, _, _, clear = _poses_clear(plan, s, depth_offset_m)
+    x, y, _, clear = _poses_clear(plan, s, depth_offset_m)
     for k in np.flatnonzero(~clear).tolist():
         sp = sample(plan, float(s[k]), depth_offset_m=depth_offset_m)
         x[k], y[k] = sp.x_m, sp.y_m
