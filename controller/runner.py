@@ -12,7 +12,8 @@ controller itself never reads a clock.
 
 Before the first deadline both warm the tick up (`Controller.warm_up`: ``warmup_ticks`` calls of
 the pure `controller.loop.step` on the first measurement, their results thrown away: the interpreter
-specialises the tick's bytecode and fills its caches on the first few hundred calls), and while
+specialises the tick's bytecode and fills its caches on the first few hundred calls; a simulated
+run after the first in a process warms up for `REWARM_TICKS`), and while
 they run the cyclic garbage collector is kept out of the loop: everything allocated at start-up
 is frozen into the permanent generation (`gc.freeze`) and automatic collection is off. The tick
 builds only tuples and floats, which reference counting frees, so nothing accumulates; a
@@ -35,6 +36,11 @@ from .types import Machine
 
 #: calls of the tick before the first deadline (see the module docstring)
 WARMUP_TICKS = 300
+#: a simulated run's warm-up once the process has run one: the bytecode is specialised for the
+#: process by then, and what a new run adds (its plan's and config's caches) fills on its first
+#: ticks
+REWARM_TICKS = 20
+_warm = False  # a simulated run has warmed the tick up in this process (forked children inherit it)
 
 
 class SteppablePlant(Machine, Protocol):
@@ -68,10 +74,14 @@ def _stats(lat_ns: list[int], overruns: int) -> RunStats:
 
 @contextmanager
 def quiet_gc() -> Iterator[None]:
-    """The cyclic garbage collector out of a real-time loop: collect and freeze what exists, no
-    automatic collection inside; the previous state is restored on exit."""
+    """The cyclic garbage collector out of a real-time loop: freeze what exists, no automatic
+    collection inside; the previous state is restored on exit.
+
+    No collection first: what is garbage now is frozen with the rest and freed by the first
+    collection after the loop, while a full collection here would traverse every object of
+    the process (a few hundred thousand once the viewer and the servo design are imported),
+    which costs as much as a short simulated dig."""
     was_enabled = gc.isenabled()
-    gc.collect()
     gc.freeze()
     gc.disable()
     try:
@@ -100,11 +110,17 @@ def run_simulated(
     duration_s: float,
     on_tick: Callable[[TickInfo, SteppablePlant], None] | None = None,
     stop_when_done: bool = True,
-    warmup_ticks: int = WARMUP_TICKS,
+    warmup_ticks: int | None = None,
 ) -> RunStats:
     """Run the closed loop in simulated time for ``duration_s`` (or until the dig is done or
     the supervisor has stopped the machine, with ``stop_when_done``), after ``warmup_ticks``
-    throw-away ticks, with the garbage collector out of the loop (module docstring)."""
+    throw-away ticks, with the garbage collector out of the loop (module docstring).
+
+    ``warmup_ticks`` None: `WARMUP_TICKS` for the process's first simulated run, `REWARM_TICKS`
+    for the later ones (a campaign or a test session pays the specialisation once)."""
+    global _warm
+    if warmup_ticks is None:
+        warmup_ticks = REWARM_TICKS if _warm else WARMUP_TICKS
     period = controller.config.control_period_s
     n = round(period / plant.dt_s)
     if n < 1 or abs(n * plant.dt_s - period) > 1e-9:
@@ -115,6 +131,7 @@ def run_simulated(
     n_ticks, meas = _start(plant, controller, duration_s, warmup_ticks)
     if not n_ticks:
         return _stats(lat, overruns)
+    _warm = _warm or warmup_ticks >= WARMUP_TICKS
     clock = time.perf_counter_ns
     with quiet_gc():
         for k in range(n_ticks):
@@ -170,4 +187,4 @@ def run_realtime(
     return _stats(lat, overruns)
 
 
-__all__ = ["WARMUP_TICKS", "RunStats", "SteppablePlant", "quiet_gc", "run_realtime", "run_simulated"]
+__all__ = ["REWARM_TICKS", "WARMUP_TICKS", "RunStats", "SteppablePlant", "quiet_gc", "run_realtime", "run_simulated"]

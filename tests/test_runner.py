@@ -193,3 +193,21 @@ def test_warm_up_leaves_the_controller_as_it_was_and_the_gc_as_it_was():
     with runner.quiet_gc():
         assert not gc.isenabled() and gc.get_freeze_count() > 0
     assert gc.isenabled() and gc.get_freeze_count() == 0
+
+
+def test_a_simulated_run_warms_up_fully_once_per_process(monkeypatch):
+    """The process's first simulated run warms the tick up for `WARMUP_TICKS`, every later one
+    for `REWARM_TICKS`; an explicit count is always taken as given."""
+    monkeypatch.setattr(runner, "_warm", False)
+    plant = FakePlant(0.001)
+    ctl = FakeController(plant.clock, plant.log, [0] * 50)
+    ctl.done = ctl.stopped = False
+    ctl.info = None
+    warmed: list[int] = []
+    ctl.warm_up = lambda meas, ticks: warmed.append(ticks)
+    run_simulated(plant, ctl, 0.01, warmup_ticks=7)  # explicit, and below a full warm-up
+    run_simulated(plant, ctl, 0.01)
+    run_simulated(plant, ctl, 0.01)
+    run_simulated(plant, ctl, 0.01, warmup_ticks=runner.WARMUP_TICKS + 1)
+    assert warmed == [7, runner.WARMUP_TICKS, runner.REWARM_TICKS, runner.WARMUP_TICKS + 1]
+    assert 0 < runner.REWARM_TICKS < runner.WARMUP_TICKS
