@@ -1,16 +1,19 @@
 """Calibration (kinematics.identify, controller.calibration, digloop.excitation and
 digloop.calibrate): the regressor against the dynamics, recovery of a simulated plant's
 parameters from a short excitation, the calibration file and its errors, ill-conditioned logs,
-the CLI, and the estimator that ``--calibration`` configures.
+the CLI, the estimator that ``--calibration`` configures, and the weighing of carried loads in
+closed loop with it.
 
 One 20 s excitation of ``free_motion`` (the mismatched plant: masses, CoGs and seal friction off
-the machine file) is shared by the tests that need a log.
+the machine file) is shared by the tests that need a log (run once: pytest-xdist's
+``--dist loadfile`` in pyproject.toml keeps a module on one worker).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +29,7 @@ from controller.sensing import SensedSample
 from digloop import calibrate as C
 from digloop import excitation as EX
 from digloop.cli import main
+from digloop.experiment import run_dig
 from runlog import read_run_log, write_run_log
 from kinematics import identify as ID
 from kinematics.dynamics import Inertia, inertial_torques, mass_matrix
@@ -399,6 +403,27 @@ def test_the_campaign_builds_its_config_with_the_calibration(excited, monkeypatc
     with pytest.raises(Stop):
         main(["dig", "--calibration", str(path), "--quiet"])
     assert seen == [excited["cal"]]
+
+
+def test_carried_loads_are_weighed_within_one_percent_of_the_rated_payload(excited):
+    """loam_mismatch with IMUs, calibrated from the module's 20 s free-motion
+    excitation: the weighed payload of four finished digs against the
+    plant's, RMS within 1 % of the bucket's rated payload (heaped capacity × 1800 kg/m³,
+    `bench/estimator.py`); each stated σ covers its error (measured, the scenario's seed 5:
+    +1.37, +0.88, +0.40, +0.71 %, RMS 0.91 % of 2142 kg; with a seed-1 excitation 0.38 %)."""
+    m, cal = excited["m"], excited["cal"]
+    cfg = ControllerConfig.build(m, 0.01, calibration=cal)
+    rated = m.bucket_capacity_m3 * 1800.0
+    errs = []
+    for seed in (1, 2, 3, 4):
+        s = run_dig(dataclasses.replace(load_scenario("loam_mismatch"), seed=seed), m, config=cfg)
+        assert s.finished and s.carried_s > 0.5
+        err = s.payload_est_kg - s.payload_kg
+        assert abs(err) <= 2.0 * s.payload_sigma_kg
+        errs.append(err / rated)
+    rms = math.sqrt(sum(e * e for e in errs) / len(errs))
+    print(f"\npayload errors {[round(e * 100, 2) for e in errs]} % of {rated:.0f} kg, RMS {rms * 100:.2f} %")
+    assert rms <= 0.01
 
 
 # ------------------------------------------------------------------------------ the CLI

@@ -1,6 +1,6 @@
-"""Closed-loop digs with link IMUs on the mismatched plant: the IMUs' gain, an IMU that
-fails mid-dig degrading the estimate to the strokes' without stopping the machine, and the
-weighing of carried loads after a calibration."""
+"""Closed-loop digs with link IMUs on the mismatched plant: the IMUs' gain, and an IMU that
+fails mid-dig degrading the estimate to the strokes' without stopping the machine (the
+weighing of carried loads after a calibration: tests/test_calibrate.py)."""
 
 from __future__ import annotations
 
@@ -52,37 +52,6 @@ def test_an_imu_dropout_mid_dig_degrades_without_a_stop():
     without = run_dig(_no_imu(sc))
     assert with_imu.estimator_rms_error_frac < s.estimator_rms_error_frac < without.estimator_rms_error_frac
     assert with_imu.estimator_rms_error_frac < 0.7 * without.estimator_rms_error_frac
-
-
-def test_carried_loads_are_weighed_within_one_percent_of_the_rated_payload(tmp_path):
-    """loam_mismatch with IMUs, calibrated from a 20 s free-motion excitation: the weighed
-    payload of four finished digs against the plant's, RMS within 1 % of the bucket's rated
-    payload (heaped capacity × 1800 kg/m³, `bench/estimator.py`); each stated σ covers its
-    error (measured: +0.74, −0.20, −0.02, +0.01 %, RMS 0.38 % of 2142 kg; σ 69 kg)."""
-    import math
-
-    import kinematics as K
-    from controller.loop import ControllerConfig
-    from digloop.calibrate import calibrate_log
-    from digloop.excitation import run_excitation
-    from runlog import write_run_log
-
-    m = K.default_machine()
-    table, _ = run_excitation("free_motion", m, seed=1, duration_s=20.0)
-    write_run_log(table, tmp_path / "excite.parquet")
-    cal, _ = calibrate_log(tmp_path / "excite.parquet", m)
-    cfg = ControllerConfig.build(m, 0.01, calibration=cal)
-    rated = m.bucket_capacity_m3 * 1800.0
-    errs = []
-    for seed in (1, 2, 3, 4):
-        s = run_dig(dataclasses.replace(load_scenario("loam_mismatch"), seed=seed), m, config=cfg)
-        assert s.finished and s.carried_s > 0.5
-        err = s.payload_est_kg - s.payload_kg
-        assert abs(err) <= 2.0 * s.payload_sigma_kg
-        errs.append(err / rated)
-    rms = math.sqrt(sum(e * e for e in errs) / len(errs))
-    print(f"\npayload errors {[round(e * 100, 2) for e in errs]} % of {rated:.0f} kg, RMS {rms * 100:.2f} %")
-    assert rms <= 0.01
 
 
 def test_a_gyro_spike_within_range_is_refused_and_reported():
