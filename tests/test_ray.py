@@ -37,22 +37,20 @@ def _same_logs(a_dir, b_dir, seeds):
 
 
 @pytest.fixture(scope="module")
-def cluster():
-    """A local Ray cluster (2 CPUs) started for this module's tests that use it and shut down
-    after them (a campaign connects to it rather than starting its own; one cluster and its
-    workers serve both). The test of a dying worker needs a cluster of its own and runs last
-    (`no_cluster`)."""
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
-    yield
+def cluster(tmp_path_factory):
+    """A local Ray cluster (2 CPUs) started for this module's tests and shut down after them (a
+    campaign connects to it rather than starting its own); its path: the fault-injection
+    hook's marker file (`digloop.ray_engine.CHAOS_ENV`). The cluster's processes inherit the
+    hook's variable from this process's environment as it is at `ray.init`; the variable is
+    removed again right after, and the marker file exists, so the hook is disarmed until a
+    test deletes the file."""
+    marker = tmp_path_factory.mktemp("ray") / "killed"
+    marker.touch()
+    with pytest.MonkeyPatch.context() as env:
+        env.setenv(CHAOS_ENV, str(marker))
+        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    yield marker
     ray.shutdown()
-
-
-@pytest.fixture
-def no_cluster():
-    """No Ray cluster in this process: the shared one (`cluster`) shut down if this process
-    started it, so that a campaign starts one of its own."""
-    if ray.is_initialized():
-        ray.shutdown()
 
 
 @pytest.fixture(scope="module")
@@ -93,18 +91,15 @@ def test_the_cli_runs_a_campaign_on_ray_and_refuses_bad_options(cluster, tmp_pat
         assert words in err and "\n" not in err
 
 
-def test_a_worker_that_dies_is_retried_and_its_run_kept_once(no_cluster, short, tmp_path, monkeypatch):
-    """The fault-injection hook kills the first task's worker process (``os._exit``); Ray runs
-    the task again: every seed comes back once, with the summary the process pool gives. The
-    campaign starts its own cluster, after the hook is set, so that its workers inherit it."""
-    assert not ray.is_initialized()
+def test_a_worker_that_dies_is_retried_and_its_run_kept_once(cluster, short, tmp_path):
+    """The fault-injection hook, armed by deleting its marker file, kills the first task's
+    worker process (``os._exit``, after creating the file again); Ray runs the task again:
+    every seed comes back once, with the summary the process pool gives."""
     sc, m = short
-    marker = tmp_path / "killed"
-    monkeypatch.setenv(CHAOS_ENV, str(marker))
+    cluster.unlink()
     ticks = []
     got = run_campaign(sc, m, SEEDS[:2], out_dir=tmp_path / "ray", jobs=2, engine="ray", progress=ticks.append)
-    assert marker.exists()  # a worker did die
+    assert cluster.exists()  # a worker did die
     assert [s.seed for s in got] == list(SEEDS[:2]) and ticks == [1, 1]
-    monkeypatch.delenv(CHAOS_ENV)
     pool = run_campaign(sc, m, SEEDS[:2], out_dir=tmp_path / "pool", jobs=1)
     assert (tmp_path / "pool" / "summary.json").read_bytes() == (tmp_path / "ray" / "summary.json").read_bytes()
