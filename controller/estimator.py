@@ -619,7 +619,7 @@ def step(
         nis,  # nis
         len(hs),  # nis_dof
         (used[0], used[1], used[2]),  # used
-        tuple(pseudo) if pseudo else (),  # pseudo
+        tuple(pseudo),  # pseudo
         wg.payload_kg,  # payload_kg
         reason,  # reason
         wg.payload_sigma_kg,  # payload_sigma_kg
