@@ -620,16 +620,18 @@ def _load_steps(
     # the one-period rate bound of the jump check (the stamps' spacing, as `_rate_check` has it)
     dt = measurement.stamp_s - state.stamp_s
     bound = config.max_pressure_rate_pa_per_s * (dt if dt > 0.0 else config.control_period_s) + config.pressure_noise_pa
-    common_v = config.pressure_noise_pa * cals[0][4] / cals[0][3]
+    # the noise allowance in volts per channel (the transducers' full scales may differ)
+    noise_v = [config.pressure_noise_pa * c[4] / c[3] for c in cals]
     for k, r in flagged:
         j = names.index(r.where)
         side, i = divmod(j, 3)
         # the same jump on another transducer in the same sample (within the noise allowance, 5σ
-        # of the difference of two steps at 0.5 % FS noise) is one electrical fault on several
+        # of the difference of two steps at 0.5 % FS noise, in volts: the larger of the two
+        # channels' allowances) is one electrical fault on several
         # channels (a shared supply or ground), not a load: those do not corroborate each other,
         # and one of them makes the step a fault; a chamber that jumped differently (a rock hit
         # loading the stick and the bucket at once) does corroborate
-        same = [m != j and delta[m] > bound and abs(dv[m] - dv[j]) <= common_v for m in range(6)]
+        same = [m != j and delta[m] > bound and abs(dv[m] - dv[j]) <= max(noise_v[m], noise_v[j]) for m in range(6)]
         others = max((d for m, d in enumerate(delta) if m != j and not same[m]), default=0.0)
         common = any(same)
         before = olds[side][i].last

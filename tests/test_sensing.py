@@ -1149,3 +1149,28 @@ def test_pressure_jump_step_and_spike_texts_carry_their_figures():
     ms[4] = set_cap(ms[4], 1, CAL.to_v(11.005001e6))
     out = run(ms, cfg)
     assert texts(out[4].reasons) == ("stick.cap: spike (returned to 11.01 MPa after a jump)",) and out[4].cap_ok[1]
+
+
+def test_the_common_fault_allowance_is_each_channels_own_in_volts():
+    """Transducers of different full scales (boom 40 MPa, bucket 25 MPa): the noise allowance
+    ``pressure_noise_pa`` (2 MPa) is 0.2 V on the boom's and 0.32 V on the bucket's. One
+    electrical fault shifting both rod sides, by 1.30 V and 1.55 V (0.25 V apart: beyond the
+    boom's allowance, within the bucket's), is one fault on two channels, not a load step;
+    shifts 0.35 V apart (beyond both) are two chambers jumping differently."""
+    import dataclasses
+
+    cals = tuple(K.PressureCalibration(fs) for fs in (40e6, 40e6, 25e6))
+    m = dataclasses.replace(M, cap_cal=cals, rod_cal=cals)
+    cfg = SensingConfig(m, control_period_s=0.01)
+
+    def at(k, shift_boom_v, shift_bucket_v):
+        L = tuple(c.length_min_m + 0.3 * c.stroke_m for c in m.cylinders)
+        cap = tuple(c.to_v(1e6) for c in cals)
+        shifts = (shift_boom_v, 0.0, shift_bucket_v) if k >= 5 else (0.0, 0.0, 0.0)
+        rod = tuple(c.to_v(p) + d for c, p, d in zip(cals, (5e6, 20e6, 10e6), shifts))
+        return Measurement(k, 0.01 * k, cap, rod, L, T3, T3, T3)
+
+    common = run([at(k, 1.30, 1.55) for k in range(10)], cfg)[6].reasons
+    assert sorted((r.where, r.kind) for r in common) == [("boom.rod", "step"), ("bucket.rod", "step")]
+    apart = run([at(k, 1.30, 1.65) for k in range(10)], cfg)[6].reasons
+    assert sorted((r.where, r.kind) for r in apart) == [("boom.rod", "load_step"), ("bucket.rod", "load_step")]
