@@ -2,7 +2,7 @@
 
     pip install ".[bench]"
     python bench/mutation.py [--module safety|sensing|estimator|residuals|envelope_logic|loop|path ...] [--jobs N]
-                             [--keep DIR] [--survivors-file PATH] [--rescore DIR]
+                             [--keep DIR] [--survivors-file PATH] [--rescore DIR] [--renumber REV]
 
 mutmut changes one operator, constant or argument at a time in the code under test (a
 *mutant*: ``x <= lo`` → ``x < lo``, ``0.5`` → ``1.5``, ``return v`` → ``return None``) and runs
@@ -64,7 +64,9 @@ fraction, null for a module not run), ``mutants`` and ``survivors`` (survived + 
 equivalents left out, over the modules run) and ``bench_s``. ``--keep DIR`` keeps the copy;
 ``cd DIR && mutmut browse`` then shows every mutant, and ``--rescore DIR`` scores that run again,
 without running anything, against the equivalents listed now (read the survivors, list the
-ones no test can tell apart with their reasons, rescore).
+ones no test can tell apart with their reasons, rescore). An edit renumbers the mutants after
+it in its function: ``--renumber REV`` (no run) renames the listed equivalents from git
+revision REV's numbering to the working tree's, mutant by mutant by their diffs.
 """
 
 from __future__ import annotations
@@ -403,6 +405,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--survivors-file", type=Path, metavar="PATH", help="write the surviving mutants with their diffs here")
     ap.add_argument("--rescore", type=Path, metavar="DIR",
                     help="no run: score the run kept in DIR (--keep) again, against the equivalents listed now")
+    ap.add_argument("--renumber", metavar="REV",
+                    help="no run: rename the listed equivalents from git revision REV's numbering to the working tree's")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     modules = [m for m in MODULES if m in (args.module or MODULES)]
@@ -410,6 +414,8 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.rescore is not None:
         return rescore(args.rescore.resolve(), modules, equivalent, args.survivors_file)
+    if args.renumber is not None:
+        return renumber(args.renumber, modules, equivalent)
     if args.keep is not None:
         work = args.keep.resolve()
         if work.exists() and any(work.iterdir()):
@@ -451,6 +457,71 @@ def rescore(work: Path, modules: list[str], equivalent: dict[str, str], survivor
     table = tally(status, modules, equivalent)
     shown = {n for t in table.values() for c in ("survived", "no_tests", "equivalent") for n in t["by"][c]}
     report(table, status, diffs(work, sorted(shown)), modules, equivalent, run["jobs"], run["bench_s"], survivors_file)
+    return 0
+
+
+def mutant_diffs(code: str, path: str) -> dict[str, tuple[str, ...]]:
+    """Mutant name (``<module>.x_<function>__mutmut_<n>``) → its changed lines (``-``/``+``
+    lines against the function's original), for the source ``code`` of ``path`` as mutmut 3
+    mutates it (its generator, run in a scratch directory: it reads its configuration there)."""
+    import ast
+    import difflib
+
+    module = path.removesuffix(".py").replace("/", ".")
+    here = Path.cwd()
+    with tempfile.TemporaryDirectory(prefix="digloop-mutants-") as scratch:
+        (Path(scratch) / "pyproject.toml").write_text('[tool.mutmut]\nsource_paths = ["controller"]\n', encoding="utf-8")
+        os.chdir(scratch)
+        try:
+            from mutmut.mutation.file_mutation import mutate_file_contents
+
+            mutated = mutate_file_contents(path, code)
+        finally:
+            os.chdir(here)
+    lines = mutated.code.splitlines()
+    body = {n.name: lines[n.lineno:n.end_lineno] for n in ast.walk(ast.parse(mutated.code))
+            if isinstance(n, ast.FunctionDef) and "__mutmut_" in n.name}
+    out = {}
+    for name in mutated.mutant_names:
+        short = name.rpartition(".")[2]
+        orig = body[short.rpartition("__mutmut_")[0] + "__mutmut_orig"]
+        changed = difflib.unified_diff(orig, body[short], lineterm="", n=0)
+        out[f"{module}.{short}"] = tuple(c for c in changed if c[:1] in "+-" and not c.startswith(("+++", "---")))
+    return out
+
+
+def renumber(rev: str, modules: list[str], equivalent: dict[str, str]) -> int:
+    """Rename the listed equivalents of ``modules`` from revision ``rev``'s mutant numbering to
+    the working tree's: each keeps the mutant with its diff (the k-th of identical diffs in
+    its function stays the k-th). Rewrites the equivalents file (atomically) and prints every
+    rename, and the entries it cannot place (their mutant changed or gone: read them again)."""
+    from envelope.store import atomic_write
+
+    renames: dict[str, str] = {}
+    for mod in modules:
+        path = MODULES[mod][0]
+        try:
+            old_code = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:{path}"], capture_output=True,
+                                      text=True, check=True).stdout
+        except subprocess.CalledProcessError as e:
+            raise SystemExit(f"--renumber {rev}: {path}: {e.stderr.strip()}") from None
+        old, new = mutant_diffs(old_code, path), mutant_diffs((ROOT / path).read_text(encoding="utf-8"), path)
+        for name in (n for n in equivalent if n in old):
+            key = (name.rpartition("__mutmut_")[0], old[name])
+            same_old = [n for n in old if (n.rpartition("__mutmut_")[0], old[n]) == key]
+            same_new = [n for n in new if (n.rpartition("__mutmut_")[0], new[n]) == key]
+            if len(same_new) != len(same_old):
+                print(f"cannot place {name}: its change is not in the working tree as it was at {rev}: {old[name]}")
+            elif same_new[same_old.index(name)] != name:
+                renames[name] = same_new[same_old.index(name)]
+    for a, b in renames.items():
+        print(f"{a} -> {b}")
+    text = EQUIVALENT_FILE.read_text(encoding="utf-8")
+    for a, b in renames.items():  # through placeholders: a rename may take a name another gives up
+        text = text.replace(f'"{a}" =', f'"\0{b}" =')
+    text = text.replace('"\0', '"')
+    atomic_write(EQUIVALENT_FILE, lambda f: f.write(text.encode("utf-8")))
+    print(f"{len(renames)} entries renamed in {EQUIVALENT_FILE}")
     return 0
 
 
