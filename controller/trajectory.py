@@ -590,6 +590,18 @@ def progress_at(plan: DigPlan, s: float, depth_offset_m: float, x_m: float, y_m:
     NaN input, ``s`` itself. Where the bucket has gone on ahead of the path (over an obstacle
     while the path was held back), the path can resume from where the bucket is.
     """
+    got = progress_near(plan, s, depth_offset_m, x_m, y_m)
+    return got if got > s else s
+
+
+def progress_near(plan: DigPlan, s: float, depth_offset_m: float, x_m: float, y_m: float) -> float:
+    """The progress of the point nearest ``(x_m, y_m)`` on the path segment that ``s`` lies in,
+    ahead of ``s`` or behind it (within the segment). Never raises.
+
+    As `progress_at` (``s`` itself off the straight cutting phases and for a NaN input), but
+    also behind the path: where a bucket stalled in hard ground stands while the path has run
+    on ahead of it by the lag the path block allows.
+    """
     if not (s == s and finite3(x_m, y_m, depth_offset_m)):
         return s
     i, _ = _phase_at(plan, s)
@@ -608,8 +620,40 @@ def progress_at(plan: DigPlan, s: float, depth_offset_m: float, x_m: float, y_m:
     u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
     ends = plan.s_ends
     s0 = ends[i - 1] if i else 0.0
-    got = s0 + u * (ends[i] - s0)
-    return got if got > s else s
+    return s0 + u * (ends[i] - s0)
+
+
+def joint_on_path(plan: DigPlan, s: float, depth_offset_m: float, x_m: float, y_m: float) -> tuple[float, float]:
+    """Where the bucket joint H at ``(x_m, y_m)`` is in the path's terms: the progress and the
+    depth offset whose setpoint puts H there, ``(s_h, offset_h)``. Never raises.
+
+    The boom and stick references of that setpoint are their rams' present lengths (H fixes q1
+    and q2, Hemami eq. 5–6 less the bucket's term). On the drag (horizontal: a depth offset
+    moves it up and down) both are H's own; on the penetration (a depth offset only moves its
+    end) the offset stays ``depth_offset_m`` and the progress is that of the nearest point;
+    elsewhere, and for a NaN input, ``(s, depth_offset_m)``.
+    """
+    if not (s == s and finite3(x_m, y_m, depth_offset_m)):
+        return s, depth_offset_m
+    i, _ = _phase_at(plan, s)
+    nodes = plan._nodes0 if depth_offset_m == 0.0 else _nodes(plan, plan.depth_m + depth_offset_m)
+    na, nb = nodes[i], nodes[i + 1]
+    if na[2] != nb[2]:  # the bucket turns: the path is not a segment
+        return s, depth_offset_m
+    offset = depth_offset_m
+    if na[1] == nb[1]:  # the drag: H's own depth
+        offset = depth_offset_m + (na[1] - y_m)
+        nodes = _nodes(plan, plan.depth_m + offset)
+        na, nb = nodes[i], nodes[i + 1]
+    dx, dy = nb[0] - na[0], nb[1] - na[1]
+    ll = dx * dx + dy * dy
+    if not ll > 0.0:
+        return s, depth_offset_m
+    u = ((x_m - na[0]) * dx + (y_m - na[1]) * dy) / ll
+    u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
+    ends = plan.s_ends
+    s0 = ends[i - 1] if i else 0.0
+    return s0 + u * (ends[i] - s0), offset
 
 
 def _flagged(sp: Setpoint) -> Setpoint:
@@ -871,4 +915,5 @@ def _fourbar_clear(lk: Linkage, q3: np.ndarray) -> np.ndarray:
     return ok
 
 
-__all__ = ["PHASES", "DigPlan", "PlanError", "Setpoint", "advance", "duration_s", "progress_at", "sample", "sample_xy"]
+__all__ = ["PHASES", "DigPlan", "PlanError", "Setpoint", "advance", "joint_on_path", "duration_s", "progress_at", "progress_near",
+           "sample", "sample_xy"]

@@ -299,6 +299,53 @@ def test_progress_at_never_goes_back_past_the_phase_or_off_a_turning_bucket():
     assert progress_at(p, s_drag, math.nan, behind.x_m, behind.y_m) == s_drag
 
 
+def test_progress_near_goes_behind_the_path_too():
+    """`progress_near` is `progress_at` without the floor at s: a point of the segment behind s
+    gives its own progress (within the segment), one ahead the same as `progress_at`."""
+    from controller.trajectory import progress_at, progress_near
+
+    p = DigPlan.for_machine(K.default_machine())
+    s_drag = 0.5 * (p.s_ends[1] + p.s_ends[2])
+    for ds in (-0.05, 0.03):
+        pt = sample(p, s_drag + ds)
+        assert progress_near(p, s_drag, 0.0, pt.x_m, pt.y_m) == pytest.approx(s_drag + ds, abs=1e-9)
+        assert progress_at(p, s_drag, 0.0, pt.x_m, pt.y_m) == pytest.approx(max(s_drag, s_drag + ds), abs=1e-9)
+    far = sample(p, p.s_ends[0])  # behind the drag's start: its start
+    assert progress_near(p, s_drag, 0.0, far.x_m + 1.0, far.y_m) == pytest.approx(p.s_ends[1])
+    assert progress_near(p, s_drag, 0.0, math.nan, 0.0) == s_drag
+
+
+@pytest.mark.parametrize("depth", [0.0, -0.2, 0.1])
+def test_joint_on_path_puts_the_setpoint_s_joint_where_the_bucket_joint_is(depth):
+    """On the drag, for a bucket joint H anywhere near it (ahead, behind, above, below), the
+    setpoint at (s_h, offset_h) has its joint at H: the boom and stick angles those of the pose
+    with H there (Hemami eq. 5–7: H fixes q1 and q2). On the penetration the offset is kept and
+    the progress is the nearest point's; off the straight phases or for NaN, (s, offset)."""
+    from controller.trajectory import joint_on_path
+
+    p = DigPlan.for_machine(K.default_machine())
+    a3 = p.linkage.a3
+    rng = np.random.default_rng(11)
+    s0, s1 = p.s_ends[1], p.s_ends[2]
+    for _ in range(20):
+        s, at = rng.uniform(s0 + 0.02, s1 - 0.02, 2)
+        sp = sample(p, float(at), depth)
+        hx, hy = sp.x_m - a3 * math.cos(sp.phi_rad), sp.y_m - a3 * math.sin(sp.phi_rad)
+        dx, dy = rng.uniform(-0.05, 0.05, 2)
+        sh, oh = joint_on_path(p, float(s), 0.0, hx + dx, hy + dy)
+        got = sample(p, sh, oh)
+        assert got.phase == "drag" and oh == pytest.approx(depth - dy, abs=1e-12)
+        assert got.x_m - a3 * math.cos(got.phi_rad) == pytest.approx(hx + dx, abs=1e-9)
+        assert got.y_m - a3 * math.sin(got.phi_rad) == pytest.approx(hy + dy, abs=1e-9)
+    s_pen = 0.5 * (p.s_ends[0] + p.s_ends[1])
+    pen = sample(p, s_pen, depth)
+    hx, hy = pen.x_m - a3 * math.cos(pen.phi_rad), pen.y_m - a3 * math.sin(pen.phi_rad)
+    assert joint_on_path(p, s_pen, depth, hx, hy) == (pytest.approx(s_pen, abs=1e-9), depth)
+    s_curl = 0.5 * (p.s_ends[2] + p.s_ends[3])
+    assert joint_on_path(p, s_curl, depth, hx, hy) == (s_curl, depth)
+    assert joint_on_path(p, s_pen, depth, math.nan, hy) == (s_pen, depth)
+
+
 def test_a_plan_from_another_ground_is_the_same_path_lower():
     """`DigPlan.for_machine(ground_y_m=g)`: the cut measured from ground g (a floor an earlier
     pass left) is the plan from the tracks' ground moved by g, for a given bucket angle and curl."""
