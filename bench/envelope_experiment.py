@@ -188,7 +188,7 @@ def _arguments():
         name, _, value = item.partition("=")
         # the band, the period and what for_envelope derives from the plan are not reaction fields
         derived = ("band", "index", "n_ref", "control_period_s", "on_cap_pressure", "raise_max_m", "deepen_max_m",
-                   "back_off_ds", "back_min_s", "hold_ds", "relief_pa")
+                   "back_off_ds", "back_min_s", "hold_ds", "clear_ds", "relief_pa")
         if name not in fields or name in derived or name.startswith("_"):
             ap.error(f"--set: {name!r} is not a reaction field of EnvelopeLogicConfig")
         try:

@@ -12,20 +12,37 @@ progress s, or the sample number for a sample-indexed envelope):
   shallower bite. The same when the highest sensed cap pressure is above ``relief_frac`` of
   the machine's relief (``relief_pa``) for as long: at its limit the machine cannot push
   harder, and where the learned edge lies above the force it can exert at that pose (the
-  tolerance bound of a scattering force may), the band alone cannot see the stall. The path
-  runs backwards (speed scale −``back_speed_scale``) by ``back_off_ds`` of progress while the
-  cut is raised by ``raise_step_m`` (the depth offset falls at ``depth_rate_mps``), then
-  forwards again (the speed scale recovers to 1 at ``speed_rate_per_s``). While it backs off
-  the tick holds the bucket's stroke (`controller.loop`). Raising the cut where the bucket
-  stands would pull the blade up through the face it is stuck in, and slowing down alone
-  changes nothing (the soil's resistance does not fall with speed); backed off, the bucket
-  rises in its own trench, which is free. A back-off that cannot reach its end ends after
-  ``back_timeout_s``, or as soon as the bucket has slid on: gone forwards along the path by
-  more than ``back_off_ds`` since the back-off began. The path then resumes from where the bucket is, if that is ahead
+  tolerance bound of a scattering force may), the band alone cannot see the stall. Hemami
+  names this case (the bucket stuck where "an increase in force is useless"), and the back-off
+  answers it in four steps:
+
+  1. *unload*: on its first tick the path goes to where the bucket stands, its progress and
+     depth offset those of the bucket joint H = P − a3·e(φ) (Hemami eq. 7;
+     `controller.trajectory.joint_on_path`): the boom and stick references are then their
+     rams' present lengths, and the loops stop pushing into the face (a path the lag limit let
+     run ahead of a stalled bucket holds the rams at relief until it has come back). The
+     back-off's end is ``back_off_ds`` behind the bucket;
+  2. *back out*: the path runs backwards (speed scale −``back_speed_scale``) with the bucket
+     holding its stroke (`controller.loop`), the cut at the bucket's depth until the bucket has
+     come ``clear_ds`` back from where it stuck (measured on the nominal path, which a depth
+     offset does not move). Raising the cut in the face would pull the blade up through it (the
+     soil resists a blade moved up or back as it resists one moved on), and slowing down alone
+     changes nothing;
+  3. *rise in the trench*: then the cut rises at ``lift_rate_mps`` (the bucket is in its own
+     trench, which is free) by ``raise_step_m``, or at once to −``raise_max_m`` when the cap
+     pressure started the back-off (``relief_raise_max``: at the machine's limit the estimate
+     says nothing of how much harder the ground is, and a step too small costs another stall);
+     at its end the path waits until the cut is up;
+  4. forwards again, the speed scale recovering to 1 at ``speed_rate_per_s``.
+
+  A back-off that cannot reach its end ends after ``back_timeout_s``, or as soon as the bucket
+  has slid on: gone forwards along the nominal path by more than ``back_off_ds`` since the
+  back-off began. The path then resumes from where the bucket is, if that is ahead
   (`EnvelopeDecision.timed_out`; a bucket that slid over an obstacle as the back-off began
   hangs behind it, and running the path back would only pull it into the obstacle's far
   side; the cap-pressure trigger then waits until that pull has let go, the pressure under
-  it). A repeated stall raises the cut a step further, down to −``raise_max_m``;
+  it). A repeated stall raises the cut a step further, down to −``raise_max_m``. The four
+  steps go beyond Hemami, who leaves the readjustment open;
 * **below**: P < lo − margin for ``below_persist_ticks`` ticks — deepen (the offset rises at
   ``depth_rate_mps``) until P has been back over lo for ``below_persist_ticks`` ticks. After a
   back-off the bucket is in its own trench until the path is ``hold_ds`` past the point where
@@ -212,6 +229,13 @@ class EnvelopeLogicConfig:
         the force below the band's lower edge a brief one).
     raise_step_m : float
         How much each back-off raises the cut, m.
+    relief_raise_max : bool
+        A back-off the cap pressure started raises the cut to −``raise_max_m`` at once.
+    clear_ds : float
+        A back-off raises the cut once the bucket has come this far (progress) back from where
+        it stuck (``clear_m`` over the plan's drag, `for_envelope`; 0: at once).
+    lift_rate_mps : float
+        Rate at which a back-off raises the cut, m/s (in the bucket's own trench).
     back_speed_scale : float
         Path speed while backing off, as a fraction of the plan's, in (0, 1].
     depth_rate_mps : float
@@ -258,28 +282,33 @@ class EnvelopeLogicConfig:
     raise_step_m: float = 0.1
     back_speed_scale: float = 1.0
     depth_rate_mps: float = 0.3
-    relax_rate_mps: float = 0.1
-    speed_rate_per_s: float = 2.0
+    relax_rate_mps: float = 0.3
+    speed_rate_per_s: float = 5.0
     back_timeout_s: float = 3.0
     on_cap_pressure: bool = False
     relief_pa: float = math.inf
     relief_frac: float = 0.9
     win_back: WinBack | None = None
     below_from_s: float = 0.0
+    lift_rate_mps: float = 0.8
+    relief_raise_max: bool = True
+    clear_ds: float = 0.0
     # derived once: the per-tick steps
     _depth_step: float = field(init=False, repr=False, compare=False, default=0.0)
     _relax_step: float = field(init=False, repr=False, compare=False, default=0.0)
     _back_timeout_ticks: int = field(init=False, repr=False, compare=False, default=0)
     _speed_step: float = field(init=False, repr=False, compare=False, default=0.0)
+    _lift_step: float = field(init=False, repr=False, compare=False, default=0.0)
     _relief_trigger_pa: float = field(init=False, repr=False, compare=False, default=math.inf)
 
     def __post_init__(self) -> None:
         if self.index not in ("progress", "sample"):
             raise ValueError(f"index: must be 'progress' or 'sample', got {self.index!r}")
-        for name in ("n_ref", "control_period_s", "back_off_ds", "raise_step_m", "depth_rate_mps", "speed_rate_per_s", "back_timeout_s"):
+        for name in ("n_ref", "control_period_s", "back_off_ds", "raise_step_m", "depth_rate_mps", "lift_rate_mps", "speed_rate_per_s",
+                     "back_timeout_s"):
             positive(name, getattr(self, name))
         for name in ("raise_max_m", "deepen_max_m", "back_min_s", "hold_ds", "margin_frac", "margin_n", "relax_rate_mps",
-                     "below_from_s"):
+                     "below_from_s", "clear_ds"):
             positive(name, getattr(self, name), strict=False)
         v = self.relief_pa
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0.0:  # inf: none
@@ -296,13 +325,14 @@ class EnvelopeLogicConfig:
         object.__setattr__(self, "_relax_step", self.relax_rate_mps * self.control_period_s)
         object.__setattr__(self, "_back_timeout_ticks", max(1, math.ceil(self.back_timeout_s / self.control_period_s - 1e-9)))
         object.__setattr__(self, "_speed_step", self.speed_rate_per_s * self.control_period_s)
+        object.__setattr__(self, "_lift_step", self.lift_rate_mps * self.control_period_s)
         object.__setattr__(self, "_relief_trigger_pa", self.relief_frac * self.relief_pa)
 
     @classmethod
     def for_envelope(
         cls, env: Envelope, plan: DigPlan, control_period_s: float, lo: str = BAND_LO, hi: str = BAND_HI,
-        back_off_m: float = 0.15, hold_m: float = 0.4, widen_bins: int = 0, relief_pa: float = math.inf,
-        fill: FillConfig | None = None, **kw: float,
+        back_off_m: float = 0.15, hold_m: float = 0.3, widen_bins: int = 0, relief_pa: float = math.inf,
+        fill: FillConfig | None = None, clear_m: float = 0.03, **kw: float,
     ) -> EnvelopeLogicConfig:
         """The logic for envelope ``env`` and dig ``plan``: its P band between statistics ``lo``
         and ``hi``.
@@ -322,6 +352,8 @@ class EnvelopeLogicConfig:
             How far a back-off runs back along the drag, m (> 0).
         hold_m : float
             How far past the point where the bucket stuck the below side stays off, m (≥ 0).
+        clear_m : float
+            How far the bucket backs out of the face before a back-off raises the cut, m (≥ 0).
         widen_bins : int
             The upper edge's tolerance along the path, bins (`envelope.Envelope.lookup`): a
             force peak the few learning runs placed a bin away is not a stuck bucket. The
@@ -339,20 +371,23 @@ class EnvelopeLogicConfig:
         if fill is not None:
             kw = {"win_back": _win_back(plan, fill), **kw}
         band = BandLookup(env.n_bins, env.lookup("P", lo, hi).lo, env.lookup("P", lo, hi, widen_bins).hi)
+        positive("clear_m", clear_m, strict=False)
         return cls(
             band, env.index, env.n_ref, control_period_s, plan.raise_max_m, plan.deepen_max_m,
-            _back_off_ds(plan, back_off_m), plan.s_ends[0], _drag_ds(plan, hold_m), relief_pa=relief_pa, **kw,
+            _back_off_ds(plan, back_off_m), plan.s_ends[0], _drag_ds(plan, hold_m), relief_pa=relief_pa,
+            clear_ds=_drag_ds(plan, clear_m), **kw,
         )
 
 
     @classmethod
     def threshold_rule(
         cls, plan: DigPlan, relief_pa: float, control_period_s: float, frac: float = 0.9,
-        back_off_m: float = 0.15, **kw: float,
+        back_off_m: float = 0.15, clear_m: float = 0.03, **kw: float,
     ) -> EnvelopeLogicConfig:
         """The rule a user would try first, for comparison: back off and raise the cut, as the
         envelope logic does, whenever any sensed cap pressure exceeds ``frac`` of the relief
-        pressure for ``persist_ticks`` ticks; no lower edge (never deepens).
+        pressure for ``persist_ticks`` ticks (the machine at its limit: with
+        ``relief_raise_max``, to −``raise_max_m`` at once); no lower edge (never deepens).
 
         Parameters
         ----------
@@ -365,6 +400,8 @@ class EnvelopeLogicConfig:
             The threshold as a fraction of ``relief_pa``, in (0, 1].
         back_off_m : float
             How far a back-off runs back along the drag, m (> 0).
+        clear_m : float
+            How far the bucket backs out of the face before a back-off raises the cut, m (≥ 0).
         **kw
             Any other field.
         """
@@ -373,9 +410,10 @@ class EnvelopeLogicConfig:
             raise ValueError(f"frac: must be in (0, 1], got {frac!r}")
         # a band from "no lower edge" (a finite sentinel, so the margin arithmetic stays finite) to the threshold
         band = BandLookup(1, (-_NO_EDGE,), (frac * relief_pa,))
+        positive("clear_m", clear_m, strict=False)
         kw = {"margin_frac": 0.0, "margin_n": 0.0, **kw}
         return cls(band, "progress", 1.0, control_period_s, plan.raise_max_m, plan.deepen_max_m,
-                   _back_off_ds(plan, back_off_m), plan.s_ends[0], on_cap_pressure=True, **kw)
+                   _back_off_ds(plan, back_off_m), plan.s_ends[0], on_cap_pressure=True, clear_ds=_drag_ds(plan, clear_m), **kw)
 
 
 # "no lower edge": the threshold rule's band starts here (finite, so 0 × width stays 0)
@@ -403,8 +441,9 @@ class EnvelopeLogicState(NamedTuple):
     hold), the ticks the back-off in progress has taken (``back_ticks``), and whether the dig
     has backed off at all (``backed_off``: from then on the volume may need winning back), and
     whether the cap-pressure trigger is armed (``relief_armed``: off after `follow` until the
-    pressure has fallen under it), and where along the path the bucket was on the back-off's
-    first tick (``bucket_from_s``; NaN: not backing off, or not known yet)."""
+    pressure has fallen under it), where along the nominal path the bucket was on the
+    back-off's first tick (``bucket_from_s``; NaN: not backing off, or not known yet), and
+    whether the bucket has come off the face since (``back_clear``)."""
 
     side: int = 0
     pending: int = 0
@@ -417,13 +456,15 @@ class EnvelopeLogicState(NamedTuple):
     backed_off: bool = False
     relief_armed: bool = True
     bucket_from_s: float = math.nan
+    back_clear: bool = False
 
 
 class EnvelopeDecision(NamedTuple):
     """What the logic decided this tick: the setpoint modifiers for the next tick, the band at
     the current position (N; NaN outside the dig), the events (`Reason`), and whether a
     back-off timed out this tick (``timed_out``: the path could not run back, and the tick
-    resumes it from where the bucket is, `controller.trajectory.progress_at`)."""
+    resumes it from where the bucket is, `controller.trajectory.progress_at`), and the progress
+    the path goes to (``s_to``: a back-off's first tick, where the bucket stands; NaN: none)."""
 
     depth_offset_m: float
     speed_scale: float
@@ -431,6 +472,7 @@ class EnvelopeDecision(NamedTuple):
     hi_n: float
     events: tuple[Reason, ...]
     timed_out: bool = False
+    s_to: float = math.nan
 
 
 _NONE = EnvelopeLogicState()
@@ -444,7 +486,7 @@ def init(config: EnvelopeLogicConfig) -> EnvelopeLogicState:
 def step(
     config: EnvelopeLogicConfig, state: EnvelopeLogicState, s: float, p_n: float, digging: bool,
     cutting: bool, depth_offset_m: float, speed_scale: float, p_cap_pa: float = math.nan,
-    bank_m3: float = math.nan, bucket_s: float = math.nan,
+    bank_m3: float = math.nan, bucket_s: float = math.nan, bucket_depth_m: float = math.nan, bucket_s0: float = math.nan,
 ) -> tuple[EnvelopeDecision, EnvelopeLogicState]:
     """One tick of the envelope logic (see the module docstring).
 
@@ -469,10 +511,10 @@ def step(
     bank_m3 : float
         The contents estimate's bank volume swept so far, m³ (`controller.fill`; NaN: unknown,
         nothing is won back).
-    bucket_s : float
-        During a back-off, the progress of the path point nearest the bucket
-        (`controller.trajectory.progress_at`; NaN: unknown): a back-off ends when the bucket
-        has slid on along the path by more than ``back_off_ds`` since it began.
+    bucket_s, bucket_depth_m, bucket_s0 : float
+        During a back-off (NaN: unknown): the progress and depth offset that put the path at
+        the bucket (`controller.trajectory.joint_on_path`), and the progress of the nominal
+        path's point nearest its tool point (`controller.trajectory.progress_near`).
 
     Returns
     -------
@@ -480,7 +522,7 @@ def step(
     state : EnvelopeLogicState
     """
     if not digging:
-        return record(EnvelopeDecision, (depth_offset_m, speed_scale, math.nan, math.nan, (), False)), state
+        return record(EnvelopeDecision, (depth_offset_m, speed_scale, math.nan, math.nan, (), False, math.nan)), state
     ticks = state.ticks + 1
     # the band at this position (constant beyond the last bin: `envelope.BandLookup.at`)
     lo, hi = config.band.at(s if config.index == "progress" else state.ticks / config.n_ref)
@@ -489,7 +531,7 @@ def step(
     depth, speed = depth_offset_m, speed_scale
     events: tuple[Reason, ...] = ()
     if side > 0:
-        return _backing(config, state, s, lo, hi, depth, speed, ticks, bucket_s)
+        return _backing(config, state, s, lo, hi, depth, speed, ticks, bucket_s, bucket_depth_m, bucket_s0)
     if speed < 1.0:
         speed = speed + config._speed_step
         speed = 1.0 if speed > 1.0 else speed
@@ -498,7 +540,9 @@ def step(
     armed = state.relief_armed or not p_cap_pa > config._relief_trigger_pa
     if cutting and p_n == p_n and lo == lo:
         margin = config.margin_frac * (hi - lo) + config.margin_n
-        if p_n > hi + margin or (armed and p_cap_pa > config._relief_trigger_pa):
+        # at the machine's limit (the threshold rule's signal is that pressure itself)
+        stall = config.on_cap_pressure or (armed and p_cap_pa > config._relief_trigger_pa)
+        if p_n > hi + margin or (stall and not config.on_cap_pressure):
             want = 1
         elif side < 0:
             want = 0 if p_n >= lo else -1
@@ -514,6 +558,7 @@ def step(
                     back_to = s - config.back_off_ds
                     back_to = config.back_min_s if back_to < config.back_min_s else back_to
                     raise_to = depth - config.raise_step_m
+                    raise_to = -config.raise_max_m if stall and config.relief_raise_max else raise_to  # at its limit: all at once
                     raise_to = -config.raise_max_m if raise_to < -config.raise_max_m else raise_to
                     resume = s + config.hold_ds
                     # reversed at once: a path that kept going while the bucket is stuck would
@@ -532,33 +577,50 @@ def step(
     backed = state.backed_off or side > 0
     if cutting:
         depth = _cut_depth(config, side, s, resume, backed, depth, bank_m3)
-    new = record(EnvelopeLogicState, (side, pending, beyond, ticks, back_to, raise_to, resume, 0, backed, armed, math.nan))
-    return record(EnvelopeDecision, (depth, speed, lo, hi, events, False)), new
+    new = record(EnvelopeLogicState, (side, pending, beyond, ticks, back_to, raise_to, resume, 0, backed, armed, math.nan, False))
+    return record(EnvelopeDecision, (depth, speed, lo, hi, events, False, math.nan)), new
 
 
-def _backing(config: EnvelopeLogicConfig, state: EnvelopeLogicState, s: float, lo: float, hi: float,
-             depth: float, speed: float, ticks: int, bucket_s: float) -> tuple[EnvelopeDecision, EnvelopeLogicState]:
-    """A tick of a back-off: back along the path, the cut rising to ``raise_to_m``, until
-    ``back_to_s``, the timeout, or a slide: the bucket has gone forwards along the path by more
-    than ``back_off_ds`` since the back-off's first tick (``bucket_s`` against
-    ``bucket_from_s``) — it slid over the obstacle while the path ran back, and running on
-    back would pull it into the obstacle's far side. A bucket held where it stuck (stiff
-    ground) does not slide."""
+def _backing(config: EnvelopeLogicConfig, state: EnvelopeLogicState, s: float, lo: float, hi: float, depth: float,
+             speed: float, ticks: int, bucket_s: float, bucket_depth_m: float,
+             bucket_s0: float) -> tuple[EnvelopeDecision, EnvelopeLogicState]:
+    """A tick of a back-off (module docstring, "above"). On its first tick with the bucket
+    known, the path goes to where the bucket stands (``bucket_s``, ``bucket_depth_m``: the
+    decision's ``s_to`` and depth offset) and its end to ``back_off_ds`` behind that. The cut
+    rises at ``lift_rate_mps`` once the bucket has come ``clear_ds`` back off the face it stuck
+    in (``bucket_s0`` against ``bucket_from_s``, on the nominal path; NaN: at once); the path
+    waits at its end until the cut is up. It ends there, after the timeout, or as soon as the
+    bucket has slid on by more than ``back_off_ds`` (timed out: the tick follows it)."""
     raise_to, back_to = state.raise_to_m, state.back_to_s
-    depth = depth - config._depth_step
-    depth = raise_to if depth < raise_to else depth
     back_ticks = state.back_ticks + 1
-    from_s = state.bucket_from_s if state.bucket_from_s == state.bucket_from_s else bucket_s
-    slid = bucket_s > from_s + config.back_off_ds
+    s_to = math.nan
+    first = not state.bucket_from_s == state.bucket_from_s
+    from_s = bucket_s0 if first else state.bucket_from_s
+    cleared = state.back_clear or not bucket_s0 == bucket_s0 or bucket_s0 < from_s - config.clear_ds
+    if first and bucket_s == bucket_s and bucket_depth_m == bucket_depth_m:
+        # unload: the setpoint where the bucket stands (a stalled position loop asked for more
+        # only holds its rams at relief), the back-off's end behind it
+        s_to = s = bucket_s
+        d = bucket_depth_m
+        depth = -config.raise_max_m if d < -config.raise_max_m else (config.deepen_max_m if d > config.deepen_max_m else d)
+        b = bucket_s - config.back_off_ds
+        back_to = config.back_min_s if b < config.back_min_s else (b if b < back_to else back_to)
+    elif cleared:
+        depth = depth - config._lift_step
+        depth = raise_to if depth < raise_to else depth
+    slid = bucket_s0 > from_s + config.back_off_ds
+    late = back_ticks >= config._back_timeout_ticks
     side, timed_out, events = 1, False, ()
-    if s <= back_to or slid or back_ticks >= config._back_timeout_ticks:
+    if s <= back_to and depth > raise_to and not slid and not late:
+        speed = 0.0  # at its end the path waits while the cut rises in the trench
+    elif s <= back_to or slid or late:
         side, speed, timed_out = 0, 0.0, s > back_to
         why = ""
         if timed_out:
-            why = f" (slid on to s = {bucket_s:.3f}, short of s = {back_to:.3f})" if slid else f" (timed out short of s = {back_to:.3f})"
+            why = f" (slid on to s = {bucket_s0:.3f}, short of s = {back_to:.3f})" if slid else f" (timed out short of s = {back_to:.3f})"
         events = (Reason("envelope", RESUME, f"backed off to s = {s:.3f}{why}, depth offset {depth:+.3f} m"),)
-    return record(EnvelopeDecision, (depth, speed, lo, hi, events, timed_out)), record(EnvelopeLogicState, (
-        side, 0, 0, ticks, back_to, raise_to, state.resume_s, back_ticks, True, state.relief_armed, from_s))
+    return record(EnvelopeDecision, (depth, speed, lo, hi, events, timed_out, s_to)), record(EnvelopeLogicState, (
+        side, 0, 0, ticks, back_to, raise_to, state.resume_s, back_ticks, True, state.relief_armed, from_s, cleared and side > 0))
 
 
 def _cut_depth(config: EnvelopeLogicConfig, side: int, s: float, resume: float, backed: bool, depth: float,

@@ -30,7 +30,8 @@ latched, the watchdog's and invalid inputs' are not.
 
 With an envelope (`controller.envelope_logic`) the dig's depth offset and speed scale are the
 logic's, decided in the cutting phases (penetrate, drag); a negative speed scale is a back-off
-(`controller.path`).
+(`controller.path`), whose first tick moves the path's progress to where the bucket stands
+(`EnvelopeDecision.s_to`).
 
 Sensor faults: any pressure or stroke signal that `sensing` reports (missing, wire break,
 short, out of range, stuck, a confirmed spike or step) is a fault that stops the machine
@@ -58,6 +59,7 @@ import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
+from kinematics.fused import PoseTerms
 from kinematics.machine import CYLINDER_NAMES, Machine
 
 from envelope import Envelope
@@ -79,7 +81,7 @@ from .residuals import ResidualConfig, ResidualState
 from .safety import FloorProfile, SafetyConfig, SafetyState
 from .sensing import MAX_PRESSURE_RATE_PA_PER_S, SensedSample, SensingConfig, SensingState
 from .servo import ServoGains, ServoState
-from .trajectory import DigPlan, Setpoint, progress_at, sample
+from .trajectory import DigPlan, Setpoint, joint_on_path, progress_at, progress_near, sample
 from .types import IMU_NAMES, Command, Measurement, Reason, finite3, record
 
 Triple = tuple[float, float, float]
@@ -378,8 +380,8 @@ def _sensor_faults(config: ControllerConfig, state: ControllerState, sensed: Sen
 
 
 def _adjust(config: ControllerConfig, state: ControllerState, path: PathState, phase: str, sensed: SensedSample,
-            estimate: ForceEstimate, tool: tuple[float, float],
-            bank_m3: float) -> tuple[_Adjustment, EnvelopeLogicState, PathState]:
+            estimate: ForceEstimate, tool: tuple[float, float], bank_m3: float,
+            terms: PoseTerms | None) -> tuple[_Adjustment, EnvelopeLogicState, PathState]:
     """The envelope logic moves the next tick's setpoint when the force leaves the band
     (`controller.envelope_logic`); a back-off that timed out with the bucket ahead of the path
     moves the path on to it (`envelope_logic.follow`). Without an envelope nothing changes."""
@@ -392,12 +394,21 @@ def _adjust(config: ControllerConfig, state: ControllerState, path: PathState, p
     p_cap = a if a >= b and a >= c else (b if b >= c else c)  # the highest sensed cap pressure
     # the threshold rule's signal is that pressure itself
     signal = p_cap if logic.on_cap_pressure else estimate.digging_force_n
-    # while it backs off: where the bucket is along the path (a block is a stuck path with the bucket ahead)
-    bucket_s = progress_at(config.plan, s, depth, tool[0], tool[1]) if state.envelope.side > 0 else math.nan
+    # while it backs off: where the bucket is in the path's terms, its joint H = P − a3·e(φ)
+    # (Hemami eq. 7: the boom and stick references that put H there are their present lengths),
+    # and its tool point's progress on the nominal path (a measure the depth offset does not move)
+    if state.envelope.side > 0 and terms is not None:
+        a3 = config.plan.linkage.a3
+        bucket_s, bucket_depth = joint_on_path(config.plan, s, depth, tool[0] - a3 * terms.c123, tool[1] - a3 * terms.s123)
+        bucket_s0 = progress_near(config.plan, s, 0.0, tool[0], tool[1])
+    else:
+        bucket_s = bucket_depth = bucket_s0 = math.nan
     decision, env_state = _envelope_logic.step(
         logic, state.envelope, s, signal, path.mode == "dig", phase in _CUT_PHASES, depth, speed, p_cap, bank_m3,
-        bucket_s)
+        bucket_s, bucket_depth, bucket_s0)
     depth, events = decision.depth_offset_m, decision.events
+    if decision.s_to == decision.s_to:  # a back-off's first tick: the path to where the bucket stands
+        path = path._replace(s=decision.s_to)
     band = _NAN2 if logic.on_cap_pressure else (decision.lo_n, decision.hi_n)
     if decision.timed_out:  # the path could not run back: on from where the bucket is, if ahead
         ahead = progress_at(config.plan, s, depth, tool[0], tool[1])
@@ -465,7 +476,7 @@ def step(config: ControllerConfig, state: ControllerState, measurement: Measurem
     # the supervisor has the last word; its joint speeds are the estimator's joint observers
     supervised, safety_state = _safety.step(
         config.safety, state.safety, u_servo, q, est_state.motion.qd, lengths, tool, sensed.stamp_s, now, faults, terms)
-    adjust, env_state, path = _adjust(config, state, path, phase, sensed, estimate, tool, bank_m3)
+    adjust, env_state, path = _adjust(config, state, path, phase, sensed, estimate, tool, bank_m3, terms)
     if safety_state.stopped:  # a safe stop commits nothing of the plan (module docstring)
         path, servo_state, env_state = state.path, state.servo, state.envelope
         adjust = adjust._replace(depth_offset_m=state.depth_offset_m, speed_scale=state.speed_scale)

@@ -88,9 +88,10 @@ def test_a_cap_pressure_near_relief_backs_off_with_the_force_inside_the_band():
 
 def test_above_the_band_backs_off_raises_the_cut_and_resumes():
     """Beyond the upper margin for persist_ticks: the path reverses at once, the cut rises by
-    raise_step_m at depth_rate_mps while the path runs back by back_off_ds, then the path goes
-    forwards again with its speed recovering at speed_rate_per_s."""
-    cfg = _cfg(persist_ticks=5, raise_step_m=0.1, depth_rate_mps=0.3, back_speed_scale=1.0, speed_rate_per_s=2.0)
+    raise_step_m at lift_rate_mps while the path runs back by back_off_ds (the bucket not known:
+    at once), the path waits at its end until the cut is up, then goes forwards again with its
+    speed recovering at speed_rate_per_s."""
+    cfg = _cfg(persist_ticks=5, raise_step_m=0.1, lift_rate_mps=0.3, back_speed_scale=1.0, speed_rate_per_s=2.0)
     out, st = _drive(cfg, [ABOVE] * 5, s=0.5)
     assert all(d.events == () and d.speed_scale == 1.0 for d in out[:4])
     assert _kinds(out) == ["above"] and out[4].events[0].where == "envelope"
@@ -99,12 +100,13 @@ def test_above_the_band_backs_off_raises_the_cut_and_resumes():
     assert st.side == 1 and st.back_to_s == pytest.approx(0.4) and st.raise_to_m == pytest.approx(-0.1)
     # backing off (the force while backing says nothing: it is ignored), 0.01 of progress a tick
     d0 = (out[4].depth_offset_m, out[4].speed_scale)
-    back, st = _drive(cfg, [200e3] * 12, s=0.49, state=st, start=d0, ds=0.01)
+    back, st = _drive(cfg, [200e3] * 36, s=0.49, state=st, start=d0, ds=0.01)
     depths = [d.depth_offset_m for d in back]
     assert depths[:3] == pytest.approx([-0.003, -0.006, -0.009])  # 0.3 m/s × 10 ms a tick
-    assert _kinds(back) == ["resume"] and back[9].events[0].kind == "resume"  # at s = 0.40
-    assert all(d.speed_scale == -1.0 for d in back[:9]) and back[9].speed_scale == 0.0
-    assert back[10].speed_scale == pytest.approx(0.02) and st.side == 0
+    assert all(d.speed_scale == -1.0 for d in back[:9])  # back to s = 0.40 in 10 ticks
+    assert all(d.speed_scale == 0.0 and not d.events for d in back[9:33])  # there, waiting for the cut to rise
+    assert _kinds(back) == ["resume"] and back[33].events[0].kind == "resume" and depths[33] == pytest.approx(-0.1)
+    assert back[33].speed_scale == 0.0 and back[34].speed_scale == pytest.approx(0.02) and st.side == 0
 
 
 def test_a_back_off_the_arm_cannot_follow_ends_after_its_timeout():
@@ -126,10 +128,10 @@ def test_only_a_back_off_that_times_out_says_so():
 
 
 def test_a_back_off_ends_when_the_bucket_slides_on_and_not_while_it_is_held():
-    """The path held at s = 0.49 while backing off: a bucket that slides on along the path by
-    more than back_off_ds (0.1) since the back-off's first tick ends it at once, timed out (the
-    tick then follows it); one that stays where it stuck, or moves on by less, or is not known
-    (NaN), waits for the timeout."""
+    """The path held at s = 0.49 while backing off: a bucket that slides on along the nominal
+    path by more than back_off_ds (0.1) since the back-off's first tick ends it at once, timed
+    out (the tick then follows it); one that stays where it stuck, or moves on by less, or is
+    not known (NaN), waits for the timeout."""
     cfg = _cfg(persist_ticks=1, back_timeout_s=0.5)
     out, st = _drive(cfg, [ABOVE], s=0.5)
     assert math.isnan(st.bucket_from_s)
@@ -138,7 +140,7 @@ def test_a_back_off_ends_when_the_bucket_slides_on_and_not_while_it_is_held():
         state, got = st, []
         for b in bucket:
             d, state = L.step(cfg, state, 0.49, 0.0, True, True, out[0].depth_offset_m, out[0].speed_scale, math.nan,
-                              math.nan, b)
+                              math.nan, math.nan, math.nan, b)
             got.append(d)
         return got, state
 
@@ -149,6 +151,57 @@ def test_a_back_off_ends_when_the_bucket_slides_on_and_not_while_it_is_held():
         held, _ = back(bucket)
         assert [d.timed_out for d in held] == [False] * 49 + [True]
         assert "timed out short of" in texts(held[49].events)[0]
+
+
+def test_a_back_off_starts_where_the_bucket_stands_and_raises_the_cut_once_it_is_off_the_face():
+    """The first tick of a back-off with the bucket known moves the path to it (``s_to``, the
+    depth offset through it, within the plan's range) and the back-off's end to back_off_ds
+    behind it; the cut then rises only once the bucket has come clear_ds back (on the nominal
+    path) from where it stuck, and the path waits at its end until the cut is up."""
+    cfg = _cfg(persist_ticks=1, clear_ds=0.01, lift_rate_mps=1.0)  # 1 cm a tick
+    out, st = _drive(cfg, [ABOVE], s=0.5)
+    depth, speed = out[0].depth_offset_m, out[0].speed_scale
+
+    def tick(state, s, depth, speed, bucket_s, bucket_depth, bucket_s0):
+        return L.step(cfg, state, s, 0.0, True, True, depth, speed, math.nan, math.nan, bucket_s, bucket_depth, bucket_s0)
+
+    # the path ran 0.03 ahead of a bucket that stands 2 cm below the plan's cut
+    d, st1 = tick(st, 0.5, depth, speed, 0.47, 0.02, 0.47)
+    assert d.s_to == 0.47 and d.depth_offset_m == 0.02 and st1.back_to_s == pytest.approx(0.37) and not d.events
+    assert st1.bucket_from_s == 0.47 and not st1.back_clear
+    # still in the face (back by less than clear_ds): the cut holds its depth
+    d2, st2 = tick(st1, 0.46, d.depth_offset_m, d.speed_scale, math.nan, math.nan, 0.465)
+    assert math.isnan(d2.s_to) and d2.depth_offset_m == 0.02 and not st2.back_clear
+    # off the face: it rises, and keeps rising wherever the bucket is after
+    d3, st3 = tick(st2, 0.45, d2.depth_offset_m, d2.speed_scale, math.nan, math.nan, 0.459)
+    assert d3.depth_offset_m == pytest.approx(0.01) and st3.back_clear
+    d4, st4 = tick(st3, 0.44, d3.depth_offset_m, d3.speed_scale, math.nan, math.nan, 0.47)
+    assert d4.depth_offset_m == pytest.approx(0.0) and st4.back_clear
+    # at the end of the back-off the path waits until the cut is up (raise_to -0.1), then resumes
+    state, dd, sp, kinds = st4, d4.depth_offset_m, d4.speed_scale, []
+    for _ in range(12):
+        d, state = tick(state, 0.37, dd, sp, math.nan, math.nan, 0.4)
+        dd, sp = d.depth_offset_m, d.speed_scale
+        kinds.append((round(dd, 6), sp, [e.kind for e in d.events]))
+    assert kinds[0] == (-0.01, 0.0, []) and kinds[9][:2] == (-0.1, 0.0) and kinds[10] == (-0.1, 0.0, ["resume"])
+    assert state.side == 0
+    # a bucket deeper than the plan may deepen: the offset stays in the plan's range
+    d, _ = tick(st, 0.5, depth, speed, 0.47, 0.5, 0.47)
+    assert d.depth_offset_m == DEEPEN_MAX
+
+
+def test_at_the_machine_s_limit_a_back_off_raises_the_cut_as_far_as_it_may_at_once():
+    """A back-off the cap pressure started (the machine at its limit, where P tells nothing of
+    how much harder the ground is) raises to -raise_max_m; one the band started by raise_step_m;
+    ``relief_raise_max=False`` makes the cap pressure's a step too."""
+    relief = 35e6
+    for cfg, p_cap, p, want in (
+        (_cfg(persist_ticks=1, relief_pa=relief), relief, 40e3, -RAISE_MAX),
+        (_cfg(persist_ticks=1, relief_pa=relief), 0.5 * relief, ABOVE, -0.1),
+        (_cfg(persist_ticks=1, relief_pa=relief, relief_raise_max=False), relief, 40e3, -0.1),
+    ):
+        _, st = L.step(cfg, L.init(cfg), 0.5, p, True, True, 0.0, 1.0, p_cap)
+        assert st.side == 1 and st.raise_to_m == pytest.approx(want)
 
 
 def test_following_the_bucket_drops_a_raise_and_waits_for_the_pull_to_let_go():
@@ -180,7 +233,7 @@ def test_following_the_bucket_drops_a_raise_and_waits_for_the_pull_to_let_go():
 
 
 def test_a_back_off_raises_at_most_to_the_bound_and_runs_back_no_further_than_back_min_s():
-    cfg = _cfg(persist_ticks=1, raise_step_m=0.2, depth_rate_mps=100.0)
+    cfg = _cfg(persist_ticks=1, raise_step_m=0.2, lift_rate_mps=100.0)
     out, st = _drive(cfg, [ABOVE], s=0.15, start=(-0.1, 1.0))
     assert st.raise_to_m == -RAISE_MAX and st.back_to_s == 0.1
     back, st = _drive(cfg, [0.0] * 3, s=0.14, state=st, start=(out[0].depth_offset_m, out[0].speed_scale))
@@ -491,7 +544,8 @@ def test_an_envelope_of_three_digs_leaves_a_nominal_dig_alone():
 def test_backing_off_the_tick_runs_the_path_back_with_the_bucket_held():
     """In the tick: a band far below the loam force makes the logic back off at the first
     chance; while it backs off, s falls, the boom and stick follow the path backwards and the
-    bucket's reference is its own measured stroke (no turning back into the face)."""
+    bucket's reference is its own measured stroke (no turning back into the face). Once the path
+    waits at its end for the cut to rise (speed 0), the bucket is free again."""
     import kinematics as K
     from controller.loop import ControllerConfig, controller_init, step
     from controller.trajectory import sample
@@ -515,7 +569,7 @@ def test_backing_off_the_tick_runs_the_path_back_with_the_bucket_held():
     # backwards (held while the arm lags the reversed path by more than the lag limit)
     assert all(b.s <= a.s for a, b in zip(backing, backing[1:])) and backing[-1].s < backing[0].s - 0.01
     held = backing[0].ram_length_ref_m[2]
-    assert all(i.ram_length_ref_m[2] == held for i in backing) and st.path.bucket_hold_m == held
+    assert all(i.ram_length_ref_m[2] == held for i in backing) and math.isnan(st.path.bucket_hold_m)
     assert all(i.phase in ("penetrate", "drag") for i in backing)
 
 
@@ -547,18 +601,18 @@ def test_the_below_and_inside_events_say_what_and_where():
 
 
 def test_a_back_off_ends_at_back_to_itself_and_its_resume_says_so():
-    cfg = _exact()
+    cfg = _exact(lift_rate_mps=0.3)
     _, st = _drive(cfg, [80e3], s=0.5)
     assert st.back_to_s == 0.4  # 0.5 − back_off_ds, exactly
-    out, st = _drive(cfg, [0.0], s=0.4, state=st, start=(-0.01, -1.0))
-    assert texts(out[0].events) == ("envelope: resume (backed off to s = 0.400, depth offset -0.013 m)",)
+    out, st = _drive(cfg, [0.0], s=0.4, state=st, start=(-0.098, -1.0))
+    assert texts(out[0].events) == ("envelope: resume (backed off to s = 0.400, depth offset -0.100 m)",)
     assert st.side == 0
 
 
 def test_after_a_resume_the_next_back_off_needs_its_persistence_again():
     cfg = _cfg(persist_ticks=3)
     _, st = _drive(cfg, [ABOVE] * 3, s=0.5)
-    out, st = _drive(cfg, [0.0], s=0.4, state=st, start=(-0.01, -1.0))  # resumed
+    out, st = _drive(cfg, [0.0], s=0.4, state=st, start=(-0.1, -1.0))  # resumed, the cut up
     out, st = _drive(cfg, [ABOVE] * 3, s=0.41, state=st, start=(out[0].depth_offset_m, out[0].speed_scale))
     assert [bool(d.events) for d in out] == [False, False, True]
 
@@ -597,10 +651,12 @@ def test_defaults_and_keywords_reach_the_config():
     plan = _plan()
     cfg = L.EnvelopeLogicConfig.for_envelope(_band(), plan, DT, margin_n=1234.0)
     assert cfg.margin_n == 1234.0
-    assert cfg.back_off_ds == pytest.approx(0.15 / plan.length_m) and cfg.hold_ds == pytest.approx(0.4 / plan.length_m)
+    assert cfg.back_off_ds == pytest.approx(0.15 / plan.length_m) and cfg.hold_ds == pytest.approx(0.3 / plan.length_m)
+    assert cfg.clear_ds == pytest.approx(0.03 / plan.length_m)
     assert L.EnvelopeLogicConfig.for_envelope(_band(), plan, DT, hold_m=0.0).hold_ds == 0.0
     rule = L.EnvelopeLogicConfig.threshold_rule(plan, 35e6, DT)
     assert rule.back_off_ds == pytest.approx(0.15 / plan.length_m) and rule.back_min_s == plan.s_ends[0]
+    assert rule.clear_ds == cfg.clear_ds  # the same reaction
     assert (rule.margin_frac, rule.margin_n) == (0.0, 0.0)
     assert L.EnvelopeLogicConfig.threshold_rule(plan, 35e6, DT, frac=1.0).band.at(0.5).hi == 35e6
     for bad in (0.0, 1.5):

@@ -79,25 +79,27 @@ def test_the_fixed_plan_policy_digs_exactly_what_run_dig_digs():
 def test_the_envelope_policy_is_the_controllers_envelope_logic(small_envelope):
     """On ground the envelope answers (the clay lens), the policy through the action space
     drives the depth offset and the speed as the controller's own envelope logic does, tick for
-    tick (the test's seed has no timed-out back-off, the one thing the action cannot do)."""
+    tick, up to the first back-off's first tick: there the controller moves the path's progress
+    to where the bucket stands, which an action cannot do (nor follow a timed-out back-off). The
+    policy backs off on the same tick."""
     ref_offsets, ref_speeds, events = [], [], []
 
     def record(info, _):
         ref_offsets.append(info.depth_offset_m)
         ref_speeds.append(info.speed_scale)
-        events.extend(e.kind for e in info.envelope_events)
+        events.extend((len(ref_offsets) - 1, e.kind) for e in info.envelope_events)
 
     ref = run_dig("clay_lens", seed=1, envelope=small_envelope, on_tick=record)
-    assert ref.adjustments > 0 and "follow" not in events
+    assert ref.adjustments > 0
+    first = next(k for k, kind in events if kind == "above")  # the tick that decided the first back-off
     env = DigEnv("clay_lens", envelope=small_envelope)
     seen, _, info = _episode(env, EnvelopePolicy(env), seed=1)
     offsets = [float(o["depth_offset_m"][0]) for o in seen[1:]]  # the offset each step set
     speeds = [float(o["speed_scale"][0]) for o in seen[1:]]
-    n = min(len(offsets), len(ref_offsets) - 1)
-    assert n > 0.9 * len(ref_offsets)
-    np.testing.assert_allclose(offsets[:n], ref_offsets[:n], rtol=0, atol=1e-9)
-    np.testing.assert_allclose(speeds[:n], ref_speeds[:n], rtol=0, atol=1e-12)
-    assert env._plant.ground_truth().fill_frac == pytest.approx(ref.fill_frac, abs=1e-6)
+    assert len(offsets) > first + 1 and first > 100
+    np.testing.assert_allclose(offsets[:first + 1], ref_offsets[:first + 1], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(speeds[:first + 1], ref_speeds[:first + 1], rtol=0, atol=1e-12)
+    assert speeds[first] < 0.0  # backing off, as the controller does
 
 
 def test_same_seed_same_actions_same_trajectory():

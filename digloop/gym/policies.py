@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from controller import envelope_logic as _logic
-from controller.trajectory import PHASES, progress_at
+from controller.trajectory import PHASES, progress_near
 
 from .dig import DIG_PHASES
 
@@ -83,11 +83,12 @@ class EnvelopePolicy:
         p_n = float(obs["digging_force_n"][0]) if valid[1] else math.nan
         p_cap = float(np.max(obs["p_cap_pa"])) if valid[0] else math.nan
         bank = float(obs["bank_m3"][0]) if valid[4] else math.nan
-        bucket_s = math.nan
+        bucket_s0 = math.nan
         if self.state.side > 0 and valid[3]:
-            bucket_s = progress_at(self.plan, s, depth, float(obs["tool_xy_m"][0]), float(obs["tool_xy_m"][1]))
+            bucket_s0 = progress_near(self.plan, s, 0.0, float(obs["tool_xy_m"][0]), float(obs["tool_xy_m"][1]))
+        # the action cannot move the path's progress: no bucket position to back off from
         decision, self.state = _logic.step(self.logic, self.state, s, p_n, phase in PHASES, phase in _CUT_PHASES,
-                                           depth, speed, p_cap, bank, bucket_s)
+                                           depth, speed, p_cap, bank, math.nan, math.nan, bucket_s0)
         return np.array([(decision.depth_offset_m - depth) / self.dt, decision.speed_scale])
 
 
