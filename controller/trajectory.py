@@ -147,6 +147,11 @@ class DigPlan:
         How far an adjustment may raise the cut (a negative depth offset) and deepen it, m; the
         path must stay reachable at both. None: ``depth_offset_max_m``. ``raise_max_m`` <
         ``depth_m``, so the drag stays below the ground.
+    phase_speed_frac : tuple of 3 float
+        The path speed in the penetrate, drag and curl phases as fractions of ``speed_mps``,
+        each in (0, 1] (a site's planner slows the phases that run near the design,
+        `controller.passes`); the approach and the lift, which hold the speed ramps, run at
+        ``speed_mps``. The speed steps at the phases' ends.
 
     Raises
     ------
@@ -178,6 +183,7 @@ class DigPlan:
     depth_offset_max_m: float = 0.1
     raise_max_m: float | None = None
     deepen_max_m: float | None = None
+    phase_speed_frac: tuple[float, float, float] = (1.0, 1.0, 1.0)
     # derived (nominal plan): cumulative s at the phase ends and the phase lengths, m
     s_ends: tuple[float, ...] = field(init=False)
     lengths_m: tuple[float, ...] = field(init=False)
@@ -186,6 +192,7 @@ class DigPlan:
     _node_consts: tuple[float, float, float, Node] = field(init=False, repr=False, compare=False)
     # the nodes of the nominal plan (depth offset 0), which the tick samples most of the time
     _nodes0: tuple[Node, ...] = field(init=False, repr=False, compare=False)
+    _phase_k: tuple[float, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         names = (
@@ -211,6 +218,12 @@ class DigPlan:
                 object.__setattr__(self, name, self.depth_offset_max_m)
             elif isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0.0):
                 raise PlanError(name, f"must be a finite number >= 0, got {v!r}")
+        k = self.phase_speed_frac
+        if not (isinstance(k, tuple) and len(k) == 3
+                and all(not isinstance(v, bool) and isinstance(v, (int, float)) and 0.0 < v <= 1.0 for v in k)):
+            raise PlanError("phase_speed_frac", f"must be 3 numbers in (0, 1], got {k!r}")
+        # the speed of each phase as a fraction of `speed_mps` (approach, …, lift)
+        object.__setattr__(self, "_phase_k", (1.0, float(k[0]), float(k[1]), float(k[2]), 1.0))
         if self.raise_max_m >= self.depth_m:
             raise PlanError(
                 "raise_max_m",
@@ -239,6 +252,11 @@ class DigPlan:
                 "accel_time_s",
                 f"the two speed ramps ({self.speed_mps * self.accel_time_s:.3f} m) are longer than the path ({total:.3f} m)",
             )
+        ramp = 0.5 * self.speed_mps * self.accel_time_s
+        if self._phase_k != (1.0,) * 5 and (lengths[0] < ramp or lengths[4] < ramp):
+            # the ramps are timed at `speed_mps` (`advance`): they must lie in the approach and the lift
+            raise PlanError("phase_speed_frac", f"the speed ramps ({ramp:.3f} m) reach beyond the approach "
+                            f"({lengths[0]:.3f} m) or the lift ({lengths[4]:.3f} m)")
         ends, acc = [], 0.0
         for ln in lengths:
             acc += ln
@@ -520,7 +538,7 @@ def _raw_sample(p: DigPlan, s: float, depth_offset_m: float, speed_scale: float)
     dxu, dyu = dhx - a3 * sn * dphi, dhy + a3 * c * dphi
     tangent = math.atan2(dyu, dxu) if (dxu != 0.0 or dyu != 0.0) else 0.0
     ell = s * p.length_m
-    speed = speed_scale * p.speed_mps * _ramp_shape(p, min(ell, p.length_m - ell))
+    speed = speed_scale * p.speed_mps * p._phase_k[i] * _ramp_shape(p, min(ell, p.length_m - ell))
     seg = math.sqrt(dhx * dhx + dhy * dhy + (a3 * dphi) ** 2)
     ud = speed / seg if seg > 0.0 else 0.0
     xd, yd, phid = dxu * ud, dyu * ud, dphi * ud
@@ -747,6 +765,9 @@ def _rate(plan: DigPlan, s: float, k: float, speed_scale: float) -> float:
     total = plan.length_m
     e = s * total
     speed = speed_scale * plan.speed_mps * _ramp_shape(plan, min(e, total - e))
+    ks = plan._phase_k
+    if ks[1] != 1.0 or ks[2] != 1.0 or ks[3] != 1.0:
+        speed *= ks[_phase_at(plan, s)[0]]
     return speed * k / total
 
 

@@ -154,6 +154,29 @@ def test_plain_constructor_validates_too():
     assert dataclasses.replace(p).s_ends == p.s_ends
 
 
+def test_phase_speeds_slow_only_their_phases():
+    """`DigPlan.phase_speed_frac`: each dig phase runs at its fraction of the speed (the
+    setpoint's speed and `advance` agree), the approach and the lift at the plan's; the
+    time added is each slowed phase's length × (1/k − 1) / v; (1, 1, 1) changes no float."""
+    p = DigPlan.for_machine(K.shipped_machine("default"))
+    k = (0.5, 0.8, 0.4)
+    q = dataclasses.replace(p, phase_speed_frac=k)
+    assert q.s_ends == p.s_ends and q.length_m == p.length_m  # the path is the same
+    for i, name in enumerate(PHASES):
+        s = 0.5 * ((p.s_ends[i - 1] if i else 0.0) + p.s_ends[i])
+        frac = k[i - 1] if 1 <= i <= 3 else 1.0
+        assert_close(sample(q, s).path_speed_mps, frac * sample(p, s).path_speed_mps, rtol=1e-12, what=name)
+    extra = sum(p.lengths_m[i] * (1.0 / k[i - 1] - 1.0) for i in (1, 2, 3)) / p.speed_mps
+    assert_close(duration_s(q, 0.001) - duration_s(p, 0.001), extra, atol=0.01, what="added time")
+    same = dataclasses.replace(p, phase_speed_frac=(1.0, 1.0, 1.0))
+    for s in np.linspace(0.0, 1.0, 97):
+        assert sample(same, float(s)) == sample(p, float(s))
+        assert advance(same, float(s), 0.01) == advance(p, float(s), 0.01)
+    for bad in ((0.5, 0.0, 1.0), (1.0, 1.2, 1.0), (1.0, 1.0), (1.0, math.nan, 1.0)):
+        with pytest.raises(ValueError, match="^phase_speed_frac"):
+            dataclasses.replace(p, phase_speed_frac=bad)
+
+
 def test_ramp_time_inverts_the_ramp_distance():
     """Newton's inverse of ℓ(t) round-trips to 1e-12 of the ramp length over 0…ℓ_ramp,
     tiny distances included (x − sin x ≈ x³/6 there)."""
