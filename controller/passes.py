@@ -61,6 +61,9 @@ _AIR_START_M = 0.05
 _GAP_M = 0.3
 # the most an envelope adjustment may raise a pass's cut, m (`DigPlan.raise_max_m`)
 _RAISE_MAX_M = 0.15
+# `_line_start`: the approach runs this fraction of the reach down the penetration's line (the
+# first that the machine reaches)
+_START_RUN_FRACS = (0.05, 0.035, 0.025)
 # `_fitted_at`'s coarse scan of the drag's end, m
 _SCAN_STEP_M = 0.2
 # the drag end moves this far towards the far wall per try when the curl would cut below the design, m
@@ -351,6 +354,13 @@ class PlannerConfig:
     finish_speed_frac : float
         The finishing passes (what roughing left, to the design) run at this fraction of the
         plan's speed: the lag, and with it the tracking error, scales with the speed.
+    grade_force_frac, grade_speed_min_frac : float
+        A pass whose cut is expected to need a median drag force P̂ above
+        ``grade_force_frac`` of ``bucket_force_n`` runs its phases near the design slower,
+        × grade_force_frac · bucket_force_n / P̂ (`ForceModel.expected_n`), at least
+        ``grade_speed_min_frac`` of the speed they would have (`_near_grade`): a pass that
+        cuts to the design (a finishing pass, the last roughing layer) its penetration, drag
+        and curl, any other its curl up the near wall. The fixed planner keeps its speeds.
     reach_m : float
         The machine's reach at ground, m (`kinematics.working_range`): the default plan speed
         scales with it (`controller.trajectory.DigPlan.for_machine`).
@@ -382,13 +392,16 @@ class PlannerConfig:
     lead_full_m: float = 1.8
     lead_floor_m: float = 0.0
     finish_speed_frac: float = 0.45
+    grade_force_frac: float = 0.25
+    grade_speed_min_frac: float = 0.3
     reach_m: float = 10.0
     working_range: dict | None = field(default=None, compare=False)
     plan_fields: dict = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
         for name in ("bucket_force_n", "first_depth_m", "depth_min_m", "depth_max_m", "force_frac",
-                     "stall_factor", "fill_target", "swell", "drag_min_m", "finish_speed_frac", "reach_m"):
+                     "stall_factor", "fill_target", "swell", "drag_min_m", "finish_speed_frac", "grade_force_frac",
+                     "grade_speed_min_frac", "reach_m"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
                 raise ValueError(f"{name}: must be a finite number > 0, got {v!r}")
@@ -452,6 +465,12 @@ class PassPlan(NamedTuple):
     useful_m3: float
     reason: str
     unreachable: np.ndarray
+
+    def mean_cut_m(self, width_m: float) -> float:
+        """The mean thickness the nominal path cuts: ``bank_m3`` over ``width_m`` (the
+        bucket's width) and the drag's length (at least 0.1 m), m (at least 1 cm) — the
+        thickness `ForceModel` relates the drag force to."""
+        return max(self.bank_m3 / (width_m * max(self.drag_from_m - self.drag_to_m, 0.1)), 0.01)
 
 
 def _level(ground: KnownGround, design: DesignSurface, d_m: float, skip: np.ndarray) -> tuple[float, bool] | None:
@@ -641,12 +660,62 @@ def plan_pass(m: Machine, ground: KnownGround, design: DesignSurface, model: For
                 speed, reason = cfg.finish_speed_frac, "finish"
             pp = _fitted(m, ground, target, cfg, level, span, d, drag_phi_rad, speed, reason, skip)
             if pp is not None:
-                return pp
+                return _near_grade(_line_start(pp, ground, target, cfg), model, cfg, m.bucket_width_m)
             xs = ground.xs_m
             out = aimed & (xs >= span[1] - _GAP_M) & (xs <= span[0] + 0.1)
         # leave out the ground this level aimed at (all of it above the level if that is none:
         # every round leaves out something, so the planning ends)
         skip |= out if np.any(out) else aimed
+
+
+def _line_start(pp: PassPlan, ground: KnownGround, target: DesignSurface, cfg: PlannerConfig) -> PassPlan:
+    """``pp`` with its approach coming down the penetration's own line from `_START_RUN_FRACS`
+    of the reach above the pre-entry point (`DigPlan.for_machine`'s start is straight above
+    it), if that path still fits ``target``.
+
+    The tool point lags its setpoint by ≈ 0.1 m in the approach at full speed; where the
+    approach turns into the penetration it cuts the corner towards the inside, and a
+    penetration along the far wall has the wall there (0.04 m below the design, loam and
+    gravel, before). A straight approach has no corner."""
+    p = pp.plan
+    a = p.penetrate_angle_rad
+    x0, y0 = p.entry_x_m + p.clearance_m / math.tan(a), p.ground_y_m + p.clearance_m
+    for frac in _START_RUN_FRACS:  # far out on the line the stick may be at its stroke's end
+        run = frac * cfg.reach_m
+        try:
+            plan = replace(p, start_x_m=x0 + run * math.cos(a), start_y_m=y0 + run * math.sin(a))
+        except PlanError:  # out of the machine's reach
+            continue
+        if _fits(_path(plan), ground, target, cfg.lead_at(pp.drag_from_m - pp.drag_to_m), cfg.wall_clear_m):
+            return pp._replace(plan=plan)
+    return pp
+
+
+def _near_grade(pp: PassPlan, model: ForceModel, cfg: PlannerConfig, width_m: float) -> PassPlan:
+    """``pp`` with its phases near the design slowed for the force its cut is expected to
+    need (`PlannerConfig.grade_force_frac`): a pass that cuts to the design (a finishing
+    pass, the last roughing layer) in its penetration, drag and curl, any other pass in its
+    curl, which runs up the near wall roughed to the design.
+
+    Under load the tool point dips below its setpoint where the penetration turns into the
+    drag, and runs ahead of it and below it into the curl: the servo's error builds while
+    the soil holds the bucket up on entry, and overshoots once the soil gives (in stiff clay
+    0.05–0.08 m below a finishing drag's level at the finishing speed, 0.1–0.3 m ahead of it
+    on the near wall). Both grow with the speed and with the force, so there the speed is cut
+    in proportion to the force the site's own passes say the cut will need (`ForceModel`);
+    the lighter cuts (loam's) keep their speed, and a roughing pass its drag's."""
+    if cfg.fixed_depth_m is not None or model.line() is None:
+        return pp
+    force_n = model.expected_n(pp.mean_cut_m(width_m))
+    k = min(1.0, max(cfg.grade_force_frac * cfg.bucket_force_n / force_n, cfg.grade_speed_min_frac))
+    if k >= 1.0:
+        return pp
+    k = float(k)
+    fracs = (k, k, k) if pp.reason in ("finish", "last") else (1.0, 1.0, k)
+    try:
+        return pp._replace(plan=replace(pp.plan, phase_speed_frac=fracs))
+    except PlanError:  # speed ramps longer than the approach or the lift: as planned
+        return pp
 
 
 def _deepen_m(ground: KnownGround, target: DesignSurface, level_m: float, x_from_m: float, x_to_m: float,

@@ -169,12 +169,6 @@ def planner_config(m: K.Machine, planner: str) -> PlannerConfig:
     return PlannerConfig(**common)
 
 
-def _cut_thickness(pp: PassPlan, m: K.Machine) -> float:
-    """The pass's mean planned cut thickness: what its nominal path cuts over the bucket
-    width and the drag's length, m (at least 1 cm)."""
-    return max(pp.bank_m3 / (m.bucket_width_m * max(pp.drag_from_m - pp.drag_to_m, 0.1)), 0.01)
-
-
 def _pass_seed(seed: int, index: int) -> int:
     """The seed of pass ``index``'s sensors (the soil is the site's)."""
     return int(np.random.SeedSequence([int(seed), int(index)]).generate_state(1)[0])
@@ -218,7 +212,7 @@ class SiteRun:
     def dig(self, pp: PassPlan, seed: int, on_tick) -> PassSummary:
         """Run the pass ``pp`` and learn from it."""
         site, m = self.site, self.m
-        thick = _cut_thickness(pp, m)
+        thick = pp.mean_cut_m(m.bucket_width_m)
         band = self.bands["finish" if pp.reason == "finish" else "rough"]
         env = (band.envelope_for(pp.plan, thick, self.model.expected_n, m.name, site.scenario.soil.class_name)
                if self.use_envelope else None)

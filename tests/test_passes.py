@@ -207,3 +207,61 @@ def test_a_lead_floor_holds_for_every_drag_and_keeps_the_drag_off_the_near_wall(
     plain = plan_pass(M, known, design, ForceModel(), cfg)
     ahead = plan_pass(M, known, design, ForceModel(), PlannerConfig(bucket_force_n=RATING_N, lead_floor_m=0.3))
     assert ahead.drag_to_m > plain.drag_to_m + 0.1
+
+
+def _model(*points: tuple[float, float]) -> ForceModel:
+    m = ForceModel()
+    for d, p in points:
+        m = m.with_pass(PassOutcome(d, p, 0.0))
+    return m
+
+
+def test_near_grade_the_dig_phases_slow_for_a_heavy_cut_and_a_roughing_pass_its_curl():
+    """`PlannerConfig.grade_force_frac`: a finishing pass whose cut the site's force line
+    expects to need P̂ > grade_force_frac · rating runs its penetration, drag and curl at
+    grade_force_frac · rating / P̂ of its speed; a roughing pass only its curl; light cuts
+    (loam's forces), the fixed planner and a site without passes keep their speeds."""
+    known = _flat()
+    design = DesignSurface(_trench(known.xs_m), 0.05)
+    cfg = PlannerConfig(bucket_force_n=RATING_N)
+    heavy = _model((0.05, 55e3), (0.1, 65e3))  # stiff clay: P = 45 kN + 200 kN/m · d
+    light = _model((0.1, 14e3), (0.2, 25e3))  # loam
+    roughed = KnownGround(known.x0_m, known.dx_m,
+                          np.minimum(known.heights_m, np.maximum(design.heights_m, -0.9 + cfg.rough_clearance_m)))
+    pp = plan_pass(M, roughed, design, heavy, cfg)
+    assert pp.reason == "finish"
+    k = 0.25 * RATING_N / heavy.expected_n(pp.mean_cut_m(M.bucket_width_m))
+    assert 0.3 < k < 1.0
+    assert_close(np.array(pp.plan.phase_speed_frac), np.full(3, k), rtol=1e-12)
+    assert pp.plan.speed_mps == pytest.approx(cfg.finish_speed_frac * 0.08 * cfg.reach_m)  # the finishing speed, × k
+    assert plan_pass(M, roughed, design, light, cfg).plan.phase_speed_frac == (1.0, 1.0, 1.0)
+    assert plan_pass(M, roughed, design, ForceModel(), cfg).plan.phase_speed_frac == (1.0, 1.0, 1.0)
+    fixed = PlannerConfig(bucket_force_n=RATING_N, fixed_depth_m=0.3)
+    assert plan_pass(M, roughed, design, heavy, fixed).plan.phase_speed_frac == (1.0, 1.0, 1.0)
+    # a roughing layer from the top: its curl up the near wall only
+    top = plan_pass(M, known, design, heavy, cfg)
+    assert top.reason == "force"
+    ktop = min(1.0, max(0.25 * RATING_N / heavy.expected_n(top.mean_cut_m(M.bucket_width_m)), cfg.grade_speed_min_frac))
+    assert top.plan.phase_speed_frac == (1.0, 1.0, pytest.approx(ktop, rel=1e-12)) and ktop < 1.0
+
+
+def test_the_approach_comes_down_the_penetrations_line():
+    """A planned pass starts `_START_RUN_FRACS` of the reach up the penetration's line from
+    the pre-entry point (no corner between the approach and the penetration), and its path,
+    approach included, stays above the design."""
+    from controller.passes import _START_RUN_FRACS
+
+    known = _flat()
+    design = DesignSurface(_trench(known.xs_m), 0.05)
+    cfg = PlannerConfig(bucket_force_n=RATING_N)
+    p = plan_pass(M, known, design, ForceModel(), cfg).plan
+    a = p.penetrate_angle_rad
+    x0, y0 = p.entry_x_m + p.clearance_m / math.tan(a), p.ground_y_m + p.clearance_m
+    assert_close(math.atan2(p.start_y_m - y0, p.start_x_m - x0), a, atol=1e-12)
+    run = math.hypot(p.start_x_m - x0, p.start_y_m - y0) / cfg.reach_m
+    assert min(abs(run - f) for f in _START_RUN_FRACS) < 1e-12
+    approach = sample(p, 0.5 * p.s_ends[0])
+    assert approach.phase == "approach"
+    assert_close(approach.tangent_rad, a - math.pi, atol=1e-9)  # down the line
+    x, y = _path(p)
+    assert np.all(y >= np.interp(x, known.xs_m, design.heights_m) - 1e-9)
