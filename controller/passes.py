@@ -61,9 +61,6 @@ _AIR_START_M = 0.05
 _GAP_M = 0.3
 # the most an envelope adjustment may raise a pass's cut, m (`DigPlan.raise_max_m`)
 _RAISE_MAX_M = 0.15
-# `_line_start`: the approach runs this fraction of the reach down the penetration's line (the
-# first that the machine reaches)
-_START_RUN_FRACS = (0.05, 0.035, 0.025)
 # `_fitted_at`'s coarse scan of the drag's end, m
 _SCAN_STEP_M = 0.2
 # the drag end moves this far towards the far wall per try when the curl would cut below the design, m
@@ -354,13 +351,21 @@ class PlannerConfig:
     finish_speed_frac : float
         The finishing passes (what roughing left, to the design) run at this fraction of the
         plan's speed: the lag, and with it the tracking error, scales with the speed.
-    grade_force_frac, grade_speed_min_frac : float
-        A pass whose cut is expected to need a median drag force P̂ above
-        ``grade_force_frac`` of ``bucket_force_n`` runs its phases near the design slower,
-        × grade_force_frac · bucket_force_n / P̂ (`ForceModel.expected_n`), at least
-        ``grade_speed_min_frac`` of the speed they would have (`_near_grade`): a pass that
-        cuts to the design (a finishing pass, the last roughing layer) its penetration, drag
-        and curl, any other its curl up the near wall. The fixed planner keeps its speeds.
+    grade_force_frac : float or None
+        A pass whose cut is expected to need a median drag force P̂ above this fraction of
+        ``bucket_force_n`` runs its phases near the design slower, × grade_force_frac ·
+        bucket_force_n / P̂ (`ForceModel.expected_n`), at least ``grade_speed_min_frac`` of
+        the speed they would have (`_near_grade`): a pass that cuts to the design (a
+        finishing pass, the last roughing layer) its penetration, drag and curl, any other its
+        curl up the near wall. The fixed planner keeps its speeds. None (the default): off —
+        on the same ground it takes a pass's overdig down, over a site's passes it did not
+        (docs/site.md, "Where the overdig comes from").
+    grade_speed_min_frac : float
+        See ``grade_force_frac``.
+    line_start_fracs : tuple of float
+        The approach starts up the penetration's line, the first of these fractions of the
+        reach from the pre-entry point that the machine reaches (`_line_start`; e.g. (0.05,
+        0.035, 0.025)); empty (the default): `DigPlan.for_machine`'s start, straight above it.
     reach_m : float
         The machine's reach at ground, m (`kinematics.working_range`): the default plan speed
         scales with it (`controller.trajectory.DigPlan.for_machine`).
@@ -392,21 +397,26 @@ class PlannerConfig:
     lead_full_m: float = 1.8
     lead_floor_m: float = 0.0
     finish_speed_frac: float = 0.45
-    grade_force_frac: float = 0.25
+    grade_force_frac: float | None = None
     grade_speed_min_frac: float = 0.3
+    line_start_fracs: tuple[float, ...] = ()
     reach_m: float = 10.0
     working_range: dict | None = field(default=None, compare=False)
     plan_fields: dict = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
         for name in ("bucket_force_n", "first_depth_m", "depth_min_m", "depth_max_m", "force_frac",
-                     "stall_factor", "fill_target", "swell", "drag_min_m", "finish_speed_frac", "grade_force_frac",
+                     "stall_factor", "fill_target", "swell", "drag_min_m", "finish_speed_frac",
                      "grade_speed_min_frac", "reach_m"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
                 raise ValueError(f"{name}: must be a finite number > 0, got {v!r}")
         if self.fixed_depth_m is not None and not (math.isfinite(self.fixed_depth_m) and self.fixed_depth_m > 0.0):
             raise ValueError(f"fixed_depth_m: must be None or a finite number > 0, got {self.fixed_depth_m!r}")
+        if self.grade_force_frac is not None and not (math.isfinite(self.grade_force_frac) and self.grade_force_frac > 0.0):
+            raise ValueError(f"grade_force_frac: must be None or a finite number > 0, got {self.grade_force_frac!r}")
+        if not all(isinstance(f, (int, float)) and math.isfinite(f) and f > 0.0 for f in self.line_start_fracs):
+            raise ValueError(f"line_start_fracs: must be finite numbers > 0, got {self.line_start_fracs!r}")
         if self.depth_min_m > self.depth_max_m:
             raise ValueError(f"depth_max_m: must be ≥ depth_min_m ({self.depth_min_m}), got {self.depth_max_m}")
 
@@ -669,8 +679,8 @@ def plan_pass(m: Machine, ground: KnownGround, design: DesignSurface, model: For
 
 
 def _line_start(pp: PassPlan, ground: KnownGround, target: DesignSurface, cfg: PlannerConfig) -> PassPlan:
-    """``pp`` with its approach coming down the penetration's own line from `_START_RUN_FRACS`
-    of the reach above the pre-entry point (`DigPlan.for_machine`'s start is straight above
+    """``pp`` with its approach coming down the penetration's own line from
+    ``cfg.line_start_fracs`` of the reach above the pre-entry point (`DigPlan.for_machine`'s start is straight above
     it), if that path still fits ``target``.
 
     The tool point lags its setpoint by ≈ 0.1 m in the approach at full speed; where the
@@ -680,7 +690,9 @@ def _line_start(pp: PassPlan, ground: KnownGround, target: DesignSurface, cfg: P
     p = pp.plan
     a = p.penetrate_angle_rad
     x0, y0 = p.entry_x_m + p.clearance_m / math.tan(a), p.ground_y_m + p.clearance_m
-    for frac in _START_RUN_FRACS:  # far out on the line the stick may be at its stroke's end
+    if not cfg.line_start_fracs:
+        return pp
+    for frac in cfg.line_start_fracs:  # far out on the line the stick may be at its stroke's end
         run = frac * cfg.reach_m
         try:
             plan = replace(p, start_x_m=x0 + run * math.cos(a), start_y_m=y0 + run * math.sin(a))
@@ -704,7 +716,7 @@ def _near_grade(pp: PassPlan, model: ForceModel, cfg: PlannerConfig, width_m: fl
     on the near wall). Both grow with the speed and with the force, so there the speed is cut
     in proportion to the force the site's own passes say the cut will need (`ForceModel`);
     the lighter cuts (loam's) keep their speed, and a roughing pass its drag's."""
-    if cfg.fixed_depth_m is not None or model.line() is None:
+    if cfg.grade_force_frac is None or cfg.fixed_depth_m is not None or model.line() is None:
         return pp
     force_n = model.expected_n(pp.mean_cut_m(width_m))
     k = min(1.0, max(cfg.grade_force_frac * cfg.bucket_force_n / force_n, cfg.grade_speed_min_frac))

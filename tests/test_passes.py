@@ -223,7 +223,7 @@ def test_near_grade_the_dig_phases_slow_for_a_heavy_cut_and_a_roughing_pass_its_
     (loam's forces), the fixed planner and a site without passes keep their speeds."""
     known = _flat()
     design = DesignSurface(_trench(known.xs_m), 0.05)
-    cfg = PlannerConfig(bucket_force_n=RATING_N)
+    cfg = PlannerConfig(bucket_force_n=RATING_N, grade_force_frac=0.25)
     heavy = _model((0.05, 55e3), (0.1, 65e3))  # stiff clay: P = 45 kN + 200 kN/m · d
     light = _model((0.1, 14e3), (0.2, 25e3))  # loam
     roughed = KnownGround(known.x0_m, known.dx_m,
@@ -236,8 +236,10 @@ def test_near_grade_the_dig_phases_slow_for_a_heavy_cut_and_a_roughing_pass_its_
     assert pp.plan.speed_mps == pytest.approx(cfg.finish_speed_frac * 0.08 * cfg.reach_m)  # the finishing speed, × k
     assert plan_pass(M, roughed, design, light, cfg).plan.phase_speed_frac == (1.0, 1.0, 1.0)
     assert plan_pass(M, roughed, design, ForceModel(), cfg).plan.phase_speed_frac == (1.0, 1.0, 1.0)
-    fixed = PlannerConfig(bucket_force_n=RATING_N, fixed_depth_m=0.3)
+    fixed = PlannerConfig(bucket_force_n=RATING_N, fixed_depth_m=0.3, grade_force_frac=0.25)
     assert plan_pass(M, roughed, design, heavy, fixed).plan.phase_speed_frac == (1.0, 1.0, 1.0)
+    off = PlannerConfig(bucket_force_n=RATING_N)  # the default: off
+    assert plan_pass(M, roughed, design, heavy, off).plan.phase_speed_frac == (1.0, 1.0, 1.0)
     # a roughing layer from the top: its curl up the near wall only
     top = plan_pass(M, known, design, heavy, cfg)
     assert top.reason == "force"
@@ -246,20 +248,22 @@ def test_near_grade_the_dig_phases_slow_for_a_heavy_cut_and_a_roughing_pass_its_
 
 
 def test_the_approach_comes_down_the_penetrations_line():
-    """A planned pass starts `_START_RUN_FRACS` of the reach up the penetration's line from
-    the pre-entry point (no corner between the approach and the penetration), and its path,
-    approach included, stays above the design."""
-    from controller.passes import _START_RUN_FRACS
-
+    """With `PlannerConfig.line_start_fracs` a planned pass starts that far up the
+    penetration's line from the pre-entry point (no corner between the approach and the
+    penetration; the first pass's stick reaches only the nearest), and its path, approach
+    included, stays above the design; without, straight above it."""
     known = _flat()
     design = DesignSurface(_trench(known.xs_m), 0.05)
-    cfg = PlannerConfig(bucket_force_n=RATING_N)
+    fracs = (0.05, 0.035, 0.025)
+    cfg = PlannerConfig(bucket_force_n=RATING_N, line_start_fracs=fracs)
+    plain = plan_pass(M, known, design, ForceModel(), PlannerConfig(bucket_force_n=RATING_N)).plan
     p = plan_pass(M, known, design, ForceModel(), cfg).plan
+    assert plain.start_x_m == pytest.approx(plain.entry_x_m + plain.clearance_m, abs=1e-12)  # straight above
     a = p.penetrate_angle_rad
     x0, y0 = p.entry_x_m + p.clearance_m / math.tan(a), p.ground_y_m + p.clearance_m
     assert_close(math.atan2(p.start_y_m - y0, p.start_x_m - x0), a, atol=1e-12)
     run = math.hypot(p.start_x_m - x0, p.start_y_m - y0) / cfg.reach_m
-    assert min(abs(run - f) for f in _START_RUN_FRACS) < 1e-12
+    assert min(abs(run - f) for f in fracs) < 1e-12
     approach = sample(p, 0.5 * p.s_ends[0])
     assert approach.phase == "approach"
     assert_close(approach.tangent_rad, a - math.pi, atol=1e-9)  # down the line
