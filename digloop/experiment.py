@@ -132,7 +132,7 @@ def run_dig(
     acc = _Accumulator(plant.plant_machine, rating)
 
     def record(info: TickInfo, _: SteppablePlant) -> None:
-        acc.add(info, plant.ground_truth())
+        acc.add(info, plant.ground_truth)
         if on_tick is not None:
             on_tick(info, plant)
 
@@ -218,7 +218,9 @@ class _Accumulator:
         self.faults: list[tuple[float, str]] = []
         self.stop_causes: list[str] = []
 
-    def add(self, info: TickInfo, gt) -> None:
+    def add(self, info: TickInfo, ground_truth: Callable[[], object]) -> None:
+        """Score one tick; ``ground_truth()`` (the plant's truth after it) is read only on the
+        ticks the scores use (the cutting phases of the dig)."""
         if info.safety_reasons:
             self.interventions += 1
             for r in info.safety_reasons:
@@ -236,6 +238,7 @@ class _Accumulator:
             self.below_ticks += p < lo
         if info.mode != "dig" or info.phase not in _DIG_PHASES:
             return
+        gt = ground_truth()
         self.relief_ticks += any(gt.at_relief)
         self.peak_cap = max(self.peak_cap, *gt.p_cap_pa)
         self.dig_ticks += 1
