@@ -346,8 +346,69 @@ def test_the_nominal_sweep_is_the_plan_s_bite():
     assert L.EnvelopeLogicConfig.for_envelope(_band(), plan, DT).win_back is None
 
 
+# a sweep counted from an earlier cut (0.3 m³ at s = 0), sampled every 0.25 of progress, over a
+# cut 2 m wide ending at s = 0.75 on a 10 m path
+_SWEEP = L.WinBack((0.3, 0.9, 1.2, 1.5, 1.6), 0.25, 0.0, 2.0, 0.75, 10.0)
+
+
+def test_the_nominal_sweep_is_read_at_its_samples_and_linearly_between_them():
+    # at a sample the nominal is the sample itself: contents equal to it lose nothing, exactly
+    assert _SWEEP.depth_m(0.0, 0.3) == 0.0 and _SWEEP.depth_m(0.25, 0.9) == 0.0
+    # an empty bucket at s = 0.25: 0.9 m³ lost over the 5 m of cut ahead, 2 m wide
+    assert _SWEEP.depth_m(0.25, 0.0) == pytest.approx(0.9 / (2.0 * 5.0))
+    # halfway between samples, halfway between their volumes: 0.6 m³ at s = 0.125 (6.25 m ahead),
+    # 1.05 m³ at s = 0.375 (3.75 m ahead)
+    assert _SWEEP.depth_m(0.125, 0.0) == pytest.approx(0.6 / (2.0 * 6.25))
+    assert _SWEEP.depth_m(0.375, 0.0) == pytest.approx(1.05 / (2.0 * 3.75))
+
+
+def test_before_its_start_and_past_its_end_the_nominal_sweep_is_its_first_and_last_volume():
+    # before s = 0 the path has swept what it had at 0: 0.3 m³, over the 12.5 m ahead of s = -0.5
+    assert _SWEEP.depth_m(-0.5, 0.0) == pytest.approx(0.3 / (2.0 * 12.5))
+    assert _SWEEP.depth_m(-0.5, 0.3) == 0.0
+    # from the last sample on, 1.6 m³: 0.1 m³ short over the shortest cut ahead (past the cut's end)
+    for s in (1.0, 1.1, 2.0):
+        assert _SWEEP.depth_m(s, 1.5) == pytest.approx(0.1 / (2.0 * L._AHEAD_MIN_M))
+        assert _SWEEP.depth_m(s, 1.6) == 0.0
+
+
+def test_a_loss_up_to_the_overfill_costs_nothing_and_beyond_it_only_the_excess():
+    win = dataclasses.replace(_SWEEP, overfill_m3=0.2)
+    assert win.depth_m(0.5, 1.05) == 0.0  # 0.15 m³ lost, less than the bucket could not hold anyway
+    assert win.depth_m(0.5, 0.5) == pytest.approx((0.7 - 0.2) / (2.0 * 2.5))  # 0.7 lost, 2.5 m ahead
+
+
+def test_two_samples_make_a_sweep():
+    win = L.WinBack((0.0, 1.0), 1.0, 0.0, 1.0, 1.0, 1.0)
+    assert win.depth_m(0.5, 0.0) == pytest.approx(0.5 / (1.0 * 0.5))
+
+
+def test_a_bite_larger_than_the_bucket_overfills_it_by_the_whole_sweep_s_excess():
+    """With a bucket holding 0.4 m³ of bank, the overfill is what the sweep to the end of the
+    curl takes beyond that: at least the bite at the end of the drag (D L + D² / (2 tan α)) w,
+    within the profile's cells, beyond 0.4 m³."""
+    from controller.fill import FillConfig
+
+    import kinematics as K
+
+    m = K.default_machine()
+    plan = _plan()
+    fill = dataclasses.replace(FillConfig.for_plan(plan, m), capacity_m3=0.4 * 1.25, swell=1.25)
+    assert fill.max_bank_m3 == pytest.approx(0.4)
+    win = L.WinBack.for_plan(plan, fill)
+    d = plan.depth_m
+    bite = m.bucket_width_m * (d * plan.drag_length_m + d * d / (2.0 * math.tan(plan.penetrate_angle_rad)))
+    assert win.overfill_m3 >= bite - 2 * fill.cell_m * d * m.bucket_width_m - 0.4 > 0.0
+    assert win.overfill_m3 == pytest.approx(win.bank_m3[-1] - 0.4)
+    # sampled coarsely, the chords still cut at the last sample but one: the whole sweep is the last
+    coarse = L.WinBack.for_plan(plan, fill, n=4)
+    assert coarse.bank_m3[-2] < coarse.bank_m3[-1]
+    assert coarse.overfill_m3 == pytest.approx(coarse.bank_m3[-1] - 0.4)
+
+
 @pytest.mark.parametrize(("kw", "field"), [
-    ({"bank_m3": (0.0,)}, "bank_m3"), ({"bank_m3": (0.0, math.nan)}, "bank_m3"), ({"ds": 0.0}, "ds"),
+    ({"bank_m3": (0.0,)}, "bank_m3"), ({"bank_m3": (0.0, math.nan)}, "bank_m3"), ({"bank_m3": (0.0, -0.1)}, "bank_m3"),
+    ({"bank_m3": (0.0, math.inf)}, "bank_m3"), ({"ds": 0.0}, "ds"),
     ({"overfill_m3": -1.0}, "overfill_m3"), ({"width_m": 0.0}, "width_m"), ({"cut_end_s": 0.0}, "cut_end_s"),
     ({"length_m": math.inf}, "length_m"),
 ])
