@@ -190,6 +190,48 @@ def test_a_back_off_starts_where_the_bucket_stands_and_raises_the_cut_once_it_is
     assert d.depth_offset_m == DEEPEN_MAX
 
 
+def test_a_back_off_s_first_tick_keeps_the_cut_and_its_end_in_the_plan_s_range():
+    """Where the bucket stands sets the path only with both its progress and depth known, on
+    the first tick alone; the depth offset through it stays within [-raise_max_m, deepen_max_m]
+    and the back-off's end no lower than back_min_s, and never ahead of where it was to end
+    (back_off_ds behind the path where the back-off began)."""
+    cfg = _cfg(persist_ticks=1)
+    out, st = _drive(cfg, [ABOVE], s=0.5)
+    assert st.back_to_s == pytest.approx(0.4)
+    depth, speed = out[0].depth_offset_m, out[0].speed_scale
+
+    def tick(state, s, bucket_s, bucket_depth, bucket_s0):
+        return L.step(cfg, state, s, 0.0, True, True, depth, speed, math.nan, math.nan, bucket_s, bucket_depth, bucket_s0)
+
+    high, st1 = tick(st, 0.5, 0.47, -0.4, 0.47)  # the bucket 0.4 m above the plan's cut
+    assert high.s_to == 0.47 and high.depth_offset_m == -RAISE_MAX and st1.back_to_s == pytest.approx(0.37)
+    assert st1.side == 1  # still backing off
+    near, st2 = tick(st, 0.5, 0.15, 0.0, 0.15)  # 0.1 behind the bucket is below back_min_s
+    assert near.s_to == 0.15 and st2.back_to_s == 0.1
+    ahead, st3 = tick(st, 0.5, 0.53, 0.0, 0.53)  # the bucket ahead of the path
+    assert ahead.s_to == 0.53 and st3.back_to_s == st.back_to_s
+    unknown, st4 = tick(st, 0.5, 0.47, math.nan, 0.47)  # its depth unknown: the path stays
+    assert math.isnan(unknown.s_to) and unknown.depth_offset_m == depth and st4.back_to_s == st.back_to_s
+    later, _ = tick(st1, 0.46, 0.30, 0.1, 0.465)  # only the first tick moves the path
+    assert math.isnan(later.s_to) and later.depth_offset_m == pytest.approx(depth - cfg.lift_rate_mps * DT)  # off the face: rising
+
+
+def test_a_back_off_raises_the_cut_only_once_the_bucket_is_more_than_clear_ds_back():
+    """From where it stuck (s = 0.5 on the nominal path), clear_ds = 0.0625 back: at exactly
+    that the bucket is still taken to be in the face; beyond it the cut rises (1 cm a tick)."""
+    cfg = _cfg(persist_ticks=1, clear_ds=0.0625, lift_rate_mps=1.0)
+    out, st = _drive(cfg, [ABOVE], s=0.5)
+
+    def tick(state, depth, bucket_s, bucket_depth, bucket_s0):
+        return L.step(cfg, state, 0.45, 0.0, True, True, depth, -1.0, math.nan, math.nan, bucket_s, bucket_depth, bucket_s0)
+
+    d, st = tick(st, out[0].depth_offset_m, 0.5, 0.0, 0.5)
+    d, st = tick(st, d.depth_offset_m, math.nan, math.nan, 0.4375)
+    assert d.depth_offset_m == 0.0 and not st.back_clear
+    d, st = tick(st, d.depth_offset_m, math.nan, math.nan, 0.4374)
+    assert d.depth_offset_m == pytest.approx(-0.01) and st.back_clear
+
+
 def test_at_the_machine_s_limit_a_back_off_raises_the_cut_as_far_as_it_may_at_once():
     """A back-off the cap pressure started (the machine at its limit, where P tells nothing of
     how much harder the ground is) raises to -raise_max_m; one the band started by raise_step_m;
@@ -290,6 +332,20 @@ def test_a_volume_won_back_lets_the_cut_return_to_the_plan_s_depth():
     assert out[0].depth_offset_m == pytest.approx(0.098) and out[-1].depth_offset_m == 0.0
     over, _ = _drive(cfg, [40e3] * 3, s=0.5, state=st, start=(0.0, 1.0), bank=0.9)  # more than nominal
     assert [d.depth_offset_m for d in over] == [0.0] * 3
+
+
+def test_from_the_plan_s_depth_the_cut_deepens_at_the_deepening_rate_and_stops_at_its_target():
+    """Relaxing (0.1 m/s) is for a raised cut: from the plan's depth itself a loss deepens the
+    cut at the deepening rate (0.2 m/s, 2 mm a tick); moving back, the cut stops at the depth
+    the loss asks for (the plan's, nothing lost), not a step past it."""
+    cfg = _won()
+    st = L.init(cfg)._replace(resume_s=0.45, backed_off=True)
+    deeper, _ = _drive(cfg, [40e3], s=0.5, state=st, start=(0.0, 1.0), bank=0.5 - 0.3)
+    assert deeper[0].depth_offset_m == pytest.approx(0.002)
+    back, _ = _drive(cfg, [40e3], s=0.5, state=st, start=(0.001, 1.0), bank=0.5)
+    assert back[0].depth_offset_m == 0.0
+    less, _ = _drive(cfg, [40e3], s=0.5, state=st, start=(0.101, 1.0), bank=0.5 - 0.3)
+    assert less[0].depth_offset_m == _WIN.depth_m(0.5, 0.5 - 0.3) == pytest.approx(0.1)
 
 
 def test_a_loss_the_range_cannot_win_back_deepens_to_its_bound():
