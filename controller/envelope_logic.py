@@ -24,7 +24,7 @@ progress s, or the sample number for a sample-indexed envelope):
      back-off's end is ``back_off_ds`` behind the bucket;
   2. *back out*: the path runs backwards (speed scale −``back_speed_scale``) with the bucket
      holding its stroke (`controller.loop`), the cut at the bucket's depth until the bucket has
-     come ``clear_ds`` back from where it stuck (measured on the nominal path, which a depth
+     come more than ``clear_ds`` back from where it stuck (measured on the nominal path, which a depth
      offset does not move). Raising the cut in the face would pull the blade up through it (the
      soil resists a blade moved up or back as it resists one moved on), and slowing down alone
      changes nothing;
@@ -232,8 +232,9 @@ class EnvelopeLogicConfig:
     relief_raise_max : bool
         A back-off the cap pressure started raises the cut to −``raise_max_m`` at once.
     clear_ds : float
-        A back-off raises the cut once the bucket has come this far (progress) back from where
-        it stuck (``clear_m`` over the plan's drag, `for_envelope`; 0: at once).
+        A back-off raises the cut once the bucket has come more than this far (progress) back
+        from where it stuck (``clear_m`` over the plan's drag, `for_envelope`; 0: as soon as it
+        has moved back at all).
     lift_rate_mps : float
         Rate at which a back-off raises the cut, m/s (in the bucket's own trench).
     back_speed_scale : float
@@ -587,7 +588,7 @@ def _backing(config: EnvelopeLogicConfig, state: EnvelopeLogicState, s: float, l
     """A tick of a back-off (module docstring, "above"). On its first tick with the bucket
     known, the path goes to where the bucket stands (``bucket_s``, ``bucket_depth_m``: the
     decision's ``s_to`` and depth offset) and its end to ``back_off_ds`` behind that. The cut
-    rises at ``lift_rate_mps`` once the bucket has come ``clear_ds`` back off the face it stuck
+    rises at ``lift_rate_mps`` once the bucket has come more than ``clear_ds`` back off the face it stuck
     in (``bucket_s0`` against ``bucket_from_s``, on the nominal path; NaN: at once); the path
     waits at its end until the cut is up. It ends there, after the timeout, or as soon as the
     bucket has slid on by more than ``back_off_ds`` (timed out: the tick follows it)."""
