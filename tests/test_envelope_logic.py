@@ -257,6 +257,7 @@ def test_following_the_bucket_drops_a_raise_and_waits_for_the_pull_to_let_go():
     assert depth == 0.0 and st.resume_s == 0.45 and st.backed_off and not st.relief_armed
     assert texts((why,))[0].startswith("envelope: follow (the bucket is ahead of the path: on from s = 0.400 to 0.450")
     assert L.follow(cfg, st, 0.40, 0.45, 0.1)[0] == 0.1
+    assert L.follow(cfg, L.init(cfg), 0.40, 0.45, 0.0)[1].backed_off  # from here the volume may need winning back
 
     def drive(pressures, state, s=0.46):
         out = []
