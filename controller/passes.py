@@ -687,11 +687,11 @@ def _line_start(pp: PassPlan, ground: KnownGround, target: DesignSurface, cfg: P
     approach turns into the penetration it cuts the corner towards the inside, and a
     penetration along the far wall has the wall there (0.04 m below the design, loam and
     gravel, before). A straight approach has no corner."""
+    if not cfg.line_start_fracs:
+        return pp
     p = pp.plan
     a = p.penetrate_angle_rad
     x0, y0 = p.entry_x_m + p.clearance_m / math.tan(a), p.ground_y_m + p.clearance_m
-    if not cfg.line_start_fracs:
-        return pp
     for frac in cfg.line_start_fracs:  # far out on the line the stick may be at its stroke's end
         run = frac * cfg.reach_m
         try:

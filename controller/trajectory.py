@@ -620,25 +620,14 @@ def progress_near(plan: DigPlan, s: float, depth_offset_m: float, x_m: float, y_
     also behind the path: where a bucket stalled in hard ground stands while the path has run
     on ahead of it by the lag the path block allows.
     """
-    if not (s == s and finite3(x_m, y_m, depth_offset_m)):
+    seg = _straight_segment(plan, s, depth_offset_m, x_m, y_m)
+    if seg is None:
         return s
-    i, _ = _phase_at(plan, s)
-    nodes = plan._nodes0 if depth_offset_m == 0.0 else _nodes(plan, plan.depth_m + depth_offset_m)
-    na, nb = nodes[i], nodes[i + 1]
-    if na[2] != nb[2]:  # the bucket turns: the tool point's path is not a segment
-        return s
-    a3 = plan.linkage.a3
-    ox, oy = a3 * math.cos(na[2]), a3 * math.sin(na[2])
-    x0, y0 = na[0] + ox, na[1] + oy
-    dx, dy = nb[0] - na[0], nb[1] - na[1]
-    ll = dx * dx + dy * dy
-    if not ll > 0.0:
-        return s
-    u = ((x_m - x0) * dx + (y_m - y0) * dy) / ll
-    u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
-    ends = plan.s_ends
-    s0 = ends[i - 1] if i else 0.0
-    return s0 + u * (ends[i] - s0)
+    i, na, nb = seg
+    a3 = plan.linkage.a3  # the tool point's segment: H's shifted by a3·e(φ)
+    got = _progress_on(plan, i, na[0] + a3 * math.cos(na[2]), na[1] + a3 * math.sin(na[2]),
+                       nb[0] - na[0], nb[1] - na[1], x_m, y_m)
+    return got if got == got else s
 
 
 def joint_on_path(plan: DigPlan, s: float, depth_offset_m: float, x_m: float, y_m: float) -> tuple[float, float]:
@@ -651,27 +640,43 @@ def joint_on_path(plan: DigPlan, s: float, depth_offset_m: float, x_m: float, y_
     end) the offset stays ``depth_offset_m`` and the progress is that of the nearest point;
     elsewhere, and for a NaN input, ``(s, depth_offset_m)``.
     """
-    if not (s == s and finite3(x_m, y_m, depth_offset_m)):
+    seg = _straight_segment(plan, s, depth_offset_m, x_m, y_m)
+    if seg is None:
         return s, depth_offset_m
-    i, _ = _phase_at(plan, s)
-    nodes = plan._nodes0 if depth_offset_m == 0.0 else _nodes(plan, plan.depth_m + depth_offset_m)
-    na, nb = nodes[i], nodes[i + 1]
-    if na[2] != nb[2]:  # the bucket turns: the path is not a segment
-        return s, depth_offset_m
+    i, na, nb = seg
     offset = depth_offset_m
     if na[1] == nb[1]:  # the drag: H's own depth
         offset = depth_offset_m + (na[1] - y_m)
         nodes = _nodes(plan, plan.depth_m + offset)
         na, nb = nodes[i], nodes[i + 1]
-    dx, dy = nb[0] - na[0], nb[1] - na[1]
+    got = _progress_on(plan, i, na[0], na[1], nb[0] - na[0], nb[1] - na[1], x_m, y_m)
+    return (got, offset) if got == got else (s, depth_offset_m)
+
+
+def _straight_segment(plan: DigPlan, s: float, depth_offset_m: float, x_m: float,
+                      y_m: float) -> tuple[int, Node, Node] | None:
+    """``(i, na, nb)``: the phase ``s`` lies in and its end nodes (bucket joint and angle) at
+    ``depth_offset_m``, where the bucket angle is held over the phase (the penetrate and the
+    drag: H and the tool point run straight segments); None there otherwise or for a NaN input."""
+    if not (s == s and finite3(x_m, y_m, depth_offset_m)):
+        return None
+    i, _ = _phase_at(plan, s)
+    nodes = plan._nodes0 if depth_offset_m == 0.0 else _nodes(plan, plan.depth_m + depth_offset_m)
+    na, nb = nodes[i], nodes[i + 1]
+    return None if na[2] != nb[2] else (i, na, nb)
+
+
+def _progress_on(plan: DigPlan, i: int, x0: float, y0: float, dx: float, dy: float, x_m: float, y_m: float) -> float:
+    """The progress of the point nearest ``(x_m, y_m)`` on phase ``i``'s segment from
+    ``(x0, y0)`` along ``(dx, dy)``, clamped to the segment; NaN for a segment of no length."""
     ll = dx * dx + dy * dy
     if not ll > 0.0:
-        return s, depth_offset_m
-    u = ((x_m - na[0]) * dx + (y_m - na[1]) * dy) / ll
+        return math.nan
+    u = ((x_m - x0) * dx + (y_m - y0) * dy) / ll
     u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
     ends = plan.s_ends
     s0 = ends[i - 1] if i else 0.0
-    return s0 + u * (ends[i] - s0), offset
+    return s0 + u * (ends[i] - s0)
 
 
 def _flagged(sp: Setpoint) -> Setpoint:
