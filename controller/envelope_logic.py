@@ -26,8 +26,8 @@ progress s, or the sample number for a sample-indexed envelope):
      holding its stroke (`controller.loop`), the cut at the bucket's depth until the bucket has
      come more than ``clear_ds`` back from where it stuck (measured on the nominal path, which a depth
      offset does not move). Raising the cut in the face would pull the blade up through it (the
-     soil resists a blade moved up or back as it resists one moved on), and slowing down alone
-     changes nothing;
+     soil resists a blade moved up along the face as it resists one moved on; one backed out
+     of it hardly at all, `sim.terrain.lip_contact`), and slowing down alone changes nothing;
   3. *rise in the trench*: then the cut rises at ``lift_rate_mps`` (the bucket is in its own
      trench, which is free) by ``raise_step_m``, or at once to −``raise_max_m`` when the cap
      pressure started the back-off (``relief_raise_max``: at the machine's limit the estimate

@@ -18,7 +18,8 @@ One plant step (``step_s``, default 2 ms; docs/simulator.md on the step), in thi
    scenario's probes (`Scenario.probe_wrench_at`) and, if the soil is enabled, the soil
    resistance (`sim.soil.SoilModel.wrench`, depth measured against
    `Terrain.surface_at_lip_y`, the ground on the side the lip heads to, a play operator of
-   the tip's x travel, `sim.terrain.lip_heading`). The soil's velocity-regularised part,
+   the tip's x travel, `sim.terrain.lip_heading`; a lip backing out of the face it heads to
+   meets less of it, none when straight out, `sim.terrain.lip_contact`). The soil's velocity-regularised part,
    which is stiff at a millisecond step (≈ F / 1 cm/s near standstill), enters the arm implicitly
    as a tool-point damping K = α I + β R₉₀ fitted so that −K v = the soil force at the
    current tip velocity v; the rock contact force (a spring) is explicit. The reported soil
@@ -96,7 +97,7 @@ from .scenario import load_scenario
 from .scenario_records import Scenario
 from .sensors import SensorModel
 from .soil import Rock, RockEvent, SoilClass, SoilModel, SoilParams, SoilZone, soil_class
-from .terrain import BucketFill, Terrain, lip_heading
+from .terrain import BucketFill, Terrain, lip_contact, lip_heading
 
 if TYPE_CHECKING:  # sim.site builds on this module
     from .site import SiteGround
@@ -585,7 +586,9 @@ class SimMachine:
                 dts = self._soil_dt_pending + dt
                 self._soil_dt_pending = 0.0
                 fill = self.fill
-                wx, wy, _ = soil.wrench(x, y, vx, vy, phi, self.terrain.surface_at_lip_y(x, self._heading), fill.fill_frac, fill.heap_m3, dts)
+                facing, contact = lip_contact(self._heading, vx, vy)
+                wx, wy, _ = soil.wrench(x, y, vx, vy, phi, self.terrain.surface_at_lip_y(x, facing), fill.fill_frac,
+                                        fill.heap_m3, dts, contact)
                 for lo, hi in self._rock_spans:
                     if lo <= x <= hi:
                         bd = soil.breakdown()

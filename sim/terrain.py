@@ -22,7 +22,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["DEFAULT_CELL_M", "LIP_REACH_CELLS", "LIP_TURN_TRAVEL_M", "lip_heading", "Terrain", "BucketFill"]
+__all__ = ["DEFAULT_CELL_M", "LIP_REACH_CELLS", "LIP_SEPARATION_SPEED_M_S", "LIP_TURN_TRAVEL_M", "lip_contact",
+           "lip_heading", "Terrain", "BucketFill"]
 
 #: Default height-profile cell, m (reference: "≈ 2.5 cm cells").
 DEFAULT_CELL_M = 0.025
@@ -36,6 +37,12 @@ LIP_REACH_CELLS = 1.5
 #: tool point of ≈ 2 t at 250 Hz moves it ≈ 15 µm), and short beside a cell, so a bucket
 #: that backs off a face leaves it within 5 mm.
 LIP_TURN_TRAVEL_M = 0.005
+
+
+#: Below this speed a lip backing out of a face still rubs it, m/s (`lip_contact`): the same
+#: order as the soil's speed regularisation (1 cm/s, `sim.soil.SoilParams`), a tenth of it, so
+#: that a bucket backing out at a few mm/s is all but free of the face.
+LIP_SEPARATION_SPEED_M_S = 0.001
 
 
 def lip_heading(heading: float, dx_m: float, travel_m: float = LIP_TURN_TRAVEL_M) -> float:
@@ -54,6 +61,35 @@ def lip_heading(heading: float, dx_m: float, travel_m: float = LIP_TURN_TRAVEL_M
     if h >= 1.0:
         return 1.0
     return h
+
+
+def lip_contact(heading: float, vx_m_s: float, vy_m_s: float) -> tuple[float, float]:
+    """Which face the lip bears on as it moves at (vx, vy), and how much: (facing, contact κ).
+
+    Soil resists a blade moving into it, not one moving away from it (it cannot pull a blade
+    back, its adhesion aside). ``heading`` (`lip_heading`) weighs the two faces, h the one on
+    the +x side and 1 − h the one on the −x side; each bears on the blade by its weight times
+    the share of the motion that does not leave it. That share is 1 − a, with a = max(0, vx) /
+    (|v| + v_c) leaving the −x face and max(0, −vx) / (|v| + v_c) the +x one:
+    w₊ = h (1 − a₊), w₋ = (1 − h)(1 − a₋). The contact κ = w₊ + w₋ ∈ [0, 1] scales the soil's
+    force (`sim.soil.SoilModel.wrench`), and ``facing`` = w₊ / κ is the heading
+    `Terrain.surface_at_lip_y` measures the depth with. A blade moving towards the face the
+    heading names, or straight up or down, meets it as before (κ = 1, facing = heading); one
+    backing straight out of it meets it less the faster it goes (κ = v_c / (|v| + v_c): 0.2 at
+    4 mm/s), at an angle in proportion to the motion that still presses on it.
+
+    v_c = `LIP_SEPARATION_SPEED_M_S` makes κ continuous in v through rest: a lip creeping back by
+    less than that still rubs the face it was cutting (the face's elastic rebound), so a bucket
+    stalled against a face or a rock, whose tip dithers about rest, meets the soil's damping
+    alike both ways, as before, and no force switches on and off with the sign of a velocity
+    at the plant step (`docs/simulator.md`, "Soil contact").
+    """
+    speed = math.hypot(vx_m_s, vy_m_s)
+    inv = 1.0 / (speed + LIP_SEPARATION_SPEED_M_S)
+    w_plus = heading * (1.0 + vx_m_s * inv if vx_m_s < 0.0 else 1.0)
+    w_minus = (1.0 - heading) * (1.0 - vx_m_s * inv if vx_m_s > 0.0 else 1.0)
+    contact = w_plus + w_minus
+    return w_plus / contact, contact
 
 
 def _require(ok: bool, field: str, what: str, value: object) -> None:

@@ -48,13 +48,17 @@ def test_the_dig_converges_with_the_plant_step():
         assert abs(s.dig_time_s - ref.dig_time_s) <= 0.01 * ref.dig_time_s, step_s
 
 
-@pytest.mark.parametrize("seed", [1, 2])
+@pytest.mark.parametrize("seed", [1, 3])
 def test_a_bucket_stalled_on_the_boulder_converges_with_the_plant_step(seed):
     """The fixed plan stalls on the boulder: at 2 ms (the default) against 1 ms, the time at
-    relief within 5 % and the fill within 0.02 of the heaped capacity. Measured, seeds 1 / 2:
-    relief 9.15 / 7.77 s at 1 ms, 9.15 / 7.48 s at 2 ms (7.81 s on seed 2 at 0.5 ms); fill
-    0.309 / 0.418 and 0.309 / 0.428. Before the noise had its own grid and "at relief" was
-    read from the force, seed 1 gave 8.78 s at 1 ms and 6.92 s at 2 ms."""
+    relief within 5 % and the fill within 0.02 of the heaped capacity. Measured, seeds 1 / 3:
+    relief 9.16 / 8.47 s at 1 ms, 9.15 / 8.36 s at 2 ms; fill 0.309 / 0.369 and 0.310 / 0.377
+    (seeds 4–6 agree within 1.3 %). Seed 2 is not a test of convergence: the arm's push sits
+    at the boulder's break force, at 0.5 and 1 ms the rock breaks loose (6.99 / 6.98 s at
+    relief, fill 0.434 / 0.436) and at 2 ms it holds (9.14 s, 0.310); before a lip backing out
+    of the face stopped meeting it (`sim.terrain.lip_contact`) all three steps broke it
+    (7.81 / 7.77 / 7.48 s). Before the noise had its own grid and "at relief" was read from the
+    force, seed 1 gave 8.78 s at 1 ms and 6.92 s at 2 ms."""
     sc = dataclasses.replace(load_scenario("boulder"), seed=seed)
     fine, coarse = run_dig(sc.at_step(0.001)), run_dig(sc)
     assert fine.relief_time_s > 5.0

@@ -656,3 +656,15 @@ def test_blade_force_against_a_measured_soil_bin():
         h, v = S.blade_force(clay, 0.26, depth, math.radians(23.0), 0.0, kmh / 3.6)
         assert 0.75 <= h / h_meas <= 1.4, (kmh, depth, h, h_meas)
         assert v < 0.0 and 0.75 <= -v / v_meas <= 1.4, (kmh, depth, v, v_meas)
+
+
+@settings(max_examples=examples(50), deadline=None)
+@given(st.floats(0.0, 1.0), st.floats(0.05, 0.5), st.floats(-0.8, 0.8))
+def test_the_soil_force_scales_with_the_lip_contact(contact, depth, vy):
+    """κ (`sim.terrain.lip_contact`) scales every soil term; κ = 1 is the default."""
+    a, b = _model(), _model()
+    full = a.wrench(5.0, -depth, -0.5, vy, ANGLE_45_RAD, 0.0, 0.4, 0.1, DT_S)
+    assert full == b.wrench(5.0, -depth, -0.5, vy, ANGLE_45_RAD, 0.0, 0.4, 0.1, DT_S, 1.0)
+    part = _model().wrench(5.0, -depth, -0.5, vy, ANGLE_45_RAD, 0.0, 0.4, 0.1, DT_S, contact)
+    assert_close(part[0], contact * full[0], rtol=1e-12, atol=1e-9)
+    assert_close(part[1], contact * full[1], rtol=1e-12, atol=1e-9)

@@ -8,7 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sim.soil import SOIL_CLASSES, SoilModel, SoilParams
-from sim.terrain import DEFAULT_CELL_M, LIP_REACH_CELLS, LIP_TURN_TRAVEL_M, BucketFill, Terrain, lip_heading
+from sim.terrain import (DEFAULT_CELL_M, LIP_REACH_CELLS, LIP_SEPARATION_SPEED_M_S, LIP_TURN_TRAVEL_M, BucketFill, Terrain,
+                         lip_contact, lip_heading)
 from conftest import assert_close, examples
 
 WIDTH_M = 1.2
@@ -154,6 +155,77 @@ def test_the_lip_heading_is_a_play_operator_of_the_x_travel():
         h = lip_heading(h, +0.001)
     assert_close(h, 0.004 / LIP_TURN_TRAVEL_M)           # turning: 4 mm of 5
     assert lip_heading(h, +0.01) == 1.0
+
+
+def test_the_lip_meets_the_face_it_moves_into_and_not_the_one_it_backs_out_of():
+    vc = LIP_SEPARATION_SPEED_M_S
+    # into the face the heading names, or straight up or down: as before
+    for h, vx, vy in ((0.0, -0.4, 0.0), (0.0, -0.3, -0.2), (1.0, 0.4, 0.1), (0.3, 0.0, 0.5), (0.7, 0.0, -0.5)):
+        assert lip_contact(h, vx, vy) == (h, 1.0)
+    assert lip_contact(0.4, 0.0, 0.0) == (0.4, 1.0)          # at rest
+    # backing straight out of a −x face, and of a +x one: κ = v_c / (|v| + v_c)
+    for h, vx in ((0.0, 0.004), (0.0, 0.4), (1.0, -0.4)):
+        facing, contact = lip_contact(h, vx, 0.0)
+        assert facing == h
+        assert_close(contact, vc / (abs(vx) + vc), rtol=1e-12)
+    # heading between the faces, backing fast out of the −x one: the +x face is what is left
+    facing, contact = lip_contact(0.4, 0.3, 0.0)
+    assert_close(facing, 0.4 / contact, rtol=1e-12)
+    assert_close(contact, 0.4 + 0.6 * vc / (0.3 + vc), rtol=1e-12)
+    # at 60° from the vertical, away from a −x face: the share of the motion that still bears
+    v = 0.5
+    facing, contact = lip_contact(0.0, v * math.sin(math.pi / 3), v * math.cos(math.pi / 3))
+    assert facing == 0.0
+    assert_close(contact, 1.0 - v * math.sin(math.pi / 3) / (v + vc), rtol=1e-12)
+
+
+@settings(max_examples=examples(200), deadline=None)
+@given(st.floats(0.0, 1.0), st.floats(-math.pi, math.pi), st.floats(0.0, 1.0), st.floats(-1e-4, 1e-4),
+       st.floats(-1e-4, 1e-4))
+def test_the_lip_contact_is_a_weight_and_continuous_in_the_velocity(heading, angle, speed, dvx, dvy):
+    """κ and the faces' weights w₊ = facing κ, w₋ = (1 − facing) κ are continuous in v, through
+    rest too (Lipschitz with 2 / v_c)."""
+    vx, vy = speed * math.cos(angle), speed * math.sin(angle)
+    facing, contact = lip_contact(heading, vx, vy)
+    assert 0.0 < contact <= 1.0 and 0.0 <= facing <= 1.0
+    f2, c2 = lip_contact(heading, vx + dvx, vy + dvy)
+    bound = 2.0 * math.hypot(dvx, dvy) / LIP_SEPARATION_SPEED_M_S * (1 + 1e-9) + 1e-12
+    assert abs(c2 * f2 - contact * facing) <= bound
+    assert abs(c2 * (1 - f2) - contact * (1 - facing)) <= bound
+
+
+def test_a_blade_backing_out_of_the_face_meets_almost_no_soil():
+    """A drag 0.3 m deep towards −x, then the tip backs out along +x at 5 cm/s: the face holds
+    it back with κ = v_c / (|v| + v_c) = 2 % of what it would resist a cut with (the face
+    cannot pull a blade back), the +x face, the cut floor level with the tip, takes over as the
+    lip turns within 5 mm, and after that nothing holds the blade."""
+    loam = SOIL_CLASSES["loam"]
+    terrain = Terrain.flat(0.0, -2.0, 12.0)
+    soil = SoilModel.realize(loam, SoilParams().without_noise(), 0, -2.0, 12.0, WIDTH_M, 1.19)
+    dt, x, y, h = 0.001, 8.0, -0.3, 0.5
+    angle = -135 * math.pi / 180
+    cutting = None
+    for vx in (-0.3,) * 1000 + (0.05,) * 200:                # 0.3 m forwards, then 1 cm back
+        x1 = x + vx * dt
+        terrain.cut(x, x1, y, WIDTH_M)
+        facing, contact = lip_contact(h, vx, 0.0)
+        fx, fy, _ = soil.wrench(x, y, vx, 0.0, angle, terrain.surface_at_lip_y(x, facing), 0.0, 0.0, dt, contact)
+        if vx < 0.0:
+            assert fx > 1e4                                  # cutting: the face resists
+            cutting = fx
+        else:
+            surface = terrain.surface_at_lip_y(x, facing)
+            full = soil.wrench(x, y, vx, 0.0, angle, surface, 0.0, 0.0, 0.0)   # as if it still cut
+            # the +x face (the cut floor, level with the tip) as the lip turns, the −x one by v_c / (|v| + v_c)
+            assert_close(contact, h + (1.0 - h) * LIP_SEPARATION_SPEED_M_S / (0.05 + LIP_SEPARATION_SPEED_M_S), rtol=1e-12)
+            assert_close(fx, contact * full[0], rtol=1e-9)
+            # a few % of the cut's force while the lip turns (at most 8.6 %, at h = 0.2, where
+            # the depth's blend still holds 2 cm of the face), nothing once it has turned
+            assert 0.0 >= fx >= -0.09 * cutting and abs(fy) <= 0.09 * cutting
+            if h == 1.0:
+                assert fx == 0.0 and fy == 0.0
+        h = lip_heading(h, x1 - x)
+        x = x1
 
 
 def test_a_tip_whose_x_velocity_dithers_at_the_face_keeps_its_depth():

@@ -34,9 +34,11 @@ replace the main soil's in FEE, the side plates and the edge; the contents and t
 heap's surcharge keep the main soil's loose density. With no zones this path is not
 entered.
 
-All soil terms are scaled by calibration · m(x) · noise · tanh(|v| / v0): at zero
+All soil terms are scaled by calibration · m(x) · noise · tanh(|v| / v0) · κ: at zero
 speed the soil force is exactly 0 and it never pushes the bucket along its motion.
-Above ground (d = 0) the soil part is exactly 0.
+Above ground (d = 0) the soil part is exactly 0. κ ∈ [0, 1] is the lip's contact with the
+face it bears on (`sim.terrain.lip_contact`: 1 for a blade moving into it, 0 for one backing
+straight out of it; the caller's, 1 by default).
 
 Rocks: the bucket meets a rock along its chord, the segment from the tool point back
 to the bucket joint (``chord_m``, the machine's a3; the bucket's bottom and back lie
@@ -103,7 +105,7 @@ class WrenchBreakdown:
     content_n : float
         Contents friction, N.
     scale : float
-        calibration × m(x) × noise × tanh(|v| / v0).
+        calibration × m(x) × noise × tanh(|v| / v0) × κ (κ the face contact).
     spatial_multiplier, noise_multiplier : float
         m(x) and the time-noise multiplier.
     rock_fx_n, rock_fy_n : float
@@ -273,7 +275,7 @@ class SoilModel:
     # Long by choice: the cut's geometry and m(x) written in, -0.6 % of the plant step's instructions (callgrind)
     def wrench(self, tip_x_m: float, tip_y_m: float, tip_vx_m_s: float, tip_vy_m_s: float,
                bucket_angle_rad: float, surface_y_m: float, fill_frac: float,
-               heap_m3: float, dt_s: float) -> tuple[float, float, float]:
+               heap_m3: float, dt_s: float, contact: float = 1.0) -> tuple[float, float, float]:
         """Soil wrench on the bucket for one simulator step (the plant's hot path).
 
         Advances the time noise by ``dt_s`` (on its grid, `NOISE_GRID_S`), checks rock contacts
@@ -300,6 +302,10 @@ class SoilModel:
             Loose volume heaped ahead of the lip, m³ (``BucketFill.heap_m3``).
         dt_s : float
             Time step since the previous call, s (advances the noise; 0 leaves it).
+        contact : float
+            κ ∈ [0, 1], the lip's contact with the face (`sim.terrain.lip_contact`, which
+            also gives the heading ``surface_y_m`` is measured with); 1: a blade moving into
+            the soil, as in a soil bin.
 
         Returns
         -------
@@ -367,7 +373,7 @@ class SoilModel:
             m0 = field[i]
             m_x = m0 + (f - i) * (field[i + 1] - m0)
 
-        scale = self._cal * m_x * noise.m * math.tanh(speed * self._inv_v0)
+        scale = self._cal * m_x * noise.m * math.tanh(speed * self._inv_v0) * contact
         tang = scale * (h_fee + side + edge + content)
         norm = scale * v_fee
         fx = rock_fx - (tang * ux + norm * nx)
