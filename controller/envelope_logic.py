@@ -62,6 +62,12 @@ progress s, or the sample number for a sample-indexed envelope):
   validated range. As the deeper cut takes the volume back,
   ΔV and with it d fall; a nominal dig (no back-off) never wins anything back.
 
+* **in the curl** (not a cutting phase: the band does not start an adjustment there) a cut the
+  logic deepened (offset > 0) whose curl holds the machine at its limit — the highest sensed
+  cap pressure above ``relief_frac`` of relief for ``persist_ticks`` ticks — rises at
+  ``lift_rate_mps`` while it stays there, to the plan's depth at most (`clay_lens`: the cut
+  deepened past the lens's edge, the curl meets the lens again). This goes beyond Hemami too.
+
 margin = ``margin_frac`` × the band's width at that point + ``margin_n`` (by default the
 estimate's noise alone: the tolerance edges carry the learning runs' uncertainty, and a margin
 in proportion to their width would count it twice); the band edges themselves are the release
@@ -76,9 +82,9 @@ has the last word: the logic only moves the setpoint.
 the highest sensed cap pressure above a fraction of relief, with no lower edge.
 
 One block of the tick, in the shape of the others: ``init(config) -> state``,
-``step(config, state, s, p_n, digging, cutting, depth_offset_m, speed_scale, p_cap_pa, bank_m3)
--> (EnvelopeDecision, state)``; plain floats, O(1). The setpoint modifiers themselves are the
-tick's state (`ControllerState.depth_offset_m`, ``speed_scale``): the logic takes them in and
+``step(config, state, s, p_n, digging, cutting, depth_offset_m, speed_scale, p_cap_pa, bank_m3,
+bucket_s, bucket_depth_m, bucket_s0, curling) -> (EnvelopeDecision, state)``; plain floats, O(1).
+The setpoint modifiers themselves are the tick's state (`ControllerState.depth_offset_m`, ``speed_scale``): the logic takes them in and
 hands back the next ones.
 """
 
@@ -488,6 +494,7 @@ def step(
     config: EnvelopeLogicConfig, state: EnvelopeLogicState, s: float, p_n: float, digging: bool,
     cutting: bool, depth_offset_m: float, speed_scale: float, p_cap_pa: float = math.nan,
     bank_m3: float = math.nan, bucket_s: float = math.nan, bucket_depth_m: float = math.nan, bucket_s0: float = math.nan,
+    curling: bool = False,
 ) -> tuple[EnvelopeDecision, EnvelopeLogicState]:
     """One tick of the envelope logic (see the module docstring).
 
@@ -502,9 +509,9 @@ def step(
         The estimated digging force P, N (NaN: unknown, no decision).
     digging : bool
         True in the dig mode; otherwise the state is kept and nothing is decided.
-    cutting : bool
-        True in the phases that cut (penetrate, drag): only there does the force start an
-        adjustment.
+    cutting, curling : bool
+        In the phases that cut (penetrate, drag): only there does the force start an
+        adjustment; in the curl: a deepened cut at the machine's limit rises (module docstring).
     depth_offset_m, speed_scale : float
         The plan's depth offset (m) and speed scale this tick.
     p_cap_pa : float
@@ -578,8 +585,29 @@ def step(
     backed = state.backed_off or side > 0
     if cutting:
         depth = _cut_depth(config, side, s, resume, backed, depth, bank_m3)
+    elif curling and depth > 0.0:
+        depth, pending, beyond, events = _curl_rise(config, state, s, depth, p_cap_pa, armed)
     new = record(EnvelopeLogicState, (side, pending, beyond, ticks, back_to, raise_to, resume, 0, backed, armed, math.nan, False))
     return record(EnvelopeDecision, (depth, speed, lo, hi, events, False, math.nan)), new
+
+
+def _curl_rise(config: EnvelopeLogicConfig, state: EnvelopeLogicState, s: float, depth: float, p_cap_pa: float,
+               armed: bool) -> tuple[float, int, int, tuple[Reason, ...]]:
+    """A tick of the curl with the cut deepened (``depth`` > 0; module docstring, "in the curl"):
+    with the highest cap pressure above the relief trigger for ``persist_ticks`` ticks, the
+    deepened cut rises at ``lift_rate_mps`` while it stays there, to the plan's depth at most.
+    Returns the depth offset, ``pending`` (2 while it rises: the event is the first tick's),
+    ``beyond`` (the ticks over the trigger) and the events."""
+    if not (armed and p_cap_pa > config._relief_trigger_pa):
+        return depth, 0, 0, ()
+    beyond = state.beyond + 1
+    if beyond < config.persist_ticks:
+        return depth, 0, beyond, ()
+    depth = depth - config._lift_step
+    depth = 0.0 if depth < 0.0 else depth
+    events = () if state.pending == 2 else (Reason("envelope", ABOVE, f"cap pressure {p_cap_pa / 1e6:.1f} MPa at "
+                                                                      f"s = {s:.3f} in the curl: the deepened cut rises"),)
+    return depth, 2, beyond, events
 
 
 def _backing(config: EnvelopeLogicConfig, state: EnvelopeLogicState, s: float, lo: float, hi: float, depth: float,

@@ -29,7 +29,8 @@ where it stopped instead of chasing a setpoint that ran on without it. A fault's
 latched, the watchdog's and invalid inputs' are not.
 
 With an envelope (`controller.envelope_logic`) the dig's depth offset and speed scale are the
-logic's, decided in the cutting phases (penetrate, drag); a negative speed scale is a back-off
+logic's, decided in the cutting phases (penetrate, drag) and, for a cut it deepened that holds
+the machine at its limit, the curl; a negative speed scale is a back-off
 (`controller.path`), whose first tick moves the path's progress to where the bucket stands
 (`EnvelopeDecision.s_to`).
 
@@ -405,7 +406,7 @@ def _adjust(config: ControllerConfig, state: ControllerState, path: PathState, p
         bucket_s = bucket_depth = bucket_s0 = math.nan
     decision, env_state = _envelope_logic.step(
         logic, state.envelope, s, signal, path.mode == "dig", phase in _CUT_PHASES, depth, speed, p_cap, bank_m3,
-        bucket_s, bucket_depth, bucket_s0)
+        bucket_s, bucket_depth, bucket_s0, phase == "curl")
     depth, events = decision.depth_offset_m, decision.events
     if decision.s_to == decision.s_to:  # a back-off's first tick: the path to where the bucket stands
         path = path._replace(s=decision.s_to)

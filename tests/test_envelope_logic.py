@@ -12,7 +12,7 @@ import pytest
 
 import envelope as E
 from controller import envelope_logic as L
-from conftest import texts
+from conftest import assert_close, texts
 
 DT = 0.01
 RAISE_MAX, DEEPEN_MAX = 0.25, 0.2
@@ -800,3 +800,40 @@ def test_the_upper_edge_is_not_widened_unless_asked():
     peaks = np.array([10e3, 20e3] * 2 + [10e3, 90e3] + [10e3, 20e3] * 2)
     env = E.learn([E.run_from_samples(s, {c: peaks for c in E.CHANNELS})], 5)
     assert L.EnvelopeLogicConfig.for_envelope(env, _plan(), DT, lo="min").band.hi == (20e3, 20e3, 90e3, 20e3, 20e3)
+
+
+def test_in_the_curl_a_deepened_cut_at_the_machine_s_limit_rises_to_the_plan_s_depth():
+    """The curl: with the cut deepened (offset > 0), the highest cap pressure above the relief
+    trigger for persist_ticks raises the offset at lift_rate_mps while it stays there, to 0 at
+    most, with one event; under the trigger, at the plan's depth or raised, or outside the
+    curl, nothing."""
+    relief = 35e6
+    cfg = _cfg(persist_ticks=3, relief_pa=relief, relief_frac=0.9, lift_rate_mps=0.8)
+    step = 0.8 * DT
+
+    def drive(depth, p_caps, state=None):
+        state, out = (L.init(cfg) if state is None else state), []
+        for p in p_caps:
+            d, state = L.step(cfg, state, 0.6, 40e3, True, False, depth, 1.0, p, curling=True)
+            depth = d.depth_offset_m
+            out.append(d)
+        return out, state
+
+    out, st = drive(0.05, [relief] * 12)
+    assert [d.depth_offset_m for d in out[:2]] == [0.05, 0.05]            # persistence
+    assert_close([d.depth_offset_m for d in out[2:8]], [0.05 - k * step for k in range(1, 7)], atol=1e-12)
+    assert out[8].depth_offset_m == 0.0 and all(d.depth_offset_m == 0.0 for d in out[8:])  # the plan's depth at most
+    assert _kinds(out) == ["above"] and "in the curl" in out[2].events[0].detail
+    assert "35.0 MPa" in out[2].events[0].detail
+    # the pressure falls under the trigger: held where it is, and a new rise waits its persistence
+    out, st = drive(0.05, [relief] * 4 + [0.5 * relief] * 3 + [relief] * 3)
+    got = [d.depth_offset_m for d in out]
+    assert got[4:7] == [got[3]] * 3 and got[7:9] == [got[3]] * 2 and got[9] < got[3]
+    assert _kinds(out) == ["above", "above"]
+    # at the plan's depth, raised, under the trigger, or without a pressure: nothing
+    for depth, p in ((0.0, relief), (-0.1, relief), (0.05, 0.85 * relief), (0.05, math.nan)):
+        out, _ = drive(depth, [p] * 10)
+        assert all(d.depth_offset_m == depth and d.events == () for d in out), (depth, p)
+    # outside the curl (and outside the cutting phases): nothing
+    d, _ = L.step(cfg, L.init(cfg), 0.6, 40e3, True, False, 0.05, 1.0, relief)
+    assert d.depth_offset_m == 0.05 and d.events == ()

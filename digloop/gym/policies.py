@@ -88,7 +88,8 @@ class EnvelopePolicy:
             bucket_s0 = progress_near(self.plan, s, 0.0, float(obs["tool_xy_m"][0]), float(obs["tool_xy_m"][1]))
         # the action cannot move the path's progress: no bucket position to back off from
         decision, self.state = _logic.step(self.logic, self.state, s, p_n, phase in PHASES, phase in _CUT_PHASES,
-                                           depth, speed, p_cap, bank, math.nan, math.nan, bucket_s0)
+                                           depth, speed, p_cap, bank, math.nan, math.nan, bucket_s0,
+                                           phase == "curl")
         return np.array([(decision.depth_offset_m - depth) / self.dt, decision.speed_scale])
 
 
