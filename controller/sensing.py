@@ -28,7 +28,12 @@ Every signal goes through these checks, first failing one wins and is named in
 * ``step``      — the next sample stays away from the level before the jump: a change no ram
   can make (a ram moves ≈ 3–9 mm in 10 ms at full valve) and no hydraulics can make, so an
   offset or a slipped sensor, not motion. The value is invalid; the channel follows the new
-  level from then on (the fault is reported once, and latches the supervisor's stop).
+  level from then on (the fault is reported once, and latches the supervisor's stop). Not a
+  step: a next sample that went on the jump's way by more than the noise allowance, the two
+  periods' change within twice the one-period bound — the signal kept moving, a ramp just
+  over the rate bound (a stick braked from full speed: its rod pressure 24 → 0.7 MPa in 40 ms),
+  where a transducer's offset holds its new level. The price: a transducer step in the same
+  sample as a change of its chamber the same way by more than the noise allowance passes;
   ``spike`` and ``step`` are sensor faults for the supervisor;
 * ``load_step`` — a ``step`` that another chamber's pressure moved with, by at least
   ``load_step_pa`` in the jump's sample or the confirming one, or a step down from the relief
@@ -352,8 +357,13 @@ def _rate_check(
         return "jump", record(_Channel, (last, last_t, raw, raw_since_s, length_at_raw_m, value, False)), limit
     # the sample after a jump: a glitch if it came back (over two periods the bound alone would
     # also pass a step smaller than twice the one-period bound, so the nearer level decides)
-    if back <= limit and back <= abs(value - rejected):
+    on = value - rejected
+    if back <= limit and back <= abs(on):
         return "spike", accepted, limit
+    # a ramp: it went on the jump's way by more than the noise, the two periods within the
+    # bound: the signal kept moving (a stick braked from full speed), where a step holds its level
+    if back <= limit and on * (rejected - last) > 0.0 and abs(on) > noise:
+        return "ok", accepted, limit
     return "step", accepted, limit
 
 

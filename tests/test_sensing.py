@@ -127,6 +127,32 @@ def test_a_step_within_twice_the_rate_bound_is_still_a_step():
     assert str(out[6].reasons[0]).startswith("stick.cap: spike") and out[6].cap_ok[1]
 
 
+def test_a_ramp_just_over_the_rate_bound_is_motion_and_a_step_holding_its_level_is_not():
+    """A stick braked from full speed: its rod pressure falls 14.2 → 5.3 → 1.6 MPa in two
+    periods (9 MPa, over the 8 MPa bound, then 3.7 MPa more the same way, 12.6 MPa within the
+    two periods' 14 MPa): held back one sample, then accepted, no fault (stiff-clay site seed 9
+    stopped on it as a ``step``). The same jump holding its level, or going on by no more than
+    the noise allowance (2 MPa), or turning back part of the way, is still a step."""
+    cfg = SensingConfig(M, control_period_s=0.01, max_pressure_rate_pa_per_s=600e6)
+    L = tuple(c.length_min_m + 0.3 * c.stroke_m for c in M.cylinders)
+    cap = tuple(CAL.to_v(10e6) for _ in range(3))
+
+    def at(k, p_stick):
+        rod = (CAL.to_v(2e6), CAL.to_v(p_stick), CAL.to_v(2e6))
+        return Measurement(k, 0.01 * k, cap, rod, L, T3, T3, T3)
+
+    def drive(after):
+        return run([at(k, 14.2e6 if k < 5 else after[min(k - 5, len(after) - 1)]) for k in range(10)], cfg)
+
+    out = drive([5.3e6, 1.6e6])
+    assert str(out[5].reasons[0]).startswith("stick.rod: jump") and not out[5].rod_ok[1]
+    assert out[6].reasons == () and out[6].rod_ok[1]
+    assert all(o.reasons == () for k, o in enumerate(out) if k != 5)
+    for after in ([5.3e6, 5.3e6], [5.3e6, 3.4e6], [5.3e6, 7.0e6]):
+        out = drive(after)
+        assert str(out[6].reasons[0]).startswith("stick.rod: step") and not out[6].rod_ok[1], after
+
+
 def test_a_stroke_step_faster_than_a_ram_can_move_is_a_fault():
     """A +0.1 m offset on the bucket stroke from one sample on (a slipped or re-zeroed sensor:
     no ram moves 0.1 m in 1 ms): ``jump`` then ``step``, both invalid; a regression test — it
