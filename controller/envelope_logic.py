@@ -679,11 +679,15 @@ def follow(config: EnvelopeLogicConfig, state: EnvelopeLogicState, s_from: float
            depth_offset_m: float) -> tuple[float, EnvelopeLogicState, Reason]:
     """After a timed-out back-off, the bucket found ahead of the path (at ``s_to``, from
     ``s_from``; `controller.trajectory.progress_at`): it slid over the obstacle as the
-    back-off began and hangs behind it. The obstacle is behind the bucket: a raised cut is
-    dropped (the offset back to the plan's depth; a deepened one is kept), and the below side
-    and the winning back start from here. Returns the next depth offset, the state and the
-    event (``"follow"``). ``config`` for the shape every block shares."""
-    depth = 0.0 if depth_offset_m < 0.0 else depth_offset_m
+    back-off began and hangs behind it, or lurched on into it (a weak part of a lens). The
+    offset is kept, and the path is past the stall from here (``resume_s``): a raised cut
+    relaxes to the plan's depth at ``relax_rate_mps`` (`_cut_depth`), and the below side and
+    the winning back start here. (Dropping a raise at once, as this did, stepped the setpoint
+    down by up to ``raise_max_m`` in one tick and drove a bucket that had lurched into a lens
+    through it at the plan's depth: `clay_lens` 6/10 finished, 9/10 now.) Returns the depth
+    offset, the state and the event (``"follow"``). ``config`` for the shape every block
+    shares."""
+    depth = depth_offset_m
     why = Reason("envelope", FOLLOW, f"the bucket is ahead of the path: on from s = {s_from:.3f} to {s_to:.3f}, "
                                      f"depth offset {depth:+.3f} m")
     return depth, state._replace(resume_s=s_to, backed_off=True, relief_armed=False), why

@@ -246,15 +246,18 @@ def test_at_the_machine_s_limit_a_back_off_raises_the_cut_as_far_as_it_may_at_on
         assert st.side == 1 and st.raise_to_m == pytest.approx(want)
 
 
-def test_following_the_bucket_drops_a_raise_and_waits_for_the_pull_to_let_go():
-    """After a timed-out back-off the bucket was found ahead (`follow`): a raised cut goes back
-    to the plan's depth (a deepened one stays), the below side and the winning back start
-    there, and the cap-pressure trigger ignores the pressure the back-off's pull left until it
-    has fallen under the trigger; a new rise then backs off again."""
+def test_following_the_bucket_keeps_a_raise_to_relax_and_waits_for_the_pull_to_let_go():
+    """After a timed-out back-off the bucket was found ahead (`follow`): the offset is kept
+    (raised or deepened), the path is past the stall from there, so a raised cut relaxes to the
+    plan's depth at the relax rate, the below side and the winning back start there, and the
+    cap-pressure trigger ignores the pressure the back-off's pull left until it has fallen
+    under the trigger; a new rise then backs off again."""
     cfg = _won(persist_ticks=2, relief_pa=35e6)
     st = L.init(cfg)._replace(resume_s=0.6, backed_off=True)
     depth, st, why = L.follow(cfg, st, 0.40, 0.45, -0.2)
-    assert depth == 0.0 and st.resume_s == 0.45 and st.backed_off and not st.relief_armed
+    assert depth == -0.2 and st.resume_s == 0.45 and st.backed_off and not st.relief_armed
+    relaxed, _ = L.step(cfg, st, 0.45, 40e3, True, True, depth, 1.0, math.nan, math.nan)
+    assert_close(relaxed.depth_offset_m, -0.2 + cfg.relax_rate_mps * DT, rtol=1e-12)
     assert texts((why,))[0].startswith("envelope: follow (the bucket is ahead of the path: on from s = 0.400 to 0.450")
     assert L.follow(cfg, st, 0.40, 0.45, 0.1)[0] == 0.1
     assert L.follow(cfg, L.init(cfg), 0.40, 0.45, 0.0)[1].backed_off  # from here the volume may need winning back
