@@ -106,17 +106,28 @@ def test_a_pressure_step_no_hydraulics_can_make_is_a_fault():
     assert all(o.reasons == () for o in run(ramp))
 
 
+#: the controller's 100 Hz at 600 MPa/s: a bound of 8 MPa over one period, 14 MPa over two
+CFG_100HZ = SensingConfig(M, control_period_s=0.01, max_pressure_rate_pa_per_s=600e6)
+
+
+def _stick_at(k, side, p_stick):
+    """Sample ``k`` at 100 Hz, the rams still, every chamber at 10 MPa (caps) or 2 MPa (rods)
+    but the stick's ``side`` (``"cap"`` or ``"rod"``) at ``p_stick``, Pa."""
+    length = tuple(c.length_min_m + 0.3 * c.stroke_m for c in M.cylinders)
+    cap = [CAL.to_v(10e6)] * 3
+    rod = [CAL.to_v(2e6)] * 3
+    (cap if side == "cap" else rod)[1] = CAL.to_v(p_stick)
+    return Measurement(k, 0.01 * k, tuple(cap), tuple(rod), length, T3, T3, T3)
+
+
 def test_a_step_within_twice_the_rate_bound_is_still_a_step():
     """At the controller's 100 Hz and 600 MPa/s the bound is 8 MPa over one period and 14 MPa
     over the two since the last accepted sample: a +10 MPa step that stays is nearer to the
     jumped level than to the old one, so it is a ``step``, not a ``spike`` that "came back"."""
-    cfg = SensingConfig(M, control_period_s=0.01, max_pressure_rate_pa_per_s=600e6)
-    L = tuple(c.length_min_m + 0.3 * c.stroke_m for c in M.cylinders)
-    rod = tuple(CAL.to_v(2e6) for _ in range(3))
+    cfg = CFG_100HZ
 
     def at(k, p_stick):
-        cap = (CAL.to_v(10e6), CAL.to_v(p_stick), CAL.to_v(10e6))
-        return Measurement(k, 0.01 * k, cap, rod, L, T3, T3, T3)
+        return _stick_at(k, "cap", p_stick)
 
     out = run([at(k, 5e6 if k < 5 else 15e6) for k in range(10)], cfg)
     assert str(out[5].reasons[0]).startswith("stick.cap: jump")
@@ -133,16 +144,9 @@ def test_a_ramp_just_over_the_rate_bound_is_motion_and_a_step_holding_its_level_
     two periods' 14 MPa): held back one sample, then accepted, no fault (stiff-clay site seed 9
     stopped on it as a ``step``). The same jump holding its level, or going on by no more than
     the noise allowance (2 MPa), or turning back part of the way, is still a step."""
-    cfg = SensingConfig(M, control_period_s=0.01, max_pressure_rate_pa_per_s=600e6)
-    L = tuple(c.length_min_m + 0.3 * c.stroke_m for c in M.cylinders)
-    cap = tuple(CAL.to_v(10e6) for _ in range(3))
-
-    def at(k, p_stick):
-        rod = (CAL.to_v(2e6), CAL.to_v(p_stick), CAL.to_v(2e6))
-        return Measurement(k, 0.01 * k, cap, rod, L, T3, T3, T3)
-
     def drive(after):
-        return run([at(k, 14.2e6 if k < 5 else after[min(k - 5, len(after) - 1)]) for k in range(10)], cfg)
+        return run([_stick_at(k, "rod", 14.2e6 if k < 5 else after[min(k - 5, len(after) - 1)]) for k in range(10)],
+                   CFG_100HZ)
 
     out = drive([5.3e6, 1.6e6])
     assert str(out[5].reasons[0]).startswith("stick.rod: jump") and not out[5].rod_ok[1]
