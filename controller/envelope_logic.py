@@ -84,8 +84,8 @@ the highest sensed cap pressure above a fraction of relief, with no lower edge.
 One block of the tick, in the shape of the others: ``init(config) -> state``,
 ``step(config, state, s, p_n, digging, cutting, depth_offset_m, speed_scale, p_cap_pa, bank_m3,
 bucket_s, bucket_depth_m, bucket_s0, curling) -> (EnvelopeDecision, state)``; plain floats, O(1).
-The setpoint modifiers themselves are the tick's state (`ControllerState.depth_offset_m`, ``speed_scale``): the logic takes them in and
-hands back the next ones.
+The setpoint modifiers themselves are the tick's state (`ControllerState.depth_offset_m`,
+``speed_scale``): the logic takes them in and hands back the next ones.
 """
 
 from __future__ import annotations
@@ -448,7 +448,8 @@ class EnvelopeLogicState(NamedTuple):
     hold), the ticks the back-off in progress has taken (``back_ticks``), and whether the dig
     has backed off at all (``backed_off``: from then on the volume may need winning back), and
     whether the cap-pressure trigger is armed (``relief_armed``: off after `follow` until the
-    pressure has fallen under it), where along the nominal path the bucket was on the
+    pressure has fallen under it; ``pending`` is 2 in the curl while a deepened cut rises,
+    `_curl_rise`), where along the nominal path the bucket was on the
     back-off's first tick (``bucket_from_s``; NaN: not backing off, or not known yet), and
     whether the bucket has come off the face since (``back_clear``)."""
 
@@ -682,11 +683,10 @@ def follow(config: EnvelopeLogicConfig, state: EnvelopeLogicState, s_from: float
     back-off began and hangs behind it, or lurched on into it (a weak part of a lens). The
     offset is kept, and the path is past the stall from here (``resume_s``): a raised cut
     relaxes to the plan's depth at ``relax_rate_mps`` (`_cut_depth`), and the below side and
-    the winning back start here. (Dropping a raise at once, as this did, stepped the setpoint
-    down by up to ``raise_max_m`` in one tick and drove a bucket that had lurched into a lens
-    through it at the plan's depth: `clay_lens` 6/10 finished, 9/10 now.) Returns the depth
-    offset, the state and the event (``"follow"``). ``config`` for the shape every block
-    shares."""
+    the winning back start here. (Dropping the raise at once would step the setpoint down by
+    up to ``raise_max_m`` in one tick, and drive a bucket that lurched into a lens through it
+    at the plan's depth.) Returns the depth offset, the state and the event (``"follow"``).
+    ``config`` for the shape every block shares."""
     depth = depth_offset_m
     why = Reason("envelope", FOLLOW, f"the bucket is ahead of the path: on from s = {s_from:.3f} to {s_to:.3f}, "
                                      f"depth offset {depth:+.3f} m")

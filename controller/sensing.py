@@ -33,7 +33,7 @@ Every signal goes through these checks, first failing one wins and is named in
   periods' change within twice the one-period bound — the signal kept moving, a ramp just
   over the rate bound (a stick braked from full speed: its rod pressure 24 → 0.7 MPa in 40 ms),
   where a transducer's offset holds its new level. The price: a transducer step in the same
-  sample as a change of its chamber the same way by more than the noise allowance passes;
+  sample as a change of its chamber the same way by more than the noise allowance passes.
   ``spike`` and ``step`` are sensor faults for the supervisor;
 * ``load_step`` — a ``step`` that another chamber's pressure moved with, by at least
   ``load_step_pa`` in the jump's sample or the confirming one, or a step down from the relief

@@ -19,7 +19,8 @@ One plant step (``step_s``, default 2 ms; docs/simulator.md on the step), in thi
    resistance (`sim.soil.SoilModel.wrench`, depth measured against
    `Terrain.surface_at_lip_y`, the ground on the side the lip heads to, a play operator of
    the tip's x travel, `sim.terrain.lip_heading`; a lip backing out of the face it heads to
-   meets less of it, none when straight out, `sim.terrain.lip_contact`). The soil's velocity-regularised part,
+   meets less of it, all but nothing when straight out, `sim.terrain.lip_contact`). The soil's
+   velocity-regularised part,
    which is stiff at a millisecond step (≈ F / 1 cm/s near standstill), enters the arm implicitly
    as a tool-point damping K = α I + β R₉₀ fitted so that −K v = the soil force at the
    current tip velocity v; the rock contact force (a spring) is explicit. The reported soil

@@ -37,8 +37,8 @@ entered.
 All soil terms are scaled by calibration · m(x) · noise · tanh(|v| / v0) · κ: at zero
 speed the soil force is exactly 0 and it never pushes the bucket along its motion.
 Above ground (d = 0) the soil part is exactly 0. κ ∈ [0, 1] is the lip's contact with the
-face it bears on (`sim.terrain.lip_contact`: 1 for a blade moving into it, 0 for one backing
-straight out of it; the caller's, 1 by default).
+face it bears on (`sim.terrain.lip_contact`: 1 for a blade moving into it, v_c / (|v| + v_c)
+for one backing straight out of it; the caller's, 1 by default).
 
 Rocks: the bucket meets a rock along its chord, the segment from the tool point back
 to the bucket joint (``chord_m``, the machine's a3; the bucket's bottom and back lie
